@@ -1,0 +1,15 @@
+//! One module per subcommand, named like the command.
+
+pub mod bench;
+pub mod decode;
+pub mod demo;
+pub mod encode;
+pub mod eval;
+pub mod export_fap;
+pub mod lips;
+pub mod render;
+pub mod send;
+pub mod serve;
+pub mod token;
+pub mod track;
+pub mod view;

@@ -1,0 +1,76 @@
+//! `salam`: the one user-facing binary. Each subcommand lives in its own
+//! module under `cmd/`; this file only parses the command line and reports
+//! errors as one line with a non-zero exit.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// Low-bandwidth talking-head calls: track FCPs, code FAPs, relay, animate.
+#[derive(Parser)]
+#[command(name = "salam", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Track the 29 FCPs through a frame sequence and write tracks.json.
+    Track(cmd::track::Args),
+    /// Track (or read tracks) and code them into a .salam stream.
+    Encode(cmd::encode::Args),
+    /// Decode a .salam stream back to FCP positions (tracks layout).
+    Decode(cmd::decode::Args),
+    /// Export a .salam stream as an MPEG-4 ASCII .fap file.
+    ExportFap(cmd::export_fap::Args),
+    /// Render the animated face model to frames.
+    Render(cmd::render::Args),
+    /// Plot mouth width and opening over time (the paper's Fig. 8).
+    Lips(cmd::lips::Args),
+    /// Run the websocket relay server.
+    Serve(cmd::serve::Args),
+    /// Publish a sequence or a recorded .salam stream to a room.
+    Send(cmd::send::Args),
+    /// View every stream of a room.
+    View(cmd::view::Args),
+    /// Mint a signed room token from SALAM_SECRET.
+    Token(cmd::token::Args),
+    /// Measure tracking, coding and rendering over a data folder.
+    Eval(cmd::eval::Args),
+    /// Benchmarks that need more than criterion (e.g. the relay under load).
+    Bench(cmd::bench::Args),
+    /// The whole call on the bundled sample, no flags needed.
+    Demo(cmd::demo::Args),
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("SALAM_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Track(a) => cmd::track::run(a),
+        Command::Encode(a) => cmd::encode::run(a),
+        Command::Decode(a) => cmd::decode::run(a),
+        Command::ExportFap(a) => cmd::export_fap::run(a),
+        Command::Render(a) => cmd::render::run(a),
+        Command::Lips(a) => cmd::lips::run(a),
+        Command::Serve(a) => cmd::serve::run(a),
+        Command::Send(a) => cmd::send::run(a),
+        Command::View(a) => cmd::view::run(a),
+        Command::Token(a) => cmd::token::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
+    };
+    if let Err(e) = result {
+        // One line: the chain of causes joined, as users paste it into issues.
+        eprintln!("salam: {e:#}");
+        std::process::exit(1);
+    }
+}
