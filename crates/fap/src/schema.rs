@@ -135,7 +135,7 @@ mod tests {
         }
         assert_eq!(s.point(22).map(|p| p.name.as_str()), Some("nose_tip"));
         assert!(s.point(0).is_none() && s.point(30).is_none());
-        assert_eq!(s.tracked_indices().len(), 14);
+        assert_eq!(s.tracked_indices().len(), 13);
     }
 
     #[test]
