@@ -1,10 +1,27 @@
-//! `salam bench` (not built yet: its issue owns this file).
+//! `salam bench`: benchmarks that need more than criterion — whole systems
+//! (a relay under load) or whole pipelines against external baselines.
+
+use clap::Subcommand;
 
 /// Arguments of `salam bench`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Subcommand)]
+enum What {
+    /// Start a relay and simulated publishers/viewers on loopback; print throughput, latency, drops, RSS.
+    Relay(super::bench_relay::Args),
+    /// Texture-mode fidelity (PSNR/SSIM) of rendered frames, and the H.264 bitrate needed to match it.
+    Fidelity(super::bench_fidelity::Args),
+}
 
 /// Runs `salam bench`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam bench` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.what {
+        What::Relay(a) => super::bench_relay::run(a),
+        What::Fidelity(a) => super::bench_fidelity::run(a),
+    }
 }

@@ -1,6 +1,8 @@
 //! One module per subcommand, named like the command.
 
 pub mod bench;
+pub mod bench_fidelity;
+pub mod bench_relay;
 pub mod decode;
 pub mod demo;
 pub mod encode;
