@@ -1,61 +1,85 @@
 //! Salam sender: frame input and the FCP tracker.
 //!
-//! Frames come from an image folder, a `.y4m` file or y4m on stdin; the
-//! tracker follows the 29 FCPs with normalized cross-correlation optical flow
-//! (the seed paper's 11×11 template over a 21×21 search window, and better).
+//! Frames come from an image folder, a `.y4m` file or y4m on stdin
+//! ([`input::FrameSource`]); initial points from `fcp_init.json`, a `.pts` or
+//! a 68-point JSON ([`init::load_init`]); the tracker ([`tracker::Tracker`])
+//! follows the 29 FCPs frame by frame, either exactly as the seed paper does
+//! (11×11 template over a 21×21 window) or with the default method that goes
+//! beyond it. [`eval`] scores tracks against ground truth.
+
+pub mod eval;
+pub mod init;
+pub mod input;
+pub mod ncc;
+pub mod tracker;
+pub mod warp;
 
 use fap::Tracks;
-use std::path::Path;
-
-/// Tracker mode: the seed paper's exact method (the baseline we report
-/// against) or the default, which goes beyond it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Method {
-    /// Integer cross-correlation of the previous frame's 11×11 template over a 21×21 window.
-    Paper,
-    /// The default tracker.
-    #[default]
-    Default,
-}
+use std::path::{Path, PathBuf};
+pub use tracker::{Method, Params, Tracker};
 
 /// Options for [`track_sequence`].
 #[derive(Debug, Clone, Default)]
 pub struct TrackOptions {
     /// Initial FCP file; default `SEQ/fcp_init.json`.
-    pub init: Option<std::path::PathBuf>,
+    pub init: Option<PathBuf>,
     /// Tracker mode.
     pub method: Method,
     /// Frame rate when neither the y4m header nor `meta.json` gives one.
     pub fps: Option<f64>,
+    /// Tuning of the default tracker; `None` for the evaluated defaults.
+    pub params: Option<Params>,
 }
 
 /// Why tracking a sequence failed.
 #[derive(Debug, thiserror::Error)]
 pub enum TrackError {
-    /// Anything wrong with the input, with the file named.
+    /// Anything else wrong with the input, with the file named.
     #[error("{0}")]
     Input(String),
+    /// Frames could not be read.
+    #[error(transparent)]
+    Frames(#[from] input::InputError),
+    /// The initial points are missing or invalid.
+    #[error(transparent)]
+    Init(#[from] init::InitError),
 }
 
 /// Tracks a whole sequence (frame folder, `.y4m` file, or `-` for y4m on
 /// stdin); `progress(done, total)` is called per frame (`total` is 0 when unknown).
-///
-/// PLACEHOLDER until the tracker lands: returns the initial points for every frame.
+/// Frame 1 carries the initial points unchanged, with confidence 1.
 pub fn track_sequence(
     seq: &Path,
     opts: &TrackOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Tracks, TrackError> {
-    let init = opts.init.clone().unwrap_or_else(|| seq.join("fcp_init.json"));
-    let text = std::fs::read_to_string(&init).map_err(|e| TrackError::Input(format!("{}: {e}", init.display())))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| TrackError::Input(format!("{}: {e}", init.display())))?;
-    let pts = v
-        .get("points")
-        .and_then(|p| p.as_object())
-        .ok_or_else(|| TrackError::Input(format!("{}: no \"points\" object", init.display())))?;
-    let p = fap::tracks::points_from_map(pts, 1).map_err(|e| TrackError::Input(format!("{}: {e}", init.display())))?;
-    let n = std::fs::read_dir(seq.join("frames")).map(|d| d.count()).unwrap_or(1);
-    progress(n, n);
-    Ok(Tracks { fps: opts.fps.unwrap_or(25.0), frames: vec![p; n], confidence: None })
+    let mut src = input::FrameSource::open(seq)?;
+    let total = src.len_hint().unwrap_or(0);
+    let init_path = match &opts.init {
+        Some(p) => p.clone(),
+        None if seq.as_os_str() == "-" || seq.is_file() => {
+            return Err(TrackError::Input(format!(
+                "{}: no --init given (needed for a y4m stream; e.g. --init face.json)",
+                seq.display()
+            )));
+        }
+        None => seq.join("fcp_init.json"),
+    };
+    let first = src.next().ok_or_else(|| input::InputError::NoFrames(src.name().to_path_buf()))??;
+    let init = init::load_init(&init_path, first.width, first.height)?;
+    let fps = opts.fps.or(src.fps()).unwrap_or(25.0);
+    let mut tracker =
+        Tracker::with_params(opts.method, &first, &init, opts.params.clone().unwrap_or_default());
+    let mut frames = vec![init];
+    let mut confidence = vec![[1.0; fap::NUM_FCP]];
+    progress(1, total);
+    for f in src {
+        let f = f?;
+        let (p, c) = tracker.track(&f);
+        frames.push(p);
+        confidence.push(c);
+        progress(frames.len(), total);
+    }
+    tracing::debug!(frames = frames.len(), "tracked");
+    Ok(Tracks { fps, frames, confidence: Some(confidence) })
 }

@@ -1,10 +1,104 @@
-//! `salam track` (not built yet: its issue owns this file).
+//! `salam track`: follow the 29 FCPs through a sequence and write tracks.json.
 
-/// Arguments of `salam track`.
+use anyhow::Context;
+use std::path::PathBuf;
+
+/// Track the 29 facial characteristic points through a frame sequence.
+///
+/// SEQ is a sequence folder (with frames/ and fcp_init.json), a folder of
+/// PNG/JPEG frames (sorted by name; 8/16-bit, gray or colour), a .y4m file,
+/// or - for y4m on stdin. A live camera works as a pipeline:
+///
+///   ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt gray - | salam track - --init face.json --out t.json
+///
+/// The frame rate comes from the y4m header or meta.json, else --fps.
+/// When SEQ has fcp_gt.json or landmarks_ref.json, the accuracy (NME, % of
+/// inter-ocular distance over the 13 tracked points, frames 2..N) is printed.
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(verbatim_doc_comment)]
+pub struct Args {
+    /// Sequence folder, frame folder, .y4m file, or - for y4m on stdin.
+    seq: PathBuf,
+    /// Initial FCPs: fcp_init.json (fcp29), an iBUG-68 .pts, or a 68-point JSON
+    /// (landmarks_ref.json: its first frame). Default: SEQ/fcp_init.json.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// paper = the seed paper's integer cross-correlation (baseline);
+    /// default = frame-1 templates, head transform, priors, sub-pixel ZNCC.
+    #[arg(long, value_enum, default_value = "default")]
+    method: MethodArg,
+    /// Frame rate when neither the y4m header nor meta.json gives one.
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Output tracks file (the fcp_gt.json layout plus a "confidence" array).
+    #[arg(long)]
+    out: PathBuf,
+    /// Tuning of the default tracker as JSON, e.g. '{"prior":0.2}' (for experiments).
+    #[arg(long, hide = true)]
+    params: Option<String>,
+    /// Do not print the accuracy even when a reference exists.
+    #[arg(long)]
+    no_score: bool,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum MethodArg {
+    Paper,
+    Default,
+}
 
 /// Runs `salam track`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam track` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let params = match &args.params {
+        Some(s) => Some(serde_json::from_str::<sender::Params>(s).context("--params")?),
+        None => None,
+    };
+    let opts = sender::TrackOptions {
+        init: args.init.clone(),
+        method: match args.method {
+            MethodArg::Paper => sender::Method::Paper,
+            MethodArg::Default => sender::Method::Default,
+        },
+        fps: args.fps,
+        params,
+    };
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("tracking {bar:40} {pos}/{len} frames {per_sec} {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let start = std::time::Instant::now();
+    let tracks = sender::track_sequence(&args.seq, &opts, &mut |done, total| {
+        if total > 0 && bar.length() != Some(total as u64) {
+            bar.set_length(total as u64);
+        }
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    std::fs::write(&args.out, tracks.to_json())
+        .with_context(|| format!("{}: cannot write", args.out.display()))?;
+    eprintln!(
+        "tracked {} frames in {:.2} s ({:.0} frames/s incl. decode) -> {}",
+        tracks.frames.len(),
+        secs,
+        tracks.frames.len() as f64 / secs.max(1e-9),
+        args.out.display()
+    );
+    if !args.no_score
+        && args.seq.is_dir()
+        && let Some(reference) = sender::eval::load_reference(&args.seq)?
+    {
+        let s = sender::eval::score(&tracks.frames, &reference);
+        let regions: Vec<String> = s.regions.iter().map(|(g, v)| format!("{g:?}={v:.2}")).collect();
+        println!(
+            "NME mean {:.2} %  final {:.2} %  failures {:.1} %  ({} frames; {})",
+            s.mean_nme,
+            s.final_nme,
+            100.0 * s.failure_frac,
+            s.frames,
+            regions.join(" ").to_lowercase()
+        );
+    }
+    Ok(())
 }

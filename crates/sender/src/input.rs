@@ -1,0 +1,417 @@
+//! Frame input: a folder of PNG/JPEG frames, a `.y4m` file, or y4m on stdin.
+//!
+//! Every source yields luma frames converted to `f32` once, here, because the
+//! tracker samples each pixel many times and must not convert per access.
+//! Errors name the file (and frame) so a user can find the bad input.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+
+/// One luma frame, values 0..=255 (16-bit input is scaled down), row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width * height` luma values, row by row.
+    pub data: Vec<f32>,
+}
+
+impl Frame {
+    /// A frame from raw values; `None` when the length does not match the size.
+    pub fn new(width: usize, height: usize, data: Vec<f32>) -> Option<Frame> {
+        (data.len() == width * height && width > 0 && height > 0).then_some(Frame { width, height, data })
+    }
+
+    /// Pixel at integer coordinates, clamped to the border so that windows near
+    /// the edge still have defined values.
+    #[inline]
+    pub fn at_clamped(&self, x: isize, y: isize) -> f32 {
+        let xc = x.clamp(0, self.width as isize - 1) as usize;
+        let yc = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[yc * self.width + xc]
+    }
+
+    /// Bilinear sample at sub-pixel coordinates (border clamped): the tracker
+    /// keeps positions in floats and cuts templates at sub-pixel offsets.
+    #[inline]
+    pub fn bilinear(&self, x: f32, y: f32) -> f32 {
+        let w = self.width as isize;
+        let h = self.height as isize;
+        let x0f = x.floor();
+        let y0f = y.floor();
+        let fx = x - x0f;
+        let fy = y - y0f;
+        let x0 = x0f as isize;
+        let y0 = y0f as isize;
+        if x0 >= 0 && y0 >= 0 && x0 + 1 < w && y0 + 1 < h {
+            let i = y0 as usize * self.width + x0 as usize;
+            let d = &self.data;
+            let top = d[i] + fx * (d[i + 1] - d[i]);
+            let bot = d[i + self.width] + fx * (d[i + self.width + 1] - d[i + self.width]);
+            top + fy * (bot - top)
+        } else {
+            let a = self.at_clamped(x0, y0);
+            let b = self.at_clamped(x0 + 1, y0);
+            let c = self.at_clamped(x0, y0 + 1);
+            let e = self.at_clamped(x0 + 1, y0 + 1);
+            let top = a + fx * (b - a);
+            let bot = c + fx * (e - c);
+            top + fy * (bot - top)
+        }
+    }
+}
+
+/// Why frames could not be read; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    /// The folder holds no PNG/JPEG frames (or the y4m stream has none).
+    #[error("{0}: no frames (expected PNG/JPEG files, a frames/ folder, a .y4m file or - for y4m on stdin)")]
+    NoFrames(PathBuf),
+    /// The file could not be opened or read.
+    #[error("{path}: cannot read: {msg}")]
+    Unreadable {
+        /// The file.
+        path: PathBuf,
+        /// The OS or decoder message.
+        msg: String,
+    },
+    /// The file is not a decodable image / frame.
+    #[error("{path}: corrupt frame: {msg}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What the decoder said.
+        msg: String,
+    },
+    /// A frame's size differs from the first frame's.
+    #[error(
+        "{path}: frame is {got_w}x{got_h}, but the first frame is {w}x{h}; all frames must have one size"
+    )]
+    SizeMismatch {
+        /// The file.
+        path: PathBuf,
+        /// Width of this frame.
+        got_w: usize,
+        /// Height of this frame.
+        got_h: usize,
+        /// Width of the first frame.
+        w: usize,
+        /// Height of the first frame.
+        h: usize,
+    },
+    /// A y4m stream we cannot read (bad header, or a colour space we do not support).
+    #[error("{path}: {msg}")]
+    Y4m {
+        /// The file (`-` for stdin).
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+}
+
+fn is_image(p: &Path) -> bool {
+    matches!(
+        p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(),
+        Some("png" | "jpg" | "jpeg")
+    )
+}
+
+/// Decodes one image file to luma `f32` (gray or colour, 8 or 16 bit).
+pub fn decode_image(path: &Path) -> Result<Frame, InputError> {
+    let bytes =
+        std::fs::read(path).map_err(|e| InputError::Unreadable { path: path.into(), msg: e.to_string() })?;
+    let img = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| InputError::Corrupt { path: path.into(), msg: e.to_string() })?
+        .decode()
+        .map_err(|e| InputError::Corrupt { path: path.into(), msg: e.to_string() })?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let data: Vec<f32> = match &img {
+        image::DynamicImage::ImageLuma8(g) => g.as_raw().iter().map(|&v| f32::from(v)).collect(),
+        image::DynamicImage::ImageLuma16(g) => g.as_raw().iter().map(|&v| f32::from(v) / 257.0).collect(),
+        other => other.to_luma32f().into_raw().into_iter().map(|v| v * 255.0).collect(),
+    };
+    Frame::new(w, h, data).ok_or_else(|| InputError::Corrupt { path: path.into(), msg: "empty image".into() })
+}
+
+/// y4m stream geometry parsed from the header.
+struct Y4mStream {
+    reader: Box<dyn BufRead>,
+    name: PathBuf,
+    width: usize,
+    height: usize,
+    /// Bytes per sample (1, or 2 for 16-bit mono).
+    bps: usize,
+    /// Bytes after the luma plane in each frame (chroma, alpha).
+    extra: usize,
+    index: usize,
+    buf: Vec<u8>,
+}
+
+impl Y4mStream {
+    fn open(reader: Box<dyn BufRead>, name: PathBuf) -> Result<(Y4mStream, Option<f64>), InputError> {
+        let mut s =
+            Y4mStream { reader, name, width: 0, height: 0, bps: 1, extra: 0, index: 0, buf: Vec::new() };
+        let header = s.read_line()?.ok_or_else(|| InputError::NoFrames(s.name.clone()))?;
+        let bad = |msg: String| InputError::Y4m { path: s.name.clone(), msg };
+        let mut tokens = header.split_ascii_whitespace();
+        if tokens.next() != Some("YUV4MPEG2") {
+            return Err(bad("not a y4m stream (header must start with YUV4MPEG2)".into()));
+        }
+        let mut fps = None;
+        let mut colour = "420jpeg".to_string();
+        for t in tokens {
+            let (k, v) = t.split_at(1);
+            match k {
+                "W" => s.width = v.parse().map_err(|_| bad(format!("bad width {v:?} in y4m header")))?,
+                "H" => s.height = v.parse().map_err(|_| bad(format!("bad height {v:?} in y4m header")))?,
+                "F" => {
+                    let (n, d) = v.split_once(':').unwrap_or((v, "1"));
+                    let (n, d) = (n.parse::<f64>().ok(), d.parse::<f64>().ok());
+                    if let (Some(n), Some(d)) = (n, d)
+                        && n > 0.0
+                        && d > 0.0
+                    {
+                        fps = Some(n / d);
+                    }
+                }
+                "C" => colour = v.to_string(),
+                _ => {}
+            }
+        }
+        if s.width == 0 || s.height == 0 {
+            return Err(bad("y4m header lacks W/H".into()));
+        }
+        let (w, h) = (s.width, s.height);
+        let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+        s.extra = match colour.as_str() {
+            "420jpeg" | "420paldv" | "420mpeg2" | "420" => 2 * cw * ch,
+            "422" => 2 * cw * h,
+            "444" => 2 * w * h,
+            "444alpha" => 3 * w * h,
+            "mono" => 0,
+            "mono16" => {
+                s.bps = 2;
+                0
+            }
+            other => {
+                return Err(bad(format!(
+                    "unsupported y4m colour space C{other} (use 8-bit 420, 422, 444, mono or mono16, \
+                     e.g. ffmpeg -pix_fmt gray)"
+                )));
+            }
+        };
+        Ok((s, fps))
+    }
+
+    fn read_line(&mut self) -> Result<Option<String>, InputError> {
+        let mut line = Vec::new();
+        let n = self
+            .reader
+            .read_until(b'\n', &mut line)
+            .map_err(|e| InputError::Unreadable { path: self.name.clone(), msg: e.to_string() })?;
+        if n == 0 {
+            return Ok(None);
+        }
+        Ok(Some(String::from_utf8_lossy(&line).trim_end().to_string()))
+    }
+
+    fn next_frame(&mut self) -> Result<Option<Frame>, InputError> {
+        let Some(line) = self.read_line()? else { return Ok(None) };
+        self.index += 1;
+        if !line.starts_with("FRAME") {
+            return Err(InputError::Y4m {
+                path: self.name.clone(),
+                msg: format!("frame {}: expected FRAME marker, found {:?}", self.index, truncate(&line)),
+            });
+        }
+        let luma = self.width * self.height * self.bps;
+        self.buf.resize(luma + self.extra * self.bps, 0);
+        self.reader.read_exact(&mut self.buf).map_err(|e| InputError::Corrupt {
+            path: self.name.clone(),
+            msg: format!("frame {}: truncated ({e})", self.index),
+        })?;
+        let data = if self.bps == 1 {
+            self.buf[..luma].iter().map(|&v| f32::from(v)).collect()
+        } else {
+            self.buf[..luma]
+                .chunks_exact(2)
+                .map(|c| f32::from(u16::from_le_bytes([c[0], c[1]])) / 257.0)
+                .collect()
+        };
+        Ok(Frame::new(self.width, self.height, data))
+    }
+}
+
+fn truncate(s: &str) -> String {
+    s.chars().take(40).collect()
+}
+
+enum Kind {
+    Dir { paths: Vec<PathBuf>, next: usize, first: Option<Frame> },
+    Y4m(Box<Y4mStream>),
+}
+
+/// An iterator of luma frames from a folder, a `.y4m` file, or `-` (y4m on
+/// stdin, for live pipelines such as
+/// `ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt gray - | salam track - …`).
+pub struct FrameSource {
+    kind: Kind,
+    width: usize,
+    height: usize,
+    fps: Option<f64>,
+    name: PathBuf,
+}
+
+impl FrameSource {
+    /// Opens `seq`: a sequence folder (with `frames/`), a folder of frames, a
+    /// `.y4m` file, or `-` for stdin. The first frame's size fixes the size.
+    pub fn open(seq: &Path) -> Result<FrameSource, InputError> {
+        if seq.as_os_str() == "-" {
+            let reader: Box<dyn BufRead> = Box::new(BufReader::with_capacity(1 << 20, std::io::stdin()));
+            return Self::from_y4m(reader, PathBuf::from("-"));
+        }
+        if seq.is_file() {
+            let f = File::open(seq)
+                .map_err(|e| InputError::Unreadable { path: seq.into(), msg: e.to_string() })?;
+            return Self::from_y4m(Box::new(BufReader::with_capacity(1 << 20, f)), seq.into());
+        }
+        let dir = if seq.join("frames").is_dir() { seq.join("frames") } else { seq.to_path_buf() };
+        let rd = std::fs::read_dir(&dir)
+            .map_err(|e| InputError::Unreadable { path: dir.clone(), msg: e.to_string() })?;
+        let mut paths: Vec<PathBuf> =
+            rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_image(p)).collect();
+        paths.sort();
+        let Some(p0) = paths.first() else { return Err(InputError::NoFrames(dir)) };
+        let first = decode_image(p0)?;
+        let fps = read_meta_fps(seq).or_else(|| dir.parent().and_then(read_meta_fps));
+        Ok(FrameSource {
+            width: first.width,
+            height: first.height,
+            kind: Kind::Dir { paths, next: 0, first: Some(first) },
+            fps,
+            name: dir,
+        })
+    }
+
+    /// Reads y4m from any reader (a file, stdin, or a test buffer).
+    pub fn from_y4m(reader: Box<dyn BufRead>, name: PathBuf) -> Result<FrameSource, InputError> {
+        let (s, fps) = Y4mStream::open(reader, name.clone())?;
+        Ok(FrameSource { width: s.width, height: s.height, kind: Kind::Y4m(Box::new(s)), fps, name })
+    }
+
+    /// Frame width.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Frame height.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Frame rate from the y4m header or `meta.json`, if either gives one.
+    pub fn fps(&self) -> Option<f64> {
+        self.fps
+    }
+
+    /// Number of frames when known in advance (folders), for progress bars.
+    pub fn len_hint(&self) -> Option<usize> {
+        match &self.kind {
+            Kind::Dir { paths, .. } => Some(paths.len()),
+            Kind::Y4m(_) => None,
+        }
+    }
+
+    /// The folder or file frames come from, for messages.
+    pub fn name(&self) -> &Path {
+        &self.name
+    }
+}
+
+fn read_meta_fps(dir: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(dir.join("meta.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v.get("fps")?.as_f64().filter(|f| f.is_finite() && *f > 0.0)
+}
+
+impl Iterator for FrameSource {
+    type Item = Result<Frame, InputError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let (w, h) = (self.width, self.height);
+        match &mut self.kind {
+            Kind::Dir { paths, next, first } => {
+                let i = *next;
+                let path = paths.get(i)?;
+                *next += 1;
+                let f = match first.take() {
+                    Some(f) => Ok(f),
+                    None => decode_image(path),
+                };
+                Some(f.and_then(|f| {
+                    if f.width != w || f.height != h {
+                        Err(InputError::SizeMismatch {
+                            path: path.clone(),
+                            got_w: f.width,
+                            got_h: f.height,
+                            w,
+                            h,
+                        })
+                    } else {
+                        Ok(f)
+                    }
+                }))
+            }
+            Kind::Y4m(s) => s.next_frame().transpose(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn y4m(header: &str, frames: usize, bytes: usize) -> Vec<u8> {
+        let mut v = format!("{header}\n").into_bytes();
+        for k in 0..frames {
+            v.extend_from_slice(b"FRAME\n");
+            v.extend((0..bytes).map(|i| ((i + k) % 251) as u8));
+        }
+        v
+    }
+
+    #[test]
+    fn reads_y4m_420_and_fps() {
+        let data = y4m("YUV4MPEG2 W4 H3 F30000:1001 Ip A1:1 C420jpeg", 2, 12 + 2 * 2 * 2);
+        let src = FrameSource::from_y4m(Box::new(std::io::Cursor::new(data)), "t.y4m".into()).unwrap();
+        assert!((src.fps().unwrap() - 29.97).abs() < 0.01);
+        let frames: Vec<Frame> = src.map(|f| f.unwrap()).collect();
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[1].data[0], 1.0);
+        assert_eq!((frames[0].width, frames[0].height), (4, 3));
+    }
+
+    #[test]
+    fn rejects_unsupported_colour_and_truncation() {
+        let data = y4m("YUV4MPEG2 W4 H4 F25:1 C420p10", 1, 10);
+        let e = FrameSource::from_y4m(Box::new(std::io::Cursor::new(data)), "cam.y4m".into()).err().unwrap();
+        assert!(e.to_string().starts_with("cam.y4m: unsupported y4m colour space C420p10"), "{e}");
+        let mut data = y4m("YUV4MPEG2 W4 H4 F25:1 Cmono", 1, 16);
+        data.truncate(data.len() - 3);
+        let mut src = FrameSource::from_y4m(Box::new(std::io::Cursor::new(data)), "cam.y4m".into()).unwrap();
+        let e = src.next().unwrap().unwrap_err().to_string();
+        assert!(e.contains("cam.y4m: corrupt frame: frame 1: truncated"), "{e}");
+    }
+
+    #[test]
+    fn bilinear_interpolates_between_pixels() {
+        let f = Frame::new(2, 2, vec![0.0, 10.0, 20.0, 30.0]).unwrap();
+        assert_eq!(f.bilinear(0.5, 0.5), 15.0);
+        assert_eq!(f.bilinear(1.0, 0.0), 10.0);
+        assert_eq!(f.bilinear(5.0, -3.0), 10.0);
+    }
+}

@@ -1,0 +1,218 @@
+//! Normalised cross-correlation of an 11×11 template over a search patch.
+//!
+//! The template is normalised once; the patch's window means and energies come
+//! from a small integral image, so each search position costs one 121-term dot
+//! product. The loop runs along a whole row of search offsets at once so the
+//! compiler can vectorise it. Buffers live in [`Scratch`]: no allocation per
+//! point per frame.
+
+use crate::input::Frame;
+use crate::warp::{Affine, sample_patch};
+
+/// Template side (the paper's 11×11 flow window).
+pub const TSIDE: usize = 11;
+/// Template half side.
+pub const THALF: usize = TSIDE / 2;
+const TN: usize = TSIDE * TSIDE;
+/// Largest search radius supported (offsets −R..=R).
+pub const MAX_RADIUS: usize = 24;
+const MAX_SIDE: usize = 2 * MAX_RADIUS + TSIDE;
+
+/// A normalised template: unit energy, and zero mean when built for ZNCC.
+#[derive(Debug, Clone)]
+pub struct Template {
+    v: [f32; TN],
+    zero_mean: bool,
+    /// False when the patch is flat (no texture): its scores mean nothing.
+    pub textured: bool,
+}
+
+impl Template {
+    /// Normalises an 11×11 patch. `zero_mean` selects ZNCC (robust to
+    /// brightness and contrast change) over plain NCC (the paper's baseline).
+    pub fn new(patch: &[f32], zero_mean: bool) -> Template {
+        let mut v = [0f32; TN];
+        v.copy_from_slice(&patch[..TN]);
+        let mean = if zero_mean { v.iter().sum::<f32>() / TN as f32 } else { 0.0 };
+        v.iter_mut().for_each(|x| *x -= mean);
+        let e = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        // Under ~0.5 grey levels of standard deviation there is nothing to match.
+        let textured = e > 0.5 * (TN as f32).sqrt();
+        if e > 1e-6 {
+            v.iter_mut().for_each(|x| *x /= e);
+        }
+        Template { v, zero_mean, textured }
+    }
+
+    /// Cuts the template around a (sub-pixel) canonical point of `frame` seen
+    /// through `map`.
+    pub fn cut(frame: &Frame, map: &Affine, centre: [f32; 2], zero_mean: bool) -> Template {
+        let mut p = [0f32; TN];
+        sample_patch(frame, map, centre, TSIDE, &mut p);
+        Template::new(&p, zero_mean)
+    }
+}
+
+/// Reusable buffers for searches.
+pub struct Scratch {
+    patch: Vec<f32>,
+    sum: Vec<f64>,
+    sq: Vec<f64>,
+    /// Scores of the last search, `(2R+1)²`, row-major by offset y then x.
+    pub scores: Vec<f32>,
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Scratch {
+            patch: vec![0.0; MAX_SIDE * MAX_SIDE],
+            sum: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
+            sq: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
+            scores: vec![0.0; (2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)],
+        }
+    }
+}
+
+/// Scores every integer offset −r..=r (in canonical pixels) of the template
+/// around `centre`, writing `scratch.scores`. Returns the side `2r+1`.
+pub fn search(
+    frame: &Frame,
+    map: &Affine,
+    centre: [f32; 2],
+    r: usize,
+    t: &Template,
+    scratch: &mut Scratch,
+) -> usize {
+    let r = r.min(MAX_RADIUS);
+    let side = 2 * r + TSIDE;
+    let n = 2 * r + 1;
+    let Scratch { patch, sum, sq, scores } = scratch;
+    sample_patch(frame, map, centre, side, &mut patch[..side * side]);
+    // Integral images of the patch for window sums (f64: no cancellation).
+    let iw = side + 1;
+    for x in 0..iw {
+        sum[x] = 0.0;
+        sq[x] = 0.0;
+    }
+    for y in 0..side {
+        let (mut rs, mut rq) = (0f64, 0f64);
+        sum[(y + 1) * iw] = 0.0;
+        sq[(y + 1) * iw] = 0.0;
+        for x in 0..side {
+            let v = f64::from(patch[y * side + x]);
+            rs += v;
+            rq += v * v;
+            sum[(y + 1) * iw + x + 1] = sum[y * iw + x + 1] + rs;
+            sq[(y + 1) * iw + x + 1] = sq[y * iw + x + 1] + rq;
+        }
+    }
+    let mut acc = [0f32; 2 * MAX_RADIUS + 1];
+    for dy in 0..n {
+        let acc = &mut acc[..n];
+        acc.iter_mut().for_each(|a| *a = 0.0);
+        for ry in 0..TSIDE {
+            let row = &patch[(dy + ry) * side..(dy + ry + 1) * side];
+            let trow = &t.v[ry * TSIDE..(ry + 1) * TSIDE];
+            for (cx, &tv) in trow.iter().enumerate() {
+                let src = &row[cx..cx + n];
+                for (a, &s) in acc.iter_mut().zip(src) {
+                    *a += tv * s;
+                }
+            }
+        }
+        for dx in 0..n {
+            let (y0, x0, y1, x1) = (dy, dx, dy + TSIDE, dx + TSIDE);
+            let s = sum[y1 * iw + x1] - sum[y0 * iw + x1] - sum[y1 * iw + x0] + sum[y0 * iw + x0];
+            let q = sq[y1 * iw + x1] - sq[y0 * iw + x1] - sq[y1 * iw + x0] + sq[y0 * iw + x0];
+            let var = if t.zero_mean { q - s * s / TN as f64 } else { q };
+            scores[dy * n + dx] = if var > 1e-3 { acc[dx] / (var.sqrt() as f32) } else { 0.0 };
+        }
+    }
+    n
+}
+
+/// The best entry of the last search: `(dx, dy, score)` with offsets in −r..=r.
+pub fn best(scores: &[f32], n: usize) -> (isize, isize, f32) {
+    let r = (n / 2) as isize;
+    let mut b = (0, 0, f32::NEG_INFINITY);
+    for (k, &s) in scores[..n * n].iter().enumerate() {
+        if s > b.2 {
+            b = ((k % n) as isize - r, (k / n) as isize - r, s);
+        }
+    }
+    b
+}
+
+/// Vertex of the parabola through (−1, a), (0, b), (1, c), clamped to ±0.5.
+#[inline]
+pub fn parabola(a: f32, b: f32, c: f32) -> f32 {
+    let den = a - 2.0 * b + c;
+    if den < -1e-9 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 }
+}
+
+/// Refines a match to sub-pixel precision: re-samples around the estimate,
+/// fits parabolas to the 3×3 scores, and repeats, so the final fit is made
+/// at a near-symmetric peak where the parabola's bias vanishes.
+/// Returns the refined canonical position and its score.
+pub fn refine(
+    frame: &Frame,
+    map: &Affine,
+    start: [f32; 2],
+    t: &Template,
+    iters: usize,
+    scratch: &mut Scratch,
+) -> ([f32; 2], f32) {
+    let mut p = start;
+    let mut score = f32::NEG_INFINITY;
+    for _ in 0..iters {
+        let n = search(frame, map, p, 1, t, scratch);
+        let s = &scratch.scores;
+        let (bx, by, bs) = best(s, n);
+        score = s[4];
+        if bx != 0 || by != 0 {
+            // The peak is off centre: step to it and look again.
+            p = [p[0] + bx as f32, p[1] + by as f32];
+            score = bs;
+            continue;
+        }
+        let dx = parabola(s[3], s[4], s[5]);
+        let dy = parabola(s[1], s[4], s[7]);
+        p = [p[0] + dx, p[1] + dy];
+        if dx.abs() < 0.01 && dy.abs() < 0.01 {
+            break;
+        }
+    }
+    (p, score)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn textured(w: usize, h: usize) -> Frame {
+        let data = (0..w * h)
+            .map(|k| {
+                let (x, y) = ((k % w) as f32, (k / w) as f32);
+                128.0 + 60.0 * (x * 0.31).sin() * (y * 0.17).cos() + 30.0 * ((x + 2.0 * y) * 0.11).sin()
+            })
+            .collect();
+        Frame::new(w, h, data).unwrap()
+    }
+
+    #[test]
+    fn finds_integer_offset_with_score_one() {
+        let f = textured(80, 80);
+        let t = Template::cut(&f, &Affine::IDENTITY, [40.0, 40.0], true);
+        let mut s = Scratch::default();
+        let n = search(&f, &Affine::IDENTITY, [37.0, 42.0], 5, &t, &mut s);
+        let (dx, dy, sc) = best(&s.scores, n);
+        assert_eq!((dx, dy), (3, -2));
+        assert!((sc - 1.0).abs() < 1e-4, "{sc}");
+    }
+
+    #[test]
+    fn parabola_vertex() {
+        assert_eq!(parabola(1.0, 2.0, 1.0), 0.0);
+        assert!((parabola(0.0, 1.0, 1.0) - 0.5).abs() < 1e-6);
+    }
+}

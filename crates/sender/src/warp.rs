@@ -1,0 +1,212 @@
+//! The head transform: an affine map from frame-1 ("canonical") coordinates to
+//! the current frame, fitted robustly to rigid points.
+//!
+//! Matching is done in canonical coordinates (the current frame sampled back
+//! through this map), so frame-1 templates stay valid when the head turns,
+//! tilts or scales.
+
+use crate::input::Frame;
+
+/// `x' = a·x + b·y + tx`, `y' = c·x + d·y + ty`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Affine {
+    /// Row 1, x coefficient.
+    pub a: f32,
+    /// Row 1, y coefficient.
+    pub b: f32,
+    /// Row 2, x coefficient.
+    pub c: f32,
+    /// Row 2, y coefficient.
+    pub d: f32,
+    /// Translation x.
+    pub tx: f32,
+    /// Translation y.
+    pub ty: f32,
+}
+
+impl Default for Affine {
+    fn default() -> Self {
+        Affine::IDENTITY
+    }
+}
+
+impl Affine {
+    /// No motion.
+    pub const IDENTITY: Affine = Affine { a: 1.0, b: 0.0, c: 0.0, d: 1.0, tx: 0.0, ty: 0.0 };
+
+    /// Maps a canonical point into the frame.
+    #[inline]
+    pub fn apply(&self, p: [f32; 2]) -> [f32; 2] {
+        [self.a * p[0] + self.b * p[1] + self.tx, self.c * p[0] + self.d * p[1] + self.ty]
+    }
+
+    /// Maps a displacement (no translation).
+    #[inline]
+    pub fn apply_vec(&self, v: [f32; 2]) -> [f32; 2] {
+        [self.a * v[0] + self.b * v[1], self.c * v[0] + self.d * v[1]]
+    }
+
+    /// The inverse map, `None` when singular.
+    pub fn inverse(&self) -> Option<Affine> {
+        let det = self.a * self.d - self.b * self.c;
+        if det.abs() < 1e-6 || !det.is_finite() {
+            return None;
+        }
+        let (a, b, c, d) = (self.d / det, -self.b / det, -self.c / det, self.a / det);
+        Some(Affine { a, b, c, d, tx: -(a * self.tx + b * self.ty), ty: -(c * self.tx + d * self.ty) })
+    }
+
+    /// Weighted least-squares similarity (rotation, uniform scale, shift)
+    /// taking `src` onto `dst`; `None` with fewer than two weighted points.
+    pub fn fit_similarity(src: &[[f32; 2]], dst: &[[f32; 2]], w: &[f32]) -> Option<Affine> {
+        let sw: f64 = w.iter().map(|&v| f64::from(v)).sum();
+        if sw <= 1e-9 || w.iter().filter(|&&v| v > 0.0).count() < 2 {
+            return None;
+        }
+        let mut ms = [0f64; 2];
+        let mut md = [0f64; 2];
+        for ((s, t), &k) in src.iter().zip(dst).zip(w) {
+            let k = f64::from(k);
+            ms[0] += k * f64::from(s[0]);
+            ms[1] += k * f64::from(s[1]);
+            md[0] += k * f64::from(t[0]);
+            md[1] += k * f64::from(t[1]);
+        }
+        ms = [ms[0] / sw, ms[1] / sw];
+        md = [md[0] / sw, md[1] / sw];
+        let (mut saa, mut sab, mut sss) = (0f64, 0f64, 0f64);
+        for ((s, t), &k) in src.iter().zip(dst).zip(w) {
+            let k = f64::from(k);
+            let (x, y) = (f64::from(s[0]) - ms[0], f64::from(s[1]) - ms[1]);
+            let (u, v) = (f64::from(t[0]) - md[0], f64::from(t[1]) - md[1]);
+            saa += k * (x * u + y * v);
+            sab += k * (x * v - y * u);
+            sss += k * (x * x + y * y);
+        }
+        if sss <= 1e-9 {
+            return None;
+        }
+        let (a, b) = (saa / sss, sab / sss);
+        let tx = md[0] - (a * ms[0] - b * ms[1]);
+        let ty = md[1] - (b * ms[0] + a * ms[1]);
+        let r = Affine { a: a as f32, b: -b as f32, c: b as f32, d: a as f32, tx: tx as f32, ty: ty as f32 };
+        r.is_sane().then_some(r)
+    }
+
+    /// Rejects maps no face can produce between two video frames.
+    fn is_sane(&self) -> bool {
+        let s = (self.a * self.d - self.b * self.c).abs().sqrt();
+        [self.a, self.b, self.c, self.d, self.tx, self.ty].iter().all(|v| v.is_finite())
+            && (0.5..2.0).contains(&s)
+    }
+
+    /// Similarity fit with iteratively reweighted least squares (Tukey
+    /// biweight, cutoff `cut` px), so an anchor dragged by an expression or an
+    /// occluder loses its vote. Returns the map and the final weights.
+    pub fn fit_robust(
+        src: &[[f32; 2]],
+        dst: &[[f32; 2]],
+        w0: &[f32],
+        cut: f32,
+        weights: &mut Vec<f32>,
+    ) -> Option<Affine> {
+        weights.clear();
+        weights.extend_from_slice(w0);
+        let mut m = Affine::fit_similarity(src, dst, weights)?;
+        for _ in 0..6 {
+            for (k, (s, t)) in src.iter().zip(dst).enumerate() {
+                let p = m.apply(*s);
+                let r2 = (p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2);
+                let q = 1.0 - r2 / (cut * cut);
+                weights[k] = if q > 0.0 { w0[k] * q * q } else { 0.0 };
+            }
+            match Affine::fit_similarity(src, dst, weights) {
+                Some(n) => m = n,
+                None => break,
+            }
+        }
+        Some(m)
+    }
+}
+
+/// Samples a `side`×`side` patch of `frame` through `map`, centred on the
+/// canonical point `centre` with canonical unit steps: `out[j*side+i]` is the
+/// frame at `map(centre + (i - side/2, j - side/2))`. With the identity map
+/// and an integer centre this copies pixels exactly.
+pub fn sample_patch(frame: &Frame, map: &Affine, centre: [f32; 2], side: usize, out: &mut [f32]) {
+    let h = (side / 2) as f32;
+    let o = map.apply([centre[0] - h, centre[1] - h]);
+    let (ex, ey) = ([map.a, map.c], [map.b, map.d]);
+    let axis_aligned = map.b == 0.0 && map.c == 0.0 && map.a == 1.0 && map.d == 1.0;
+    let inside = |x: f32, y: f32| {
+        x >= 0.0 && y >= 0.0 && x < (frame.width - 1) as f32 && y < (frame.height - 1) as f32
+    };
+    let far = map.apply([centre[0] + h, centre[1] + h]);
+    let c1 = map.apply([centre[0] + h, centre[1] - h]);
+    let c2 = map.apply([centre[0] - h, centre[1] + h]);
+    if axis_aligned && inside(o[0], o[1]) && inside(far[0], far[1]) {
+        // Pure shift: one set of bilinear weights for the whole patch.
+        let (x0, y0) = (o[0].floor(), o[1].floor());
+        let (fx, fy) = (o[0] - x0, o[1] - y0);
+        let (x0, y0) = (x0 as usize, y0 as usize);
+        let w = frame.width;
+        let (w00, w01, w10, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+        for j in 0..side {
+            let r0 = &frame.data[(y0 + j) * w + x0..(y0 + j) * w + x0 + side + 1];
+            let r1 = &frame.data[(y0 + j + 1) * w + x0..(y0 + j + 1) * w + x0 + side + 1];
+            let dst = &mut out[j * side..(j + 1) * side];
+            for i in 0..side {
+                dst[i] = w00 * r0[i] + w01 * r0[i + 1] + w10 * r1[i] + w11 * r1[i + 1];
+            }
+        }
+        return;
+    }
+    let all_inside = [o, far, c1, c2].iter().all(|p| inside(p[0], p[1]));
+    for j in 0..side {
+        let rx = o[0] + j as f32 * ey[0];
+        let ry = o[1] + j as f32 * ey[1];
+        let dst = &mut out[j * side..(j + 1) * side];
+        if all_inside {
+            let w = frame.width;
+            for (i, v) in dst.iter_mut().enumerate() {
+                let x = rx + i as f32 * ex[0];
+                let y = ry + i as f32 * ex[1];
+                let (xf, yf) = (x.floor(), y.floor());
+                let (fx, fy) = (x - xf, y - yf);
+                let k = yf as usize * w + xf as usize;
+                let d = &frame.data;
+                let top = d[k] + fx * (d[k + 1] - d[k]);
+                let bot = d[k + w] + fx * (d[k + w + 1] - d[k + w]);
+                *v = top + fy * (bot - top);
+            }
+        } else {
+            for (i, v) in dst.iter_mut().enumerate() {
+                *v = frame.bilinear(rx + i as f32 * ex[0], ry + i as f32 * ex[1]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn similarity_fit_recovers_map_and_rejects_outlier() {
+        let truth = Affine { a: 0.98, b: -0.05, c: 0.05, d: 0.98, tx: 3.0, ty: -2.0 };
+        let src: Vec<[f32; 2]> =
+            (0..10).map(|i| [100.0 + 13.0 * i as f32, 200.0 + 7.0 * (i * i % 5) as f32]).collect();
+        let mut dst: Vec<[f32; 2]> = src.iter().map(|p| truth.apply(*p)).collect();
+        dst[3][1] += 25.0;
+        let mut w = Vec::new();
+        let m = Affine::fit_robust(&src, &dst, &[1.0; 10], 3.0, &mut w).unwrap();
+        for (s, t) in src.iter().zip(&dst).skip(4) {
+            let p = m.apply(*s);
+            assert!((p[0] - t[0]).abs() < 1e-2 && (p[1] - t[1]).abs() < 1e-2);
+        }
+        assert_eq!(w[3], 0.0);
+        let inv = m.inverse().unwrap();
+        let back = inv.apply(m.apply([5.0, 7.0]));
+        assert!((back[0] - 5.0).abs() < 1e-3 && (back[1] - 7.0).abs() < 1e-3);
+    }
+}
