@@ -8,8 +8,23 @@
 //!   onto iBUG-68 landmarks.
 //! * [`tracks`] — the per-frame FCP positions file (`tracks.json`,
 //!   `decoded.json`, `fcp_gt.json` all share it).
+//! * [`fapu`], [`mapping`] — neutral model, FAP units, FCP ↔ FAP.
+//! * [`faps`] — the FAP channel table and the decoded [`faps::FapFrame`].
+//! * [`quant`], [`predict`], [`entropy`], [`bitstream`], [`codec`] — the codec stages.
+//! * [`packet`], [`container`] — the postcard envelope and the `.salam` file.
+//! * [`fapfile`] — the MPEG-4 ASCII `.fap` format.
 
+pub mod bitstream;
+pub mod codec;
+pub mod container;
+pub mod entropy;
+pub mod fapfile;
+pub mod faps;
+pub mod fapu;
+pub mod mapping;
 pub mod packet;
+pub mod predict;
+pub mod quant;
 pub mod schema;
 pub mod tracks;
 

@@ -7,6 +7,9 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+/// The envelope format version this crate writes and reads.
+pub const FORMAT_VERSION: u16 = 1;
+
 /// Why bytes are not a packet.
 #[derive(Debug, Error)]
 pub enum PacketError {
