@@ -1,10 +1,242 @@
-//! `salam render` (not built yet: its issue owns this file).
+//! `salam render`: animates the face model from a tracks file (or a `.salam`
+//! stream) and writes the frames as PNGs, a `.y4m` video and/or a GIF, as
+//! the cartoon model or texture-mapped from a keyframe, optionally beside the
+//! original frames with the tracked points (the paper's Fig. 7).
+
+use anyhow::{Context, Result, bail};
+use clap::ValueEnum;
+use fap::FcpSet;
+use image::{DynamicImage, RgbImage};
+use receiver::{FaceModel, Mode, RenderOptions, Texture, render};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
 
 /// Arguments of `salam render`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// A tracks file (tracks.json, decoded.json, fcp_gt.json) or a .salam stream.
+    pub input: PathBuf,
+    /// Output folder (created); frames go to DIR/000001.png, ...
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Texture mode: warp a keyframe. Without a value, the stream header's
+    /// keyframe; with IMAGE, that (neutral, first-frame) picture — needed for
+    /// a tracks file.
+    #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "IMAGE")]
+    pub texture: Option<String>,
+    /// Put the original frames of SEQ (SEQ/frames/000001.*) with the tracked
+    /// points on the left of each rendered frame.
+    #[arg(long, value_name = "SEQ")]
+    pub side_by_side: Option<PathBuf>,
+    /// Output size WxH (default: the input's frame size).
+    #[arg(long, value_name = "WxH")]
+    pub size: Option<String>,
+    /// Frame size WxH of the input coordinates when the input does not say
+    /// (a tracks file without a texture or SEQ); default 640x490.
+    #[arg(long, value_name = "WxH")]
+    pub frame_size: Option<String>,
+    /// Output formats, comma separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "png")]
+    pub format: Vec<Format>,
+    /// The paper's mirrored model (the subject's right half drives both).
+    #[arg(long)]
+    pub mirrored: bool,
+    /// Draw the triangle edges.
+    #[arg(long)]
+    pub wireframe: bool,
+}
+
+/// Output formats.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Debug)]
+pub enum Format {
+    /// DIR/000001.png, ...
+    Png,
+    /// DIR/render.y4m (4:4:4, BT.601).
+    Y4m,
+    /// DIR/render.gif (animated, looping).
+    Gif,
+}
+
+/// Parses `WxH`.
+pub fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let (w, h) = s.split_once(['x', 'X']).with_context(|| format!("size {s:?} is not WxH"))?;
+    let w: u32 = w.trim().parse().with_context(|| format!("size {s:?}: bad width"))?;
+    let h: u32 = h.trim().parse().with_context(|| format!("size {s:?}: bad height"))?;
+    if w == 0 || h == 0 || w > 8192 || h > 8192 {
+        bail!("size {s:?} out of range (1..=8192)");
+    }
+    Ok((w, h))
+}
+
+/// What an input file gives the renderer.
+pub struct Animation {
+    /// Frames per second.
+    pub fps: f64,
+    /// FCPs per frame (the first is the neutral frame).
+    pub frames: Vec<FcpSet>,
+    /// Frame size from the stream header, if any.
+    pub size: Option<(u32, u32)>,
+    /// Keyframe from the stream header, if any.
+    pub keyframe: Option<DynamicImage>,
+}
+
+/// Reads a tracks file or a `.salam` stream.
+pub fn load_animation(path: &Path) -> Result<Animation> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    if bytes.starts_with(b"SALAM") {
+        return load_stream(path, &bytes);
+    }
+    let text = std::str::from_utf8(&bytes)
+        .with_context(|| format!("{}: neither a .salam stream nor JSON", path.display()))?;
+    let t = fap::Tracks::from_json(text).with_context(|| format!("{}", path.display()))?;
+    Ok(Animation { fps: t.fps, frames: t.frames, size: None, keyframe: None })
+}
+
+fn load_stream(path: &Path, _bytes: &[u8]) -> Result<Animation> {
+    bail!("{}: .salam input needs the stream decoder, which is not in this build yet", path.display())
+}
+
+/// The frame file `k` (0-based) of a sequence folder.
+pub fn seq_frame(seq: &Path, k: usize) -> Result<PathBuf> {
+    for ext in ["jpg", "png", "jpeg"] {
+        let p = seq.join("frames").join(format!("{:06}.{ext}", k + 1));
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    bail!("{}: no frames/{:06}.jpg|png", seq.display(), k + 1)
+}
 
 /// Runs `salam render`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam render` is not implemented yet")
+pub fn run(a: Args) -> Result<()> {
+    let anim = load_animation(&a.input)?;
+    let texture_img = match a.texture.as_deref() {
+        None => None,
+        Some("") => Some(anim.keyframe.clone().with_context(|| {
+            format!(
+                "{}: no keyframe in the input; pass --texture IMAGE (e.g. SEQ/frames/000001.jpg)",
+                a.input.display()
+            )
+        })?),
+        Some(p) => Some(image::open(p).with_context(|| format!("cannot read texture image {p}"))?),
+    };
+    let first_side = match &a.side_by_side {
+        Some(seq) => {
+            let p = seq_frame(seq, 0)?;
+            Some(image::open(&p).with_context(|| format!("cannot read {}", p.display()))?)
+        }
+        None => None,
+    };
+    let frame_size = if let Some(s) = anim.size {
+        s
+    } else if let Some(t) = &texture_img {
+        (t.width(), t.height())
+    } else if let Some(f) = &first_side {
+        (f.width(), f.height())
+    } else if let Some(s) = &a.frame_size {
+        parse_size(s)?
+    } else {
+        tracing::info!("no frame size in the input; assuming 640x490");
+        (640, 490)
+    };
+    let (w, h) = match &a.size {
+        Some(s) => parse_size(s)?,
+        None => frame_size,
+    };
+    let mode = if a.mirrored { Mode::Mirrored } else { Mode::Independent };
+    let model = FaceModel::from_neutral(&anim.frames[0], frame_size.0, frame_size.1, mode)
+        .with_context(|| format!("{}: frame 1", a.input.display()))?;
+    let texture = texture_img.as_ref().map(Texture::from_image);
+    let opts = RenderOptions { wireframe: a.wireframe, ..RenderOptions::default() };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+
+    let mut y4m: Option<BufWriter<File>> = None;
+    let mut gif: Option<image::codecs::gif::GifEncoder<BufWriter<File>>> = None;
+    if a.format.contains(&Format::Gif) {
+        let p = a.out.join("render.gif");
+        let f = File::create(&p).with_context(|| format!("cannot create {}", p.display()))?;
+        let mut enc = image::codecs::gif::GifEncoder::new_with_speed(BufWriter::new(f), 20);
+        enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
+        gif = Some(enc);
+    }
+
+    let bar = indicatif::ProgressBar::new(anim.frames.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("render {bar:40} {pos}/{len} frames {per_sec} eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    for (k, q) in anim.frames.iter().enumerate() {
+        let mesh = model.pose(q);
+        let img = match &texture {
+            Some(t) => render::textured(&mesh, model.neutral_mesh(), t, w, h, &opts),
+            None => render::cartoon(&mesh, w, h, &opts),
+        };
+        let img = match &a.side_by_side {
+            Some(seq) => {
+                let p = seq_frame(seq, k)?;
+                let frame =
+                    image::open(&p).with_context(|| format!("cannot read {}", p.display()))?.to_rgb8();
+                let sx = frame.width() as f32 / frame_size.0 as f32;
+                let sy = frame.height() as f32 / frame_size.1 as f32;
+                let pts = q.map(|p| [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5]);
+                render::side_by_side(&frame, &pts, &img)
+            }
+            None => img,
+        };
+        if a.format.contains(&Format::Png) {
+            let p = a.out.join(format!("{:06}.png", k + 1));
+            img.save(&p).with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        if a.format.contains(&Format::Y4m) {
+            if y4m.is_none() {
+                let p = a.out.join("render.y4m");
+                let f = File::create(&p).with_context(|| format!("cannot create {}", p.display()))?;
+                let mut wr = BufWriter::new(f);
+                let (num, den) = fps_ratio(anim.fps);
+                writeln!(wr, "YUV4MPEG2 W{} H{} F{num}:{den} Ip A1:1 C444", img.width(), img.height())?;
+                y4m = Some(wr);
+            }
+            if let Some(wr) = y4m.as_mut() {
+                write_y4m_frame(wr, &img)?;
+            }
+        }
+        if let Some(enc) = gif.as_mut() {
+            let delay = image::Delay::from_numer_denom_ms((1000.0 / anim.fps.max(1.0)).round() as u32, 1);
+            let rgba = DynamicImage::ImageRgb8(img).to_rgba8();
+            enc.encode_frame(image::Frame::from_parts(rgba, 0, 0, delay))
+                .context("cannot write render.gif")?;
+        }
+        bar.inc(1);
+    }
+    if let Some(mut wr) = y4m {
+        wr.flush().context("cannot write render.y4m")?;
+    }
+    bar.finish_and_clear();
+    eprintln!("rendered {} frames at {w}x{h} into {}", anim.frames.len(), a.out.display());
+    Ok(())
+}
+
+/// A rational frame rate for the y4m header.
+fn fps_ratio(fps: f64) -> (u64, u64) {
+    let r = (fps * 1000.0).round() as u64;
+    if r % 1000 == 0 { (r / 1000, 1) } else { (r, 1000) }
+}
+
+/// One `FRAME` of planar Y, Cb, Cr (full-resolution chroma).
+fn write_y4m_frame(w: &mut impl Write, img: &RgbImage) -> Result<()> {
+    let n = (img.width() * img.height()) as usize;
+    let mut planes = vec![0u8; 3 * n];
+    for (i, p) in img.pixels().enumerate() {
+        let (r, g, b) = (f32::from(p[0]), f32::from(p[1]), f32::from(p[2]));
+        let y = 16.0 + 0.257 * r + 0.504 * g + 0.098 * b;
+        let cb = 128.0 - 0.148 * r - 0.291 * g + 0.439 * b;
+        let cr = 128.0 + 0.439 * r - 0.368 * g - 0.071 * b;
+        planes[i] = y.round().clamp(0.0, 255.0) as u8;
+        planes[n + i] = cb.round().clamp(0.0, 255.0) as u8;
+        planes[2 * n + i] = cr.round().clamp(0.0, 255.0) as u8;
+    }
+    w.write_all(b"FRAME\n")?;
+    w.write_all(&planes)?;
+    Ok(())
 }

@@ -1,0 +1,799 @@
+//! The deformable 2-D face model of the seed paper's section IV, extended to
+//! both halves of the face: a mouth, two eyes with irises, two brows, a nose
+//! and the face outline (whose jaw follows the lower lip), sitting in a skin
+//! and background mesh that covers the whole frame so texture mode can move
+//! the whole head.
+//!
+//! Every vertex follows one [`VertexRule`]. Rigid head motion (a similarity
+//! estimated from the nose tip and the lower eyelids) is factored out first,
+//! so the feature rules are written in the neutral (first-frame) frame; the
+//! vertices tied to tracked FCPs are then set to those FCPs exactly.
+
+use crate::geom::{self, Similarity, add, cross3, dot, inside_polygon, len, lerp, scale, sub, unit_or};
+use crate::triangulate::{self, TriangulateError};
+use fap::schema::fcp;
+use fap::{FcpSet, Point};
+use std::sync::Arc;
+use thiserror::Error;
+
+/// Why a model could not be built from a first frame.
+#[derive(Debug, Error)]
+pub enum ModelError {
+    /// The first-frame points are degenerate (coincident, non-finite...).
+    #[error("first-frame FCPs are degenerate: {0}")]
+    Degenerate(&'static str),
+    /// The neutral points do not make a valid triangulation.
+    #[error("cannot triangulate the neutral face ({0:?}); are the first-frame FCPs plausible?")]
+    Triangulation(TriangulateError),
+    /// Frame size is zero or absurd.
+    #[error("bad frame size {0}x{1}")]
+    FrameSize(u32, u32),
+}
+
+/// How the two halves of the face are driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Mode {
+    /// Each half follows its own tracked points (a wink stays a wink).
+    #[default]
+    Independent,
+    /// The paper's model: the subject's left half mirrors the motion of the
+    /// right half (points 3, 6, 7, 10, 11 drive 23, 24, 25, 28, 29).
+    Mirrored,
+}
+
+/// What a triangle depicts; the cartoon renderer colours by it and texture
+/// mode paints [`Region::MouthInside`] as a cavity (it has no texture in a
+/// closed-mouth keyframe).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Region {
+    /// Outside the face outline (hair, neck, backdrop).
+    Background,
+    /// Face skin.
+    Skin,
+    /// The nose patch between the bridge, the wings and the tip.
+    Nose,
+    /// Upper lip.
+    UpperLip,
+    /// Lower lip.
+    LowerLip,
+    /// Between the inner lip contours (dark when the mouth opens).
+    MouthInside,
+    /// Between the eyelids (the iris is shaded inside it).
+    EyeWhite,
+    /// Eyebrow band.
+    Brow,
+}
+
+/// How a vertex moves; public so tests and tools can check the contract.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum VertexRule {
+    /// Equal to FCP `index` (0-based) every frame.
+    Tied(usize),
+    /// Placed by a feature rule from the tracked points and first-frame
+    /// features (lip contours, eyelid curves, brow band, nose wings).
+    Feature,
+    /// Skin: follows nearby feature motion smoothly (and the jaw).
+    Field,
+    /// Moves rigidly with the head (eye corners, nose bridge, head ring).
+    Rigid,
+    /// Fixed to the frame (the border ring: the background stays put).
+    Fixed,
+}
+
+/// The fixed connectivity of a model: shared by every posed [`Mesh`].
+#[derive(Debug, Clone)]
+pub struct Topology {
+    /// Triangles as vertex indices, oriented so that [`geom::cross3`] is
+    /// positive on the neutral face (a flip shows up as a sign change).
+    pub triangles: Vec<[u16; 3]>,
+    /// Region of each triangle.
+    pub regions: Vec<Region>,
+    /// Motion rule of each vertex.
+    pub rules: Vec<VertexRule>,
+    /// Short human-readable vertex names (for the documentation picture).
+    pub labels: Vec<String>,
+    /// Per-vertex shading factor in 0..1 for the cartoon (darker to the rim).
+    pub shade: Vec<f32>,
+}
+
+/// One iris: a disc shaded inside the eye-white triangles, so the lids clip
+/// it and a blink hides it with no extra geometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Iris {
+    /// Centre in pixels.
+    pub centre: Point,
+    /// Radius in pixels (a quarter of the eye width: iris width = EW / 2).
+    pub radius: f32,
+}
+
+/// A posed model: vertex positions in pixels of a `width` x `height` frame.
+#[derive(Debug, Clone)]
+pub struct Mesh {
+    /// Vertex positions.
+    pub vertices: Vec<Point>,
+    /// Connectivity, regions and rules.
+    pub topology: Arc<Topology>,
+    /// Frame width the positions refer to.
+    pub width: u32,
+    /// Frame height the positions refer to.
+    pub height: u32,
+    /// Subject's right and left iris.
+    pub irises: [Iris; 2],
+}
+
+impl Mesh {
+    /// The same mesh in a frame of another size (for `--size`).
+    pub fn scaled(&self, width: u32, height: u32) -> Mesh {
+        let sx = width as f32 / self.width.max(1) as f32;
+        let sy = height as f32 / self.height.max(1) as f32;
+        let f = |p: Point| [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5];
+        Mesh {
+            vertices: self.vertices.iter().map(|&p| f(p)).collect(),
+            topology: self.topology.clone(),
+            width,
+            height,
+            irises: self.irises.map(|i| Iris { centre: f(i.centre), radius: i.radius * (sx * sy).sqrt() }),
+        }
+    }
+
+    /// Signed doubled areas of all triangles (> 0: unflipped).
+    pub fn signed_areas(&self) -> Vec<f32> {
+        let v = &self.vertices;
+        self.topology
+            .triangles
+            .iter()
+            .map(|t| cross3(v[usize::from(t[0])], v[usize::from(t[1])], v[usize::from(t[2])]))
+            .collect()
+    }
+}
+
+/// Per-side FCP indices: upper lid, lower lid, inner and outer eye corner,
+/// brow inner and outer end.
+struct Side {
+    upper: usize,
+    lower: usize,
+    inner: usize,
+    outer: usize,
+    brow_in: usize,
+    brow_out: usize,
+    tag: char,
+}
+
+const SIDES: [Side; 2] = [
+    Side {
+        upper: fcp(6),
+        lower: fcp(7),
+        inner: fcp(8),
+        outer: fcp(9),
+        brow_in: fcp(10),
+        brow_out: fcp(11),
+        tag: 'r',
+    },
+    Side {
+        upper: fcp(24),
+        lower: fcp(25),
+        inner: fcp(26),
+        outer: fcp(27),
+        brow_in: fcp(28),
+        brow_out: fcp(29),
+        tag: 'l',
+    },
+];
+
+/// Points whose motion spreads into the skin around them.
+const CONTROLS: [usize; 13] = [
+    fcp(1),
+    fcp(2),
+    fcp(3),
+    fcp(23),
+    fcp(6),
+    fcp(7),
+    fcp(24),
+    fcp(25),
+    fcp(10),
+    fcp(11),
+    fcp(28),
+    fcp(29),
+    fcp(22),
+];
+
+/// First-frame features (the paper's MW, UL, LL, EW, EH, EBW, EBH...).
+#[derive(Debug, Clone)]
+struct Features {
+    /// Upper / lower lip thickness at the centre (UL = |1-4|, LL = |5-2|).
+    ul: f32,
+    ll: f32,
+    /// Brow band thickness and arch height, as fractions of EBW.
+    brow_thick: [f32; 2],
+    brow_arch: f32,
+    /// Neutral nose wings relative to the nose tip.
+    wings: [Point; 2],
+}
+
+/// Collects vertices (and, while building, their names and patches) in a
+/// fixed order so the build and every pose agree on indices.
+struct Pusher {
+    pts: Vec<Point>,
+    record: bool,
+    labels: Vec<String>,
+    tied: Vec<(usize, usize)>,
+    tris: Vec<([usize; 3], Region)>,
+    polys: Vec<Vec<usize>>,
+}
+
+impl Pusher {
+    fn new(record: bool) -> Self {
+        Pusher {
+            pts: Vec::with_capacity(128),
+            record,
+            labels: vec![],
+            tied: vec![],
+            tris: vec![],
+            polys: vec![],
+        }
+    }
+    fn push(&mut self, p: Point, label: impl FnOnce() -> String) -> usize {
+        self.pts.push(p);
+        if self.record {
+            self.labels.push(label());
+        }
+        self.pts.len() - 1
+    }
+    fn tied(&mut self, p: Point, j: usize) -> usize {
+        let i = self.push(p, || format!("fcp{}", j + 1));
+        if self.record {
+            self.tied.push((i, j));
+        }
+        i
+    }
+    /// Triangles between two chains that share their end points.
+    fn strip(&mut self, a: &[usize], b: &[usize], region: Region) {
+        if !self.record {
+            return;
+        }
+        let n = a.len() - 1;
+        self.tris.push(([a[0], a[1], b[1]], region));
+        for k in 1..n {
+            self.tris.push(([a[k], a[k + 1], b[k]], region));
+            if k + 1 < n {
+                self.tris.push(([a[k + 1], b[k + 1], b[k]], region));
+            }
+        }
+    }
+}
+
+/// `g(t) = t (2 - t)`: the contour leaves a corner steeply and is flat at its
+/// apex, like a lip or eyelid.
+fn ease(t: f32) -> f32 {
+    t * (2.0 - t)
+}
+
+/// Point at `t` on the curve from corner `k` to apex `a` in the frame (`eu`, `ev`).
+fn curve(k: Point, a: Point, t: f32, eu: Point, ev: Point) -> Point {
+    let d = sub(a, k);
+    add(k, add(scale(eu, dot(d, eu) * t), scale(ev, dot(d, ev) * ease(t))))
+}
+
+/// Perpendicular of `u` that points down the image (y grows).
+fn perp_down(u: Point) -> Point {
+    let v = [-u[1], u[0]];
+    if v[1] < 0.0 { [-v[0], -v[1]] } else { v }
+}
+
+/// The feature vertices from head-frame controls `c` (the tied ones are
+/// written at `c`; `pose` overwrites them with the exact FCPs afterwards).
+fn layout_features(pu: &mut Pusher, c: &FcpSet, n: &FcpSet, f: &Features) {
+    // Mouth: chains run from the right corner through the centre to the left.
+    let (r, l, t, b) = (c[fcp(3)], c[fcp(23)], c[fcp(1)], c[fcp(2)]);
+    let eu = unit_or(sub(l, r), [1.0, 0.0]);
+    let ev = perp_down(eu);
+    let dir = unit_or(sub(b, t), ev);
+    let tb = dot(sub(b, t), dir).max(0.0);
+    let k = if f.ul + f.ll > tb { tb / (f.ul + f.ll) } else { 1.0 };
+    let iu = add(t, scale(dir, f.ul * k));
+    let il = sub(b, scale(dir, f.ll * k));
+    let ir = pu.tied(r, fcp(3));
+    let itop = pu.tied(t, fcp(1));
+    let ibot = pu.tied(b, fcp(2));
+    let il_ = pu.tied(l, fcp(23));
+    let chain = |pu: &mut Pusher, apex_i: Option<usize>, apex: Point, name: &'static str| -> Vec<usize> {
+        let mut out = vec![ir];
+        for (tt, tag) in [(1.0 / 3.0, "1r"), (2.0 / 3.0, "2r")] {
+            out.push(pu.push(curve(r, apex, tt, eu, ev), || format!("{name}{tag}")));
+        }
+        out.push(apex_i.unwrap_or_else(|| pu.push(apex, || format!("{name}c"))));
+        for (tt, tag) in [(2.0 / 3.0, "2l"), (1.0 / 3.0, "1l")] {
+            out.push(pu.push(curve(l, apex, tt, eu, ev), || format!("{name}{tag}")));
+        }
+        out.push(il_);
+        out
+    };
+    let outer_u = chain(pu, Some(itop), t, "lipU");
+    let inner_u = chain(pu, None, iu, "inU");
+    let inner_l = chain(pu, None, il, "inL");
+    let outer_l = chain(pu, Some(ibot), b, "lipD");
+    pu.strip(&outer_u, &inner_u, Region::UpperLip);
+    pu.strip(&inner_u, &inner_l, Region::MouthInside);
+    pu.strip(&inner_l, &outer_l, Region::LowerLip);
+    if pu.record {
+        let mut poly = outer_u.clone();
+        poly.extend(outer_l.iter().rev().skip(1).take(outer_l.len() - 2));
+        pu.polys.push(poly);
+    }
+
+    for (si, s) in SIDES.iter().enumerate() {
+        // Eye: corners are rigid (skull), lids are tied to 6/7 (24/25).
+        let (ei, eo, up, lo) = (n[s.inner], n[s.outer], c[s.upper], c[s.lower]);
+        let eu = unit_or(sub(eo, ei), [1.0, 0.0]);
+        let ev = perp_down(eu);
+        let tag = s.tag;
+        let a0 = pu.push(ei, || format!("eyeIn{tag}"));
+        let a1 = pu.push(curve(ei, up, 0.5, eu, ev), || format!("lidU1{tag}"));
+        let a2 = pu.tied(up, s.upper);
+        let a3 = pu.push(curve(eo, up, 0.5, eu, ev), || format!("lidU2{tag}"));
+        let a4 = pu.push(eo, || format!("eyeOut{tag}"));
+        let b1 = pu.push(curve(ei, lo, 0.5, eu, ev), || format!("lidD1{tag}"));
+        let b2 = pu.tied(lo, s.lower);
+        let b3 = pu.push(curve(eo, lo, 0.5, eu, ev), || format!("lidD2{tag}"));
+        pu.strip(&[a0, a1, a2, a3, a4], &[a0, b1, b2, b3, a4], Region::EyeWhite);
+        if pu.record {
+            pu.polys.push(vec![a0, a1, a2, a3, a4, b3, b2, b1]);
+        }
+
+        // Brow: an arched band between the tied ends 10/11 (28/29).
+        let (bi, bo) = (c[s.brow_in], c[s.brow_out]);
+        let bl = len(sub(bo, bi));
+        let eu = unit_or(sub(bo, bi), [1.0, 0.0]);
+        let ev = perp_down(eu);
+        let th = f.brow_thick[si];
+        let mid = |t: f32| sub(lerp(bi, bo, t), scale(ev, f.brow_arch * bl * 4.0 * t * (1.0 - t)));
+        let taper = |t: f32| (3.0 * t.min(1.0 - t)).min(1.0);
+        let i0 = pu.tied(bi, s.brow_in);
+        let i4 = pu.tied(bo, s.brow_out);
+        let mut top = vec![i0];
+        let mut bot = vec![i0];
+        for (k, t) in [0.25f32, 0.5, 0.75].into_iter().enumerate() {
+            top.push(
+                pu.push(sub(mid(t), scale(ev, th * 0.45 * taper(t))), || format!("browU{}{tag}", k + 1)),
+            );
+            bot.push(
+                pu.push(add(mid(t), scale(ev, th * 0.55 * taper(t))), || format!("browD{}{tag}", k + 1)),
+            );
+        }
+        top.push(i4);
+        bot.push(i4);
+        pu.strip(&top, &bot, Region::Brow);
+        if pu.record {
+            let mut poly = top.clone();
+            poly.extend(bot.iter().rev().skip(1).take(bot.len() - 2));
+            pu.polys.push(poly);
+        }
+    }
+
+    // Nose: the bridge (21) is rigid, the wings follow the tracked tip (22).
+    let tip = c[fcp(22)];
+    let nb = pu.push(n[fcp(21)], || "fcp21".into());
+    let wr = pu.push(add(tip, f.wings[0]), || "wingR".into());
+    let nt = pu.tied(tip, fcp(22));
+    let wl = pu.push(add(tip, f.wings[1]), || "wingL".into());
+    if pu.record {
+        pu.tris.push(([nb, wr, nt], Region::Nose));
+        pu.tris.push(([nb, nt, wl], Region::Nose));
+        pu.polys.push(vec![nb, wr, nt, wl]);
+    }
+}
+
+/// Everything `pose` needs beyond the topology.
+#[derive(Debug, Clone)]
+struct Motion {
+    /// Neutral position of every vertex (image pixels of the first frame).
+    neutral: Vec<Point>,
+    /// Field vertices: (vertex, jaw weight, control weights).
+    field: Vec<(usize, f32, [f32; CONTROLS.len()])>,
+    /// Number of feature vertices (they come first).
+    n_feature: usize,
+}
+
+/// The face model built from a neutral first frame.
+#[derive(Debug, Clone)]
+pub struct FaceModel {
+    mode: Mode,
+    neutral_fcp: FcpSet,
+    width: u32,
+    height: u32,
+    features: Features,
+    topology: Arc<Topology>,
+    motion: Motion,
+    /// Neutral head axes: x from the right to the left outer eye corner.
+    ex: Point,
+    iris_neutral: [Iris; 2],
+    neutral_mesh: Mesh,
+}
+
+impl FaceModel {
+    /// Builds the model from the first frame's 29 FCPs in a `width` x
+    /// `height` frame; the first frame is assumed neutral (as in the paper).
+    pub fn from_neutral(n: &FcpSet, width: u32, height: u32, mode: Mode) -> Result<Self, ModelError> {
+        if width == 0 || height == 0 || width > 16384 || height > 16384 {
+            return Err(ModelError::FrameSize(width, height));
+        }
+        if n.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(ModelError::Degenerate("non-finite coordinate"));
+        }
+        let iod = fap::schema::iod(n);
+        if iod < 8.0 {
+            return Err(ModelError::Degenerate("outer eye corners 9 and 27 (nearly) coincide"));
+        }
+        let ex = unit_or(sub(n[fcp(27)], n[fcp(9)]), [1.0, 0.0]);
+        let ey = perp_down(ex);
+        let ebw = |i: usize, o: usize| len(sub(n[o], n[i]));
+        let features = Features {
+            ul: len(sub(n[fcp(4)], n[fcp(1)])).min(0.3 * iod),
+            ll: len(sub(n[fcp(2)], n[fcp(5)])).min(0.3 * iod),
+            brow_thick: [0.2 * ebw(fcp(10), fcp(11)), 0.2 * ebw(fcp(28), fcp(29))],
+            brow_arch: 0.08,
+            wings: [
+                add(scale(ex, -0.17 * iod), scale(ey, -0.04 * iod)),
+                add(scale(ex, 0.17 * iod), scale(ey, -0.04 * iod)),
+            ],
+        };
+
+        let mut pu = Pusher::new(true);
+        layout_features(&mut pu, n, n, &features);
+        let n_feature = pu.pts.len();
+        let mut rules = vec![VertexRule::Feature; n_feature];
+        for &(i, j) in &pu.tied {
+            rules[i] = VertexRule::Tied(j);
+        }
+        for (i, l) in pu.labels.iter().enumerate() {
+            if l.starts_with("eyeIn") || l.starts_with("eyeOut") || l == "fcp21" {
+                rules[i] = VertexRule::Rigid;
+            }
+        }
+        let feature_polys: Vec<Vec<Point>> =
+            pu.polys.iter().map(|p| p.iter().map(|&i| pu.pts[i]).collect()).collect();
+
+        // Face outline: the jaw landmarks 12..20 and a forehead arc over them.
+        let mut outline: Vec<usize> = Vec::new();
+        for id in 12..=20 {
+            outline.push(pu.push(n[fcp(id)], || format!("fcp{id}")));
+            rules.push(VertexRule::Field);
+        }
+        let cm = lerp(n[fcp(12)], n[fcp(20)], 0.5);
+        let a = len(sub(n[fcp(20)], n[fcp(12)])) * 0.5;
+        for (k, deg) in [30.0f32, 60.0, 90.0, 120.0, 150.0].into_iter().enumerate() {
+            let th = deg.to_radians();
+            let p = add(cm, add(scale(ex, a * th.cos()), scale(ey, -0.95 * iod * th.sin())));
+            outline.push(pu.push(p, || format!("head{}", k + 1)));
+            rules.push(VertexRule::Field);
+        }
+        let outline_poly: Vec<Point> = outline.iter().map(|&i| pu.pts[i]).collect();
+
+        // Free skin vertices, in IOD units from the middle of the outer eye corners.
+        let m0 = lerp(n[fcp(9)], n[fcp(27)], 0.5);
+        let h = |x: f32, y: f32| add(m0, add(scale(ex, x * iod), scale(ey, y * iod)));
+        let mut cands = vec![(h(0.0, -0.27), "glabella".to_string())];
+        for (sx, tag) in [(-1.0f32, 'r'), (1.0, 'l')] {
+            for (x, y, name) in [
+                (0.3, -0.45, "forehead"),
+                (0.62, -0.3, "temple"),
+                (0.35, 0.2, "undereye"),
+                (0.62, 0.42, "cheek"),
+                (0.17, 0.16, "noseside"),
+                (0.38, 0.56, "nasolabial"),
+                (0.28, 1.05, "chinside"),
+                (0.62, 0.82, "jawcheek"),
+                (0.12, 0.58, "philtrum"),
+            ] {
+                cands.push((h(sx * x, y), format!("{name}{tag}")));
+            }
+        }
+        cands.push((h(0.0, -0.55), "forehead".into()));
+        cands.push((h(0.0, 1.1), "chin".into()));
+        let min_gap = 0.06 * iod;
+        for (p, name) in cands {
+            let free = inside_polygon(p, &outline_poly)
+                && !feature_polys.iter().any(|poly| inside_polygon(p, poly))
+                && pu.pts.iter().all(|&q| len(sub(p, q)) >= min_gap);
+            if free {
+                pu.push(p, || name);
+                rules.push(VertexRule::Field);
+            }
+        }
+
+        // Head ring (moves with the head) and the frame border (fixed).
+        let centroid =
+            scale(outline_poly.iter().fold([0.0, 0.0], |s, &p| add(s, p)), 1.0 / outline_poly.len() as f32);
+        let (wf, hf) = (width as f32, height as f32);
+        let margin = 6.0;
+        for (k, &p) in outline_poly.iter().enumerate() {
+            let d = sub(p, centroid);
+            let mut s = 1.3f32;
+            while s > 1.0 {
+                let q = add(centroid, scale(d, s));
+                if q[0] >= margin && q[1] >= margin && q[0] <= wf - 1.0 - margin && q[1] <= hf - 1.0 - margin
+                {
+                    break;
+                }
+                s -= 0.02;
+            }
+            let q = add(centroid, scale(d, s));
+            if s >= 1.08 && pu.pts.iter().all(|&o| len(sub(q, o)) >= min_gap) {
+                pu.push(q, || format!("ring{}", k + 1));
+                rules.push(VertexRule::Rigid);
+            }
+        }
+        let mut border = Vec::new();
+        let corners = [[-3.0, -3.0], [wf + 2.0, -3.0], [wf + 2.0, hf + 2.0], [-3.0, hf + 2.0]];
+        for k in 0..4 {
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            let out = perp_down(unit_or(sub(b, a), [1.0, 0.0]));
+            // perp_down points down; outward is "left" of a clockwise walk.
+            let outward = [b[1] - a[1], a[0] - b[0]];
+            let outward = unit_or(outward, out);
+            border.push(a);
+            for t in [0.25f32, 0.5, 0.75] {
+                let bulge = 6.0 * (std::f32::consts::PI * t).sin();
+                border.push(add(lerp(a, b, t), scale(outward, bulge)));
+            }
+        }
+        for (k, &p) in border.iter().enumerate() {
+            pu.push(p, || format!("frame{}", k + 1));
+            rules.push(VertexRule::Fixed);
+        }
+        let pts = pu.pts.clone();
+
+        // Skin and background: Delaunay over every vertex on or outside a
+        // feature outline (the inner lip contours stay out), outlines forced in.
+        let inner_lip: Vec<usize> = (0..n_feature)
+            .filter(|&i| pu.labels[i].starts_with("inU") || pu.labels[i].starts_with("inL"))
+            .collect();
+        let used: Vec<usize> = (0..pts.len()).filter(|i| !inner_lip.contains(i)).collect();
+        let sub_pts: Vec<Point> = used.iter().map(|&i| pts[i]).collect();
+        let local = |g: usize| used.iter().position(|&u| u == g).unwrap_or(0);
+        let mut tris = triangulate::delaunay(&sub_pts).map_err(ModelError::Triangulation)?;
+        let mut constraints = Vec::new();
+        for poly in pu.polys.iter().chain(std::iter::once(&outline)) {
+            for k in 0..poly.len() {
+                constraints.push((local(poly[k]), local(poly[(k + 1) % poly.len()])));
+            }
+        }
+        triangulate::enforce_edges(&sub_pts, &mut tris, &constraints).map_err(ModelError::Triangulation)?;
+        let mut triangles: Vec<([usize; 3], Region)> = Vec::new();
+        for t in tris {
+            let g = t.map(|i| used[i]);
+            let c = scale(add(add(pts[g[0]], pts[g[1]]), pts[g[2]]), 1.0 / 3.0);
+            if feature_polys.iter().any(|poly| inside_polygon(c, poly)) {
+                continue;
+            }
+            let region = if inside_polygon(c, &outline_poly) { Region::Skin } else { Region::Background };
+            triangles.push((g, region));
+        }
+        triangles.extend(pu.tris.iter().copied());
+
+        // The tiling must cover the border polygon exactly once.
+        let total: f32 =
+            triangles.iter().map(|(t, _)| cross3(pts[t[0]], pts[t[1]], pts[t[2]]).abs() * 0.5).sum();
+        let want = geom::polygon_area(&border);
+        if (total - want).abs() > 1e-3 * want {
+            return Err(ModelError::Degenerate(
+                "feature outlines overlap (the mesh does not tile the frame)",
+            ));
+        }
+
+        let mut labels = pu.labels;
+        labels.truncate(pts.len());
+        let topology = Topology {
+            triangles: vec![],
+            regions: triangles.iter().map(|(_, r)| *r).collect(),
+            shade: shade_of(&pts, &outline_poly, centroid),
+            rules,
+            labels,
+        };
+        let iris_neutral = [0, 1].map(|si| {
+            let s = &SIDES[si];
+            let (ei, eo) = (n[s.inner], n[s.outer]);
+            let ev = perp_down(unit_or(sub(eo, ei), [1.0, 0.0]));
+            let mid = lerp(ei, eo, 0.5);
+            let lid_mid = lerp(n[s.upper], n[s.lower], 0.5);
+            Iris { centre: add(mid, scale(ev, dot(sub(lid_mid, mid), ev))), radius: len(sub(eo, ei)) * 0.25 }
+        });
+
+        let field = field_weights(&topology.rules, &pts, n, iod, ex);
+        let mut model = FaceModel {
+            mode,
+            neutral_fcp: *n,
+            width,
+            height,
+            features,
+            topology: Arc::new(topology),
+            motion: Motion { neutral: pts.clone(), field, n_feature },
+            ex,
+            iris_neutral,
+            neutral_mesh: Mesh {
+                vertices: vec![],
+                topology: Arc::new(empty_topology()),
+                width,
+                height,
+                irises: iris_neutral,
+            },
+        };
+        // Orientation: from the neutral face, or from an opened mouth for the
+        // (zero-area) mouth-inside triangles of a closed neutral mouth.
+        let mut open = *n;
+        open[fcp(2)] = add(open[fcp(2)], scale(ey, 0.3 * iod));
+        let open_pose = model.place(&open);
+        let mut oriented = Vec::with_capacity(triangles.len());
+        for (t, _) in &triangles {
+            let mut a = cross3(pts[t[0]], pts[t[1]], pts[t[2]]);
+            if a.abs() < 0.5 {
+                a = cross3(open_pose[t[0]], open_pose[t[1]], open_pose[t[2]]);
+            }
+            let t = t.map(|i| i as u16);
+            oriented.push(if a < 0.0 { [t[0], t[2], t[1]] } else { t });
+        }
+        if let Some(topo) = Arc::get_mut(&mut model.topology) {
+            topo.triangles = oriented;
+        }
+        model.neutral_mesh = model.pose(n);
+        Ok(model)
+    }
+
+    /// The connectivity shared by every pose.
+    pub fn topology(&self) -> &Arc<Topology> {
+        &self.topology
+    }
+
+    /// The mesh of the first frame: the texture coordinates of texture mode.
+    pub fn neutral_mesh(&self) -> &Mesh {
+        &self.neutral_mesh
+    }
+
+    /// The driving mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// The first-frame FCPs the model was built from.
+    pub fn neutral_fcps(&self) -> &FcpSet {
+        &self.neutral_fcp
+    }
+
+    /// Rigid head motion from the first frame to `q`: translation of the
+    /// nose tip, rotation and scale of the lower-eyelid line (lower lids move
+    /// least in blinks and winks). Clamped so bad input cannot blow it up.
+    pub fn head_motion(&self, q: &FcpSet) -> Similarity {
+        let n = &self.neutral_fcp;
+        let v0 = sub(n[fcp(25)], n[fcp(7)]);
+        let v1 = sub(q[fcp(25)], q[fcp(7)]);
+        let d = dot(v0, v0);
+        let mut z = [(v1[0] * v0[0] + v1[1] * v0[1]) / d, (v1[1] * v0[0] - v1[0] * v0[1]) / d];
+        let s = len(z);
+        if !s.is_finite() || d < 1e-6 {
+            z = [1.0, 0.0];
+        } else if !(0.25..=4.0).contains(&s) {
+            z = scale(z, s.clamp(0.25, 4.0) / s);
+        }
+        let target = q[fcp(22)];
+        if target.iter().any(|v| !v.is_finite()) {
+            return Similarity::identity(n[fcp(22)]);
+        }
+        Similarity { origin: n[fcp(22)], target, z }
+    }
+
+    /// Vertex positions for FCPs `q`, without the exact tie-up.
+    fn place(&self, q: &FcpSet) -> Vec<Point> {
+        let n = &self.neutral_fcp;
+        let sim = self.head_motion(q);
+        let mut c = [[0.0f32; 2]; fap::NUM_FCP];
+        for (ci, &qi) in c.iter_mut().zip(q) {
+            *ci = sim.invert(qi);
+        }
+        if self.mode == Mode::Mirrored {
+            let ex = self.ex;
+            for (r, l) in [(3, 23), (6, 24), (7, 25), (10, 28), (11, 29)] {
+                let d = sub(c[fcp(r)], n[fcp(r)]);
+                let m = sub(d, scale(ex, 2.0 * dot(d, ex)));
+                c[fcp(l)] = add(n[fcp(l)], m);
+            }
+        }
+        let mut pu = Pusher::new(false);
+        layout_features(&mut pu, &c, n, &self.features);
+        let mut head = pu.pts;
+        let m = &self.motion;
+        head.extend_from_slice(&m.neutral[m.n_feature..]);
+        let disp: Vec<Point> = CONTROLS.iter().map(|&j| sub(c[j], n[j])).collect();
+        let jaw = sub(c[fcp(2)], n[fcp(2)]);
+        for (v, wj, w) in &m.field {
+            let mut d = [0.0f32; 2];
+            for (wk, dk) in w.iter().zip(&disp) {
+                d = add(d, scale(*dk, *wk));
+            }
+            d = add(scale(jaw, *wj), scale(d, 1.0 - wj));
+            head[*v] = add(head[*v], d);
+        }
+        let mut out = head;
+        for (p, rule) in out.iter_mut().zip(&self.topology.rules) {
+            if *rule != VertexRule::Fixed {
+                *p = sim.apply(*p);
+            }
+        }
+        out
+    }
+
+    /// Poses the model for one frame's FCPs: every vertex tied to a driving
+    /// FCP equals it exactly (in mirrored mode the left half is mirrored).
+    pub fn pose(&self, q: &FcpSet) -> Mesh {
+        let mut vertices = self.place(q);
+        let left: [usize; 5] = [fcp(23), fcp(24), fcp(25), fcp(28), fcp(29)];
+        for (p, rule) in vertices.iter_mut().zip(&self.topology.rules) {
+            if let VertexRule::Tied(j) = *rule
+                && (self.mode == Mode::Independent || !left.contains(&j))
+            {
+                *p = q[j];
+            }
+        }
+        let sim = self.head_motion(q);
+        let irises =
+            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * sim.scale() });
+        Mesh { vertices, topology: self.topology.clone(), width: self.width, height: self.height, irises }
+    }
+}
+
+fn empty_topology() -> Topology {
+    Topology { triangles: vec![], regions: vec![], rules: vec![], labels: vec![], shade: vec![] }
+}
+
+/// Cartoon shading: 1 at the face centre falling to ~0.7 at the outline and
+/// beyond, a cheap stand-in for light on a rounded face.
+fn shade_of(pts: &[Point], outline: &[Point], centre: Point) -> Vec<f32> {
+    let r = outline.iter().map(|&p| len(sub(p, centre))).fold(1.0f32, f32::max);
+    pts.iter().map(|&p| (1.0 - 0.3 * (len(sub(p, centre)) / r).powi(2)).clamp(0.55, 1.0)).collect()
+}
+
+/// Weights of the skin field: Gaussian falloff around each control point
+/// (sigma 0.2 IOD, total capped at 1) and the jaw weight, which is 1 on the
+/// chin below the lower lip and fades to 0 at the mouth-corner line and
+/// towards the ears (the paper: the jaw follows point 2).
+fn field_weights(
+    rules: &[VertexRule],
+    pts: &[Point],
+    n: &FcpSet,
+    iod: f32,
+    ex: Point,
+) -> Vec<(usize, f32, [f32; CONTROLS.len()])> {
+    let ey = perp_down(ex);
+    let m0 = lerp(n[fcp(9)], n[fcp(27)], 0.5);
+    let local = |p: Point| [dot(sub(p, m0), ex) / iod, dot(sub(p, m0), ey) / iod];
+    let yc = 0.5 * (local(n[fcp(3)])[1] + local(n[fcp(23)])[1]);
+    let yb = local(n[fcp(2)])[1].max(yc + 0.02);
+    let xc = 0.5 * (local(n[fcp(3)])[0].abs() + local(n[fcp(23)])[0].abs());
+    let xe = (0.5 * (local(n[fcp(12)])[0].abs() + local(n[fcp(20)])[0].abs())).max(xc + 0.05);
+    let sigma = 0.2 * iod;
+    let mut out = Vec::new();
+    for (i, rule) in rules.iter().enumerate() {
+        if *rule != VertexRule::Field {
+            continue;
+        }
+        let p = pts[i];
+        let l = local(p);
+        let tv = ((l[1] - yc) / (yb - yc)).clamp(0.0, 1.0);
+        let th = ((xe - l[0].abs()) / (xe - xc)).clamp(0.0, 1.0);
+        let wj = tv * tv * (3.0 - 2.0 * tv) * th;
+        let mut w = [0.0f32; CONTROLS.len()];
+        // The outline is not tracked: only the jaw moves it.
+        let on_outline = (12..=20).any(|id| pts[i] == n[fcp(id)]);
+        if !on_outline {
+            for (wk, &j) in w.iter_mut().zip(&CONTROLS) {
+                let r = len(sub(p, n[j])) / sigma;
+                *wk = (-r * r).exp();
+            }
+            let s: f32 = w.iter().sum();
+            if s > 1.0 {
+                w.iter_mut().for_each(|v| *v /= s);
+            }
+        }
+        out.push((i, wj, w));
+    }
+    out
+}

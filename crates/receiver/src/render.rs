@@ -1,0 +1,246 @@
+//! Rendering a posed [`Mesh`]: the cartoon model (shaded regions, irises,
+//! optional wireframe, like the paper's Fig. 7), texture mode (the keyframe
+//! warped piecewise-affinely, a photo-real head for a few bits per frame)
+//! and the side-by-side view with the tracked points.
+
+use crate::model::{Mesh, Region};
+use crate::raster::{self, Accum};
+use fap::{FcpSet, Point};
+use image::{DynamicImage, RgbImage};
+use std::collections::HashSet;
+
+/// Options shared by the renderers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderOptions {
+    /// Draw the triangle edges over the result.
+    pub wireframe: bool,
+    /// Colour of the wireframe.
+    pub wire_colour: [u8; 3],
+    /// Grey level of the mouth cavity in texture mode (the keyframe has no
+    /// texture for the inside of a closed mouth).
+    pub cavity: u8,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions { wireframe: false, wire_colour: [30, 30, 30], cavity: 40 }
+    }
+}
+
+/// Base colour of a region in the cartoon.
+pub fn region_colour(r: Region) -> [u8; 3] {
+    match r {
+        Region::Background => [52, 60, 78],
+        Region::Skin => [238, 190, 160],
+        Region::Nose => [226, 172, 142],
+        Region::UpperLip => [178, 70, 82],
+        Region::LowerLip => [198, 88, 98],
+        Region::MouthInside => [72, 18, 28],
+        Region::EyeWhite => [246, 244, 238],
+        Region::Brow => [86, 58, 40],
+    }
+}
+
+const IRIS: [u8; 3] = [84, 120, 160];
+const PUPIL: [u8; 3] = [18, 18, 24];
+
+fn mix(a: [u8; 3], b: [u8; 3], t: f32) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0);
+    [0, 1, 2].map(|c| (f32::from(a[c]) + (f32::from(b[c]) - f32::from(a[c])) * t).round() as u8)
+}
+
+/// A plane `f(x, y) = a*x + b*y + c` through three values at three points.
+fn plane(v: [Point; 3], f: [f32; 3]) -> Option<[f32; 3]> {
+    let d = (v[1][0] - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (v[1][1] - v[0][1]);
+    if d.abs() < 1e-12 || !d.is_finite() {
+        return None;
+    }
+    let (d1, d2) = (f[1] - f[0], f[2] - f[0]);
+    let a = (d1 * (v[2][1] - v[0][1]) - d2 * (v[1][1] - v[0][1])) / d;
+    let b = (d2 * (v[1][0] - v[0][0]) - d1 * (v[2][0] - v[0][0])) / d;
+    Some([a, b, f[0] - a * v[0][0] - b * v[0][1]])
+}
+
+fn tri(mesh: &Mesh, t: [u16; 3]) -> [Point; 3] {
+    t.map(|i| mesh.vertices[usize::from(i)])
+}
+
+/// Renders the cartoon model at `width` x `height` (the mesh is scaled from
+/// its own frame size): skin, nose, lips and mouth Gouraud-shaded, eye whites
+/// with irises and pupils clipped by the lids, brows, and the background.
+pub fn cartoon(mesh: &Mesh, width: u32, height: u32, opts: &RenderOptions) -> RgbImage {
+    let mesh =
+        if (width, height) == (mesh.width, mesh.height) { mesh.clone() } else { mesh.scaled(width, height) };
+    let topo = &mesh.topology;
+    let mut acc = Accum::new(width, height);
+    for (t, &region) in topo.triangles.iter().zip(&topo.regions) {
+        let v = tri(&mesh, *t);
+        let base = region_colour(region);
+        match region {
+            Region::EyeWhite => {
+                let irises = mesh.irises;
+                acc.fill(v, |x, y| {
+                    let i = irises
+                        .iter()
+                        .min_by(|a, b| {
+                            let da = (a.centre[0] - x).powi(2) + (a.centre[1] - y).powi(2);
+                            let db = (b.centre[0] - x).powi(2) + (b.centre[1] - y).powi(2);
+                            da.total_cmp(&db)
+                        })
+                        .copied()
+                        .unwrap_or(irises[0]);
+                    let d = ((i.centre[0] - x).powi(2) + (i.centre[1] - y).powi(2)).sqrt();
+                    let c = mix(base, IRIS, i.radius - d + 0.5);
+                    mix(c, PUPIL, i.radius * 0.42 - d + 0.5)
+                });
+            }
+            Region::Background => {
+                let h = height.max(1) as f32;
+                acc.fill(v, |_, y| mix(base, [24, 28, 38], y / h));
+            }
+            _ => {
+                let s = t.map(|i| topo.shade[usize::from(i)]);
+                match plane(v, s) {
+                    Some(pl) => acc.fill(v, |x, y| {
+                        let k = (pl[0] * x + pl[1] * y + pl[2]).clamp(0.0, 1.0);
+                        base.map(|c| (f32::from(c) * k) as u8)
+                    }),
+                    None => acc.fill(v, |_, _| base),
+                }
+            }
+        }
+    }
+    let mut img = acc.to_image();
+    if opts.wireframe {
+        wireframe(&mut img, &mesh, opts.wire_colour);
+    }
+    img
+}
+
+/// Draws every mesh edge once.
+pub fn wireframe(img: &mut RgbImage, mesh: &Mesh, colour: [u8; 3]) {
+    let mut seen = HashSet::new();
+    for t in &mesh.topology.triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            if seen.insert((a.min(b), a.max(b))) {
+                raster::line(img, mesh.vertices[usize::from(a)], mesh.vertices[usize::from(b)], colour, 0.8);
+            }
+        }
+    }
+}
+
+/// A keyframe prepared for fast bilinear sampling (grey or RGB).
+#[derive(Debug, Clone)]
+pub struct Texture {
+    width: u32,
+    height: u32,
+    channels: usize,
+    data: Vec<u8>,
+}
+
+impl Texture {
+    /// Takes a decoded image; grey images stay one channel (the synth and
+    /// real clips are grey), everything else becomes RGB.
+    pub fn from_image(img: &DynamicImage) -> Self {
+        match img {
+            DynamicImage::ImageLuma8(g) => {
+                Texture { width: g.width(), height: g.height(), channels: 1, data: g.as_raw().clone() }
+            }
+            other => {
+                let rgb = other.to_rgb8();
+                Texture { width: rgb.width(), height: rgb.height(), channels: 3, data: rgb.into_raw() }
+            }
+        }
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Bilinear sample at a pixel position (clamped to the edges).
+    #[inline]
+    fn sample(&self, x: f32, y: f32) -> [u8; 3] {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let x = x.clamp(0.0, (w - 1) as f32);
+        let y = y.clamp(0.0, (h - 1) as f32);
+        let (x0, y0) = (x as usize, y as usize);
+        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let ch = self.channels;
+        let at = |xx: usize, yy: usize, c: usize| f32::from(self.data[(yy * w + xx) * ch + c]);
+        let mut out = [0u8; 3];
+        for (c, o) in out.iter_mut().enumerate().take(ch) {
+            let top = at(x0, y0, c) + (at(x1, y0, c) - at(x0, y0, c)) * fx;
+            let bot = at(x0, y1, c) + (at(x1, y1, c) - at(x0, y1, c)) * fx;
+            *o = (top + (bot - top) * fy + 0.5) as u8;
+        }
+        if ch == 1 {
+            out = [out[0]; 3];
+        }
+        out
+    }
+}
+
+/// Texture mode: warps `keyframe` (the first frame, in which `neutral` was
+/// built) onto the posed `mesh`, triangle by triangle with one affine map
+/// each, at `width` x `height`. The mouth inside is painted as a cavity.
+pub fn textured(
+    mesh: &Mesh,
+    neutral: &Mesh,
+    keyframe: &Texture,
+    width: u32,
+    height: u32,
+    opts: &RenderOptions,
+) -> RgbImage {
+    let mesh =
+        if (width, height) == (mesh.width, mesh.height) { mesh.clone() } else { mesh.scaled(width, height) };
+    // Texture coordinates live in the keyframe's pixels.
+    let src = if (keyframe.width, keyframe.height) == (neutral.width, neutral.height) {
+        neutral.clone()
+    } else {
+        neutral.scaled(keyframe.width, keyframe.height)
+    };
+    let topo = &mesh.topology;
+    let mut acc = Accum::new(width, height);
+    let cavity = [opts.cavity; 3];
+    for ((t, &region), st) in topo.triangles.iter().zip(&topo.regions).zip(&src.topology.triangles) {
+        let v = tri(&mesh, *t);
+        if region == Region::MouthInside {
+            acc.fill(v, |_, _| cavity);
+            continue;
+        }
+        let s = tri(&src, *st);
+        let (Some(pu), Some(pv)) = (plane(v, s.map(|p| p[0])), plane(v, s.map(|p| p[1]))) else {
+            continue;
+        };
+        acc.fill(v, |x, y| keyframe.sample(pu[0] * x + pu[1] * y + pu[2], pv[0] * x + pv[1] * y + pv[2]));
+    }
+    let mut img = acc.to_image();
+    if opts.wireframe {
+        wireframe(&mut img, &mesh, opts.wire_colour);
+    }
+    img
+}
+
+/// Draws the tracked points on a copy of `frame` and puts `model` on its
+/// right (the paper's Fig. 7); the taller of the two sets the height.
+pub fn side_by_side(frame: &RgbImage, points: &FcpSet, model: &RgbImage) -> RgbImage {
+    let mut left = frame.clone();
+    for p in points {
+        for (dx, dy) in [(-2.0, 0.0), (2.0, 0.0), (0.0, -2.0), (0.0, 2.0)] {
+            raster::line(&mut left, *p, [p[0] + dx, p[1] + dy], [40, 230, 60], 1.0);
+        }
+    }
+    let (w, h) = (left.width() + model.width(), left.height().max(model.height()));
+    let mut out = RgbImage::new(w, h);
+    image::imageops::replace(&mut out, &left, 0, 0);
+    image::imageops::replace(&mut out, model, i64::from(left.width()), 0);
+    out
+}

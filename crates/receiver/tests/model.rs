@@ -1,0 +1,175 @@
+//! Model contract tests on real data: the bundled sample always, the shared
+//! synth sequences when `../shared` is there (required under `CI`).
+
+use fap::Tracks;
+use proptest::prelude::*;
+use receiver::{FaceModel, Mode, VertexRule};
+use std::path::{Path, PathBuf};
+
+fn sample() -> Tracks {
+    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
+    Tracks::from_json(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+fn shared() -> Option<PathBuf> {
+    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared"));
+    if p.join("data/synth").is_dir() {
+        return Some(p.to_path_buf());
+    }
+    assert!(std::env::var_os("CI").is_none(), "CI is set but ../shared/data/synth is missing");
+    eprintln!("skipping: ../shared/data/synth not found");
+    None
+}
+
+/// Indices of the frames where some FCP is farthest from its neutral place
+/// (per point), plus the frame of largest total displacement.
+fn extreme_frames(t: &Tracks) -> Vec<usize> {
+    let n = &t.frames[0];
+    let d = |f: &fap::FcpSet, j: usize| ((f[j][0] - n[j][0]).powi(2) + (f[j][1] - n[j][1]).powi(2)).sqrt();
+    let mut out = Vec::new();
+    for j in 0..fap::NUM_FCP {
+        let (k, _) = t
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(k, f)| (k, d(f, j)))
+            .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
+        out.push(k);
+    }
+    let (k, _) = t
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| (k, (0..fap::NUM_FCP).map(|j| d(f, j)).sum::<f32>()))
+        .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
+    out.push(k);
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+fn check_no_flips(t: &Tracks, name: &str, w: u32, h: u32) {
+    for mode in [Mode::Independent, Mode::Mirrored] {
+        let model = FaceModel::from_neutral(&t.frames[0], w, h, mode).unwrap();
+        let neutral = model.neutral_mesh().signed_areas();
+        let regions = &model.topology().regions;
+        assert!(
+            neutral.iter().zip(regions).all(|(a, r)| *a > 0.0 || *r == receiver::Region::MouthInside),
+            "{name}: a neutral triangle is not positively oriented"
+        );
+        for k in extreme_frames(t) {
+            let areas = model.pose(&t.frames[k]).signed_areas();
+            for (i, a) in areas.iter().enumerate() {
+                // Closing lids or lips may squash a triangle to zero, never turn it over.
+                assert!(
+                    *a > -1e-2,
+                    "{name} {mode:?} frame {}: triangle {i} ({:?}) flipped, 2*area {a}",
+                    k + 1,
+                    regions[i]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn sample_extreme_frames_do_not_flip() {
+    check_no_flips(&sample(), "sample", 640, 490);
+}
+
+#[test]
+fn synth_extreme_frames_do_not_flip() {
+    let Some(root) = shared() else { return };
+    let mut n = 0;
+    for e in std::fs::read_dir(root.join("data/synth")).unwrap() {
+        let dir = e.unwrap().path();
+        let gt = dir.join("fcp_gt.json");
+        if !gt.is_file() {
+            continue;
+        }
+        let t = Tracks::from_json(&std::fs::read_to_string(&gt).unwrap()).unwrap();
+        check_no_flips(&t, &dir.display().to_string(), 640, 490);
+        n += 1;
+    }
+    assert!(n >= 6, "expected the six synth sequences, found {n}");
+}
+
+#[test]
+fn mesh_tiles_the_frame_and_has_every_region() {
+    let t = sample();
+    let model = FaceModel::from_neutral(&t.frames[0], 640, 490, Mode::Independent).unwrap();
+    let topo = model.topology();
+    assert_eq!(topo.triangles.len(), topo.regions.len());
+    for r in [
+        receiver::Region::Background,
+        receiver::Region::Skin,
+        receiver::Region::Nose,
+        receiver::Region::UpperLip,
+        receiver::Region::LowerLip,
+        receiver::Region::MouthInside,
+        receiver::Region::EyeWhite,
+        receiver::Region::Brow,
+    ] {
+        assert!(topo.regions.contains(&r), "no {r:?} triangle");
+    }
+    let tied: Vec<usize> = topo
+        .rules
+        .iter()
+        .filter_map(|r| if let VertexRule::Tied(j) = r { Some(*j + 1) } else { None })
+        .collect();
+    let mut want = vec![1, 2, 3, 6, 7, 10, 11, 22, 23, 24, 25, 28, 29];
+    let mut got = tied.clone();
+    got.sort_unstable();
+    want.sort_unstable();
+    assert_eq!(got, want, "every tracked FCP drives exactly one vertex");
+}
+
+#[test]
+fn degenerate_first_frame_is_an_error_not_a_panic() {
+    assert!(FaceModel::from_neutral(&[[10.0, 10.0]; 29], 640, 490, Mode::Independent).is_err());
+    assert!(FaceModel::from_neutral(&sample().frames[0], 0, 490, Mode::Independent).is_err());
+    let mut bad = sample().frames[0];
+    bad[4][0] = f32::NAN;
+    assert!(FaceModel::from_neutral(&bad, 640, 490, Mode::Independent).is_err());
+}
+
+#[test]
+fn a_wink_stays_a_wink_unless_mirrored() {
+    let t = sample();
+    let mut wink = t.frames[0];
+    // Close the subject's right eye only: upper lid 6 down onto lower lid 7.
+    wink[5][1] = wink[6][1] - 0.5;
+    let ind = FaceModel::from_neutral(&t.frames[0], 640, 490, Mode::Independent).unwrap();
+    let mir = FaceModel::from_neutral(&t.frames[0], 640, 490, Mode::Mirrored).unwrap();
+    let lid = |m: &receiver::Mesh, j: usize| {
+        let i = m.topology.rules.iter().position(|r| *r == VertexRule::Tied(j)).unwrap();
+        m.vertices[i]
+    };
+    let (a, b) = (ind.pose(&wink), mir.pose(&wink));
+    // Independent: the left upper lid (24) stays where it was.
+    assert_eq!(lid(&a, 23), wink[23]);
+    // Mirrored: the left upper lid comes down by about as much as the right one.
+    let drop = lid(&b, 23)[1] - t.frames[0][23][1];
+    let want = wink[5][1] - t.frames[0][5][1];
+    assert!((drop - want).abs() < 0.5, "mirrored lid dropped {drop}, right lid {want}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    #[test]
+    fn tied_vertices_equal_their_fcps(offsets in proptest::collection::vec((-6.0f32..6.0, -6.0f32..6.0), 29), k in 0usize..90) {
+        let t = sample();
+        let model = FaceModel::from_neutral(&t.frames[0], 640, 490, Mode::Independent).unwrap();
+        let mut q = t.frames[k];
+        for (p, (dx, dy)) in q.iter_mut().zip(&offsets) {
+            p[0] += dx;
+            p[1] += dy;
+        }
+        let mesh = model.pose(&q);
+        for (v, rule) in mesh.vertices.iter().zip(&mesh.topology.rules) {
+            if let VertexRule::Tied(j) = rule {
+                prop_assert_eq!(*v, q[*j]);
+            }
+        }
+    }
+}
