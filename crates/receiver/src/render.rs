@@ -244,3 +244,65 @@ pub fn side_by_side(frame: &RgbImage, points: &FcpSet, model: &RgbImage) -> RgbI
     image::imageops::replace(&mut out, model, i64::from(left.width()), 0);
     out
 }
+
+/// An SVG drawing of the mesh, cropped to the face, with region fills and
+/// every vertex numbered (index and name): the triangulation's documentation.
+pub fn mesh_svg(mesh: &Mesh) -> String {
+    use std::fmt::Write as _;
+    let topo = &mesh.topology;
+    // Crop to the head: every vertex that is not on the frame border.
+    let inner: Vec<Point> = mesh
+        .vertices
+        .iter()
+        .zip(&topo.labels)
+        .filter(|(_, l)| !l.starts_with("frame"))
+        .map(|(p, _)| *p)
+        .collect();
+    let lo = inner.iter().fold([f32::MAX; 2], |m, p| [m[0].min(p[0]), m[1].min(p[1])]);
+    let hi = inner.iter().fold([f32::MIN; 2], |m, p| [m[0].max(p[0]), m[1].max(p[1])]);
+    let k = 4.0f32;
+    let (ox, oy) = (lo[0] - 10.0, lo[1] - 10.0);
+    let (w, h) = ((hi[0] - ox + 10.0) * k, (hi[1] - oy + 10.0) * k);
+    let f = |p: Point| ((p[0] - ox) * k, (p[1] - oy) * k);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" viewBox="0 0 {w:.0} {h:.0}" font-family="sans-serif">"#
+    );
+    let _ = writeln!(s, r##"<rect width="100%" height="100%" fill="#fff"/>"##);
+    for (t, r) in topo.triangles.iter().zip(&topo.regions) {
+        let c = region_colour(*r);
+        let pts: Vec<String> = t
+            .iter()
+            .map(|&i| {
+                let (x, y) = f(mesh.vertices[usize::from(i)]);
+                format!("{x:.1},{y:.1}")
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            r##"<polygon points="{}" fill="rgb({},{},{})" fill-opacity="0.55" stroke="#333" stroke-width="1"/>"##,
+            pts.join(" "),
+            c[0],
+            c[1],
+            c[2]
+        );
+    }
+    for (i, (p, l)) in mesh.vertices.iter().zip(&topo.labels).enumerate() {
+        let (x, y) = f(*p);
+        if x < 0.0 || y < 0.0 || x > w || y > h {
+            continue;
+        }
+        let tied = matches!(topo.rules[i], crate::model::VertexRule::Tied(_));
+        let colour = if tied { "#c00" } else { "#036" };
+        let _ = writeln!(s, r#"<circle cx="{x:.1}" cy="{y:.1}" r="3" fill="{colour}"/>"#);
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.1}" y="{:.1}" font-size="11" fill="{colour}">{i}:{l}</text>"#,
+            x + 4.0,
+            y - 3.0
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
