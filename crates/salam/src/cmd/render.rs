@@ -93,8 +93,24 @@ pub fn load_animation(path: &Path) -> Result<Animation> {
     Ok(Animation { fps: t.fps, frames: t.frames, size: None, keyframe: None })
 }
 
-fn load_stream(path: &Path, _bytes: &[u8]) -> Result<Animation> {
-    bail!("{}: .salam input needs the stream decoder, which is not in this build yet", path.display())
+fn load_stream(path: &Path, bytes: &[u8]) -> Result<Animation> {
+    let packets = fap::container::read(bytes).with_context(|| format!("{}", path.display()))?;
+    let (header, decoded) =
+        fap::codec::decode_packets(&packets).with_context(|| format!("{}", path.display()))?;
+    if decoded.is_empty() {
+        bail!("{}: the stream has no frames", path.display());
+    }
+    let keyframe = match &header.keyframe_jpeg {
+        Some(j) => Some(
+            image::load_from_memory(j)
+                .with_context(|| format!("{}: the header's keyframe is not an image", path.display()))?,
+        ),
+        None => None,
+    };
+    let size =
+        (header.width > 0 && header.height > 0).then(|| (u32::from(header.width), u32::from(header.height)));
+    let fps = if header.fps.is_finite() && header.fps > 0.0 { f64::from(header.fps) } else { 25.0 };
+    Ok(Animation { fps, frames: decoded.into_iter().map(|f| f.fcps).collect(), size, keyframe })
 }
 
 /// The frame file `k` (0-based) of a sequence folder.
