@@ -52,8 +52,26 @@ fn main() {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
-    let result = match cli.command {
+    if let Err(e) = dispatch(Cli::parse().command) {
+        // One line: the chain of causes joined, as users paste it into issues.
+        eprintln!("salam: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+/// Runs `salam ARGS…` in-process, exactly as the command line would; the demo
+/// is built from the same commands a user types.
+pub(crate) fn run_command<I, S>(args: I) -> anyhow::Result<()>
+where
+    I: IntoIterator<Item = S>,
+    S: Into<std::ffi::OsString> + Clone,
+{
+    let argv = std::iter::once(std::ffi::OsString::from("salam")).chain(args.into_iter().map(Into::into));
+    dispatch(Cli::try_parse_from(argv)?.command)
+}
+
+fn dispatch(command: Command) -> anyhow::Result<()> {
+    match command {
         Command::Track(a) => cmd::track::run(a),
         Command::Encode(a) => cmd::encode::run(a),
         Command::Decode(a) => cmd::decode::run(a),
@@ -67,10 +85,5 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Demo(a) => cmd::demo::run(a),
-    };
-    if let Err(e) = result {
-        // One line: the chain of causes joined, as users paste it into issues.
-        eprintln!("salam: {e:#}");
-        std::process::exit(1);
     }
 }

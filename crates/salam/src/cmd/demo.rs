@@ -1,10 +1,149 @@
-//! `salam demo` (not built yet: its issue owns this file).
+//! `salam demo`: the whole call on the bundled sample, no flags needed.
+//!
+//! It runs the very subcommands a user would (track → encode → decode →
+//! render → lips) in-process, then writes `index.html` that shows the
+//! result, so the demo can never drift from the real commands.
+
+use anyhow::{Context, Result};
+use fap::Tracks;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `salam demo`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Output folder.
+    #[arg(long, default_value = "salam-out")]
+    pub out: PathBuf,
+    /// Sequence to use instead of the bundled sample.
+    #[arg(long)]
+    pub seq: Option<PathBuf>,
+}
+
+/// The bundled sample: `data/sample/speech_salam` under the working directory
+/// (a clone's root) or, failing that, under the source tree this was built from.
+fn bundled_sample() -> Result<PathBuf> {
+    let rel = Path::new("data/sample/speech_salam");
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel);
+    [rel.to_path_buf(), built].into_iter().find(|p| p.join("frames").is_dir()).context(
+        "bundled sample data/sample/speech_salam not found: run from the repository root or pass --seq",
+    )
+}
+
+fn path_arg(p: &Path) -> String {
+    p.to_string_lossy().into_owned()
+}
+
+fn read_tracks(p: &Path) -> Result<Tracks> {
+    let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
+    Tracks::from_json(&text).with_context(|| format!("{}", p.display()))
+}
+
+/// Mean and max point distance between two track sets, in % of the first set's IOD.
+fn error_pct(a: &Tracks, b: &Tracks) -> (f64, f64) {
+    let (mut sum, mut n, mut max) = (0f64, 0usize, 0f64);
+    for (fa, fb) in a.frames.iter().zip(&b.frames) {
+        let d = f64::from(fap::schema::iod(fa).max(1e-3));
+        for (p, q) in fa.iter().zip(fb) {
+            let e = f64::from(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()) / d * 100.0;
+            sum += e;
+            n += 1;
+            max = max.max(e);
+        }
+    }
+    (sum / n.max(1) as f64, max)
+}
 
 /// Runs `salam demo`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam demo` is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    let seq = match args.seq {
+        Some(s) => s,
+        None => bundled_sample()?,
+    };
+    let out = args.out;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let (s, o) = (path_arg(&seq), |name: &str| path_arg(&out.join(name)));
+    let step = |n: usize, what: &str| eprintln!("demo [{n}/5] {what}");
+
+    step(1, "track the FCPs");
+    crate::run_command(["track", &s, "--out", &o("tracks.json")])?;
+    step(2, "encode the FAP stream (with a keyframe for texture rendering)");
+    crate::run_command(["encode", &s, "--out", &o("call.salam"), "--keyframe"])?;
+    step(3, "decode it");
+    crate::run_command(["decode", &o("call.salam"), "--out", &o("decoded.json")])?;
+    step(4, "render the model beside the tracked frames (cartoon and texture)");
+    crate::run_command([
+        "render",
+        &o("call.salam"),
+        "--out",
+        &o("cartoon"),
+        "--side-by-side",
+        &s,
+        "--format",
+        "png,gif",
+    ])?;
+    crate::run_command([
+        "render",
+        &o("call.salam"),
+        "--out",
+        &o("texture"),
+        "--texture",
+        "--side-by-side",
+        &s,
+        "--format",
+        "png,gif",
+    ])?;
+    step(5, "plot the lips");
+    crate::run_command(["lips", &o("tracks.json"), "--out", &o("lips.svg")])?;
+
+    let tracks = read_tracks(&out.join("tracks.json"))?;
+    let decoded = read_tracks(&out.join("decoded.json"))?;
+    let bytes = std::fs::metadata(out.join("call.salam")).map(|m| m.len()).unwrap_or(0);
+    let secs = tracks.frames.len() as f64 / tracks.fps;
+    let (code_mean, code_max) = error_pct(&tracks, &decoded);
+    let mut rows = vec![
+        ("frames".to_string(), format!("{} at {} fps ({secs:.1} s)", tracks.frames.len(), tracks.fps)),
+        (
+            ".salam file".into(),
+            format!("{bytes} B incl. keyframe image = {:.2} kbit/s", bytes as f64 * 8.0 / secs / 1000.0),
+        ),
+        ("coding error".into(), format!("mean {code_mean:.2} %, max {code_max:.2} % of IOD")),
+    ];
+    if let Ok(Some(reference)) = sender::eval::load_reference(&seq) {
+        let sc = sender::eval::score(&tracks.frames, &reference);
+        rows.push((
+            "tracking error".into(),
+            format!("mean NME {:.2} %, last frame {:.2} % (vs ground truth)", sc.mean_nme, sc.final_nme),
+        ));
+    }
+    write_index(&out, &rows)?;
+    println!("demo: wrote {}/index.html", out.display());
+    for (k, v) in &rows {
+        println!("  {k:<15} {v}");
+    }
+    Ok(())
+}
+
+fn write_index(out: &Path, rows: &[(String, String)]) -> Result<()> {
+    let mut table = String::new();
+    for (k, v) in rows {
+        let _ = writeln!(table, "<tr><th>{k}</th><td>{v}</td></tr>");
+    }
+    let html = format!(
+        r#"<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>Salam demo</title>
+<style>body{{font-family:sans-serif;margin:2em;max-width:1400px}}img{{max-width:100%}}th{{text-align:left;padding-right:1em}}</style>
+</head><body>
+<h1>Salam demo</h1>
+<p>Left: the sender's frames with the tracked FCPs. Right: what the receiver animates from the decoded stream.</p>
+<table>{table}</table>
+<h2>Cartoon model</h2><img src="cartoon/render.gif" alt="cartoon model beside the tracked frames">
+<h2>Texture mode (keyframe warped by the mesh)</h2><img src="texture/render.gif" alt="texture-mapped model beside the tracked frames">
+<h2>Lips (mouth width and opening)</h2><img src="lips.svg" alt="lip plot">
+<p>Files: <a href="tracks.json">tracks.json</a>, <a href="call.salam">call.salam</a>, <a href="decoded.json">decoded.json</a>.</p>
+</body></html>
+"#
+    );
+    std::fs::write(out.join("index.html"), html)
+        .with_context(|| format!("cannot write {}/index.html", out.display()))
 }
