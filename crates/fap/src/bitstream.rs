@@ -109,6 +109,10 @@ pub fn write_frame(
                     cs.channel[k] += c;
                 }
             }
+        } else {
+            for &k in members {
+                ctx.chan[k].skip();
+            }
         }
     }
 }
@@ -136,6 +140,10 @@ pub fn read_frame(
         if dec.bit(&mut ctx.group[g]) {
             for &k in members {
                 levels[k] = ctx.chan[k].decode(dec)?;
+            }
+        } else {
+            for &k in members {
+                ctx.chan[k].skip();
             }
         }
     }

@@ -31,7 +31,8 @@ pub const FLAG_FACE_LOST: u8 = 1;
 /// Encoder settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
-    /// Global quantiser scale (MPEG-4 `fap_quant`); step = QP × unit weight × qscale.
+    /// Global quantiser scale: every expression channel's step is qscale × ES0 / 1024 px
+    /// (see [`crate::quant::step_for`]).
     pub qscale: u16,
     /// An I-frame at least every `keyint` frames (late joiners wait at most this long).
     pub keyint: u32,
@@ -39,11 +40,19 @@ pub struct Params {
     pub frames_per_packet: u8,
     /// A frame is "face lost" when the mean confidence of the tracked points is below this.
     pub lost_below: f32,
+    /// A P-frame keeps a channel's previous value while the input is within
+    /// `hold` steps of it (0.5 = plain rounding, MPEG-4's quantiser).
+    pub hold: f32,
+    /// When a channel must move, it moves to an exponentially smoothed input
+    /// (this is the smoothing factor; 1 = no smoothing), kept within half the
+    /// hold band of the input: tracker jitter then does not retrigger it at
+    /// once. Encoder-only; the decoder never sees it.
+    pub smoothing: f32,
 }
 
 impl Default for Params {
     fn default() -> Self {
-        Params { qscale: 24, keyint: 50, frames_per_packet: 1, lost_below: 0.25 }
+        Params { qscale: 32, keyint: 50, frames_per_packet: 1, lost_below: 0.25, hold: 0.5, smoothing: 0.3 }
     }
 }
 
@@ -71,6 +80,19 @@ pub struct CodecHeader {
     pub model: NeutralModel,
     /// Coded channels in coding order.
     pub channels: Vec<ChannelSpec>,
+}
+
+impl CodecHeader {
+    /// Reads and checks the codec header inside a stream header.
+    pub fn from_stream(h: &StreamHeader) -> Result<CodecHeader, CodecError> {
+        if h.version != FORMAT_VERSION {
+            return Err(CodecError::Version { got: h.version });
+        }
+        let header: CodecHeader =
+            postcard::from_bytes(&h.codec).map_err(|e| CodecError::Header(e.to_string()))?;
+        validate(&header)?;
+        Ok(header)
+    }
 }
 
 /// Why a stream cannot be decoded.
@@ -196,6 +218,7 @@ pub struct Encoder {
     s: Setup,
     ctx: Contexts,
     pred: Predictor,
+    smooth: Vec<f64>,
     frame: u32,
     since_intra: u32,
     force_intra: bool,
@@ -211,14 +234,17 @@ impl Encoder {
         params.qscale = params.qscale.max(1);
         params.keyint = params.keyint.max(1);
         params.frames_per_packet = params.frames_per_packet.max(1);
-        let channels: Vec<ChannelSpec> =
-            CHANNELS.iter().map(|c| ChannelSpec { fap: c.fap, step: step_for(c, params.qscale) }).collect();
+        let model = NeutralModel::new(neutral);
+        let channels: Vec<ChannelSpec> = CHANNELS
+            .iter()
+            .map(|c| ChannelSpec { fap: c.fap, step: step_for(c, params.qscale, &model) })
+            .collect();
         let header = CodecHeader {
             bitstream: BITSTREAM_VERSION,
             qscale: params.qscale,
             keyint: params.keyint,
             frames_per_packet: params.frames_per_packet,
-            model: NeutralModel::new(neutral),
+            model,
             channels,
         };
         let s = setup(&header.channels);
@@ -233,6 +259,7 @@ impl Encoder {
             s,
             ctx: Contexts::new(n),
             pred: Predictor::new(n),
+            smooth: vec![0.0; n],
             frame: 0,
             since_intra: 0,
             force_intra: false,
@@ -291,7 +318,7 @@ impl Encoder {
             let m = t.iter().map(|&i| c[i]).sum::<f32>() / t.len().max(1) as f32;
             m.is_nan() || m < self.params.lost_below
         });
-        let open = self.open.get_or_insert_with(|| OpenPacket {
+        self.open.get_or_insert_with(|| OpenPacket {
             seq: self.frame,
             timestamp_us,
             intra,
@@ -305,35 +332,18 @@ impl Encoder {
             self.force_intra = false;
             self.stats.intra_frames += 1;
         }
-        let n = self.header.channels.len();
-        let mut levels = vec![0i32; n];
-        let mut dec = FapFrame::default();
         // Head first: the expression FAPs are measured against the pose the
         // decoder will reconstruct, so head quantisation error is absorbed.
-        let model = &self.header.model;
-        let hf = model.head(fcps).to_faps(&model.fapu);
-        for (j, idx) in self.s.head_idx.iter().enumerate() {
-            if let Some(k) = *idx {
-                let lim = &self.s.limits[k];
-                levels[k] = self.pred.choose(k, hf[j], lim, intra);
-                let v = self.pred.apply(k, levels[k], lim, intra).unwrap_or_else(|_| self.pred.value(k, lim));
-                dec.set(self.header.channels[k].fap, v);
-            }
-        }
-        let pose = Similarity::from_faps(dec.get(50), dec.get(71), dec.get(69), dec.get(70), &model.fapu);
-        let v = model.analyse(fcps, &pose);
-        for (k, level) in levels.iter_mut().enumerate() {
-            if self.s.head_idx.contains(&Some(k)) {
-                continue;
-            }
-            let fap = self.header.channels[k].fap;
+        let levels = self.plan(fcps, intra);
+        let mut dec = FapFrame::default();
+        for (k, &level) in levels.iter().enumerate() {
             let lim = &self.s.limits[k];
-            *level = self.pred.choose(k, v[usize::from(fap)], lim, intra);
-            let val = self.pred.apply(k, *level, lim, intra).unwrap_or_else(|_| self.pred.value(k, lim));
-            dec.set(fap, val);
+            let v = self.pred.apply(k, level, lim, intra).unwrap_or_else(|_| self.pred.value(k, lim));
+            dec.set(self.header.channels[k].fap, v);
         }
         dec.fill_derived();
         self.last = dec;
+        let Some(open) = self.open.as_mut() else { return out };
         write_frame(
             &mut open.enc,
             &mut self.ctx,
@@ -355,6 +365,56 @@ impl Encoder {
             out = out.or_else(|| self.close());
         }
         out
+    }
+
+    /// The levels for one frame (the predictor is not touched; the
+    /// smoothing state is).
+    fn plan(&mut self, fcps: &FcpSet, intra: bool) -> Vec<i32> {
+        let n = self.header.channels.len();
+        let mut levels = vec![0i32; n];
+        let mut head = [0i32; 4];
+        let model = &self.header.model;
+        let hf = model.head(fcps).to_faps(&model.fapu);
+        let head_idx = self.s.head_idx;
+        for (j, idx) in head_idx.iter().enumerate() {
+            if let Some(k) = *idx {
+                levels[k] = self.level(k, hf[j], intra);
+                head[j] = self.pred.peek(k, levels[k], &self.s.limits[k], intra);
+            }
+        }
+        let model = &self.header.model;
+        let pose = Similarity::from_faps(head[0], head[1], head[2], head[3], &model.fapu);
+        let v = model.analyse(fcps, &pose);
+        let faps: Vec<u8> = self.header.channels.iter().map(|c| c.fap).collect();
+        for (k, fap) in faps.into_iter().enumerate() {
+            if !head_idx.contains(&Some(k)) {
+                levels[k] = self.level(k, v[usize::from(fap)], intra);
+            }
+        }
+        levels
+    }
+
+    /// One channel's level. Holds the previous value while it is within
+    /// `hold` steps of the input; when it must move, it moves to a causally
+    /// smoothed input (kept within half the hold band of the input), so
+    /// tracker jitter does not retrigger it at once.
+    fn level(&mut self, k: usize, x: f64, intra: bool) -> i32 {
+        let alpha = f64::from(self.params.smoothing).clamp(0.0, 1.0);
+        let dz = f64::from(self.params.hold).max(0.0);
+        let lim = self.s.limits[k];
+        let x = if x.is_finite() { x } else { 0.0 };
+        let sm = &mut self.smooth[k];
+        *sm = if intra { x } else { *sm + alpha * (x - *sm) };
+        let t = dz * f64::from(lim.step);
+        let target = sm.clamp(x - t / 2.0, x + t / 2.0);
+        if intra {
+            return self.pred.choose(k, target, &lim, true);
+        }
+        let prev = f64::from(self.pred.value(k, &lim));
+        if (x - prev).abs() <= t {
+            return 0;
+        }
+        self.pred.choose(k, target, &lim, false)
     }
 
     fn close(&mut self) -> Option<Packet> {
@@ -394,12 +454,7 @@ pub struct Decoder {
 impl Decoder {
     /// A decoder for the stream a header starts; checks every header field.
     pub fn new(h: &StreamHeader) -> Result<Decoder, CodecError> {
-        if h.version != FORMAT_VERSION {
-            return Err(CodecError::Version { got: h.version });
-        }
-        let header: CodecHeader =
-            postcard::from_bytes(&h.codec).map_err(|e| CodecError::Header(e.to_string()))?;
-        validate(&header)?;
+        let header = CodecHeader::from_stream(h)?;
         let s = setup(&header.channels);
         let n = header.channels.len();
         Ok(Decoder {

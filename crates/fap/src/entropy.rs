@@ -235,9 +235,15 @@ const CLASS_CTX: usize = 14;
 /// Adaptive models for one signed integer source (one FAP's residuals).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SymbolModel {
-    zero: BitModel,
-    sign: BitModel,
+    zero: [BitModel; 2],
+    sign: [BitModel; 3],
     class: [BitModel; CLASS_CTX],
+    /// The previous value of this source was non-zero (selects `zero`):
+    /// changes come in bursts.
+    prev_nz: bool,
+    /// Sign of the last non-zero value: 0 none, 1 positive, 2 negative
+    /// (selects `sign`): tracker jitter flips back, real motion keeps going.
+    last_sign: u8,
 }
 
 /// Result of [`SymbolModel::decode`] on a stream that is not ours.
@@ -245,22 +251,39 @@ pub struct SymbolModel {
 pub struct TooLarge;
 
 impl SymbolModel {
-    /// Codes `v`: a zero flag, a sign, the magnitude class in unary (adaptive,
+    /// Records a zero that was implied, not coded (an unchanged group).
+    pub fn skip(&mut self) {
+        self.prev_nz = false;
+    }
+
+    fn remember(&mut self, v: i32) {
+        self.prev_nz = v != 0;
+        if v != 0 {
+            self.last_sign = if v < 0 { 2 } else { 1 };
+        }
+    }
+
+    /// Codes `v`: a zero flag (context: previous value zero or not), a sign
+    /// (context: last non-zero sign), the magnitude class in unary (adaptive,
     /// one context per position), then the class's mantissa bits (direct).
     /// Returns the estimated cost in bits when `cost` is set.
     pub fn encode(&mut self, enc: &mut RangeEncoder, v: i32, cost: bool) -> f64 {
         let mut c = 0.0;
+        let zero = &mut self.zero[usize::from(self.prev_nz)];
         if cost {
-            c += self.zero.cost(v != 0);
+            c += zero.cost(v != 0);
         }
-        enc.bit(&mut self.zero, v != 0);
+        enc.bit(zero, v != 0);
         if v == 0 {
+            self.remember(v);
             return c;
         }
+        let sign = &mut self.sign[usize::from(self.last_sign)];
         if cost {
-            c += self.sign.cost(v < 0);
+            c += sign.cost(v < 0);
         }
-        enc.bit(&mut self.sign, v < 0);
+        enc.bit(sign, v < 0);
+        self.remember(v);
         let m = u64::from(v.unsigned_abs()); // ≥ 1
         let k = (63 - m.leading_zeros()) as usize; // m in [2^k, 2^(k+1))
         let k = k.min(MAX_CLASS);
@@ -289,10 +312,11 @@ impl SymbolModel {
 
     /// Decodes a value written by [`SymbolModel::encode`].
     pub fn decode(&mut self, dec: &mut RangeDecoder) -> Result<i32, TooLarge> {
-        if !dec.bit(&mut self.zero) {
+        if !dec.bit(&mut self.zero[usize::from(self.prev_nz)]) {
+            self.remember(0);
             return Ok(0);
         }
-        let neg = dec.bit(&mut self.sign);
+        let neg = dec.bit(&mut self.sign[usize::from(self.last_sign)]);
         let mut k = 0;
         while k < MAX_CLASS && dec.bit(&mut self.class[k.min(CLASS_CTX - 1)]) {
             k += 1;
@@ -302,7 +326,9 @@ impl SymbolModel {
             m = (m << 1) | u64::from(dec.direct());
         }
         let m = i32::try_from(m).map_err(|_| TooLarge)?;
-        Ok(if neg { -m } else { m })
+        let v = if neg { -m } else { m };
+        self.remember(v);
+        Ok(v)
     }
 }
 

@@ -28,21 +28,6 @@ pub enum Unit {
     Au,
 }
 
-impl Unit {
-    /// Extra step multiplier on top of the standard QP. The standard's QP
-    /// table is balanced per FAPU, not in pixels: with one `qscale`, eyelid
-    /// steps (IRISD, QP 1) would be ~10× finer in pixels than eyebrow steps.
-    /// These weights make every channel's step about the same fraction of
-    /// the face (≈ 0.07–0.1 px × qscale at an inter-ocular distance of 110 px).
-    pub const fn weight(self) -> u32 {
-        match self {
-            Unit::Mns => 2,
-            Unit::Irisd => 8,
-            Unit::Mw | Unit::Ens | Unit::Es | Unit::Au => 1,
-        }
-    }
-}
-
 /// Channels are coded group by group; an unchanged group costs one cheap
 /// flag in a P-frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -71,6 +71,13 @@ impl Predictor {
         Ok(dequantize(acc, lim.step))
     }
 
+    /// The value `apply` would return for a level chosen by `choose`,
+    /// without changing the state.
+    pub fn peek(&self, k: usize, level: i32, lim: &Limits, intra: bool) -> i32 {
+        let acc = if intra { level } else { self.acc[k].saturating_add(level) };
+        dequantize(acc, lim.step)
+    }
+
     /// The current decoded value of channel `k`.
     pub fn value(&self, k: usize, lim: &Limits) -> i32 {
         dequantize(self.acc[k], lim.step)

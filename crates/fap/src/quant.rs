@@ -2,17 +2,42 @@
 //! otherwise ⌊(|x| + step/2) / step⌋ with the sign of x. Decoding is the
 //! integer product level × step, so it is exact in any language.
 
-use crate::faps::Channel;
+use crate::faps::{Channel, Group, Unit};
+use crate::mapping::NeutralModel;
 
 /// Largest step a header may carry: keeps level × step inside i32 for any
 /// legal level (ranges ≤ 8191).
 pub const MAX_STEP: u32 = 65_535;
 
-/// The step (in the channel's unit) for a channel at a global `qscale`:
-/// standard QP × the unit's balancing weight × qscale, clamped to 1..=MAX_STEP.
-pub fn step_for(c: &Channel, qscale: u16) -> u32 {
-    (u32::from(c.qp) * c.unit.weight() * u32::from(qscale)).clamp(1, MAX_STEP)
+/// The step (in the channel's unit) of a channel at a global `qscale`.
+///
+/// Deliberately *not* MPEG-4's QP × fap_quant: the standard's QP ratios
+/// assume its own FAPU definitions on a 3-D model, and with our 2-D points
+/// they give pixel steps that differ by 3× between channels (eyelids in
+/// IRISD very fine, lips in MNS coarse) — for a bound on the worst point
+/// error that wastes bits on the fine channels. Instead every distance
+/// channel gets the same step in pixels, `qscale` ES units (qscale × ES0 /
+/// 1024 px), converted into its own unit; roll and scale move a point ES0
+/// from the pivot by that much, yaw/pitch move the nose tip by it; head
+/// channels use `1 / head_div` of it, since a head step moves every point.
+/// The steps travel in the stream header, so decoders never compute this.
+pub fn step_for(c: &Channel, qscale: u16, model: &NeutralModel) -> u32 {
+    let fapu = &model.fapu;
+    let es = f64::from(fapu.es0);
+    let mut px = f64::from(qscale) * es / 1024.0;
+    if c.group == Group::Head {
+        px /= HEAD_DIV;
+    }
+    let step = match (c.unit, c.fap) {
+        (Unit::Au, 48 | 49) => 1e5 * px / f64::from(model.nose_depth),
+        (Unit::Au, _) => 1e5 * px / es,
+        (u, _) => px / fapu.px_per_unit(u),
+    };
+    if step.is_finite() { (step.round() as u32).clamp(1, MAX_STEP) } else { 1 }
 }
+
+/// Head steps are this many times finer than expression steps.
+pub const HEAD_DIV: f64 = 4.0;
 
 /// Quantises `x` (channel units) with `step`; non-finite input gives 0.
 pub fn quantize(x: f64, step: u32) -> i32 {

@@ -1,10 +1,345 @@
-//! `salam encode` (not built yet: its issue owns this file).
+//! `salam encode`: track a sequence (or read tracks) and code it into a
+//! `.salam` stream; reports the rate, the coding error and bits per FAP.
 
-/// Arguments of `salam encode`.
+use anyhow::{Context, bail};
+use fap::codec::{Encoder, Params, decode_packets};
+use fap::packet::Packet;
+use fap::schema::{FcpSet, Schema, iod};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+/// websocket (2–4 B) + TCP (20 B) + IPv4 (20 B) + Ethernet-ish framing
+/// overhead assumed per packet when reporting wire rates.
+pub const WIRE_OVERHEAD_BYTES: u64 = 54;
+
+/// Code tracked FCPs into a .salam stream of MPEG-4 FAPs.
+///
+/// INPUT is a sequence (frame folder / .y4m / - for stdin; the tracker runs),
+/// a tracks.json / fcp_gt.json (fcp29), or a landmarks_ref.json (ibug68,
+/// converted through the schema). Prints frames, bits, payload and wire
+/// kbit/s, the coding error (decoded vs input FCPs, % of inter-ocular
+/// distance) and the bits spent per FAP.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Sequence folder, .y4m, -, or a tracks/landmarks JSON file.
+    input: PathBuf,
+    /// Output .salam file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Quantiser scale: step = MPEG-4 QP × unit weight × Q (larger = fewer bits, more error).
+    #[arg(long, default_value_t = Params::default().qscale)]
+    qscale: u16,
+    /// An I-frame at least every N frames (late joiners wait at most N frames).
+    #[arg(long, default_value_t = Params::default().keyint)]
+    keyint: u32,
+    /// Frames per packet (1 = lowest latency).
+    #[arg(long, default_value_t = Params::default().frames_per_packet)]
+    frames_per_packet: u8,
+    /// Embed a JPEG keyframe in the header: frame 1 of the sequence, or IMAGE.
+    #[arg(long, num_args = 0..=1, value_name = "IMAGE")]
+    keyframe: Option<Option<PathBuf>>,
+    /// Frame rate (default: y4m header / meta.json / the tracks file / 25).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Print one JSON object instead of the human report.
+    #[arg(long)]
+    json: bool,
+}
+
+struct Input {
+    frames: Vec<FcpSet>,
+    confidence: Option<Vec<[f32; 29]>>,
+    fps: f64,
+    width: u16,
+    height: u16,
+    seq_dir: Option<PathBuf>,
+}
+
+fn meta(dir: &Path) -> Option<Value> {
+    let t = std::fs::read_to_string(dir.join("meta.json")).ok()?;
+    serde_json::from_str(&t).ok()
+}
+
+fn dims(meta: &Option<Value>) -> (u16, u16) {
+    let g = |k: &str| meta.as_ref().and_then(|m| m.get(k)).and_then(Value::as_u64).unwrap_or(0);
+    (g("width").min(u64::from(u16::MAX)) as u16, g("height").min(u64::from(u16::MAX)) as u16)
+}
+
+fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let v: Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let m = meta(&dir);
+    let meta_fps = m.as_ref().and_then(|m| m.get("fps")).and_then(Value::as_f64);
+    let file_fps = v.get("fps").and_then(Value::as_f64);
+    let (width, height) = dims(&m);
+    let (frames, confidence) = match v.get("schema").and_then(Value::as_str) {
+        Some("ibug68") => {
+            let list = v.get("frames").and_then(Value::as_array).context("no \"frames\" list")?;
+            let mut out: Vec<FcpSet> = Vec::with_capacity(list.len());
+            let mut conf = Vec::with_capacity(list.len());
+            for (k, f) in list.iter().enumerate() {
+                if f.is_null() {
+                    // No face in this frame: hold the last one and flag it lost.
+                    let prev =
+                        *out.last().with_context(|| format!("{}: frame 1 has no face", path.display()))?;
+                    out.push(prev);
+                    conf.push([0.0; 29]);
+                    continue;
+                }
+                let pts: Vec<[f32; 2]> = serde_json::from_value(f.clone())
+                    .with_context(|| format!("{}: frame {}: not a list of [x, y]", path.display(), k + 1))?;
+                let lm: [[f32; 2]; 68] = pts.try_into().map_err(|p: Vec<_>| {
+                    anyhow::anyhow!("{}: frame {}: {} landmarks, expected 68", path.display(), k + 1, p.len())
+                })?;
+                out.push(Schema::get().from_ibug68(&lm));
+                conf.push([1.0; 29]);
+            }
+            let any_lost = conf.iter().any(|c| c[0] == 0.0);
+            (out, any_lost.then_some(conf))
+        }
+        _ => {
+            let t = fap::Tracks::from_json(&text).with_context(|| format!("{}", path.display()))?;
+            (t.frames, t.confidence)
+        }
+    };
+    if frames.is_empty() {
+        bail!("{}: no frames", path.display());
+    }
+    let fps = fps.or(file_fps).or(meta_fps).unwrap_or(25.0);
+    let seq_dir = dir.join("frames").is_dir().then_some(dir);
+    Ok(Input { frames, confidence, fps, width, height, seq_dir })
+}
+
+fn track(seq: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
+    let src = sender::input::FrameSource::open(seq)?;
+    let (width, height) = (src.width().min(65535) as u16, src.height().min(65535) as u16);
+    drop(src);
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("tracking {bar:40} {pos}/{len} frames {per_sec} {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let opts = sender::TrackOptions { fps, ..Default::default() };
+    let t = sender::track_sequence(seq, &opts, &mut |done, total| {
+        if total > 0 && bar.length() != Some(total as u64) {
+            bar.set_length(total as u64);
+        }
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    if t.frames.is_empty() {
+        bail!("{}: no frames", seq.display());
+    }
+    Ok(Input {
+        frames: t.frames,
+        confidence: t.confidence,
+        fps: t.fps,
+        width,
+        height,
+        seq_dir: Some(seq.into()),
+    })
+}
+
+fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec<u8>> {
+    let img = match (image, seq) {
+        (Some(p), _) => image::open(p).with_context(|| format!("{}: cannot read image", p.display()))?,
+        (None, Some(seq)) => {
+            let mut src = sender::input::FrameSource::open(seq)?;
+            let f =
+                src.next().with_context(|| format!("{}: no frames for the keyframe", seq.display()))??;
+            let px: Vec<u8> = f.data.iter().map(|v| v.round().clamp(0.0, 255.0) as u8).collect();
+            let g = image::GrayImage::from_raw(f.width as u32, f.height as u32, px)
+                .context("keyframe: frame size mismatch")?;
+            image::DynamicImage::ImageLuma8(g)
+        }
+        (None, None) => bail!("--keyframe without IMAGE needs a sequence (or tracks next to frames/)"),
+    };
+    let mut out = Vec::new();
+    let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
+    img.to_rgb8().write_with_encoder(enc).context("keyframe: JPEG encoding failed")?;
+    Ok(out)
+}
+
+/// Coding error of decoded vs input FCPs in % IOD: (tracked mean, tracked max, all mean, all max).
+pub fn coding_error(input: &[FcpSet], decoded: &[FcpSet]) -> [f64; 4] {
+    let tracked = Schema::get().tracked_indices();
+    let (mut ts, mut tn, mut tm, mut als, mut an, mut am) = (0.0, 0usize, 0.0f64, 0.0, 0usize, 0.0f64);
+    for (a, b) in input.iter().zip(decoded) {
+        let d = f64::from(iod(a)).max(1e-6);
+        for i in 0..29 {
+            let e = 100.0 * f64::from(((a[i][0] - b[i][0]).powi(2) + (a[i][1] - b[i][1]).powi(2)).sqrt()) / d;
+            als += e;
+            an += 1;
+            am = am.max(e);
+            if tracked.contains(&i) {
+                ts += e;
+                tn += 1;
+                tm = tm.max(e);
+            }
+        }
+    }
+    [ts / tn.max(1) as f64, tm, als / an.max(1) as f64, am]
+}
+
+/// Encodes frames; returns (packets incl. header and End, the encoder's stats).
+pub fn encode_frames(
+    frames: &[FcpSet],
+    confidence: Option<&[[f32; 29]]>,
+    params: Params,
+    fps: f64,
+    size: (u16, u16),
+    keyframe: Option<Vec<u8>>,
+) -> (Vec<Packet>, fap::codec::EncoderStats) {
+    let mut enc = Encoder::new(params, &frames[0], fps as f32, size.0, size.1);
+    let mut packets = vec![enc.header(keyframe)];
+    for (i, f) in frames.iter().enumerate() {
+        let ts = (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
+        packets.extend(enc.push(f, confidence.and_then(|c| c.get(i)), ts));
+    }
+    packets.extend(enc.flush());
+    packets.push(Packet::End);
+    (packets, enc.stats().clone())
+}
 
 /// Runs `salam encode`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam encode` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let is_seq = args.input.is_dir()
+        || args.input.as_os_str() == "-"
+        || args.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m"));
+    let input = if is_seq { track(&args.input, args.fps)? } else { load_json(&args.input, args.fps)? };
+    let keyframe = match &args.keyframe {
+        None => None,
+        Some(img) => Some(keyframe_jpeg(img.as_deref(), input.seq_dir.as_deref())?),
+    };
+    let key_bytes = keyframe.as_ref().map_or(0, Vec::len);
+    let params = Params {
+        qscale: args.qscale,
+        keyint: args.keyint,
+        frames_per_packet: args.frames_per_packet,
+        ..Params::default()
+    };
+    let size = (input.width, input.height);
+    let conf = input.confidence.as_deref();
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_message(format!("encoding {} frames", input.frames.len()));
+    let (packets, stats) = encode_frames(&input.frames, conf, params.clone(), input.fps, size, keyframe);
+    let file = fap::container::write(&packets);
+    std::fs::write(&args.out, &file).with_context(|| format!("{}: cannot write", args.out.display()))?;
+    // Decode what we wrote: the error is what a receiver will see.
+    let back = fap::container::read(&file).context("re-reading our own output")?;
+    let (_, decoded) = decode_packets(&back).context("decoding our own output")?;
+    bar.finish_and_clear();
+    let dec_fcps: Vec<FcpSet> = decoded.iter().map(|d| d.fcps).collect();
+    let err = coding_error(&input.frames, &dec_fcps);
+    let n = input.frames.len() as f64;
+    let dur = n / input.fps;
+    let kbps = |bytes: f64| bytes * 8.0 / dur / 1000.0;
+    let payload_bits = stats.payload_bytes * 8;
+    let header_bytes = packets.first().map_or(0, |p| p.encode().len()) as f64;
+    let file_bits = file.len() as f64 * 8.0;
+    let file_bits_no_key = (file.len() as f64 - key_bytes as f64) * 8.0;
+    // Wire rate at 1 and at K frames per packet (and 5 for comparison).
+    let mut wire = vec![];
+    let mut ks = vec![1u8, 5, params.frames_per_packet.max(1)];
+    ks.sort_unstable();
+    ks.dedup();
+    for k in ks {
+        let p = Params { frames_per_packet: k, ..params.clone() };
+        let (_, s) = encode_frames(&input.frames, conf, p, input.fps, size, None);
+        let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * s.packets) as f64;
+        wire.push(
+            json!({"frames_per_packet": k, "packets": s.packets, "envelope_kbps": kbps(s.packet_bytes as f64),
+            "wire_kbps": kbps(bytes), "payload_kbps": kbps(s.payload_bytes as f64)}),
+        );
+    }
+    let hdr = &packets[0];
+    let codec = match hdr {
+        Packet::Header(h) => fap::codec::CodecHeader::from_stream(h).ok(),
+        _ => None,
+    };
+    let mut per_fap = vec![];
+    if let Some(c) = &codec {
+        for (k, ch) in c.channels.iter().enumerate() {
+            let bits = stats.costs.channel.get(k).copied().unwrap_or(0.0);
+            let name = fap::faps::channel(ch.fap).map_or("?", |c| c.name);
+            let unit = fap::faps::channel(ch.fap).map_or(fap::faps::Unit::Au, |c| c.unit);
+            let step_pct = (unit != fap::faps::Unit::Au).then(|| {
+                100.0 * f64::from(ch.step) * c.model.fapu.px_per_unit(unit) / f64::from(iod(&input.frames[0]))
+            });
+            per_fap.push(json!({"fap": ch.fap, "name": name, "step": ch.step, "step_pct_iod": step_pct,
+                "bits": bits, "bps": bits / dur}));
+        }
+        per_fap.push(
+            json!({"fap": 0, "name": "(flags)", "bits": stats.costs.flags, "bps": stats.costs.flags / dur}),
+        );
+    }
+    let wire_k = wire.iter().find(|w| w["frames_per_packet"] == json!(params.frames_per_packet)).cloned();
+    let report = json!({
+        "input": args.input.display().to_string(),
+        "out": args.out.display().to_string(),
+        "frames": input.frames.len(), "fps": input.fps, "duration_s": dur,
+        "qscale": params.qscale, "keyint": params.keyint, "frames_per_packet": params.frames_per_packet,
+        "intra_frames": stats.intra_frames, "packets": stats.packets,
+        "payload_bits": payload_bits, "payload_kbps": kbps(stats.payload_bytes as f64),
+        "payload_bits_per_frame": payload_bits as f64 / n,
+        "header_bytes": header_bytes, "keyframe_bytes": key_bytes,
+        "file_bytes": file.len(), "file_kbps": file_bits / dur / 1000.0,
+        "file_kbps_without_keyframe": file_bits_no_key / dur / 1000.0,
+        "wire_kbps": wire_k.as_ref().map(|w| w["wire_kbps"].clone()),
+        "wire": wire,
+        "error_tracked_mean_pct_iod": err[0], "error_tracked_max_pct_iod": err[1],
+        "error_all_mean_pct_iod": err[2], "error_all_max_pct_iod": err[3],
+        "per_fap": per_fap,
+    });
+    if args.json {
+        println!("{report}");
+        return Ok(());
+    }
+    println!(
+        "{} frames at {:.2} fps ({:.2} s), qscale {}, keyint {}, {} frame(s)/packet -> {}",
+        input.frames.len(),
+        input.fps,
+        dur,
+        params.qscale,
+        params.keyint,
+        params.frames_per_packet,
+        args.out.display()
+    );
+    println!(
+        "payload {} bits ({:.1} bit/frame) = {:.3} kbit/s; .salam file {} B = {:.3} kbit/s (header {} B, keyframe {} B)",
+        payload_bits,
+        payload_bits as f64 / n,
+        kbps(stats.payload_bytes as f64),
+        file.len(),
+        file_bits / dur / 1000.0,
+        header_bytes,
+        key_bytes
+    );
+    for w in &report["wire"].as_array().cloned().unwrap_or_default() {
+        println!(
+            "  {:>3} frame(s)/packet: {:>5} packets, envelope {:.3} kbit/s, wire (+{WIRE_OVERHEAD_BYTES} B/packet) {:.3} kbit/s",
+            w["frames_per_packet"],
+            w["packets"],
+            w["envelope_kbps"].as_f64().unwrap_or(0.0),
+            w["wire_kbps"].as_f64().unwrap_or(0.0)
+        );
+    }
+    println!(
+        "coding error (% IOD): tracked points mean {:.3} max {:.3}; all 29 points mean {:.3} max {:.3}",
+        err[0], err[1], err[2], err[3]
+    );
+    println!("{:>4}  {:<24} {:>6} {:>9} {:>10} {:>8}", "FAP", "name", "step", "step%IOD", "bits", "bit/s");
+    for f in &per_fap {
+        println!(
+            "{:>4}  {:<24} {:>6} {:>9} {:>10.1} {:>8.1}",
+            f["fap"],
+            f["name"].as_str().unwrap_or(""),
+            f.get("step").map_or(String::new(), |s| s.to_string()),
+            f.get("step_pct_iod").and_then(Value::as_f64).map_or(String::new(), |s| format!("{s:.2}")),
+            f["bits"].as_f64().unwrap_or(0.0),
+            f["bps"].as_f64().unwrap_or(0.0)
+        );
+    }
+    Ok(())
 }

@@ -1,0 +1,96 @@
+//! Rate–distortion table of the codec on the shared clips (synth: exact
+//! `fcp_gt.json`; real: dlib `landmarks_ref.json` through the fcp29 schema).
+//!
+//! `cargo run --release -p fap --example rate_distortion -- [DATA_DIR] [Q...]`
+//! (DATA_DIR defaults to `../shared/data` beside the repo; Q to 16 24 32 40 48).
+//! Columns: payload kbit/s at the clip's fps, coding error (decoded vs input
+//! FCPs, % IOD) over the 13 tracked points (mean, max) and over all 29.
+
+use fap::codec::{Encoder, Params, decode_packets};
+use fap::packet::Packet;
+use fap::schema::{FcpSet, Schema, iod};
+use std::path::{Path, PathBuf};
+
+fn load(dir: &Path) -> Option<(Vec<FcpSet>, f64)> {
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).ok()?).ok()?;
+    let fps = meta.get("fps").and_then(|v| v.as_f64()).unwrap_or(25.0);
+    if let Ok(t) = std::fs::read_to_string(dir.join("fcp_gt.json")) {
+        return Some((fap::Tracks::from_json(&t).ok()?.frames, fps));
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("landmarks_ref.json")).ok()?).ok()?;
+    let mut out: Vec<FcpSet> = vec![];
+    for f in v.get("frames")?.as_array()? {
+        let pts: Option<Vec<[f32; 2]>> = serde_json::from_value(f.clone()).ok();
+        match pts.and_then(|p| <[[f32; 2]; 68]>::try_from(p).ok()) {
+            Some(lm) => out.push(Schema::get().from_ibug68(&lm)),
+            None => out.push(*out.last()?),
+        }
+    }
+    Some((out, fps))
+}
+
+/// (payload kbit/s, tracked mean, tracked max, all mean, all max).
+pub fn measure(frames: &[FcpSet], fps: f64, params: Params) -> [f64; 5] {
+    let mut enc = Encoder::new(params, &frames[0], fps as f32, 0, 0);
+    let mut pk = vec![enc.header(None)];
+    for (i, f) in frames.iter().enumerate() {
+        pk.extend(enc.push(f, None, i as u64));
+    }
+    pk.extend(enc.flush());
+    pk.push(Packet::End);
+    let bytes = enc.stats().payload_bytes as f64;
+    let (_, dec) = decode_packets(&pk).expect("own stream decodes");
+    let tracked = Schema::get().tracked_indices();
+    let (mut ts, mut tm, mut als, mut am, mut tn, mut an) = (0.0, 0.0f64, 0.0, 0.0f64, 0.0, 0.0);
+    for (a, d) in frames.iter().zip(&dec) {
+        let s = f64::from(iod(a));
+        for (i, (p, q)) in a.iter().zip(&d.fcps).enumerate() {
+            let e = 100.0 * f64::from(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()) / s;
+            als += e;
+            an += 1.0;
+            am = am.max(e);
+            if tracked.contains(&i) {
+                ts += e;
+                tn += 1.0;
+                tm = tm.max(e);
+            }
+        }
+    }
+    [bytes * 8.0 / (frames.len() as f64 / fps) / 1000.0, ts / tn, tm, als / an, am]
+}
+
+fn main() {
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let data = if args.first().is_some_and(|a| Path::new(a).is_dir()) {
+        PathBuf::from(args.remove(0))
+    } else {
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
+    };
+    let qs: Vec<u16> = if args.is_empty() {
+        vec![16, 24, 32, 40, 48]
+    } else {
+        args.iter().filter_map(|a| a.parse().ok()).collect()
+    };
+    println!(
+        "{:<32} {:>4} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "clip", "q", "pay_kbps", "trk_mean", "trk_max", "all_mean", "all_max"
+    );
+    for set in ["synth", "real"] {
+        let Ok(rd) = std::fs::read_dir(data.join(set)) else { continue };
+        let mut dirs: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        dirs.sort();
+        for d in dirs {
+            let Some((frames, fps)) = load(&d) else { continue };
+            for &q in &qs {
+                let m = measure(&frames, fps, Params { qscale: q, ..Params::default() });
+                let name = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                println!(
+                    "{:<32} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}",
+                    name, q, m[0], m[1], m[2], m[3], m[4]
+                );
+            }
+        }
+    }
+}
