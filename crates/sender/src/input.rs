@@ -34,6 +34,28 @@ impl Frame {
         self.data[yc * self.width + xc]
     }
 
+    /// Halves the resolution with a 2×2 box filter into `out` (reused so a
+    /// pyramid costs no allocation per frame). Pixel `i` of the result covers
+    /// pixels `2i, 2i+1` here, so its centre is at `2i + 0.5`.
+    pub fn half_into(&self, out: &mut Frame) {
+        let (w, h) = ((self.width / 2).max(1), (self.height / 2).max(1));
+        out.width = w;
+        out.height = h;
+        out.data.resize(w * h, 0.0);
+        let sw = self.width;
+        if self.width < 2 || self.height < 2 {
+            out.data.fill(self.data[0]);
+            return;
+        }
+        for y in 0..h {
+            let r0 = &self.data[2 * y * sw..2 * y * sw + 2 * w];
+            let r1 = &self.data[(2 * y + 1) * sw..(2 * y + 1) * sw + 2 * w];
+            for (x, o) in out.data[y * w..(y + 1) * w].iter_mut().enumerate() {
+                *o = 0.25 * (r0[2 * x] + r0[2 * x + 1] + r1[2 * x] + r1[2 * x + 1]);
+            }
+        }
+    }
+
     /// Bilinear sample at sub-pixel coordinates (border clamped): the tracker
     /// keeps positions in floats and cuts templates at sub-pixel offsets.
     #[inline]

@@ -7,7 +7,7 @@
 //! point per frame.
 
 use crate::input::Frame;
-use crate::warp::{Affine, sample_patch};
+use crate::warp::{Affine, sample_patch, sample_rect};
 
 /// Template side (the paper's 11×11 flow window).
 pub const TSIDE: usize = 11;
@@ -83,23 +83,38 @@ pub fn search(
     t: &Template,
     scratch: &mut Scratch,
 ) -> usize {
-    let r = r.min(MAX_RADIUS);
-    let side = 2 * r + TSIDE;
-    let n = 2 * r + 1;
+    search_rect(frame, map, centre, r, r, t, scratch).0
+}
+
+/// As [`search`] over −rx..=rx × −ry..=ry (lips move far vertically, little
+/// sideways); scores are row-major with row length `2rx+1`. Returns the
+/// numbers of offsets `(2rx+1, 2ry+1)`.
+pub fn search_rect(
+    frame: &Frame,
+    map: &Affine,
+    centre: [f32; 2],
+    rx: usize,
+    ry: usize,
+    t: &Template,
+    scratch: &mut Scratch,
+) -> (usize, usize) {
+    let (rx, ry) = (rx.min(MAX_RADIUS), ry.min(MAX_RADIUS));
+    let (sx, sy) = (2 * rx + TSIDE, 2 * ry + TSIDE);
+    let (nx, ny) = (2 * rx + 1, 2 * ry + 1);
     let Scratch { patch, sum, sq, scores } = scratch;
-    sample_patch(frame, map, centre, side, &mut patch[..side * side]);
+    sample_rect(frame, map, centre, sx, sy, &mut patch[..sx * sy]);
     // Integral images of the patch for window sums (f64: no cancellation).
-    let iw = side + 1;
+    let iw = sx + 1;
     for x in 0..iw {
         sum[x] = 0.0;
         sq[x] = 0.0;
     }
-    for y in 0..side {
+    for y in 0..sy {
         let (mut rs, mut rq) = (0f64, 0f64);
         sum[(y + 1) * iw] = 0.0;
         sq[(y + 1) * iw] = 0.0;
-        for x in 0..side {
-            let v = f64::from(patch[y * side + x]);
+        for x in 0..sx {
+            let v = f64::from(patch[y * sx + x]);
             rs += v;
             rq += v * v;
             sum[(y + 1) * iw + x + 1] = sum[y * iw + x + 1] + rs;
@@ -107,37 +122,42 @@ pub fn search(
         }
     }
     let mut acc = [0f32; 2 * MAX_RADIUS + 1];
-    for dy in 0..n {
-        let acc = &mut acc[..n];
+    for dy in 0..ny {
+        let acc = &mut acc[..nx];
         acc.iter_mut().for_each(|a| *a = 0.0);
         for ry in 0..TSIDE {
-            let row = &patch[(dy + ry) * side..(dy + ry + 1) * side];
+            let row = &patch[(dy + ry) * sx..(dy + ry + 1) * sx];
             let trow = &t.v[ry * TSIDE..(ry + 1) * TSIDE];
             for (cx, &tv) in trow.iter().enumerate() {
-                let src = &row[cx..cx + n];
+                let src = &row[cx..cx + nx];
                 for (a, &s) in acc.iter_mut().zip(src) {
                     *a += tv * s;
                 }
             }
         }
-        for dx in 0..n {
+        for dx in 0..nx {
             let (y0, x0, y1, x1) = (dy, dx, dy + TSIDE, dx + TSIDE);
             let s = sum[y1 * iw + x1] - sum[y0 * iw + x1] - sum[y1 * iw + x0] + sum[y0 * iw + x0];
             let q = sq[y1 * iw + x1] - sq[y0 * iw + x1] - sq[y1 * iw + x0] + sq[y0 * iw + x0];
             let var = if t.zero_mean { q - s * s / TN as f64 } else { q };
-            scores[dy * n + dx] = if var > 1e-3 { acc[dx] / (var.sqrt() as f32) } else { 0.0 };
+            scores[dy * nx + dx] = if var > 1e-3 { acc[dx] / (var.sqrt() as f32) } else { 0.0 };
         }
     }
-    n
+    (nx, ny)
 }
 
-/// The best entry of the last search: `(dx, dy, score)` with offsets in −r..=r.
+/// The best entry of the last square search: `(dx, dy, score)`, offsets in −r..=r.
 pub fn best(scores: &[f32], n: usize) -> (isize, isize, f32) {
-    let r = (n / 2) as isize;
+    best_rect(scores, n, n)
+}
+
+/// The best entry of the last rectangular search.
+pub fn best_rect(scores: &[f32], nx: usize, ny: usize) -> (isize, isize, f32) {
+    let (rx, ry) = ((nx / 2) as isize, (ny / 2) as isize);
     let mut b = (0, 0, f32::NEG_INFINITY);
-    for (k, &s) in scores[..n * n].iter().enumerate() {
+    for (k, &s) in scores[..nx * ny].iter().enumerate() {
         if s > b.2 {
-            b = ((k % n) as isize - r, (k / n) as isize - r, s);
+            b = ((k % nx) as isize - rx, (k / nx) as isize - ry, s);
         }
     }
     b

@@ -13,7 +13,7 @@
 //!   match is poor, and re-acquisition around the neutral position.
 
 use crate::input::Frame;
-use crate::ncc::{Scratch, TSIDE, Template, best, refine, search};
+use crate::ncc::{Scratch, TSIDE, Template, best, refine, search, search_rect};
 use crate::warp::Affine;
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
 
@@ -35,13 +35,15 @@ pub const TRACKED: [usize; 13] = [1, 2, 3, 6, 7, 10, 11, 22, 23, 24, 25, 28, 29]
 
 /// Tunable constants of the default tracker; the defaults are what the
 /// evaluation chose. Public so experiments need no rebuild of callers.
-#[derive(Debug, Clone, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
 #[serde(default)]
 pub struct Params {
     /// Search radius for expression points (canonical px).
     pub radius: usize,
-    /// Search radius for head anchors (canonical px).
+    /// Search radius for head anchors at ¼ resolution (canonical px there).
     pub head_radius: usize,
+    /// Search radius for head anchors at full resolution, after the coarse pass.
+    pub fine_radius: usize,
     /// Number of head anchors picked from frame 1.
     pub anchors: usize,
     /// Weight of the displacement prior (score units per σ²).
@@ -54,6 +56,26 @@ pub struct Params {
     pub spread: f32,
     /// Tukey cutoff of the head fit, in px.
     pub head_cut: f32,
+    /// Spread of the nose tip around its head-predicted position (fraction of IOD).
+    pub nose_spread: f32,
+    /// Weight of the penalty on motion since the previous frame (per σ²).
+    pub motion: f32,
+    /// Lower lip kept this share of the two lips' thickness below the upper lip.
+    pub lip_gap: f32,
+    /// A match this far below the point's running mean score is held back.
+    pub drop: f32,
+    /// Prior weight of the mouth corners, × `prior`.
+    pub corner_prior: f32,
+    /// Prior weight of the upper lip, × `prior`.
+    pub upper_prior: f32,
+    /// Fit a full affine head map instead of a similarity.
+    pub affine: bool,
+    /// Vertical search reach of the lower lip, × `radius`.
+    pub lower_reach: f32,
+    /// Vertical search reach of the upper lip, × `radius`.
+    pub upper_reach: f32,
+    /// Horizontal search reach of the mouth corners, × `radius`.
+    pub corner_reach: f32,
     /// On fallback, go to the neutral position (true) or keep the previous
     /// head-relative position (false).
     pub fallback_neutral: bool,
@@ -64,13 +86,24 @@ impl Default for Params {
         Params {
             radius: 6,
             head_radius: 6,
+            fine_radius: 3,
             anchors: 24,
-            prior: 0.1,
+            prior: 0.03,
             fallback: 0.5,
             reacquire: 1.0,
             spread: 1.0,
             head_cut: 3.0,
             fallback_neutral: true,
+            lower_reach: 2.5,
+            affine: false,
+            corner_prior: 3.0,
+            upper_prior: 3.0,
+            drop: 0.2,
+            lip_gap: 0.6,
+            motion: 0.0,
+            nose_spread: 0.1,
+            upper_reach: 1.5,
+            corner_reach: 1.0,
         }
     }
 }
@@ -78,16 +111,27 @@ impl Default for Params {
 /// Anatomical spread (σx, σy) of each tracked point around its neutral
 /// position, as a fraction of the inter-ocular distance: lips open far down,
 /// lids little sideways, the nose tip is rigid.
-fn spread(id: usize) -> [f32; 2] {
+fn spread(p: &Params, id: usize) -> [f32; 2] {
     match id {
+        22 => [p.nose_spread, p.nose_spread],
         1 => [0.08, 0.12],
         2 => [0.10, 0.35],
         3 | 23 => [0.15, 0.10],
         6 | 24 => [0.03, 0.08],
         7 | 25 => [0.03, 0.05],
         10 | 28 | 11 | 29 => [0.06, 0.10],
-        22 => [0.03, 0.03],
         _ => [0.1, 0.1],
+    }
+}
+
+/// Search reach per axis relative to the base radius: the lower lip drops
+/// fast with the jaw, mouth corners spread sideways.
+fn reach(p: &Params, id: usize) -> [f32; 2] {
+    match id {
+        2 => [1.0, p.lower_reach],
+        1 => [1.0, p.upper_reach],
+        3 | 23 => [p.corner_reach, 1.0],
+        _ => [1.0, 1.0],
     }
 }
 
@@ -123,7 +167,14 @@ struct PaperState {
 struct Anchor {
     at: [f32; 2],
     t: Template,
+    /// Template at the coarse pyramid level (4× wider context) and its position there.
+    coarse: Template,
+    at_coarse: [f32; 2],
 }
+
+/// Pyramid level of the coarse head search: ¼ resolution, so a ±6 px search
+/// there reaches ±24 px of head motion per frame.
+const COARSE: u32 = 2;
 
 struct DefaultState {
     p: Params,
@@ -134,10 +185,16 @@ struct DefaultState {
     /// Canonical (frame-1) positions of the tracked points, in TRACKED order.
     u: Vec<[f32; 2]>,
     sigma: Vec<[f32; 2]>,
+    /// Running mean of each point's accepted match score.
+    score_avg: Vec<f32>,
+    /// Least canonical distance of the lower lip below the upper lip.
+    lip_gap: f32,
     src: Vec<[f32; 2]>,
     dst: Vec<[f32; 2]>,
     w0: Vec<f32>,
     w: Vec<f32>,
+    half: Frame,
+    quarter: Frame,
 }
 
 impl Tracker {
@@ -273,9 +330,22 @@ fn pick_anchors(f: &Frame, init: &FcpSet, n: usize) -> Vec<[f32; 2]> {
 impl DefaultState {
     fn new(first: &Frame, init: &FcpSet, p: Params) -> DefaultState {
         let d = iod(init).max(10.0);
+        let mut half = Frame { width: 0, height: 0, data: Vec::new() };
+        let mut quarter = half.clone();
+        first.half_into(&mut half);
+        half.half_into(&mut quarter);
+        let to_coarse = Affine::to_level(COARSE);
         let anchors = pick_anchors(first, init, p.anchors)
             .into_iter()
-            .map(|at| Anchor { at, t: Template::cut(first, &Affine::IDENTITY, at, true) })
+            .map(|at| {
+                let at_coarse = to_coarse.apply(at);
+                Anchor {
+                    at,
+                    t: Template::cut(first, &Affine::IDENTITY, at, true),
+                    coarse: Template::cut(&quarter, &Affine::IDENTITY, at_coarse, true),
+                    at_coarse,
+                }
+            })
             .filter(|a| a.t.textured)
             .collect::<Vec<_>>();
         let templates =
@@ -283,7 +353,7 @@ impl DefaultState {
         let sigma = TRACKED
             .iter()
             .map(|&id| {
-                let s = spread(id);
+                let s = spread(&p, id);
                 [s[0] * d * p.spread, s[1] * d * p.spread]
             })
             .collect();
@@ -296,20 +366,60 @@ impl DefaultState {
             templates,
             u: TRACKED.iter().map(|&id| init[fcp(id)]).collect(),
             sigma,
+            score_avg: vec![0.9; TRACKED.len()],
+            lip_gap: p.lip_gap
+                * ((init[fcp(4)][1] - init[fcp(1)][1]).max(0.0)
+                    + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)),
             src: Vec::with_capacity(k),
             dst: Vec::with_capacity(k),
             w0: Vec::with_capacity(k),
             w: Vec::with_capacity(k),
+            half,
+            quarter,
         }
     }
 
+    /// Coarse-to-fine head estimate: all anchors at ¼ resolution (large
+    /// motion), then at full resolution with sub-pixel peaks. Returns the
+    /// share of anchors that agreed with the fit, as the head confidence.
     fn update_head(&mut self, frame: &Frame, sc: &mut Scratch) -> f32 {
+        frame.half_into(&mut self.half);
+        self.half.half_into(&mut self.quarter);
+        let from_coarse = Affine::to_level(COARSE).inverse().unwrap_or(Affine::IDENTITY);
+        // Coarse pass.
+        self.src.clear();
+        self.dst.clear();
+        self.w0.clear();
+        let map = self.head.at_level(COARSE);
+        for a in &self.anchors {
+            if !a.coarse.textured {
+                continue;
+            }
+            let n = search(&self.quarter, &map, a.at_coarse, self.p.head_radius, &a.coarse, sc);
+            let (dx, dy, s) = best(&sc.scores, n);
+            if s < 0.5 {
+                continue;
+            }
+            let c = [a.at_coarse[0] + dx as f32, a.at_coarse[1] + dy as f32];
+            let (q, s) = refine(&self.quarter, &map, c, &a.coarse, 2, sc);
+            self.src.push(a.at);
+            self.dst.push(from_coarse.apply(map.apply(q)));
+            self.w0.push(s.max(0.0));
+        }
+        let cut = self.p.head_cut * (1 << COARSE) as f32;
+        if self.src.len() >= 3
+            && let Some(m) =
+                Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, self.p.affine, &mut self.w)
+        {
+            self.head = m;
+        }
+        // Fine pass.
         self.src.clear();
         self.dst.clear();
         self.w0.clear();
         let prev = self.head;
         for a in &self.anchors {
-            let n = search(frame, &prev, a.at, self.p.head_radius, &a.t, sc);
+            let n = search(frame, &prev, a.at, self.p.fine_radius, &a.t, sc);
             let (dx, dy, s) = best(&sc.scores, n);
             if s < 0.6 {
                 continue;
@@ -322,7 +432,9 @@ impl DefaultState {
         if self.src.len() < 3 {
             return 0.0;
         }
-        let Some(m) = Affine::fit_robust(&self.src, &self.dst, &self.w0, self.p.head_cut, &mut self.w) else {
+        let Some(m) =
+            Affine::fit_robust(&self.src, &self.dst, &self.w0, self.p.head_cut, self.p.affine, &mut self.w)
+        else {
             return 0.0;
         };
         self.head = m;
@@ -331,17 +443,36 @@ impl DefaultState {
     }
 
     /// Best prior-weighted match around canonical `c`; returns (position, raw score, cost).
-    fn match_point(&self, frame: &Frame, k: usize, c: [f32; 2], sc: &mut Scratch) -> ([f32; 2], f32, f32) {
-        let n = search(frame, &self.head, c, self.p.radius, &self.templates[k], sc);
-        let r = (n / 2) as isize;
+    fn match_point(
+        &self,
+        frame: &Frame,
+        k: usize,
+        c: [f32; 2],
+        min_y: f32,
+        sc: &mut Scratch,
+    ) -> ([f32; 2], f32, f32) {
+        let ext = reach(&self.p, TRACKED[k]);
+        let (rx, ry) = ((ext[0] * self.p.radius as f32) as usize, (ext[1] * self.p.radius as f32) as usize);
+        let (nx, ny) = search_rect(frame, &self.head, c, rx, ry, &self.templates[k], sc);
+        let (rx, ry) = (rx as isize, ry as isize);
         let neutral = self.init[fcp(TRACKED[k])];
+        let prev = self.u[k];
         let sg = self.sigma[k];
+        let prior = match TRACKED[k] {
+            3 | 23 => self.p.prior * self.p.corner_prior,
+            1 => self.p.prior * self.p.upper_prior,
+            _ => self.p.prior,
+        };
         let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
-        for (idx, &s) in sc.scores[..n * n].iter().enumerate() {
-            let p = [c[0] + ((idx % n) as isize - r) as f32, c[1] + ((idx / n) as isize - r) as f32];
+        for (idx, &s) in sc.scores[..nx * ny].iter().enumerate() {
+            let p = [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
+            if p[1] < min_y {
+                continue;
+            }
             let ex = (p[0] - neutral[0]) / sg[0];
             let ey = (p[1] - neutral[1]) / sg[1];
-            let cost = s - self.p.prior * (ex * ex + ey * ey);
+            let (mx, my) = ((p[0] - prev[0]) / sg[0], (p[1] - prev[1]) / sg[1]);
+            let cost = s - prior * (ex * ex + ey * ey) - self.p.motion * (mx * mx + my * my);
             if cost > best.2 {
                 best = (p, s, cost);
             }
@@ -355,26 +486,38 @@ impl DefaultState {
         for (k, &id) in TRACKED.iter().enumerate() {
             let neutral = self.init[fcp(id)];
             let c = [self.u[k][0].round(), self.u[k][1].round()];
-            let mut m = self.match_point(frame, k, c, sc);
+            // The lower lip stays below the upper lip by (most of) the two
+            // lips' thickness: an open mouth's upper-lip/teeth edge looks
+            // like the lower lip's edge and must not capture it.
+            let min_y = if id == 2 { self.u[0][1] + self.lip_gap } else { f32::NEG_INFINITY };
+            let mut m = self.match_point(frame, k, c, min_y, sc);
             let sg = self.sigma[k];
             let far = ((self.u[k][0] - neutral[0]) / sg[0]).hypot((self.u[k][1] - neutral[1]) / sg[1]);
             if far > self.p.reacquire {
-                let m2 = self.match_point(frame, k, [neutral[0].round(), neutral[1].round()], sc);
+                let m2 = self.match_point(frame, k, [neutral[0].round(), neutral[1].round()], min_y, sc);
                 if m2.2 > m.2 {
                     m = m2;
                 }
             }
-            if m.1 < self.p.fallback {
+            if m.1 < self.p.fallback || !m.1.is_finite() {
                 if self.p.fallback_neutral {
                     self.u[k] = neutral;
                 }
                 conf[fcp(id)] = 0.25 * m.1.max(0.0);
                 continue;
             }
+            if m.1 < self.score_avg[k] - self.p.drop {
+                // Much worse than this point usually matches (an occluder, a
+                // deformation the template does not know): hold it where the
+                // head carries it rather than follow a doubtful peak.
+                conf[fcp(id)] = 0.5 * m.1.max(0.0);
+                continue;
+            }
             let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], 3, sc);
             // A refinement that runs away from the integer peak is not trusted.
             self.u[k] = if (q[0] - m.0[0]).abs() <= 1.0 && (q[1] - m.0[1]).abs() <= 1.0 { q } else { m.0 };
             conf[fcp(id)] = s.clamp(0.0, 1.0);
+            self.score_avg[k] += 0.1 * (m.1 - self.score_avg[k]);
         }
         let mut canon = self.init;
         for (k, &id) in TRACKED.iter().enumerate() {

@@ -46,6 +46,32 @@ impl Affine {
         [self.a * v[0] + self.b * v[1], self.c * v[0] + self.d * v[1]]
     }
 
+    /// `self ∘ other`: apply `other` first.
+    pub fn then_after(&self, other: &Affine) -> Affine {
+        Affine {
+            a: self.a * other.a + self.b * other.c,
+            b: self.a * other.b + self.b * other.d,
+            c: self.c * other.a + self.d * other.c,
+            d: self.c * other.b + self.d * other.d,
+            tx: self.a * other.tx + self.b * other.ty + self.tx,
+            ty: self.c * other.tx + self.d * other.ty + self.ty,
+        }
+    }
+
+    /// Full-resolution pixel coordinates to pyramid level `level` (each level
+    /// halves with a 2×2 box, so centres shift by half a pixel per level).
+    pub fn to_level(level: u32) -> Affine {
+        let s = 1.0 / (1u32 << level) as f32;
+        Affine { a: s, b: 0.0, c: 0.0, d: s, tx: 0.5 * s - 0.5, ty: 0.5 * s - 0.5 }
+    }
+
+    /// The same head map expressed between level-`level` images.
+    pub fn at_level(&self, level: u32) -> Affine {
+        let to = Affine::to_level(level);
+        let from = to.inverse().unwrap_or(Affine::IDENTITY);
+        to.then_after(self).then_after(&from)
+    }
+
     /// The inverse map, `None` when singular.
     pub fn inverse(&self) -> Option<Affine> {
         let det = self.a * self.d - self.b * self.c;
@@ -93,6 +119,52 @@ impl Affine {
         r.is_sane().then_some(r)
     }
 
+    /// Weighted least-squares full affine map (adds shear and anisotropic
+    /// scale: a nod or turn foreshortens the face); needs three points.
+    pub fn fit_affine(src: &[[f32; 2]], dst: &[[f32; 2]], w: &[f32]) -> Option<Affine> {
+        let sw: f64 = w.iter().map(|&v| f64::from(v)).sum();
+        if sw <= 1e-9 || w.iter().filter(|&&v| v > 0.0).count() < 3 {
+            return None;
+        }
+        let mut ms = [0f64; 2];
+        let mut md = [0f64; 2];
+        for ((s, t), &k) in src.iter().zip(dst).zip(w) {
+            let k = f64::from(k);
+            for i in 0..2 {
+                ms[i] += k * f64::from(s[i]);
+                md[i] += k * f64::from(t[i]);
+            }
+        }
+        ms = [ms[0] / sw, ms[1] / sw];
+        md = [md[0] / sw, md[1] / sw];
+        let (mut sxx, mut sxy, mut syy) = (0f64, 0f64, 0f64);
+        let (mut xu, mut yu, mut xv, mut yv) = (0f64, 0f64, 0f64, 0f64);
+        for ((s, t), &k) in src.iter().zip(dst).zip(w) {
+            let k = f64::from(k);
+            let (x, y) = (f64::from(s[0]) - ms[0], f64::from(s[1]) - ms[1]);
+            let (u, v) = (f64::from(t[0]) - md[0], f64::from(t[1]) - md[1]);
+            sxx += k * x * x;
+            sxy += k * x * y;
+            syy += k * y * y;
+            xu += k * x * u;
+            yu += k * y * u;
+            xv += k * x * v;
+            yv += k * y * v;
+        }
+        let det = sxx * syy - sxy * sxy;
+        if det.abs() < 1e-9 * (sxx * syy).max(1e-9) {
+            return None;
+        }
+        let a = (syy * xu - sxy * yu) / det;
+        let b = (sxx * yu - sxy * xu) / det;
+        let c = (syy * xv - sxy * yv) / det;
+        let d = (sxx * yv - sxy * xv) / det;
+        let tx = md[0] - (a * ms[0] + b * ms[1]);
+        let ty = md[1] - (c * ms[0] + d * ms[1]);
+        let r = Affine { a: a as f32, b: b as f32, c: c as f32, d: d as f32, tx: tx as f32, ty: ty as f32 };
+        r.is_sane().then_some(r)
+    }
+
     /// Rejects maps no face can produce between two video frames.
     fn is_sane(&self) -> bool {
         let s = (self.a * self.d - self.b * self.c).abs().sqrt();
@@ -108,10 +180,13 @@ impl Affine {
         dst: &[[f32; 2]],
         w0: &[f32],
         cut: f32,
+        affine: bool,
         weights: &mut Vec<f32>,
     ) -> Option<Affine> {
         weights.clear();
         weights.extend_from_slice(w0);
+        let fit = if affine { Affine::fit_affine } else { Affine::fit_similarity };
+        // Start from the similarity (fewer unknowns, steadier with outliers).
         let mut m = Affine::fit_similarity(src, dst, weights)?;
         for _ in 0..6 {
             for (k, (s, t)) in src.iter().zip(dst).enumerate() {
@@ -120,7 +195,7 @@ impl Affine {
                 let q = 1.0 - r2 / (cut * cut);
                 weights[k] = if q > 0.0 { w0[k] * q * q } else { 0.0 };
             }
-            match Affine::fit_similarity(src, dst, weights) {
+            match fit(src, dst, weights) {
                 Some(n) => m = n,
                 None => break,
             }
@@ -134,16 +209,21 @@ impl Affine {
 /// frame at `map(centre + (i - side/2, j - side/2))`. With the identity map
 /// and an integer centre this copies pixels exactly.
 pub fn sample_patch(frame: &Frame, map: &Affine, centre: [f32; 2], side: usize, out: &mut [f32]) {
-    let h = (side / 2) as f32;
-    let o = map.apply([centre[0] - h, centre[1] - h]);
+    sample_rect(frame, map, centre, side, side, out);
+}
+
+/// As [`sample_patch`] for a `sx`×`sy` rectangle (`out[j*sx+i]`).
+pub fn sample_rect(frame: &Frame, map: &Affine, centre: [f32; 2], sx: usize, sy: usize, out: &mut [f32]) {
+    let (hx, hy) = ((sx / 2) as f32, (sy / 2) as f32);
+    let o = map.apply([centre[0] - hx, centre[1] - hy]);
     let (ex, ey) = ([map.a, map.c], [map.b, map.d]);
     let axis_aligned = map.b == 0.0 && map.c == 0.0 && map.a == 1.0 && map.d == 1.0;
     let inside = |x: f32, y: f32| {
         x >= 0.0 && y >= 0.0 && x < (frame.width - 1) as f32 && y < (frame.height - 1) as f32
     };
-    let far = map.apply([centre[0] + h, centre[1] + h]);
-    let c1 = map.apply([centre[0] + h, centre[1] - h]);
-    let c2 = map.apply([centre[0] - h, centre[1] + h]);
+    let far = map.apply([centre[0] + hx, centre[1] + hy]);
+    let c1 = map.apply([centre[0] + hx, centre[1] - hy]);
+    let c2 = map.apply([centre[0] - hx, centre[1] + hy]);
     if axis_aligned && inside(o[0], o[1]) && inside(far[0], far[1]) {
         // Pure shift: one set of bilinear weights for the whole patch.
         let (x0, y0) = (o[0].floor(), o[1].floor());
@@ -151,21 +231,21 @@ pub fn sample_patch(frame: &Frame, map: &Affine, centre: [f32; 2], side: usize, 
         let (x0, y0) = (x0 as usize, y0 as usize);
         let w = frame.width;
         let (w00, w01, w10, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
-        for j in 0..side {
-            let r0 = &frame.data[(y0 + j) * w + x0..(y0 + j) * w + x0 + side + 1];
-            let r1 = &frame.data[(y0 + j + 1) * w + x0..(y0 + j + 1) * w + x0 + side + 1];
-            let dst = &mut out[j * side..(j + 1) * side];
-            for i in 0..side {
+        for j in 0..sy {
+            let r0 = &frame.data[(y0 + j) * w + x0..(y0 + j) * w + x0 + sx + 1];
+            let r1 = &frame.data[(y0 + j + 1) * w + x0..(y0 + j + 1) * w + x0 + sx + 1];
+            let dst = &mut out[j * sx..(j + 1) * sx];
+            for i in 0..sx {
                 dst[i] = w00 * r0[i] + w01 * r0[i + 1] + w10 * r1[i] + w11 * r1[i + 1];
             }
         }
         return;
     }
     let all_inside = [o, far, c1, c2].iter().all(|p| inside(p[0], p[1]));
-    for j in 0..side {
+    for j in 0..sy {
         let rx = o[0] + j as f32 * ey[0];
         let ry = o[1] + j as f32 * ey[1];
-        let dst = &mut out[j * side..(j + 1) * side];
+        let dst = &mut out[j * sx..(j + 1) * sx];
         if all_inside {
             let w = frame.width;
             for (i, v) in dst.iter_mut().enumerate() {
@@ -199,7 +279,7 @@ mod tests {
         let mut dst: Vec<[f32; 2]> = src.iter().map(|p| truth.apply(*p)).collect();
         dst[3][1] += 25.0;
         let mut w = Vec::new();
-        let m = Affine::fit_robust(&src, &dst, &[1.0; 10], 3.0, &mut w).unwrap();
+        let m = Affine::fit_robust(&src, &dst, &[1.0; 10], 3.0, false, &mut w).unwrap();
         for (s, t) in src.iter().zip(&dst).skip(4) {
             let p = m.apply(*s);
             assert!((p[0] - t[0]).abs() < 1e-2 && (p[1] - t[1]).abs() < 1e-2);
