@@ -39,21 +39,6 @@ fn read_tracks(p: &Path) -> Result<Tracks> {
     Tracks::from_json(&text).with_context(|| format!("{}", p.display()))
 }
 
-/// Mean and max point distance between two track sets, in % of the first set's IOD.
-fn error_pct(a: &Tracks, b: &Tracks) -> (f64, f64) {
-    let (mut sum, mut n, mut max) = (0f64, 0usize, 0f64);
-    for (fa, fb) in a.frames.iter().zip(&b.frames) {
-        let d = f64::from(fap::schema::iod(fa).max(1e-3));
-        for (p, q) in fa.iter().zip(fb) {
-            let e = f64::from(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()) / d * 100.0;
-            sum += e;
-            n += 1;
-            max = max.max(e);
-        }
-    }
-    (sum / n.max(1) as f64, max)
-}
-
 /// Runs `salam demo`.
 pub fn run(args: Args) -> Result<()> {
     let seq = match args.seq {
@@ -100,7 +85,7 @@ pub fn run(args: Args) -> Result<()> {
     let decoded = read_tracks(&out.join("decoded.json"))?;
     let bytes = std::fs::metadata(out.join("call.salam")).map(|m| m.len()).unwrap_or(0);
     let secs = tracks.frames.len() as f64 / tracks.fps;
-    let (code_mean, code_max) = error_pct(&tracks, &decoded);
+    let (code_mean, code_max) = super::eval::error_pct(&tracks.frames, &decoded.frames);
     let mut rows = vec![
         ("frames".to_string(), format!("{} at {} fps ({secs:.1} s)", tracks.frames.len(), tracks.fps)),
         (
