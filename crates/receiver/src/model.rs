@@ -769,6 +769,7 @@ fn field_weights(
     let yb = local(n[fcp(2)])[1].max(yc + 0.02);
     let xc = 0.5 * (local(n[fcp(3)])[0].abs() + local(n[fcp(23)])[0].abs());
     let xe = (0.5 * (local(n[fcp(12)])[0].abs() + local(n[fcp(20)])[0].abs())).max(xc + 0.05);
+    let ychin = local(n[fcp(16)])[1].max(yb + 0.05);
     let sigma = 0.2 * iod;
     let mut out = Vec::new();
     for (i, rule) in rules.iter().enumerate() {
@@ -779,11 +780,16 @@ fn field_weights(
         let l = local(p);
         let tv = ((l[1] - yc) / (yb - yc)).clamp(0.0, 1.0);
         let th = ((xe - l[0].abs()) / (xe - xc)).clamp(0.0, 1.0);
-        let wj = tv * tv * (3.0 - 2.0 * tv) * th;
+        let mut wj = tv * tv * (3.0 - 2.0 * tv) * th;
         let mut w = [0.0f32; CONTROLS.len()];
-        // The outline is not tracked: only the jaw moves it.
+        // The outline is not tracked: only the jaw moves it, as a hinge near
+        // the ears (weight linear in height from 15 % of the eye-to-chin
+        // distance, 1.05 at the chin; fitted on the synth ground truth).
         let on_outline = (12..=20).any(|id| pts[i] == n[fcp(id)]);
-        if !on_outline {
+        if on_outline {
+            let yh = 0.15 * ychin;
+            wj = wj.max((1.05 * (l[1] - yh) / (ychin - yh)).clamp(0.0, 1.1));
+        } else {
             for (wk, &j) in w.iter_mut().zip(&CONTROLS) {
                 let r = len(sub(p, n[j])) / sigma;
                 *wk = (-r * r).exp();

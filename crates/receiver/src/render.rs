@@ -46,7 +46,7 @@ const PUPIL: [u8; 3] = [18, 18, 24];
 
 fn mix(a: [u8; 3], b: [u8; 3], t: f32) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
-    [0, 1, 2].map(|c| (f32::from(a[c]) + (f32::from(b[c]) - f32::from(a[c])) * t).round() as u8)
+    [0, 1, 2].map(|c| (f32::from(a[c]) + (f32::from(b[c]) - f32::from(a[c])) * t + 0.5) as u8)
 }
 
 /// A plane `f(x, y) = a*x + b*y + c` through three values at three points.
@@ -95,8 +95,15 @@ pub fn cartoon(mesh: &Mesh, width: u32, height: u32, opts: &RenderOptions) -> Rg
                 });
             }
             Region::Background => {
+                // A vertical gradient: one colour per row, cached across the row.
                 let h = height.max(1) as f32;
-                acc.fill(v, |_, y| mix(base, [24, 28, 38], y / h));
+                let mut row = (f32::NAN, base);
+                acc.fill(v, |_, y| {
+                    if row.0 != y {
+                        row = (y, mix(base, [24, 28, 38], y / h));
+                    }
+                    row.1
+                });
             }
             _ => {
                 let s = t.map(|i| topo.shade[usize::from(i)]);
