@@ -1,2 +1,27 @@
 //! Salam relay server: websocket rooms that fan a publisher's packets out to
 //! viewers, with late-join resync, backpressure, tokens and metrics.
+//!
+//! * [`app`] — routes and `serve` (graceful shutdown).
+//! * [`relay`] — the room registry and shared state.
+//! * [`room`] — fan-out, late-join replay and the lagging-viewer policy.
+//! * [`conn`] — one websocket: rules, limits, reader and writer tasks.
+//! * [`control`] — the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
+//! * [`token`] — HMAC-SHA256 room tokens.
+//! * [`metrics`] — Prometheus counters and the latency histogram.
+//! * [`client`] — the native websocket client used by `salam send`/`view`, tests and the bench.
+//! * [`bench`] — the load generator behind `salam bench relay`.
+
+pub mod app;
+pub mod client;
+pub mod config;
+pub mod conn;
+pub mod control;
+pub mod metrics;
+pub mod relay;
+pub mod room;
+pub mod token;
+
+pub use app::{ServeError, check_bind, router, serve};
+pub use config::{Config, Limits};
+pub use relay::Relay;
+pub use token::{Claims, Role};

@@ -1,10 +1,89 @@
-//! `salam serve` (not built yet: its issue owns this file).
+//! `salam serve`: the websocket relay (see `proto/CONTROL.md`).
+
+use anyhow::Context;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::time::Duration;
 
 /// Arguments of `salam serve`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Address to listen on. Without SALAM_SECRET only loopback addresses are allowed.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: SocketAddr,
+    /// Largest websocket message accepted, bytes (larger: close 1009).
+    #[arg(long, default_value_t = 64 * 1024)]
+    max_message_bytes: usize,
+    /// Packets per second one publisher may send (more: close 1008).
+    #[arg(long, default_value_t = 200)]
+    max_packets_per_sec: u32,
+    /// Participants per room (the next one: close 1013).
+    #[arg(long, default_value_t = 4096)]
+    max_participants: usize,
+    /// Rooms per relay (the next one: close 1013).
+    #[arg(long, default_value_t = 4096)]
+    max_rooms: usize,
+    /// Seconds without any message (pongs count) before a connection is closed (1001).
+    #[arg(long, default_value_t = 30.0)]
+    idle_timeout: f64,
+    /// Packets queued per viewer before it starts losing P-frames.
+    #[arg(long, default_value_t = 256)]
+    queue: usize,
+}
 
-/// Runs `salam serve`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam serve` is not implemented yet")
+/// Runs `salam serve` until SIGTERM or Ctrl-C.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.idle_timeout.is_finite() && args.idle_timeout > 0.0,
+        "--idle-timeout must be a positive number of seconds"
+    );
+    let secret = std::env::var("SALAM_SECRET").ok().filter(|s| !s.is_empty()).map(String::into_bytes);
+    server::check_bind(args.addr, secret.as_deref())?;
+    let limits = server::Limits {
+        max_message_bytes: args.max_message_bytes,
+        max_packets_per_sec: args.max_packets_per_sec,
+        max_participants_per_room: args.max_participants,
+        max_rooms: args.max_rooms,
+        idle_timeout: Duration::from_secs_f64(args.idle_timeout),
+        viewer_queue: args.queue.max(2),
+        ..server::Limits::default()
+    };
+    if secret.is_none() {
+        tracing::warn!("no SALAM_SECRET: serving open (no tokens), loopback only");
+    }
+    let relay = std::sync::Arc::new(server::Relay::new(server::Config { limits, secret }));
+    let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(args.addr)
+            .await
+            .with_context(|| format!("binding {}", args.addr))?;
+        let local = listener.local_addr()?;
+        // One stdout line a script (or `salam bench relay`) can wait for.
+        println!("listening on http://{local}");
+        std::io::stdout().flush()?;
+        server::serve(listener, relay, shutdown_signal()).await?;
+        eprintln!("salam serve: shut down");
+        Ok(())
+    })
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
 }

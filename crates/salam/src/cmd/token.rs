@@ -1,10 +1,63 @@
-//! `salam token` (not built yet: its issue owns this file).
+//! `salam token`: mints a signed room token from `SALAM_SECRET`.
+
+use anyhow::Context;
+use server::token::{Claims, Role, mint, unix_now};
 
 /// Arguments of `salam token`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Room the token is good for.
+    #[arg(long)]
+    room: String,
+    /// What the holder may do: publish (publish and view) or view.
+    #[arg(long, default_value = "publish")]
+    role: String,
+    /// Lifetime: a number with s, m, h or d (e.g. 90s, 30m, 1h, 7d).
+    #[arg(long, default_value = "1h")]
+    ttl: String,
+}
 
-/// Runs `salam token`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam token` is not implemented yet")
+/// Parses `90s`, `30m`, `1h`, `7d` (a bare number is seconds).
+pub fn parse_ttl(s: &str) -> anyhow::Result<u64> {
+    let s = s.trim();
+    let (num, unit) = match s.char_indices().find(|(_, c)| !c.is_ascii_digit()) {
+        Some((i, _)) => (&s[..i], &s[i..]),
+        None => (s, "s"),
+    };
+    let n: u64 = num.parse().with_context(|| format!("--ttl {s:?}: expected e.g. 30m, 1h, 7d"))?;
+    let mul = match unit {
+        "s" => 1,
+        "m" => 60,
+        "h" => 3600,
+        "d" => 86_400,
+        _ => anyhow::bail!("--ttl {s:?}: unit must be s, m, h or d"),
+    };
+    n.checked_mul(mul).filter(|&t| t > 0).with_context(|| format!("--ttl {s:?}: must be positive and sane"))
+}
+
+/// Runs `salam token`: prints the token on stdout.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let secret = std::env::var("SALAM_SECRET").ok().filter(|s| !s.is_empty());
+    let secret = secret.context("SALAM_SECRET is not set: it is the key tokens are signed with")?;
+    anyhow::ensure!(server::app::valid_room(&args.room), "--room {:?}: 1-64 of [A-Za-z0-9._-]", args.room);
+    let role: Role = args.role.parse()?;
+    let exp = unix_now().saturating_add(parse_ttl(&args.ttl)?);
+    println!("{}", mint(secret.as_bytes(), &Claims { room: args.room, role, exp })?);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_ttl;
+
+    #[test]
+    fn ttl_units() {
+        assert_eq!(parse_ttl("90").unwrap(), 90);
+        assert_eq!(parse_ttl("30m").unwrap(), 1800);
+        assert_eq!(parse_ttl("1h").unwrap(), 3600);
+        assert_eq!(parse_ttl("7d").unwrap(), 604_800);
+        assert!(parse_ttl("1y").is_err());
+        assert!(parse_ttl("0s").is_err());
+        assert!(parse_ttl("h").is_err());
+    }
 }

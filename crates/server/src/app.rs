@@ -1,0 +1,173 @@
+//! HTTP surface: `/ws/{room}`, `/healthz`, `/metrics`, `/rooms`, and `serve`
+//! with graceful shutdown.
+
+use crate::conn;
+use crate::relay::Relay;
+use crate::token::{Role, unix_now, verify};
+use axum::Router;
+use axum::extract::ws::WebSocketUpgrade;
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Json, Response};
+use axum::routing::get;
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::Duration;
+use thiserror::Error;
+use tokio::net::TcpListener;
+
+/// Websocket read buffer per connection. Packets are a few dozen bytes, and
+/// thousands of idle viewers must stay cheap (tungstenite allocates it eagerly).
+const READ_BUFFER: usize = 4 * 1024;
+
+/// How long `serve` waits, after the listener stops, for connections to send their close frames.
+const DRAIN: Duration = Duration::from_secs(5);
+
+/// Why `serve` refused to start.
+#[derive(Debug, Error)]
+pub enum ServeError {
+    /// Open mode (no secret) on a non-loopback address would let anyone in.
+    #[error(
+        "no SALAM_SECRET: refusing to serve open on non-loopback address {0} (set SALAM_SECRET or bind 127.0.0.1)"
+    )]
+    OpenNonLoopback(SocketAddr),
+    /// The socket failed.
+    #[error("serve: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Refuses an open relay anywhere but loopback.
+pub fn check_bind(addr: SocketAddr, secret: Option<&[u8]>) -> Result<(), ServeError> {
+    if secret.is_none() && !addr.ip().is_loopback() {
+        return Err(ServeError::OpenNonLoopback(addr));
+    }
+    Ok(())
+}
+
+/// The relay's routes.
+pub fn router(relay: Arc<Relay>) -> Router {
+    Router::new()
+        .route("/ws/{room}", get(ws_handler))
+        .route("/healthz", get(|| async { "ok\n" }))
+        .route("/metrics", get(metrics_handler))
+        .route("/rooms", get(rooms_handler))
+        .with_state(relay)
+}
+
+/// Serves until `shutdown` resolves, then closes every websocket with 1001 and returns.
+pub async fn serve(
+    listener: TcpListener,
+    relay: Arc<Relay>,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<(), ServeError> {
+    check_bind(listener.local_addr()?, relay.config.secret.as_deref())?;
+    let r = relay.clone();
+    axum::serve(listener, router(relay.clone()))
+        .with_graceful_shutdown(async move {
+            shutdown.await;
+            r.begin_shutdown();
+        })
+        .await?;
+    // Upgraded websockets outlive the HTTP server; give them time to say goodbye.
+    let t0 = tokio::time::Instant::now();
+    while relay.metrics.connections.load(Relaxed) > 0 && t0.elapsed() < DRAIN {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    Ok(())
+}
+
+/// Room names travel in URLs and logs: keep them short and plain.
+pub fn valid_room(name: &str) -> bool {
+    (1..=64).contains(&name.len()) && name.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+}
+
+#[derive(Deserialize)]
+struct WsQuery {
+    token: Option<String>,
+    role: Option<String>,
+    name: Option<String>,
+}
+
+fn refuse(status: StatusCode, why: String) -> Response {
+    (status, format!("{why}\n")).into_response()
+}
+
+async fn ws_handler(
+    State(relay): State<Arc<Relay>>,
+    Path(room): Path<String>,
+    Query(q): Query<WsQuery>,
+    headers: HeaderMap,
+    ws: WebSocketUpgrade,
+) -> Response {
+    if !valid_room(&room) {
+        return refuse(StatusCode::BAD_REQUEST, "room names are 1-64 of [A-Za-z0-9._-]".into());
+    }
+    let asked = match q.role.as_deref().map(str::parse::<Role>).transpose() {
+        Ok(r) => r,
+        Err(e) => return refuse(StatusCode::BAD_REQUEST, e.to_string()),
+    };
+    let role = match relay.config.secret.as_deref() {
+        None => asked.unwrap_or(Role::Publish),
+        Some(secret) => {
+            let bearer = headers
+                .get(header::AUTHORIZATION)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| v.strip_prefix("Bearer "))
+                .map(str::to_string);
+            let Some(token) = q.token.or(bearer) else {
+                return refuse(
+                    StatusCode::UNAUTHORIZED,
+                    "token required (?token= or Authorization: Bearer)".into(),
+                );
+            };
+            let claims = match verify(secret, &token, &room, unix_now()) {
+                Ok(c) => c,
+                Err(e) => return refuse(StatusCode::UNAUTHORIZED, format!("invalid token: {e}")),
+            };
+            match (asked, claims.role) {
+                (Some(Role::Publish), Role::View) => {
+                    return refuse(StatusCode::FORBIDDEN, "token only allows viewing".into());
+                }
+                (Some(r), _) => r,
+                (None, r) => r,
+            }
+        }
+    };
+    let name: String = q.name.unwrap_or_default().chars().filter(|c| !c.is_control()).take(32).collect();
+    let limit = relay.config.limits.max_message_bytes;
+    ws.max_message_size(limit)
+        .max_frame_size(limit)
+        .read_buffer_size(READ_BUFFER)
+        .write_buffer_size(0)
+        .on_upgrade(move |socket| conn::run(socket, relay, room, role, name))
+}
+
+async fn metrics_handler(State(relay): State<Arc<Relay>>) -> Response {
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], relay.render_metrics()).into_response()
+}
+
+async fn rooms_handler(State(relay): State<Arc<Relay>>) -> Response {
+    Json(serde_json::json!({ "rooms": relay.stats() })).into_response()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn room_names() {
+        assert!(valid_room("call-1.a_b"));
+        assert!(!valid_room(""));
+        assert!(!valid_room("a/b"));
+        assert!(!valid_room(&"x".repeat(65)));
+    }
+
+    #[test]
+    fn open_mode_is_loopback_only() {
+        assert!(check_bind("127.0.0.1:0".parse().unwrap(), None).is_ok());
+        assert!(check_bind("0.0.0.0:0".parse().unwrap(), None).is_err());
+        assert!(check_bind("0.0.0.0:0".parse().unwrap(), Some(b"k")).is_ok());
+    }
+}

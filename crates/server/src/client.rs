@@ -1,0 +1,167 @@
+//! The native websocket client of the relay: URL building, connecting, and
+//! classifying what the relay sends. Used by `salam send`/`view`, the
+//! integration tests and the load bench, so they all speak the same dialect.
+
+use crate::control::{ConnId, ServerMsg, split_packet};
+use crate::token::Role;
+use fap::packet::Packet;
+use thiserror::Error;
+use tokio::net::TcpStream;
+use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
+use tokio_tungstenite::tungstenite::{self, Message};
+use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
+
+/// A connected client socket.
+pub type WsStream = WebSocketStream<MaybeTlsStream<TcpStream>>;
+
+/// Why the client could not connect or understand the relay.
+#[derive(Debug, Error)]
+pub enum ClientError {
+    /// The server URL is not `ws://HOST:PORT` (or `http://`).
+    #[error("server URL {0:?}: expected ws://HOST:PORT")]
+    Url(String),
+    /// The relay answered the upgrade with an HTTP error (bad token, bad room…).
+    #[error("relay refused the connection: HTTP {status}: {body}")]
+    Refused {
+        /// HTTP status code.
+        status: u16,
+        /// The relay's one-line reason.
+        body: String,
+    },
+    /// Network or websocket failure.
+    #[error("websocket: {0}")]
+    Ws(#[from] tungstenite::Error),
+    /// A binary message without a stream id, or whose packet does not decode.
+    #[error("relay sent a malformed packet: {0}")]
+    BadPacket(String),
+    /// A text message outside the control vocabulary.
+    #[error("relay sent an unknown control message: {0}")]
+    BadControl(String),
+}
+
+/// Where and as whom to connect.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// `ws://HOST:PORT` of the relay.
+    pub server: String,
+    /// Room name.
+    pub room: String,
+    /// Signed token, if the relay has a secret.
+    pub token: Option<String>,
+    /// Role to ask for (open relays default to publish).
+    pub role: Option<Role>,
+    /// Display name.
+    pub name: Option<String>,
+}
+
+fn query_escape(s: &str) -> String {
+    let mut out = String::new();
+    for b in s.bytes() {
+        if b.is_ascii_alphanumeric() || b"-_.~".contains(&b) {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
+}
+
+impl Target {
+    /// The websocket URL: `ws://HOST:PORT/ws/ROOM?role=…&token=…&name=…`.
+    pub fn url(&self) -> Result<String, ClientError> {
+        let base = self.server.trim_end_matches('/');
+        let base = if let Some(rest) = base.strip_prefix("http://") {
+            format!("ws://{rest}")
+        } else if base.starts_with("ws://") || base.starts_with("wss://") {
+            base.to_string()
+        } else {
+            return Err(ClientError::Url(self.server.clone()));
+        };
+        let mut q = Vec::new();
+        if let Some(r) = self.role {
+            q.push(format!("role={}", r.as_str()));
+        }
+        if let Some(t) = &self.token {
+            q.push(format!("token={}", query_escape(t)));
+        }
+        if let Some(n) = &self.name {
+            q.push(format!("name={}", query_escape(n)));
+        }
+        let q = if q.is_empty() { String::new() } else { format!("?{}", q.join("&")) };
+        Ok(format!("{base}/ws/{}{q}", query_escape(&self.room)))
+    }
+}
+
+/// Client socket settings: small buffers, since packets are tiny and a bench runs thousands.
+pub fn client_config() -> WebSocketConfig {
+    WebSocketConfig::default().read_buffer_size(8 * 1024).write_buffer_size(0)
+}
+
+/// Connects to the relay.
+pub async fn connect(t: &Target) -> Result<WsStream, ClientError> {
+    connect_url(&t.url()?).await
+}
+
+/// Connects to a full websocket URL, turning HTTP refusals into [`ClientError::Refused`].
+pub async fn connect_url(url: &str) -> Result<WsStream, ClientError> {
+    match tokio_tungstenite::connect_async_with_config(url, Some(client_config()), true).await {
+        Ok((ws, _)) => Ok(ws),
+        Err(tungstenite::Error::Http(resp)) => Err(ClientError::Refused {
+            status: resp.status().as_u16(),
+            body: resp
+                .body()
+                .as_ref()
+                .map(|b| String::from_utf8_lossy(b).trim().to_string())
+                .unwrap_or_default(),
+        }),
+        Err(e) => Err(ClientError::Ws(e)),
+    }
+}
+
+/// What one message from the relay means.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A relayed packet of stream `stream`; `raw` is exactly what its publisher sent.
+    Packet {
+        /// Stream id.
+        stream: ConnId,
+        /// Decoded envelope.
+        packet: Packet,
+        /// The publisher's bytes.
+        raw: Vec<u8>,
+    },
+    /// A control message.
+    Control(ServerMsg),
+    /// The relay closed the connection.
+    Closed {
+        /// Close code, if any.
+        code: Option<u16>,
+        /// Close reason.
+        reason: String,
+    },
+}
+
+/// Classifies one websocket message; `None` for pings and pongs.
+pub fn classify(msg: Message) -> Result<Option<Event>, ClientError> {
+    Ok(Some(match msg {
+        Message::Binary(b) => {
+            let (stream, raw) =
+                split_packet(&b).ok_or_else(|| ClientError::BadPacket("no stream id".into()))?;
+            let packet = Packet::decode(raw).map_err(|e| ClientError::BadPacket(e.to_string()))?;
+            Event::Packet { stream, packet, raw: raw.to_vec() }
+        }
+        Message::Text(t) => Event::Control(
+            serde_json::from_str(t.as_str()).map_err(|_| ClientError::BadControl(t.as_str().to_string()))?,
+        ),
+        Message::Close(f) => Event::Closed {
+            code: f.as_ref().map(|f| u16::from(f.code)),
+            reason: f.map(|f| f.reason.as_str().to_string()).unwrap_or_default(),
+        },
+        Message::Ping(_) | Message::Pong(_) | Message::Frame(_) => return Ok(None),
+    }))
+}
+
+/// A control message as a websocket text message.
+pub fn control_message(c: &crate::control::ClientMsg) -> Message {
+    Message::text(serde_json::to_string(c).unwrap_or_default())
+}
