@@ -84,7 +84,16 @@ fn main() {
         for d in dirs {
             let Some((frames, fps)) = load(&d) else { continue };
             for &q in &qs {
-                let m = measure(&frames, fps, Params { qscale: q, ..Params::default() });
+                // SALAM_HOLD / SALAM_SMOOTHING override the encoder-side knobs (experiments).
+                let env = |k: &str, d: f32| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+                let p = Params::default();
+                let params = Params {
+                    qscale: q,
+                    hold: env("SALAM_HOLD", p.hold),
+                    smoothing: env("SALAM_SMOOTHING", p.smoothing),
+                    ..p
+                };
+                let m = measure(&frames, fps, params);
                 let name = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                 println!(
                     "{:<32} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}",

@@ -145,6 +145,48 @@ pub fn parse(text: &str) -> Result<FapFile, FapFileError> {
     Ok(FapFile { version: version.to_string(), name: name.to_string(), fps: fps.max(0.0) as u32, frames })
 }
 
+/// The `.fap` file of a decoded stream: every MPEG-4 FAP we code or derive
+/// (the same mask on every frame), values clamped to the codable range at
+/// fap_quant 1 (I range × QP of mpeg4-fap.md §3.2), frames numbered from 0.
+pub fn from_decoded(frames: &[crate::codec::DecodedFrame], name: &str, fps: f32) -> FapFile {
+    use crate::faps::{CHANNELS, DERIVED};
+    let mut mask = [false; NUM_FAPS];
+    for f in CHANNELS.iter().map(|c| c.fap).chain(DERIVED) {
+        if (1..=NUM_FAPS as u8).contains(&f) {
+            mask[usize::from(f) - 1] = true;
+        }
+    }
+    let frames = frames
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let mut values = [0i32; NUM_FAPS];
+            for (k, v) in values.iter_mut().enumerate() {
+                if mask[k] {
+                    let fap = (k + 1) as u8;
+                    *v = d.faps.get(fap).clamp(-codable(fap), codable(fap));
+                }
+            }
+            FapFileFrame { frame_no: i as u32, mask, values }
+        })
+        .collect();
+    let fps = if fps.is_finite() { fps.round().clamp(1.0, 1000.0) as u32 } else { 25 };
+    FapFile { version: "2.1".into(), name: name.into(), fps, frames }
+}
+
+/// Largest |value| the MPEG-4 reference codec can code for a FAP at
+/// fap_quant 1 (I range × QP); derived FAPs use their standard entries.
+pub fn codable(fap: u8) -> i32 {
+    let (range, qp) = match fap {
+        3 => (1080, 4),
+        4 | 6 | 7 | 12 | 13 => (600, 2),
+        5 => (1860, 2),
+        33 | 34 => (900, 2),
+        _ => return crate::faps::channel(fap).map_or(0, |c| i32::from(c.irange) * i32::from(c.qp)),
+    };
+    range * qp
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -177,6 +219,42 @@ mod tests {
         assert!(parse(&format!("{EXAMPLE}junk")).is_err());
         // A huge frame count must not allocate up front.
         assert!(parse("2.1 x 25 99999999999\n").is_err());
+    }
+
+    #[test]
+    fn export_of_a_decoded_stream_parses_back_to_the_same_values() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../data/sample/speech_salam/fcp_gt.json"
+        ))
+        .unwrap();
+        let frames = crate::Tracks::from_json(&text).unwrap().frames;
+        let mut enc = crate::codec::Encoder::new(crate::codec::Params::default(), &frames[0], 25.0, 0, 0);
+        let mut pk = vec![enc.header(None)];
+        for (i, f) in frames.iter().enumerate() {
+            pk.extend(enc.push(f, None, i as u64));
+        }
+        let (_, dec) = crate::codec::decode_packets(&pk).unwrap();
+        let file = from_decoded(&dec, "speech salam", 25.0);
+        let text = write(&file);
+        let back = parse(&text).unwrap();
+        assert_eq!(back, FapFile { name: "speech_salam".into(), ..file.clone() });
+        assert_eq!(back.frames.len(), dec.len());
+        let mut moved = 0;
+        for (f, d) in back.frames.iter().zip(&dec) {
+            assert_eq!(f.mask.iter().filter(|&&m| m).count(), 29);
+            for k in 0..NUM_FAPS {
+                if f.mask[k] {
+                    assert_eq!(f.values[k], d.faps.get((k + 1) as u8));
+                    moved += usize::from(f.values[k] != 0);
+                }
+            }
+        }
+        assert!(moved > 100);
+        // Header and first mask line as players expect them.
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some("2.1 speech_salam 25 90"));
+        assert_eq!(lines.next().map(|l| l.split(' ').count()), Some(68));
     }
 
     #[test]
