@@ -3,15 +3,15 @@
 # ../shared/data/{synth,real} and every qscale, `salam encode --json` (which
 # decodes its own output and measures the coding error against its input).
 # Inputs: synth fcp_gt.json (exact), real landmarks_ref.json (dlib, via the
-# fcp29 schema). Usage: bench/rate_distortion.sh [QSCALES...]  (default 8 12 16 24 32 48)
+# fcp29 schema). Usage: bench/rate_distortion.sh [QSCALES...]  (default 16 24 32 40 48; 32 is the default)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 data="${SALAM_DATA:-$root/../shared/data}"
 salam="${SALAM_BIN:-$root/target/debug/salam}"
 [ -x "$salam" ] || cargo build -q -p salam --manifest-path "$root/Cargo.toml"
-qs=("$@"); [ ${#qs[@]} -gt 0 ] || qs=(8 12 16 24 32 48)
+qs=("$@"); [ ${#qs[@]} -gt 0 ] || qs=(16 24 32 40 48)
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
-printf '%-32s %5s %9s %9s %9s %8s %8s %8s %8s\n' clip q pay_kbps file_kbps wire1_kbps trk_mean trk_max all_mean all_max
+printf '%-32s %5s %9s %9s %9s %9s %8s %8s %8s %8s\n' clip q pay_kbps file_kbps wire1_kbps wire5_kbps trk_mean trk_max all_mean all_max
 for dir in "$data"/synth/* "$data"/real/*; do
   name="$(basename "$dir")"
   if [ -f "$dir/fcp_gt.json" ]; then in="$dir/fcp_gt.json"; elif [ -f "$dir/landmarks_ref.json" ]; then in="$dir/landmarks_ref.json"; else continue; fi
@@ -21,7 +21,8 @@ for dir in "$data"/synth/* "$data"/real/*; do
 import json, sys
 r = json.load(open(sys.argv[3]))
 w1 = [w for w in r["wire"] if w["frames_per_packet"] == 1][0]["wire_kbps"]
-print(f'{sys.argv[1]:<32} {sys.argv[2]:>5} {r["payload_kbps"]:9.3f} {r["file_kbps"]:9.3f} {w1:9.3f} '
+w5 = [w for w in r["wire"] if w["frames_per_packet"] == 5][0]["wire_kbps"]
+print(f'{sys.argv[1]:<32} {sys.argv[2]:>5} {r["payload_kbps"]:9.3f} {r["file_kbps"]:9.3f} {w1:9.3f} {w5:9.3f} '
       f'{r["error_tracked_mean_pct_iod"]:8.3f} {r["error_tracked_max_pct_iod"]:8.3f} '
       f'{r["error_all_mean_pct_iod"]:8.3f} {r["error_all_max_pct_iod"]:8.3f}')
 PY

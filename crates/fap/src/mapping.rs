@@ -31,8 +31,8 @@
 //! Points that are not tracked come back from the neutral geometry moved by
 //! the head transform: eye corners and nose bridge rigidly, the inner lips
 //! with their outer lip point (4 with 1, 5 with 2), and the jaw outline
-//! (12–20) follows the lower lip point 2 vertically with a weight that is 1
-//! at the chin's height and falls linearly to 0 at the mouth corners' height.
+//! (12–20) follows the lower lip point 2 vertically with the tracker's
+//! weights: 0, 0.15, 0.45, 0.8, 1 (chin), 0.8, 0.45, 0.15, 0.
 
 use crate::faps::{FAP_SLOTS, FapFrame, Unit, channel};
 use crate::fapu::{FaceFrame, Fapu, RIGID};
@@ -221,17 +221,17 @@ impl NeutralModel {
         v
     }
 
-    /// Jaw-outline weight of point index `i` (0 for non-jaw points).
-    fn jaw_weight(&self, n: &[[f64; 2]; NUM_FCP], i: usize) -> f64 {
-        if !(fcp(12)..=fcp(20)).contains(&i) {
-            return 0.0;
+    /// How much of the lower lip's vertical motion outline point index `i`
+    /// follows: the tracker's table (`sender::tracker`), so decoded outline
+    /// points equal tracked ones — the chin fully, the temples not at all.
+    fn jaw_weight(i: usize) -> f64 {
+        match i + 1 {
+            13 | 19 => 0.15,
+            14 | 18 => 0.45,
+            15 | 17 => 0.8,
+            16 => 1.0,
+            _ => 0.0,
         }
-        let corners = (n[fcp(3)][1] + n[fcp(23)][1]) / 2.0;
-        let span = n[fcp(16)][1] - corners;
-        if span.is_nan() || span <= 1e-6 {
-            return 1.0;
-        }
-        ((n[i][1] - corners) / span).clamp(0.0, 1.0)
     }
 
     /// Synthesis: the 29 FCP positions (image pixels) that FAP values describe.
@@ -252,7 +252,7 @@ impl NeutralModel {
         d[fcp(5)] = d[fcp(2)];
         let lower = d[fcp(2)][1];
         for (i, di) in d.iter_mut().enumerate().take(fcp(20) + 1).skip(fcp(12)) {
-            *di = [0.0, self.jaw_weight(&n, i) * lower];
+            *di = [0.0, Self::jaw_weight(i) * lower];
         }
         let head = Similarity::from_faps(f.get(50), f.get(71), f.get(69), f.get(70), &self.fapu);
         let mut out = [[0.0f32; 2]; NUM_FCP];
@@ -364,5 +364,6 @@ mod tests {
         assert!((dy(16) - dy(2)).abs() < 0.5, "chin {} lip {}", dy(16), dy(2));
         assert!(dy(12).abs() < 0.01 && dy(20).abs() < 0.01);
         assert!(dy(14) < dy(15) && dy(15) <= dy(16) + 1e-3);
+        assert!((dy(14) - 0.45 * dy(2)).abs() < 0.01 && (dy(18) - dy(14)).abs() < 0.01);
     }
 }
