@@ -47,11 +47,44 @@ impl Frame {
             out.data.fill(self.data[0]);
             return;
         }
-        for y in 0..h {
+        for (y, orow) in out.data.chunks_exact_mut(w).enumerate() {
             let r0 = &self.data[2 * y * sw..2 * y * sw + 2 * w];
             let r1 = &self.data[(2 * y + 1) * sw..(2 * y + 1) * sw + 2 * w];
-            for (x, o) in out.data[y * w..(y + 1) * w].iter_mut().enumerate() {
-                *o = 0.25 * (r0[2 * x] + r0[2 * x + 1] + r1[2 * x] + r1[2 * x + 1]);
+            for ((o, a), b) in orow.iter_mut().zip(r0.chunks_exact(2)).zip(r1.chunks_exact(2)) {
+                *o = 0.25 * ((a[0] + a[1]) + (b[0] + b[1]));
+            }
+        }
+    }
+
+    /// Quarter resolution (2×2 box twice, as two [`Frame::half_into`] calls
+    /// would give) computed only inside the quarter-resolution rectangle
+    /// `x0..x1` × `y0..y1`: the tracker needs the face, not the background,
+    /// and this pass is memory-bound. `out` keeps stale values elsewhere.
+    pub fn quarter_roi_into(&self, out: &mut Frame, x0: usize, x1: usize, y0: usize, y1: usize) {
+        let (w, h) = ((self.width / 4).max(1), (self.height / 4).max(1));
+        if out.width != w || out.height != h {
+            out.width = w;
+            out.height = h;
+            out.data.clear();
+            out.data.resize(w * h, 0.0);
+        }
+        if self.width < 4 || self.height < 4 {
+            out.data.fill(self.data[0]);
+            return;
+        }
+        let (x1, y1) = (x1.min(w), y1.min(h));
+        let sw = self.width;
+        for y in y0.min(y1)..y1 {
+            let rows: [&[f32]; 4] =
+                std::array::from_fn(|k| &self.data[(4 * y + k) * sw + 4 * x0..(4 * y + k) * sw + 4 * x1]);
+            let orow = &mut out.data[y * w + x0..y * w + x1];
+            for (i, o) in orow.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for r in &rows {
+                    let q = &r[4 * i..4 * i + 4];
+                    acc += (q[0] + q[1]) + (q[2] + q[3]);
+                }
+                *o = acc * (1.0 / 16.0);
             }
         }
     }
@@ -62,8 +95,8 @@ impl Frame {
     pub fn bilinear(&self, x: f32, y: f32) -> f32 {
         let w = self.width as isize;
         let h = self.height as isize;
-        let x0f = x.floor();
-        let y0f = y.floor();
+        let x0f = ffloor(x) as f32;
+        let y0f = ffloor(y) as f32;
         let fx = x - x0f;
         let fy = y - y0f;
         let x0 = x0f as isize;
@@ -84,6 +117,14 @@ impl Frame {
             top + fy * (bot - top)
         }
     }
+}
+
+/// `floor` without a libm call (x86-64 without SSE4.1 has no floor
+/// instruction, and the tracker floors twice per sampled pixel).
+#[inline(always)]
+pub fn ffloor(x: f32) -> i32 {
+    let i = x as i32;
+    i - i32::from(x < i as f32)
 }
 
 /// Why frames could not be read; every variant names the file.

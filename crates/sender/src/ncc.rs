@@ -17,6 +17,9 @@ const TN: usize = TSIDE * TSIDE;
 /// Largest search radius supported (offsets −R..=R).
 pub const MAX_RADIUS: usize = 24;
 const MAX_SIDE: usize = 2 * MAX_RADIUS + TSIDE;
+/// Search offsets are scored this many at a time: a fixed-size block the
+/// compiler keeps in SIMD registers (patch rows are padded to fit).
+const LANES: usize = 8;
 
 /// A normalised template: unit energy, and zero mean when built for ZNCC.
 #[derive(Debug, Clone)]
@@ -65,7 +68,7 @@ pub struct Scratch {
 impl Default for Scratch {
     fn default() -> Self {
         Scratch {
-            patch: vec![0.0; MAX_SIDE * MAX_SIDE],
+            patch: vec![0.0; (MAX_SIDE + LANES) * MAX_SIDE],
             sum: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
             sq: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
             scores: vec![0.0; (2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)],
@@ -101,8 +104,12 @@ pub fn search_rect(
     let (rx, ry) = (rx.min(MAX_RADIUS), ry.min(MAX_RADIUS));
     let (sx, sy) = (2 * rx + TSIDE, 2 * ry + TSIDE);
     let (nx, ny) = (2 * rx + 1, 2 * ry + 1);
+    // Rows padded to whole blocks of LANES offsets; column 0 stays at offset −rx.
+    let nxp = nx.div_ceil(LANES) * LANES;
+    let sxp = nxp + TSIDE - 1;
     let Scratch { patch, sum, sq, scores } = scratch;
-    sample_rect(frame, map, centre, sx, sy, &mut patch[..sx * sy]);
+    let shifted = [centre[0] + (sxp / 2) as f32 - (sx / 2) as f32, centre[1]];
+    sample_rect(frame, map, shifted, sxp, sy, &mut patch[..sxp * sy]);
     // Integral images of the patch for window sums (f64: no cancellation).
     let iw = sx + 1;
     for x in 0..iw {
@@ -114,33 +121,37 @@ pub fn search_rect(
         sum[(y + 1) * iw] = 0.0;
         sq[(y + 1) * iw] = 0.0;
         for x in 0..sx {
-            let v = f64::from(patch[y * sx + x]);
+            let v = f64::from(patch[y * sxp + x]);
             rs += v;
             rq += v * v;
             sum[(y + 1) * iw + x + 1] = sum[y * iw + x + 1] + rs;
             sq[(y + 1) * iw + x + 1] = sq[y * iw + x + 1] + rq;
         }
     }
-    let mut acc = [0f32; 2 * MAX_RADIUS + 1];
     for dy in 0..ny {
-        let acc = &mut acc[..nx];
-        acc.iter_mut().for_each(|a| *a = 0.0);
-        for ry in 0..TSIDE {
-            let row = &patch[(dy + ry) * sx..(dy + ry + 1) * sx];
-            let trow = &t.v[ry * TSIDE..(ry + 1) * TSIDE];
-            for (cx, &tv) in trow.iter().enumerate() {
-                let src = &row[cx..cx + nx];
-                for (a, &s) in acc.iter_mut().zip(src) {
-                    *a += tv * s;
+        for bx in (0..nxp).step_by(LANES) {
+            let mut acc = [0f32; LANES];
+            for ty in 0..TSIDE {
+                let row = &patch[(dy + ty) * sxp + bx..(dy + ty) * sxp + bx + LANES + TSIDE - 1];
+                let trow = &t.v[ty * TSIDE..(ty + 1) * TSIDE];
+                for (cx, &tv) in trow.iter().enumerate() {
+                    let src: &[f32; LANES] = row[cx..cx + LANES].try_into().unwrap_or(&[0.0; LANES]);
+                    for (a, &s) in acc.iter_mut().zip(src) {
+                        *a += tv * s;
+                    }
                 }
             }
-        }
-        for dx in 0..nx {
-            let (y0, x0, y1, x1) = (dy, dx, dy + TSIDE, dx + TSIDE);
-            let s = sum[y1 * iw + x1] - sum[y0 * iw + x1] - sum[y1 * iw + x0] + sum[y0 * iw + x0];
-            let q = sq[y1 * iw + x1] - sq[y0 * iw + x1] - sq[y1 * iw + x0] + sq[y0 * iw + x0];
-            let var = if t.zero_mean { q - s * s / TN as f64 } else { q };
-            scores[dy * nx + dx] = if var > 1e-3 { acc[dx] / (var.sqrt() as f32) } else { 0.0 };
+            for (l, &a) in acc.iter().enumerate() {
+                let dx = bx + l;
+                if dx >= nx {
+                    break;
+                }
+                let (y0, x0, y1, x1) = (dy, dx, dy + TSIDE, dx + TSIDE);
+                let s = sum[y1 * iw + x1] - sum[y0 * iw + x1] - sum[y1 * iw + x0] + sum[y0 * iw + x0];
+                let q = sq[y1 * iw + x1] - sq[y0 * iw + x1] - sq[y1 * iw + x0] + sq[y0 * iw + x0];
+                let var = if t.zero_mean { q - s * s / TN as f64 } else { q };
+                scores[dy * nx + dx] = if var > 1e-3 { a / (var.sqrt() as f32) } else { 0.0 };
+            }
         }
     }
     (nx, ny)
@@ -170,6 +181,31 @@ pub fn parabola(a: f32, b: f32, c: f32) -> f32 {
     if den < -1e-9 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 }
 }
 
+/// The 3×3 scores around `centre` (offsets −1..=1), for refinement: a
+/// 13×13 patch and nine dot products, no padding or integral image.
+fn scores3(frame: &Frame, map: &Affine, centre: [f32; 2], t: &Template, scratch: &mut Scratch) -> [f32; 9] {
+    const S: usize = TSIDE + 2;
+    let patch = &mut scratch.patch[..S * S];
+    sample_patch(frame, map, centre, S, patch);
+    let mut out = [0f32; 9];
+    for (k, o) in out.iter_mut().enumerate() {
+        let (ox, oy) = (k % 3, k / 3);
+        let (mut dot, mut sum, mut sq) = (0f32, 0f32, 0f32);
+        for ty in 0..TSIDE {
+            let row = &patch[(oy + ty) * S + ox..(oy + ty) * S + ox + TSIDE];
+            let trow = &t.v[ty * TSIDE..(ty + 1) * TSIDE];
+            for (&v, &tv) in row.iter().zip(trow) {
+                dot += tv * v;
+                sum += v;
+                sq += v * v;
+            }
+        }
+        let var = if t.zero_mean { sq - sum * sum / TN as f32 } else { sq };
+        *o = if var > 1e-3 { dot / var.sqrt() } else { 0.0 };
+    }
+    out
+}
+
 /// Refines a match to sub-pixel precision: re-samples around the estimate,
 /// fits parabolas to the 3×3 scores, and repeats, so the final fit is made
 /// at a near-symmetric peak where the parabola's bias vanishes.
@@ -185,9 +221,8 @@ pub fn refine(
     let mut p = start;
     let mut score = f32::NEG_INFINITY;
     for _ in 0..iters {
-        let n = search(frame, map, p, 1, t, scratch);
-        let s = &scratch.scores;
-        let (bx, by, bs) = best(s, n);
+        let s = scores3(frame, map, p, t, scratch);
+        let (bx, by, bs) = best(&s, 3);
         score = s[4];
         if bx != 0 || by != 0 {
             // The peak is off centre: step to it and look again.

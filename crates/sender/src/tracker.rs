@@ -68,6 +68,9 @@ pub struct Params {
     pub corner_prior: f32,
     /// Prior weight of the upper lip, × `prior`.
     pub upper_prior: f32,
+    /// Run the coarse head search when fewer anchors than this share agree
+    /// with the fine-only fit.
+    pub coarse_below: f32,
     /// Fit a full affine head map instead of a similarity.
     pub affine: bool,
     /// Vertical search reach of the lower lip, × `radius`.
@@ -96,6 +99,7 @@ impl Default for Params {
             fallback_neutral: true,
             lower_reach: 2.5,
             affine: false,
+            coarse_below: 0.6,
             corner_prior: 3.0,
             upper_prior: 3.0,
             drop: 0.2,
@@ -193,7 +197,6 @@ struct DefaultState {
     dst: Vec<[f32; 2]>,
     w0: Vec<f32>,
     w: Vec<f32>,
-    half: Frame,
     quarter: Frame,
 }
 
@@ -374,19 +377,54 @@ impl DefaultState {
             dst: Vec::with_capacity(k),
             w0: Vec::with_capacity(k),
             w: Vec::with_capacity(k),
-            half,
             quarter,
         }
+    }
+
+    /// Computes the ¼-resolution frame around the predicted anchors only.
+    fn coarse_roi(&mut self, frame: &Frame) {
+        let map = self.head.at_level(COARSE);
+        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+        for a in &self.anchors {
+            let p = map.apply(a.at_coarse);
+            for i in 0..2 {
+                lo[i] = lo[i].min(p[i]);
+                hi[i] = hi[i].max(p[i]);
+            }
+        }
+        // Search reach plus template half side plus bilinear/rotation slack.
+        let m = (self.p.head_radius + TSIDE / 2 + 4) as f32;
+        let clamp = |v: f32| v.max(0.0) as usize;
+        frame.quarter_roi_into(
+            &mut self.quarter,
+            clamp(lo[0] - m),
+            clamp(hi[0] + m + 1.0),
+            clamp(lo[1] - m),
+            clamp(hi[1] + m + 1.0),
+        );
     }
 
     /// Coarse-to-fine head estimate: all anchors at ¼ resolution (large
     /// motion), then at full resolution with sub-pixel peaks. Returns the
     /// share of anchors that agreed with the fit, as the head confidence.
     fn update_head(&mut self, frame: &Frame, sc: &mut Scratch) -> f32 {
-        frame.half_into(&mut self.half);
-        self.half.half_into(&mut self.quarter);
+        // Usually the head moved little: a fine search around the last pose
+        // finds most anchors. Only when it does not, pay for the coarse pass.
+        let prev = self.head;
+        if let Some(share) = self.fine_fit(frame, self.p.fine_radius + 1, sc)
+            && share >= self.p.coarse_below
+        {
+            return share;
+        }
+        self.head = prev;
+        self.coarse_fit(frame, sc);
+        self.fine_fit(frame, self.p.fine_radius, sc).unwrap_or(0.0)
+    }
+
+    /// All anchors at ¼ resolution, reaching ±4·`head_radius` px; sets `head`.
+    fn coarse_fit(&mut self, frame: &Frame, sc: &mut Scratch) {
+        self.coarse_roi(frame);
         let from_coarse = Affine::to_level(COARSE).inverse().unwrap_or(Affine::IDENTITY);
-        // Coarse pass.
         self.src.clear();
         self.dst.clear();
         self.w0.clear();
@@ -401,9 +439,8 @@ impl DefaultState {
                 continue;
             }
             let c = [a.at_coarse[0] + dx as f32, a.at_coarse[1] + dy as f32];
-            let (q, s) = refine(&self.quarter, &map, c, &a.coarse, 2, sc);
             self.src.push(a.at);
-            self.dst.push(from_coarse.apply(map.apply(q)));
+            self.dst.push(from_coarse.apply(map.apply(c)));
             self.w0.push(s.max(0.0));
         }
         let cut = self.p.head_cut * (1 << COARSE) as f32;
@@ -413,13 +450,17 @@ impl DefaultState {
         {
             self.head = m;
         }
-        // Fine pass.
+    }
+
+    /// Full-resolution sub-pixel pass around the current `head`; on success
+    /// sets `head` and returns the share of anchors that agree with it.
+    fn fine_fit(&mut self, frame: &Frame, radius: usize, sc: &mut Scratch) -> Option<f32> {
         self.src.clear();
         self.dst.clear();
         self.w0.clear();
         let prev = self.head;
         for a in &self.anchors {
-            let n = search(frame, &prev, a.at, self.p.fine_radius, &a.t, sc);
+            let n = search(frame, &prev, a.at, radius, &a.t, sc);
             let (dx, dy, s) = best(&sc.scores, n);
             if s < 0.6 {
                 continue;
@@ -430,16 +471,13 @@ impl DefaultState {
             self.w0.push(s.max(0.0));
         }
         if self.src.len() < 3 {
-            return 0.0;
+            return None;
         }
-        let Some(m) =
-            Affine::fit_robust(&self.src, &self.dst, &self.w0, self.p.head_cut, self.p.affine, &mut self.w)
-        else {
-            return 0.0;
-        };
+        let m =
+            Affine::fit_robust(&self.src, &self.dst, &self.w0, self.p.head_cut, self.p.affine, &mut self.w)?;
         self.head = m;
         let kept: f32 = self.w.iter().zip(&self.w0).map(|(w, w0)| if *w0 > 0.0 { w / w0 } else { 0.0 }).sum();
-        (kept / self.anchors.len().max(1) as f32).clamp(0.0, 1.0)
+        Some((kept / self.anchors.len().max(1) as f32).clamp(0.0, 1.0))
     }
 
     /// Best prior-weighted match around canonical `c`; returns (position, raw score, cost).

@@ -226,9 +226,9 @@ pub fn sample_rect(frame: &Frame, map: &Affine, centre: [f32; 2], sx: usize, sy:
     let c2 = map.apply([centre[0] - hx, centre[1] + hy]);
     if axis_aligned && inside(o[0], o[1]) && inside(far[0], far[1]) {
         // Pure shift: one set of bilinear weights for the whole patch.
-        let (x0, y0) = (o[0].floor(), o[1].floor());
-        let (fx, fy) = (o[0] - x0, o[1] - y0);
-        let (x0, y0) = (x0 as usize, y0 as usize);
+        // Inside the frame, so truncation is floor.
+        let (x0, y0) = (o[0] as usize, o[1] as usize);
+        let (fx, fy) = (o[0] - x0 as f32, o[1] - y0 as f32);
         let w = frame.width;
         let (w00, w01, w10, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
         for j in 0..sy {
@@ -242,27 +242,36 @@ pub fn sample_rect(frame: &Frame, map: &Affine, centre: [f32; 2], sx: usize, sy:
         return;
     }
     let all_inside = [o, far, c1, c2].iter().all(|p| inside(p[0], p[1]));
+    if all_inside {
+        // 16.16 fixed point: integer steps along the row, no float→int
+        // conversion per pixel (every sampled point is ≥ 0 here).
+        const ONE: f32 = 65536.0;
+        let w = frame.width;
+        let d = &frame.data;
+        let (ax, ay) = ((ex[0] * ONE) as i64, (ex[1] * ONE) as i64);
+        for j in 0..sy {
+            let mut x = ((o[0] + j as f32 * ey[0]) * ONE) as i64;
+            let mut y = ((o[1] + j as f32 * ey[1]) * ONE) as i64;
+            for v in &mut out[j * sx..(j + 1) * sx] {
+                let (xi, yi) = ((x >> 16) as usize, (y >> 16) as usize);
+                let fx = (x & 0xffff) as f32 * (1.0 / ONE);
+                let fy = (y & 0xffff) as f32 * (1.0 / ONE);
+                let k = yi * w + xi;
+                let (p00, p01, p10, p11) = (d[k], d[k + 1], d[k + w], d[k + w + 1]);
+                let top = p00 + fx * (p01 - p00);
+                let bot = p10 + fx * (p11 - p10);
+                *v = top + fy * (bot - top);
+                x += ax;
+                y += ay;
+            }
+        }
+        return;
+    }
     for j in 0..sy {
         let rx = o[0] + j as f32 * ey[0];
         let ry = o[1] + j as f32 * ey[1];
-        let dst = &mut out[j * sx..(j + 1) * sx];
-        if all_inside {
-            let w = frame.width;
-            for (i, v) in dst.iter_mut().enumerate() {
-                let x = rx + i as f32 * ex[0];
-                let y = ry + i as f32 * ex[1];
-                let (xf, yf) = (x.floor(), y.floor());
-                let (fx, fy) = (x - xf, y - yf);
-                let k = yf as usize * w + xf as usize;
-                let d = &frame.data;
-                let top = d[k] + fx * (d[k + 1] - d[k]);
-                let bot = d[k + w] + fx * (d[k + w + 1] - d[k + w]);
-                *v = top + fy * (bot - top);
-            }
-        } else {
-            for (i, v) in dst.iter_mut().enumerate() {
-                *v = frame.bilinear(rx + i as f32 * ex[0], ry + i as f32 * ex[1]);
-            }
+        for (i, v) in out[j * sx..(j + 1) * sx].iter_mut().enumerate() {
+            *v = frame.bilinear(rx + i as f32 * ex[0], ry + i as f32 * ex[1]);
         }
     }
 }
