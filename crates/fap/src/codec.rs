@@ -358,7 +358,7 @@ impl Encoder {
         }
         open.count += 1;
         self.frame = self.frame.wrapping_add(1);
-        self.since_intra += 1;
+        self.since_intra = self.since_intra.saturating_add(1);
         self.stats.frames += 1;
         if open.count >= self.params.frames_per_packet || open.count == u8::MAX {
             debug_assert!(out.is_none(), "a packet closed twice in one push");
