@@ -1,10 +1,369 @@
-//! `salam send` (not built yet: its issue owns this file).
+//! `salam send`: publish a stream to a relay room — tracked and encoded live
+//! from a sequence (folder, .y4m or `-` for y4m on stdin), or replayed from a
+//! recorded `.salam` file. Reconnects with backoff and resumes at an I-frame;
+//! honours the relay's keyframe requests (live input).
+
+use anyhow::{Context, bail};
+use fap::packet::Packet;
+use futures_util::{SinkExt, StreamExt};
+use server::client::{Event, Target, WsStream, classify, connect};
+use server::control::ServerMsg;
+use server::token::Role;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::protocol::CloseFrame;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 
 /// Arguments of `salam send`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// A recorded .salam file to replay, or a sequence (frame folder, .y4m, - for y4m on stdin) to track and encode live.
+    input: PathBuf,
+    /// Relay address, ws://HOST:PORT.
+    #[arg(long)]
+    server: String,
+    /// Room to publish in.
+    #[arg(long)]
+    room: String,
+    /// Room token (from `salam token`), if the relay has a secret.
+    #[arg(long)]
+    token: Option<String>,
+    /// Display name shown to the other participants.
+    #[arg(long)]
+    name: Option<String>,
+    /// Pace at the stream's frame rate (as a camera would); otherwise as fast as --max-rate allows.
+    #[arg(long)]
+    realtime: bool,
+    /// Packets per second at most when not --realtime (the relay closes publishers above its limit).
+    #[arg(long, default_value_t = 100.0)]
+    max_rate: f64,
+    /// Initial FCPs for live input (default SEQ/fcp_init.json; required for y4m).
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Frame rate for live input when neither the y4m header nor meta.json gives one.
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Give up after this many failed connection attempts in a row.
+    #[arg(long, default_value_t = 8)]
+    retries: u32,
+}
+
+/// Microseconds since the Unix epoch: packets carry wall-clock capture time so
+/// viewers can measure capture → decode latency.
+pub fn now_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0)
+}
+
+/// Where packets come from.
+enum Source {
+    /// Recorded packets; timestamps are restamped at send time.
+    Replay(Vec<Packet>),
+    /// A sequence tracked and encoded on a worker thread.
+    Live,
+}
+
+fn is_salam(p: &Path) -> bool {
+    p.extension().is_some_and(|e| e.eq_ignore_ascii_case("salam"))
+}
 
 /// Runs `salam send`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam send` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.max_rate > 0.0 && args.max_rate.is_finite(), "--max-rate must be positive");
+    let source = if is_salam(&args.input) {
+        let bytes =
+            std::fs::read(&args.input).with_context(|| format!("{}: cannot read", args.input.display()))?;
+        let packets = fap::container::read(&bytes).with_context(|| format!("{}", args.input.display()))?;
+        if !matches!(packets.first(), Some(Packet::Header(_))) {
+            bail!("{}: does not start with a stream header", args.input.display());
+        }
+        Source::Replay(packets)
+    } else {
+        Source::Live
+    };
+    let target = Target {
+        server: args.server.clone(),
+        room: args.room.clone(),
+        token: args.token.clone(),
+        role: Some(Role::Publish),
+        name: args.name.clone(),
+    };
+    target.url()?;
+    let keyframe = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = mpsc::channel::<Packet>(64);
+    let kf = keyframe.clone();
+    let producer = std::thread::spawn(move || -> anyhow::Result<()> {
+        match source {
+            Source::Replay(packets) => replay(packets, &tx, args.realtime, args.max_rate),
+            Source::Live => {
+                live(&args.input, args.init.as_deref(), args.fps, &tx, &kf, args.realtime, args.max_rate)
+            }
+        }
+    });
+    let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    let sent = rt.block_on(publish(target, rx, keyframe, args.retries));
+    // The producer stops on its own once the receiver is gone.
+    let produced = producer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))?;
+    let stats = sent?;
+    produced?;
+    eprintln!(
+        "sent {} packets ({} bytes) in {:.1} s, {} reconnects, {} P-frames skipped to resume at an I-frame",
+        stats.packets,
+        stats.bytes,
+        stats.elapsed.as_secs_f64(),
+        stats.reconnects,
+        stats.skipped
+    );
+    Ok(())
+}
+
+fn pace(start: Instant, due_s: f64) {
+    let due = start + Duration::from_secs_f64(due_s.max(0.0));
+    let now = Instant::now();
+    if due > now {
+        std::thread::sleep(due - now);
+    }
+}
+
+fn replay(
+    packets: Vec<Packet>,
+    tx: &mpsc::Sender<Packet>,
+    realtime: bool,
+    max_rate: f64,
+) -> anyhow::Result<()> {
+    let fps = match packets.first() {
+        Some(Packet::Header(h)) if h.fps > 0.0 => f64::from(h.fps),
+        _ => 25.0,
+    };
+    let start = Instant::now();
+    let mut n = 0u64;
+    for p in packets {
+        if let Packet::Frame(f) = &p {
+            n += 1;
+            let due = if realtime { f64::from(f.seq) / fps } else { n as f64 / max_rate };
+            pace(start, due);
+        }
+        if tx.blocking_send(p).is_err() {
+            return Ok(());
+        }
+    }
+    Ok(())
+}
+
+fn live(
+    seq: &Path,
+    init: Option<&Path>,
+    fps: Option<f64>,
+    tx: &mpsc::Sender<Packet>,
+    keyframe: &AtomicBool,
+    realtime: bool,
+    max_rate: f64,
+) -> anyhow::Result<()> {
+    let mut src = sender::input::FrameSource::open(seq)?;
+    let init_path = match init {
+        Some(p) => p.to_path_buf(),
+        None if seq.as_os_str() == "-" || seq.is_file() => {
+            bail!("{}: --init is needed for y4m input", seq.display())
+        }
+        None => seq.join("fcp_init.json"),
+    };
+    let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
+    let init = sender::init::load_init(&init_path, first.width, first.height)?;
+    let fps = fps.or(src.fps()).unwrap_or(25.0);
+    let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
+    let mut tracker = sender::Tracker::new(sender::Method::default(), &first, &init);
+    let mut enc = fap::codec::Encoder::new(fap::codec::Params::default(), &init, fps as f32, w, h);
+    if tx.blocking_send(enc.header(None)).is_err() {
+        return Ok(());
+    }
+    let start = Instant::now();
+    let mut frame = |fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP]| -> bool {
+        if keyframe.swap(false, Ordering::Relaxed) {
+            enc.request_intra();
+        }
+        let out = enc.push(fcps, Some(conf), now_us());
+        out.is_none_or(|p| tx.blocking_send(p).is_ok())
+    };
+    if !frame(&init, &[1.0; fap::NUM_FCP]) {
+        return Ok(());
+    }
+    for (i, f) in src.enumerate() {
+        let k = i + 1;
+        pace(start, if realtime { k as f64 / fps } else { 0.0 });
+        let f = f?;
+        let (p, c) = tracker.track(&f);
+        if !frame(&p, &c) {
+            return Ok(());
+        }
+        if !realtime {
+            pace(start, k as f64 / max_rate.max(fps));
+        }
+    }
+    if let Some(p) = enc.flush() {
+        let _ = tx.blocking_send(p);
+    }
+    let _ = tx.blocking_send(Packet::End);
+    Ok(())
+}
+
+/// What a publishing run did.
+#[derive(Debug, Default)]
+pub struct SendStats {
+    /// Packets sent (all connections).
+    pub packets: u64,
+    /// Bytes sent.
+    pub bytes: u64,
+    /// Reconnections after a lost connection.
+    pub reconnects: u32,
+    /// P-frames not sent while waiting for an I-frame after a reconnect.
+    pub skipped: u64,
+    /// Wall time.
+    pub elapsed: Duration,
+}
+
+async fn connect_with_backoff(t: &Target, retries: u32) -> anyhow::Result<WsStream> {
+    let mut delay = Duration::from_millis(200);
+    let mut attempt = 0;
+    loop {
+        match connect(t).await {
+            Ok(mut ws) => {
+                // The welcome comes first; anything else means the relay refused us.
+                loop {
+                    match ws.next().await {
+                        Some(Ok(m)) => match classify(m) {
+                            Ok(Some(Event::Control(ServerMsg::Welcome { .. }))) => return Ok(ws),
+                            Ok(Some(Event::Closed { code, reason })) => {
+                                bail!("relay closed the connection ({code:?}): {reason}")
+                            }
+                            _ => {}
+                        },
+                        _ => break,
+                    }
+                }
+            }
+            Err(e @ server::client::ClientError::Refused { .. }) => return Err(e.into()),
+            Err(e) if attempt + 1 >= retries => return Err(e).context(format!("after {retries} attempts")),
+            Err(e) => tracing::warn!("connecting to {}: {e}; retrying in {delay:?}", t.server),
+        }
+        attempt += 1;
+        if attempt >= retries {
+            bail!("could not connect to {} after {retries} attempts", t.server);
+        }
+        tokio::time::sleep(delay).await;
+        delay = (delay * 2).min(Duration::from_secs(5));
+    }
+}
+
+/// Sends everything `rx` yields; on a lost connection reconnects, re-sends the
+/// header, asks the producer for an I-frame and skips P-frames until one comes.
+pub async fn publish(
+    t: Target,
+    mut rx: mpsc::Receiver<Packet>,
+    keyframe: Arc<AtomicBool>,
+    retries: u32,
+) -> anyhow::Result<SendStats> {
+    let t0 = Instant::now();
+    let mut st = SendStats::default();
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_message(format!("connecting to {}", t.server));
+    let mut ws = connect_with_backoff(&t, retries).await?;
+    let mut header: Option<Vec<u8>> = None;
+    let mut need_intra = false;
+    loop {
+        let item = tokio::select! {
+            p = rx.recv() => Some(p),
+            msg = ws.next() => {
+                match msg.map(|m| m.map(classify)) {
+                    Some(Ok(Ok(Some(Event::Control(ServerMsg::KeyframeRequest { .. }))))) => {
+                        keyframe.store(true, Ordering::Relaxed);
+                        None
+                    }
+                    Some(Ok(Ok(Some(Event::Closed { code, reason })))) => {
+                        if code == Some(1008) || code == Some(1007) || code == Some(1009) {
+                            bail!("relay closed the connection ({code:?}): {reason}");
+                        }
+                        tracing::warn!("relay closed ({code:?}: {reason}); reconnecting");
+                        ws = reconnect(&t, retries, &header, &mut st, &keyframe, &mut need_intra).await?;
+                        None
+                    }
+                    Some(Ok(_)) => None,
+                    Some(Err(_)) | None => {
+                        ws = reconnect(&t, retries, &header, &mut st, &keyframe, &mut need_intra).await?;
+                        None
+                    }
+                }
+            }
+        };
+        let Some(p) = item else { continue };
+        let Some(mut p) = p else { break };
+        match &mut p {
+            Packet::Header(_) => {
+                header = Some(p.encode());
+                need_intra = false;
+            }
+            Packet::Frame(f) => {
+                if need_intra && !f.intra {
+                    st.skipped += 1;
+                    continue;
+                }
+                need_intra = false;
+            }
+            Packet::End => {}
+        }
+        if let (Packet::Frame(f), Some(_)) = (&mut p, &header) {
+            // Replayed recordings carry old capture times; a live encoder's are fresh anyway.
+            if now_us().saturating_sub(f.timestamp_us) > 10_000_000 {
+                f.timestamp_us = now_us();
+            }
+        }
+        let bytes = p.encode();
+        let is_end = matches!(p, Packet::End);
+        while let Err(e) = ws.send(Message::binary(bytes.clone())).await {
+            tracing::warn!("send failed: {e}; reconnecting");
+            ws = reconnect(&t, retries, &header, &mut st, &keyframe, &mut need_intra).await?;
+            if matches!(p, Packet::Frame(ref f) if !f.intra) {
+                st.skipped += 1;
+                break;
+            }
+        }
+        st.packets += 1;
+        st.bytes += bytes.len() as u64;
+        bar.set_message(format!("{} packets, {} bytes sent to room {}", st.packets, st.bytes, t.room));
+        bar.tick();
+        if is_end {
+            break;
+        }
+    }
+    let _ = ws.close(Some(CloseFrame { code: CloseCode::Normal, reason: "stream ended".into() })).await;
+    // Read until the relay acknowledges the close so the last packets are not reset away.
+    let _ =
+        tokio::time::timeout(Duration::from_secs(2), async { while let Some(Ok(_)) = ws.next().await {} })
+            .await;
+    bar.finish_and_clear();
+    st.elapsed = t0.elapsed();
+    Ok(st)
+}
+
+async fn reconnect(
+    t: &Target,
+    retries: u32,
+    header: &Option<Vec<u8>>,
+    st: &mut SendStats,
+    keyframe: &AtomicBool,
+    need_intra: &mut bool,
+) -> anyhow::Result<WsStream> {
+    let mut ws = connect_with_backoff(t, retries).await?;
+    st.reconnects += 1;
+    if let Some(h) = header {
+        ws.send(Message::binary(h.clone())).await.context("re-sending the stream header")?;
+    }
+    keyframe.store(true, Ordering::Relaxed);
+    *need_intra = true;
+    Ok(ws)
 }

@@ -1,10 +1,339 @@
-//! `salam view` (not built yet: its issue owns this file).
+//! `salam view`: follow every stream of a relay room, decode it, keep a
+//! `decoded.json` per stream current (tracks layout, design.md §3), print live
+//! statistics, and with `--out` render the frames when the streams end.
+
+use anyhow::Context;
+use fap::codec::Decoder;
+use fap::packet::{Packet, StreamHeader};
+use fap::{FcpSet, NUM_FCP, Tracks};
+use futures_util::{SinkExt, StreamExt};
+use server::client::{Event, Target, classify, connect, control_message};
+use server::control::{ClientMsg, ConnId, ServerMsg, StreamInfo};
+use server::token::Role;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 /// Arguments of `salam view`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Relay address, ws://HOST:PORT.
+    #[arg(long)]
+    server: String,
+    /// Room to view.
+    #[arg(long)]
+    room: String,
+    /// Room token (from `salam token`), if the relay has a secret.
+    #[arg(long)]
+    token: Option<String>,
+    /// Display name shown to the other participants.
+    #[arg(long)]
+    name: Option<String>,
+    /// Output folder: DIR/<stream>/decoded.json, and rendered frames DIR/<stream>/frames/ at the end.
+    /// Without it decoded.json files go to ./<stream>/ and nothing is rendered.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print per-second bitrate, packet rate, capture→decode latency and resyncs per stream.
+    #[arg(long)]
+    stats: bool,
+    /// Stop after this many seconds even if streams are still live (everything written, exit 0).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+/// One followed stream.
+struct Followed {
+    info: StreamInfo,
+    dir: PathBuf,
+    header: Option<StreamHeader>,
+    decoder: Option<Decoder>,
+    frames: Vec<FcpSet>,
+    lost: Vec<bool>,
+    next_seq: Option<u32>,
+    waiting_intra: bool,
+    ended: bool,
+    dirty: bool,
+    resyncs: u64,
+    packets: u64,
+    bytes: u64,
+    win_packets: u64,
+    win_bytes: u64,
+    win_latency_ms: Vec<f64>,
+}
+
+fn dir_name(info: &StreamInfo) -> String {
+    let clean: String = info
+        .name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .collect();
+    format!("{}-{}", info.id, clean)
+}
+
+impl Followed {
+    fn new(info: StreamInfo, root: &Path) -> Self {
+        Self {
+            dir: root.join(dir_name(&info)),
+            info,
+            header: None,
+            decoder: None,
+            frames: Vec::new(),
+            lost: Vec::new(),
+            next_seq: None,
+            waiting_intra: false,
+            ended: false,
+            dirty: false,
+            resyncs: 0,
+            packets: 0,
+            bytes: 0,
+            win_packets: 0,
+            win_bytes: 0,
+            win_latency_ms: Vec::new(),
+        }
+    }
+
+    /// Writes decoded.json atomically (tmp + rename) so a reader never sees half a file.
+    fn write(&mut self) -> anyhow::Result<()> {
+        if !self.dirty || self.frames.is_empty() {
+            return Ok(());
+        }
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("{}: cannot create", self.dir.display()))?;
+        let fps = self.header.as_ref().map_or(25.0, |h| f64::from(h.fps));
+        let any_lost = self.lost.iter().any(|&l| l);
+        let t = Tracks {
+            fps,
+            frames: self.frames.clone(),
+            confidence: any_lost
+                .then(|| self.lost.iter().map(|&l| [if l { 0.0 } else { 1.0 }; NUM_FCP]).collect()),
+        };
+        let path = self.dir.join("decoded.json");
+        let tmp = self.dir.join(".decoded.json.tmp");
+        std::fs::write(&tmp, t.to_json()).with_context(|| format!("{}: cannot write", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("{}: cannot write", path.display()))?;
+        self.dirty = false;
+        Ok(())
+    }
+
+    /// Feeds one packet; returns true when the publisher should be asked for an I-frame.
+    fn packet(&mut self, p: Packet, raw_len: usize) -> bool {
+        self.packets += 1;
+        self.bytes += raw_len as u64;
+        self.win_packets += 1;
+        self.win_bytes += raw_len as u64;
+        match p {
+            Packet::Header(h) => {
+                self.decoder = match Decoder::new(&h) {
+                    Ok(d) => Some(d),
+                    Err(e) => {
+                        tracing::warn!("stream {}: unusable header: {e}", self.info.id);
+                        None
+                    }
+                };
+                self.header = Some(h);
+                self.next_seq = None;
+                self.waiting_intra = false;
+                self.ended = false;
+                false
+            }
+            Packet::Frame(f) => {
+                let Some(dec) = self.decoder.as_mut() else { return false };
+                if self.next_seq.is_some_and(|n| n != f.seq) && !f.intra && !self.waiting_intra {
+                    // Packets were lost (the relay dropped them for us): wait for an I-frame.
+                    self.waiting_intra = true;
+                }
+                if self.waiting_intra {
+                    if !f.intra {
+                        return false;
+                    }
+                    self.waiting_intra = false;
+                    self.resyncs += 1;
+                }
+                match dec.decode(&f) {
+                    Ok(frames) => {
+                        let lat = super::send::now_us().saturating_sub(f.timestamp_us) as f64 / 1000.0;
+                        self.win_latency_ms.push(lat);
+                        for d in frames {
+                            self.frames.push(d.fcps);
+                            self.lost.push(d.face_lost);
+                        }
+                        self.next_seq = Some(f.seq.wrapping_add(u32::from(f.count.max(1))));
+                        self.dirty = true;
+                        false
+                    }
+                    Err(e) => {
+                        tracing::warn!(
+                            "stream {}: packet {}: {e}; asking for an I-frame",
+                            self.info.id,
+                            f.seq
+                        );
+                        self.waiting_intra = true;
+                        true
+                    }
+                }
+            }
+            Packet::End => {
+                self.ended = true;
+                false
+            }
+        }
+    }
+
+    fn stats_line(&mut self, t: f64) -> String {
+        let mut l = std::mem::take(&mut self.win_latency_ms);
+        l.sort_by(f64::total_cmp);
+        let q = |p: f64| if l.is_empty() { f64::NAN } else { l[((l.len() - 1) as f64 * p).round() as usize] };
+        let line = format!(
+            "[{t:6.1} s] stream {} {:?}: {:.2} kbit/s, {} pkt/s, latency p50 {:.2} ms p99 {:.2} ms, resyncs {}, frames {}",
+            self.info.id,
+            self.info.name,
+            self.win_bytes as f64 * 8.0 / 1000.0,
+            self.win_packets,
+            q(0.5),
+            q(0.99),
+            self.resyncs,
+            self.frames.len()
+        );
+        self.win_bytes = 0;
+        self.win_packets = 0;
+        line
+    }
+}
 
 /// Runs `salam view`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`salam view` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    let root = args.out.clone().unwrap_or_else(|| PathBuf::from("."));
+    let streams = rt.block_on(follow(&args, &root))?;
+    if args.out.is_some() {
+        for s in streams.values() {
+            let Some(h) = &s.header else { continue };
+            if s.frames.is_empty() {
+                continue;
+            }
+            let a = super::render::Args {
+                input: s.dir.join("decoded.json"),
+                out: s.dir.join("frames"),
+                texture: None,
+                side_by_side: None,
+                size: None,
+                frame_size: (h.width > 0 && h.height > 0).then(|| format!("{}x{}", h.width, h.height)),
+                format: vec![super::render::Format::Png],
+                mirrored: false,
+                wireframe: false,
+            };
+            super::render::run(a).with_context(|| format!("rendering stream {}", s.info.id))?;
+        }
+    }
+    for s in streams.values() {
+        eprintln!(
+            "stream {} {:?}: {} packets, {} frames, {} resyncs -> {}",
+            s.info.id,
+            s.info.name,
+            s.packets,
+            s.frames.len(),
+            s.resyncs,
+            s.dir.join("decoded.json").display()
+        );
+    }
+    Ok(())
+}
+
+async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Followed>> {
+    let target = Target {
+        server: args.server.clone(),
+        room: args.room.clone(),
+        token: args.token.clone(),
+        role: Some(Role::View),
+        name: args.name.clone(),
+    };
+    let mut ws = connect(&target).await?;
+    let t0 = Instant::now();
+    let deadline = args.duration.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d.max(0.0)));
+    let mut streams: BTreeMap<ConnId, Followed> = BTreeMap::new();
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    let bar = indicatif::ProgressBar::new_spinner();
+    if args.stats {
+        bar.finish_and_clear();
+    } else {
+        bar.set_message(format!("waiting for streams in room {}", args.room));
+    }
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    let result: anyhow::Result<()> = loop {
+        let msg = tokio::select! {
+            m = ws.next() => m,
+            _ = tick.tick() => {
+                for s in streams.values_mut() {
+                    s.write()?;
+                    if args.stats && !s.ended {
+                        println!("{}", s.stats_line(t0.elapsed().as_secs_f64()));
+                    }
+                }
+                if !args.stats {
+                    let frames: usize = streams.values().map(|s| s.frames.len()).sum();
+                    bar.set_message(format!("{} streams, {frames} frames decoded", streams.len()));
+                    bar.tick();
+                }
+                continue;
+            }
+            _ = async { match deadline { Some(d) => tokio::time::sleep_until(d).await, None => std::future::pending().await } } => break Ok(()),
+            _ = &mut ctrl_c => break Ok(()),
+        };
+        let ev = match msg {
+            None => break Err(anyhow::anyhow!("the relay went away")),
+            Some(Err(e)) => break Err(anyhow::anyhow!("websocket: {e}")),
+            Some(Ok(m)) => match classify(m) {
+                Ok(Some(ev)) => ev,
+                Ok(None) => continue,
+                Err(e) => break Err(e.into()),
+            },
+        };
+        match ev {
+            Event::Control(ServerMsg::Welcome { streams: list, .. }) => {
+                for i in list {
+                    streams.entry(i.id).or_insert_with(|| Followed::new(i, root));
+                }
+            }
+            Event::Control(ServerMsg::StreamStarted(i)) => {
+                let s = streams.entry(i.id).or_insert_with(|| Followed::new(i.clone(), root));
+                s.info = i;
+            }
+            Event::Control(ServerMsg::StreamEnded { stream }) => {
+                if let Some(s) = streams.get_mut(&stream) {
+                    s.ended = true;
+                }
+            }
+            Event::Control(_) => {}
+            Event::Packet { stream, packet, raw } => {
+                let s = streams.entry(stream).or_insert_with(|| {
+                    let info = StreamInfo { id: stream, name: String::new(), fps: 0.0, width: 0, height: 0 };
+                    Followed::new(info, root)
+                });
+                if s.packet(packet, raw.len()) {
+                    let _ = ws.send(control_message(&ClientMsg::KeyframeRequest { stream })).await;
+                }
+            }
+            Event::Closed { code, reason } => {
+                if streams.values().all(|s| s.ended) && !streams.is_empty() {
+                    break Ok(());
+                }
+                break Err(anyhow::anyhow!("relay closed the connection ({code:?}): {reason}"));
+            }
+        }
+        if !streams.is_empty() && streams.values().all(|s| s.ended) {
+            break Ok(());
+        }
+    };
+    bar.finish_and_clear();
+    for s in streams.values_mut() {
+        s.dirty |= !s.frames.is_empty();
+        s.write()?;
+    }
+    let _ = tokio::time::timeout(Duration::from_secs(1), ws.close(None)).await;
+    result?;
+    if streams.is_empty() {
+        eprintln!("salam view: no stream appeared in room {}", args.room);
+    }
+    Ok(streams)
 }
