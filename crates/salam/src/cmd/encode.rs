@@ -343,3 +343,70 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> PathBuf {
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json"))
+    }
+
+    #[test]
+    fn encode_decode_export_round_trip_on_the_sample() {
+        let dir = std::env::temp_dir().join(format!("salam-encode-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("s.salam");
+        run(Args {
+            input: sample(),
+            out: out.clone(),
+            qscale: Params::default().qscale,
+            keyint: 30,
+            frames_per_packet: 3,
+            keyframe: None,
+            fps: None,
+            json: true,
+        })
+        .unwrap();
+        let decoded = dir.join("d.json");
+        super::super::decode::run(
+            clap::Parser::try_parse_from([
+                "decode",
+                out.to_str().unwrap(),
+                "--out",
+                decoded.to_str().unwrap(),
+            ])
+            .map(|w: Wrap<super::super::decode::Args>| w.args)
+            .unwrap(),
+        )
+        .unwrap();
+        let input = fap::Tracks::from_json(&std::fs::read_to_string(sample()).unwrap()).unwrap();
+        let back = fap::Tracks::from_json(&std::fs::read_to_string(&decoded).unwrap()).unwrap();
+        assert_eq!(back.frames.len(), input.frames.len());
+        let e = coding_error(&input.frames, &back.frames);
+        assert!(e[0] < 1.0 && e[1] < 3.0, "{e:?}");
+        let fapf = dir.join("s.fap");
+        super::super::export_fap::run(
+            clap::Parser::try_parse_from(["x", out.to_str().unwrap(), "--out", fapf.to_str().unwrap()])
+                .map(|w: Wrap<super::super::export_fap::Args>| w.args)
+                .unwrap(),
+        )
+        .unwrap();
+        let f = fap::fapfile::parse(&std::fs::read_to_string(&fapf).unwrap()).unwrap();
+        assert_eq!(f.frames.len(), 90);
+        // A corrupted file is one line naming the offset.
+        let mut bytes = std::fs::read(&out).unwrap();
+        bytes.truncate(bytes.len() - 3);
+        std::fs::write(&out, &bytes).unwrap();
+        let err = format!("{:#}", super::super::decode::load(&out).unwrap_err());
+        assert!(err.contains("byte ") && !err.contains('\n'), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Lets a test parse a subcommand's `Args` alone.
+    #[derive(clap::Parser)]
+    struct Wrap<T: clap::Args> {
+        #[command(flatten)]
+        args: T,
+    }
+}
