@@ -7,7 +7,7 @@
 //! point per frame.
 
 use crate::input::Frame;
-use crate::warp::{Affine, sample_patch, sample_rect};
+use crate::warp::{Affine, sample_patch_fine, sample_rect};
 
 /// Template side (the paper's 11×11 flow window).
 pub const TSIDE: usize = 11;
@@ -51,7 +51,7 @@ impl Template {
     /// through `map`.
     pub fn cut(frame: &Frame, map: &Affine, centre: [f32; 2], zero_mean: bool) -> Template {
         let mut p = [0f32; TN];
-        sample_patch(frame, map, centre, TSIDE, &mut p);
+        sample_patch_fine(frame, map, centre, TSIDE, &mut p);
         Template::new(&p, zero_mean)
     }
 }
@@ -181,35 +181,12 @@ pub fn parabola(a: f32, b: f32, c: f32) -> f32 {
     if den < -1e-9 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 }
 }
 
-/// The 3×3 scores around `centre` (offsets −1..=1), for refinement: a
-/// 13×13 patch and nine dot products, no padding or integral image.
-fn scores3(frame: &Frame, map: &Affine, centre: [f32; 2], t: &Template, scratch: &mut Scratch) -> [f32; 9] {
-    const S: usize = TSIDE + 2;
-    let patch = &mut scratch.patch[..S * S];
-    sample_patch(frame, map, centre, S, patch);
-    let mut out = [0f32; 9];
-    for (k, o) in out.iter_mut().enumerate() {
-        let (ox, oy) = (k % 3, k / 3);
-        let (mut dot, mut sum, mut sq) = (0f32, 0f32, 0f32);
-        for ty in 0..TSIDE {
-            let row = &patch[(oy + ty) * S + ox..(oy + ty) * S + ox + TSIDE];
-            let trow = &t.v[ty * TSIDE..(ty + 1) * TSIDE];
-            for (&v, &tv) in row.iter().zip(trow) {
-                dot += tv * v;
-                sum += v;
-                sq += v * v;
-            }
-        }
-        let var = if t.zero_mean { sq - sum * sum / TN as f32 } else { sq };
-        *o = if var > 1e-3 { dot / var.sqrt() } else { 0.0 };
-    }
-    out
-}
-
-/// Refines a match to sub-pixel precision: re-samples around the estimate,
-/// fits parabolas to the 3×3 scores, and repeats, so the final fit is made
-/// at a near-symmetric peak where the parabola's bias vanishes.
-/// Returns the refined canonical position and its score.
+/// Refines a match to sub-pixel precision by Gauss–Newton on the ZNCC
+/// objective (Lucas–Kanade for a translation, with the patch normalised as
+/// the template is): the fixed point is the true correlation peak, where a
+/// parabola through three scores is biased by any asymmetry of the peak.
+/// Starts at the integer match; returns the refined canonical position and
+/// its ZNCC score.
 pub fn refine(
     frame: &Frame,
     map: &Affine,
@@ -218,23 +195,77 @@ pub fn refine(
     iters: usize,
     scratch: &mut Scratch,
 ) -> ([f32; 2], f32) {
+    const S: usize = TSIDE + 2;
     let mut p = start;
     let mut score = f32::NEG_INFINITY;
-    for _ in 0..iters {
-        let s = scores3(frame, map, p, t, scratch);
-        let (bx, by, bs) = best(&s, 3);
-        score = s[4];
-        if bx != 0 || by != 0 {
-            // The peak is off centre: step to it and look again.
-            p = [p[0] + bx as f32, p[1] + by as f32];
-            score = bs;
-            continue;
+    for it in 0..=iters {
+        let patch = &mut scratch.patch[..S * S];
+        sample_patch_fine(frame, map, p, S, patch);
+        let inner = |i: usize, j: usize| patch[(j + 1) * S + i + 1];
+        let mut mean = 0f32;
+        for j in 0..TSIDE {
+            for i in 0..TSIDE {
+                mean += inner(i, j);
+            }
         }
-        let dx = parabola(s[3], s[4], s[5]);
-        let dy = parabola(s[1], s[4], s[7]);
-        p = [p[0] + dx, p[1] + dy];
-        if dx.abs() < 0.01 && dy.abs() < 0.01 {
+        mean /= TN as f32;
+        let mut e = 0f32;
+        for j in 0..TSIDE {
+            for i in 0..TSIDE {
+                e += (inner(i, j) - mean).powi(2);
+            }
+        }
+        let e = e.sqrt();
+        if e < 1e-3 {
             break;
+        }
+        // Normalised patch n, its gradient g (canonical axes), and n·t.
+        let (mut nt, mut ngx, mut ngy, mut gxs, mut gys) = (0f32, 0f32, 0f32, 0f32, 0f32);
+        let mut n = [0f32; TN];
+        let mut gx = [0f32; TN];
+        let mut gy = [0f32; TN];
+        for j in 0..TSIDE {
+            for i in 0..TSIDE {
+                let k = j * TSIDE + i;
+                let c = (j + 1) * S + i + 1;
+                n[k] = (patch[c] - mean) / e;
+                gx[k] = 0.5 * (patch[c + 1] - patch[c - 1]) / e;
+                gy[k] = 0.5 * (patch[c + S] - patch[c - S]) / e;
+                nt += n[k] * t.v[k];
+                ngx += n[k] * gx[k];
+                ngy += n[k] * gy[k];
+                gxs += gx[k];
+                gys += gy[k];
+            }
+        }
+        score = nt;
+        if it == iters {
+            break;
+        }
+        // d n / d shift = (g − mean g) − n (n·g): the exact Jacobian of the
+        // normalised patch, so a perfect match is a fixed point.
+        let (mgx, mgy) = (gxs / TN as f32, gys / TN as f32);
+        let (mut h11, mut h12, mut h22, mut b1, mut b2) = (0f32, 0f32, 0f32, 0f32, 0f32);
+        for k in 0..TN {
+            let jx = gx[k] - mgx - n[k] * ngx;
+            let jy = gy[k] - mgy - n[k] * ngy;
+            let r = n[k] - t.v[k];
+            h11 += jx * jx;
+            h12 += jx * jy;
+            h22 += jy * jy;
+            b1 += jx * r;
+            b2 += jy * r;
+        }
+        let det = h11 * h22 - h12 * h12;
+        if det.abs() < 1e-12 {
+            break;
+        }
+        let dx = (-(h22 * b1 - h12 * b2) / det).clamp(-1.0, 1.0);
+        let dy = (-(h11 * b2 - h12 * b1) / det).clamp(-1.0, 1.0);
+        p = [p[0] + dx, p[1] + dy];
+        if dx.abs() < 1e-3 && dy.abs() < 1e-3 {
+            // Converged: score the final position.
+            continue;
         }
     }
     (p, score)

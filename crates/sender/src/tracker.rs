@@ -523,7 +523,7 @@ impl DefaultState {
         let mut conf = [head_conf; NUM_FCP];
         for (k, &id) in TRACKED.iter().enumerate() {
             let neutral = self.init[fcp(id)];
-            let c = [self.u[k][0].round(), self.u[k][1].round()];
+            let c = self.u[k];
             // The lower lip stays below the upper lip by (most of) the two
             // lips' thickness: an open mouth's upper-lip/teeth edge looks
             // like the lower lip's edge and must not capture it.
@@ -532,7 +532,7 @@ impl DefaultState {
             let sg = self.sigma[k];
             let far = ((self.u[k][0] - neutral[0]) / sg[0]).hypot((self.u[k][1] - neutral[1]) / sg[1]);
             if far > self.p.reacquire {
-                let m2 = self.match_point(frame, k, [neutral[0].round(), neutral[1].round()], min_y, sc);
+                let m2 = self.match_point(frame, k, neutral, min_y, sc);
                 if m2.2 > m.2 {
                     m = m2;
                 }
@@ -551,7 +551,7 @@ impl DefaultState {
                 conf[fcp(id)] = 0.5 * m.1.max(0.0);
                 continue;
             }
-            let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], 3, sc);
+            let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], 6, sc);
             // A refinement that runs away from the integer peak is not trusted.
             self.u[k] = if (q[0] - m.0[0]).abs() <= 1.0 && (q[1] - m.0[1]).abs() <= 1.0 { q } else { m.0 };
             conf[fcp(id)] = s.clamp(0.0, 1.0);

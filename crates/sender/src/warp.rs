@@ -212,6 +212,72 @@ pub fn sample_patch(frame: &Frame, map: &Affine, centre: [f32; 2], side: usize, 
     sample_rect(frame, map, centre, side, side, out);
 }
 
+/// Steps of the tabulated interpolation kernel per pixel (1/1024 px: far
+/// below the precision the tracker reports).
+const KSTEPS: usize = 1024;
+
+/// Lanczos-2 weights (taps −1, 0, 1, 2) for a fractional offset `t` in 0..1,
+/// from a table built once: evaluating the kernel's sines per sample would
+/// cost more than the sampling.
+#[inline(always)]
+fn kernel_weights(t: f32) -> [f32; 4] {
+    static TABLE: std::sync::OnceLock<Vec<[f32; 4]>> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let l = |x: f64| {
+            if x.abs() < 1e-9 {
+                1.0
+            } else {
+                let px = std::f64::consts::PI * x;
+                2.0 * px.sin() * (px / 2.0).sin() / (px * px)
+            }
+        };
+        (0..=KSTEPS)
+            .map(|k| {
+                let t = k as f64 / KSTEPS as f64;
+                let w = [l(1.0 + t), l(t), l(1.0 - t), l(2.0 - t)];
+                let s: f64 = w.iter().sum();
+                w.map(|v| (v / s) as f32)
+            })
+            .collect()
+    });
+    table[((t * KSTEPS as f32 + 0.5) as usize).min(KSTEPS)]
+}
+
+/// As [`sample_patch`] with a 4×4 Lanczos-2 kernel: used for templates and
+/// sub-pixel refinement, where bilinear interpolation's position-dependent
+/// blur biases the estimate by up to ~0.1 px (Catmull–Rom still ~0.05).
+/// Interpolating: at integer positions it copies pixels exactly.
+pub fn sample_patch_fine(frame: &Frame, map: &Affine, centre: [f32; 2], side: usize, out: &mut [f32]) {
+    let h = (side / 2) as f32;
+    let o = map.apply([centre[0] - h, centre[1] - h]);
+    let (ex, ey) = ([map.a, map.c], [map.b, map.d]);
+    let (w, hh) = (frame.width as isize, frame.height as isize);
+    let d = &frame.data;
+    for j in 0..side {
+        let (rx, ry) = (o[0] + j as f32 * ey[0], o[1] + j as f32 * ey[1]);
+        for i in 0..side {
+            let (x, y) = (rx + i as f32 * ex[0], ry + i as f32 * ex[1]);
+            let (xi, yi) = (crate::input::ffloor(x) as isize, crate::input::ffloor(y) as isize);
+            let (wx, wy) = (kernel_weights(x - xi as f32), kernel_weights(y - yi as f32));
+            let mut acc = 0f32;
+            if xi >= 1 && yi >= 1 && xi + 2 < w && yi + 2 < hh {
+                for (r, &wyr) in wy.iter().enumerate() {
+                    let base = ((yi - 1 + r as isize) * w + xi - 1) as usize;
+                    let row = &d[base..base + 4];
+                    acc += wyr * (wx[0] * row[0] + wx[1] * row[1] + wx[2] * row[2] + wx[3] * row[3]);
+                }
+            } else {
+                for (r, &wyr) in wy.iter().enumerate() {
+                    for (c, &wxc) in wx.iter().enumerate() {
+                        acc += wyr * wxc * frame.at_clamped(xi - 1 + c as isize, yi - 1 + r as isize);
+                    }
+                }
+            }
+            out[j * side + i] = acc;
+        }
+    }
+}
+
 /// As [`sample_patch`] for a `sx`×`sy` rectangle (`out[j*sx+i]`).
 pub fn sample_rect(frame: &Frame, map: &Affine, centre: [f32; 2], sx: usize, sy: usize, out: &mut [f32]) {
     let (hx, hy) = ((sx / 2) as f32, (sy / 2) as f32);

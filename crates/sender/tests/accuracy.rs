@@ -1,0 +1,76 @@
+//! Accuracy bars on every shared sequence (`../shared/data`): the default
+//! tracker must stay under 1.5 % mean NME with ≤ 1 % failed frames on the
+//! synthetic clips, under 5 % on the real clips, and beat both the paper's
+//! method and standing still on every one. Skipped with a message when the
+//! data is missing, but failing when `CI` is set.
+
+use sender::eval::{Score, load_reference, score};
+use sender::{Method, TrackOptions, track_sequence};
+use std::path::{Path, PathBuf};
+
+fn shared() -> Option<PathBuf> {
+    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
+    if p.is_dir() {
+        return Some(p.to_path_buf());
+    }
+    assert!(std::env::var_os("CI").is_none(), "CI is set but {} is missing", p.display());
+    eprintln!("skipping: {} not found (the shared data sets live beside the repo)", p.display());
+    None
+}
+
+fn run(seq: &Path, method: Method) -> Score {
+    let opts = TrackOptions { method, ..Default::default() };
+    let t = track_sequence(seq, &opts, &mut |_, _| {}).unwrap();
+    let r = load_reference(seq).unwrap().unwrap();
+    assert_eq!(t.frames.len(), r.len(), "{}", seq.display());
+    score(&t.frames, &r)
+}
+
+#[test]
+fn every_shared_sequence_stays_under_the_bars() {
+    let Some(data) = shared() else { return };
+    let mut failures = Vec::new();
+    let mut n = 0;
+    for kind in ["synth", "real"] {
+        let mut names: Vec<_> = std::fs::read_dir(data.join(kind))
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("frames").is_dir())
+            .collect();
+        names.sort();
+        for seq in names {
+            n += 1;
+            let name = seq.file_name().unwrap().to_string_lossy().to_string();
+            let d = run(&seq, Method::Default);
+            let paper = run(&seq, Method::Paper);
+            let r = load_reference(&seq).unwrap().unwrap();
+            let init: Vec<_> = r.iter().map(|_| r[0].unwrap()).collect();
+            let still = score(&init, &r);
+            eprintln!(
+                "{name:34} default {:5.2} % (final {:5.2}, fail {:4.1} %)  paper {:5.2}  static {:5.2}",
+                d.mean_nme,
+                d.final_nme,
+                100.0 * d.failure_frac,
+                paper.mean_nme,
+                still.mean_nme
+            );
+            let (bar, fail_bar) = if kind == "synth" { (1.5, 0.01) } else { (5.0, 1.0) };
+            if d.mean_nme > bar || d.failure_frac > fail_bar {
+                failures.push(format!(
+                    "{name}: {:.2} % NME, {:.1} % failed frames",
+                    d.mean_nme,
+                    100.0 * d.failure_frac
+                ));
+            }
+            if d.mean_nme >= paper.mean_nme.min(still.mean_nme) {
+                failures.push(format!("{name}: default {:.2} % not below paper/static", d.mean_nme));
+            }
+            // No drift: the last frame is not far worse than the average.
+            if d.final_nme > 2.0 * d.mean_nme + 1.0 {
+                failures.push(format!("{name}: final {:.2} % vs mean {:.2} %", d.final_nme, d.mean_nme));
+            }
+        }
+    }
+    assert_eq!(n, 10, "expected 6 synthetic and 4 real sequences in {}", data.display());
+    assert!(failures.is_empty(), "{failures:#?}");
+}

@@ -1,0 +1,102 @@
+//! Frame input and init files on real files: each bad input gives one line
+//! naming the file.
+
+use sender::input::FrameSource;
+use sender::{TrackOptions, track_sequence};
+use std::path::{Path, PathBuf};
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sender-input-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(d.join("frames")).unwrap();
+    d
+}
+
+fn gray(w: u32, h: u32, v: u8) -> image::GrayImage {
+    image::GrayImage::from_fn(w, h, |x, y| image::Luma([v.wrapping_add((x * 3 + y * 7) as u8)]))
+}
+
+fn err(seq: &Path) -> String {
+    let opts = TrackOptions::default();
+    track_sequence(seq, &opts, &mut |_, _| {}).unwrap_err().to_string()
+}
+
+#[test]
+fn empty_folder_corrupt_frame_and_size_change_are_named() {
+    let d = tmpdir("empty");
+    let e = err(&d);
+    assert!(e.contains("frames") && e.contains("no frames"), "{e}");
+
+    let d = tmpdir("corrupt");
+    gray(32, 24, 10).save(d.join("frames/000001.png")).unwrap();
+    std::fs::write(d.join("frames/000002.png"), b"\x89PNG\r\n\x1a\nnot really").unwrap();
+    let mut src = FrameSource::open(&d).unwrap();
+    assert!(src.next().unwrap().is_ok());
+    let e = src.next().unwrap().unwrap_err().to_string();
+    assert!(e.contains("000002.png: corrupt frame"), "{e}");
+    assert_eq!(e.lines().count(), 1);
+
+    let d = tmpdir("sizes");
+    gray(32, 24, 10).save(d.join("frames/000001.png")).unwrap();
+    gray(30, 24, 10).save(d.join("frames/000002.png")).unwrap();
+    let e = FrameSource::open(&d).unwrap().nth(1).unwrap().unwrap_err().to_string();
+    assert!(e.contains("000002.png: frame is 30x24, but the first frame is 32x24"), "{e}");
+}
+
+#[test]
+fn sixteen_bit_and_colour_frames_become_luma() {
+    let d = tmpdir("depth");
+    let g16 =
+        image::ImageBuffer::<image::Luma<u16>, _>::from_fn(8, 4, |x, _| image::Luma([(x * 8000) as u16]));
+    g16.save(d.join("frames/a.png")).unwrap();
+    let rgb = image::RgbImage::from_fn(8, 4, |_, _| image::Rgb([200, 200, 200]));
+    rgb.save(d.join("frames/b.png")).unwrap();
+    let frames: Vec<_> = FrameSource::open(&d).unwrap().map(|f| f.unwrap()).collect();
+    assert!((frames[0].data[1] - 8000.0 / 257.0).abs() < 1e-3);
+    assert!((frames[1].data[5] - 200.0).abs() < 0.5, "{}", frames[1].data[5]);
+}
+
+#[test]
+fn y4m_file_tracks_like_the_frame_folder() {
+    // The bundled sample written as a gray y4m stream must give the same tracks.
+    let seq = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
+    let frames: Vec<_> = FrameSource::open(seq).unwrap().take(12).map(|f| f.unwrap()).collect();
+    let (w, h) = (frames[0].width, frames[0].height);
+    let mut y4m = format!("YUV4MPEG2 W{w} H{h} F25:1 Ip A1:1 Cmono\n").into_bytes();
+    for f in &frames {
+        y4m.extend_from_slice(b"FRAME\n");
+        y4m.extend(f.data.iter().map(|&v| v.round() as u8));
+    }
+    let d = tmpdir("y4m");
+    let file = d.join("clip.y4m");
+    std::fs::write(&file, &y4m).unwrap();
+    let opts = TrackOptions { init: Some(seq.join("fcp_init.json")), ..Default::default() };
+    let a = track_sequence(&file, &opts, &mut |_, _| {}).unwrap();
+    assert_eq!(a.frames.len(), 12);
+    assert_eq!(a.fps, 25.0);
+    let dir = d.join("dir");
+    std::fs::create_dir_all(dir.join("frames")).unwrap();
+    for (k, f) in frames.iter().enumerate() {
+        let img = image::GrayImage::from_fn(w as u32, h as u32, |x, y| {
+            image::Luma([f.data[y as usize * w + x as usize].round() as u8])
+        });
+        img.save(dir.join(format!("frames/{:06}.png", k + 1))).unwrap();
+    }
+    let b = track_sequence(&dir, &opts, &mut |_, _| {}).unwrap();
+    assert_eq!(a.frames, b.frames);
+    // Without --init a stream has nothing to start from.
+    let e = track_sequence(&file, &TrackOptions::default(), &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("clip.y4m: no --init given"), "{e}");
+}
+
+#[test]
+fn bundled_sample_is_tracked_accurately() {
+    let seq = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
+    let t = track_sequence(seq, &TrackOptions::default(), &mut |_, _| {}).unwrap();
+    let r = sender::eval::load_reference(seq).unwrap().unwrap();
+    let s = sender::eval::score(&t.frames, &r);
+    assert!(s.mean_nme < 0.5 && s.failure_frac == 0.0, "{s:?}");
+    let c = t.confidence.unwrap();
+    assert_eq!(c.len(), t.frames.len());
+    assert!(c.iter().flatten().all(|v| (0.0..=1.0).contains(v)));
+}

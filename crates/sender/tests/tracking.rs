@@ -1,0 +1,149 @@
+//! Tracker behaviour on real pixels: known shifts of a frame of the bundled
+//! sample are recovered, brightness changes do not move points, and the
+//! paper mode gives the hand-checked integer answer.
+
+use fap::schema::{FcpSet, fcp};
+use sender::input::{Frame, FrameSource};
+use sender::tracker::TRACKED;
+use sender::{Method, Tracker, init::load_init};
+use std::path::Path;
+
+fn sample() -> (Frame, FcpSet) {
+    let seq = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
+    let f = FrameSource::open(seq).unwrap().next().unwrap().unwrap();
+    let init = load_init(&seq.join("fcp_init.json"), f.width, f.height).unwrap();
+    (f, init)
+}
+
+/// Lanczos-8 fractional-delay taps for a shift by `s` px.
+fn taps(s: f32) -> Vec<(isize, f32)> {
+    let a = 8.0f64;
+    let (i0, frac) = (s.floor() as isize, f64::from(s - s.floor()));
+    let sinc = |x: f64| {
+        if x.abs() < 1e-9 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) }
+    };
+    let mut t: Vec<(isize, f64)> = (-7..=8)
+        .map(|k| {
+            let x = k as f64 - frac;
+            (i0 + k as isize, if x.abs() < a { sinc(x) * sinc(x / a) } else { 0.0 })
+        })
+        .collect();
+    let sum: f64 = t.iter().map(|p| p.1).sum();
+    t.iter_mut().for_each(|p| p.1 /= sum);
+    t.into_iter().map(|(k, w)| (k, w as f32)).collect()
+}
+
+/// The frame moved by (dx, dy) — content at p appears at p + d — with a
+/// near-ideal (Lanczos-8, separable) interpolator, so the shift is exact up
+/// to the image's own band limit; integer shifts are exact copies.
+fn shifted(f: &Frame, dx: f32, dy: f32) -> Frame {
+    let (w, h) = (f.width as isize, f.height as isize);
+    let at = |x: isize, y: isize| f.data[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
+    let (tx, ty) = (taps(-dx), taps(-dy));
+    let mut tmp = vec![0f32; f.data.len()];
+    for y in 0..h {
+        for x in 0..w {
+            tmp[(y * w + x) as usize] = tx.iter().map(|&(k, c)| c * at(x + k, y)).sum();
+        }
+    }
+    let at2 = |x: isize, y: isize| tmp[(y.clamp(0, h - 1) * w + x) as usize];
+    let data = (0..h)
+        .flat_map(|y| (0..w).map(move |x| (x, y)))
+        .map(|(x, y)| ty.iter().map(|&(k, c)| c * at2(x, y + k)).sum())
+        .collect();
+    Frame::new(f.width, f.height, data).unwrap()
+}
+
+fn max_error(got: &FcpSet, init: &FcpSet, d: [f32; 2]) -> f32 {
+    TRACKED
+        .iter()
+        .map(|&id| {
+            let (g, i) = (got[fcp(id)], init[fcp(id)]);
+            (g[0] - i[0] - d[0]).abs().max((g[1] - i[1] - d[1]).abs())
+        })
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn integer_shift_is_recovered_exactly() {
+    let (f, init) = sample();
+    for method in [Method::Default, Method::Paper] {
+        let mut t = Tracker::new(method, &f, &init);
+        let (p, conf) = t.track(&shifted(&f, 3.0, -2.0));
+        // The paper's points live on whole pixels from the start.
+        let start = if method == Method::Paper { init.map(|q| q.map(f32::round)) } else { init };
+        let e = max_error(&p, &start, [3.0, -2.0]);
+        assert!(e < 0.02, "{method:?}: max error {e} px");
+        assert!(TRACKED.iter().all(|&id| conf[fcp(id)] > 0.95), "{method:?}: {conf:?}");
+    }
+}
+
+#[test]
+fn subpixel_shifts_are_recovered_within_005_px() {
+    let (f, init) = sample();
+    for d in [[0.3f32, -0.45], [1.7, 0.6], [-2.25, 1.5]] {
+        let mut t = Tracker::new(Method::Default, &f, &init);
+        let (p, _) = t.track(&shifted(&f, d[0], d[1]));
+        let e = max_error(&p, &init, d);
+        assert!(e < 0.05, "shift {d:?}: max error {e} px");
+        // The head transform carries the untracked points along too.
+        let nb = p[fcp(21)];
+        assert!((nb[0] - init[fcp(21)][0] - d[0]).abs() < 0.05, "nose bridge {nb:?}");
+    }
+}
+
+#[test]
+fn large_head_motion_is_followed() {
+    // 14 px in one frame: beyond the paper's ±5 px reach, within the default's.
+    let (f, init) = sample();
+    let mut t = Tracker::new(Method::Default, &f, &init);
+    let (p, _) = t.track(&shifted(&f, 14.0, -9.0));
+    let e = max_error(&p, &init, [14.0, -9.0]);
+    assert!(e < 0.05, "max error {e} px");
+    let mut paper = Tracker::new(Method::Paper, &f, &init);
+    let (p, _) = paper.track(&shifted(&f, 14.0, -9.0));
+    assert!(max_error(&p, &init, [14.0, -9.0]) > 4.0, "the paper's window cannot reach 14 px");
+}
+
+#[test]
+fn brightness_and_contrast_change_do_not_move_points() {
+    let (f, init) = sample();
+    let brighter = Frame::new(f.width, f.height, f.data.iter().map(|v| 1.3 * v + 25.0).collect()).unwrap();
+    let mut t = Tracker::new(Method::Default, &f, &init);
+    for _ in 0..3 {
+        let (p, _) = t.track(&brighter);
+        let e = max_error(&p, &init, [0.0, 0.0]);
+        assert!(e < 0.02, "moved by {e} px");
+    }
+}
+
+/// A 40×40 dark frame with one bright L-shaped mark whose corner is at `at`.
+fn mark(at: (usize, usize)) -> Frame {
+    let mut data = vec![10.0f32; 40 * 40];
+    for k in 0..5 {
+        data[at.1 * 40 + at.0 + k] = 200.0; // arm to the right
+        data[(at.1 + k) * 40 + at.0] = 200.0; // arm downwards
+    }
+    data[(at.1 + 2) * 40 + at.0 + 2] = 120.0;
+    Frame::new(40, 40, data).unwrap()
+}
+
+#[test]
+fn paper_mode_matches_hand_checked_integer_result() {
+    // Every point starts on the mark's corner at (17, 20); the mark moves to
+    // (21, 17), i.e. by (+4, -3), inside the ±5 px window: the 11×11 window
+    // correlates perfectly only there. Then it moves by (+1, +1) again from
+    // the new template (the previous frame's window, as in the paper).
+    let init: FcpSet = [[17.0, 20.0]; 29];
+    let mut t = Tracker::new(Method::Paper, &mark((17, 20)), &init);
+    let (p, conf) = t.track(&mark((21, 17)));
+    for &id in &TRACKED {
+        assert_eq!(p[fcp(id)], [21.0, 17.0], "point {id}");
+        assert!((conf[fcp(id)] - 1.0).abs() < 1e-4);
+    }
+    // Jaw points follow the lower lip's vertical motion (−3), the rest stay.
+    assert_eq!(p[fcp(16)], [17.0, 17.0]);
+    assert_eq!(p[fcp(21)], [17.0, 20.0]);
+    let (p, _) = t.track(&mark((22, 18)));
+    assert_eq!(p[fcp(1)], [22.0, 18.0]);
+}
