@@ -12,6 +12,7 @@
 //! * [`bench`] — the load generator behind `salam bench relay`.
 
 pub mod app;
+pub mod bench;
 pub mod client;
 pub mod config;
 pub mod conn;

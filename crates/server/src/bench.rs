@@ -1,0 +1,382 @@
+//! The load generator behind `salam bench relay`: simulated publishers and
+//! viewers on loopback against a running relay, measuring delivered packets,
+//! sender → viewer latency, losses and the relay's memory.
+
+use crate::client::{ClientError, Target, WsStream, connect};
+use crate::control::split_packet;
+use crate::token::Role;
+use fap::packet::{FramePacket, Packet, StreamHeader};
+use futures_util::{SinkExt, StreamExt};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::task::JoinSet;
+use tokio_tungstenite::tungstenite::Message;
+
+/// Latency histogram resolution and range: 10 µs buckets up to 2 s.
+const BUCKET_US: u64 = 10;
+const BUCKETS: usize = 200_000;
+
+/// What to simulate.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Rooms.
+    pub rooms: usize,
+    /// Pure viewers per room.
+    pub viewers: usize,
+    /// Publishers per room (2 = a two-party call: each also views the other).
+    pub publishers: usize,
+    /// Seconds of traffic.
+    pub seconds: f64,
+    /// Packets per second per publisher.
+    pub rate: f64,
+    /// Payload bytes per packet (real FAP packets are ~20 bytes).
+    pub payload: usize,
+    /// An I-frame every this many packets.
+    pub keyint: u32,
+    /// Idle viewers to connect first, to measure relay memory per idle viewer.
+    pub idle: usize,
+    /// Connections opened at once while ramping up.
+    pub concurrency: usize,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        Self {
+            rooms: 1,
+            viewers: 100,
+            publishers: 1,
+            seconds: 10.0,
+            rate: 30.0,
+            payload: 16,
+            keyint: 50,
+            idle: 0,
+            concurrency: 64,
+        }
+    }
+}
+
+/// What was measured.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct BenchReport {
+    /// Packets published (all publishers).
+    pub sent: u64,
+    /// Packet deliveries expected (sent × receivers of each).
+    pub expected: u64,
+    /// Packet deliveries observed by the simulated viewers.
+    pub delivered: u64,
+    /// Deliveries per second over the traffic phase.
+    pub delivered_per_sec: f64,
+    /// Sender → viewer latency percentiles, milliseconds.
+    pub p50_ms: f64,
+    /// 99th percentile.
+    pub p99_ms: f64,
+    /// Worst case.
+    pub max_ms: f64,
+    /// Sequence gaps seen by viewers (packets they never got).
+    pub viewer_gaps: u64,
+    /// The relay's own drop counter.
+    pub server_drops: u64,
+    /// Relay RSS before anything connected, KiB.
+    pub rss_start_kib: u64,
+    /// Relay RSS with the idle viewers connected, KiB.
+    pub rss_idle_kib: u64,
+    /// Relay RSS at the end of the traffic phase, KiB.
+    pub rss_end_kib: u64,
+    /// (rss_idle - rss_start) / idle viewers, bytes.
+    pub bytes_per_idle_viewer: Option<f64>,
+    /// Connections that failed to open.
+    pub connect_failures: u64,
+    /// Seconds the traffic phase lasted.
+    pub traffic_seconds: f64,
+}
+
+/// Why the bench could not run.
+#[derive(Debug, Error)]
+pub enum BenchError {
+    /// A client could not connect.
+    #[error("connecting: {0}")]
+    Connect(#[from] ClientError),
+    /// Reading the relay's metrics failed.
+    #[error("reading {0}: {1}")]
+    Metrics(String, std::io::Error),
+}
+
+/// Resident set size of process `pid` (KiB), from /proc.
+pub fn rss_kib(pid: u32) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+fn now_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0)
+}
+
+/// GETs `path` from `addr` (HOST:PORT) with a bare HTTP/1.1 request; returns the body.
+pub async fn http_get(addr: &str, path: &str) -> std::io::Result<String> {
+    let mut s = tokio::net::TcpStream::connect(addr).await?;
+    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").as_bytes())
+        .await?;
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await?;
+    let text = String::from_utf8_lossy(&buf).to_string();
+    Ok(text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default())
+}
+
+struct Shared {
+    hist: Vec<AtomicU32>,
+    max_us: AtomicU64,
+    delivered: AtomicU64,
+    gaps: AtomicU64,
+}
+
+impl Shared {
+    fn record(&self, lat_us: u64) {
+        let i = ((lat_us / BUCKET_US) as usize).min(BUCKETS - 1);
+        self.hist[i].fetch_add(1, Relaxed);
+        self.max_us.fetch_max(lat_us, Relaxed);
+        self.delivered.fetch_add(1, Relaxed);
+    }
+
+    fn percentile_ms(&self, p: f64) -> f64 {
+        let counts: Vec<u64> = self.hist.iter().map(|c| u64::from(c.load(Relaxed))).collect();
+        let total: u64 = counts.iter().sum();
+        if total == 0 {
+            return f64::NAN;
+        }
+        let want = ((total as f64) * p).ceil().max(1.0) as u64;
+        let mut cum = 0;
+        for (i, c) in counts.iter().enumerate() {
+            cum += c;
+            if cum >= want {
+                return ((i as u64 + 1) * BUCKET_US) as f64 / 1000.0;
+            }
+        }
+        f64::NAN
+    }
+}
+
+/// Reads relayed packets until `streams` End packets (or the socket closes).
+async fn receive<S>(mut rx: S, shared: Arc<Shared>, streams: usize)
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    let mut next: std::collections::HashMap<u32, u32> = std::collections::HashMap::new();
+    let mut ended = 0;
+    while let Some(Ok(m)) = rx.next().await {
+        let Message::Binary(b) = m else {
+            if matches!(m, Message::Close(_)) {
+                break;
+            }
+            continue;
+        };
+        let Some((sid, raw)) = split_packet(&b) else { continue };
+        match Packet::decode(raw) {
+            Ok(Packet::Frame(f)) => {
+                shared.record(now_us().saturating_sub(f.timestamp_us));
+                if let Some(&e) = next.get(&sid)
+                    && f.seq > e
+                {
+                    shared.gaps.fetch_add(u64::from(f.seq - e), Relaxed);
+                }
+                next.insert(sid, f.seq + 1);
+            }
+            Ok(Packet::End) => {
+                ended += 1;
+                if ended >= streams {
+                    break;
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+async fn open(t: Target) -> Result<WsStream, ClientError> {
+    let mut ws = connect(&t).await?;
+    // Wait for the welcome so the join is complete before traffic starts.
+    while let Some(Ok(m)) = ws.next().await {
+        if matches!(m, Message::Text(_)) {
+            break;
+        }
+    }
+    Ok(ws)
+}
+
+async fn open_many(targets: Vec<Target>, concurrency: usize, failures: &AtomicU64) -> Vec<WsStream> {
+    let mut out = Vec::with_capacity(targets.len());
+    for chunk in targets.chunks(concurrency.max(1)) {
+        let mut set = JoinSet::new();
+        for t in chunk {
+            set.spawn(open(t.clone()));
+        }
+        while let Some(r) = set.join_next().await {
+            match r {
+                Ok(Ok(ws)) => out.push(ws),
+                _ => {
+                    failures.fetch_add(1, Relaxed);
+                }
+            }
+        }
+    }
+    out
+}
+
+fn header() -> Packet {
+    Packet::Header(StreamHeader {
+        version: 1,
+        fps: 30.0,
+        width: 640,
+        height: 480,
+        codec: vec![0; 64],
+        keyframe_jpeg: None,
+    })
+}
+
+/// Runs the bench against the relay at `addr` (HOST:PORT) whose process is `pid`.
+pub async fn run(
+    addr: &str,
+    pid: u32,
+    o: &BenchOptions,
+    progress: &(dyn Fn(String) + Sync),
+) -> Result<BenchReport, BenchError> {
+    let server = format!("ws://{addr}");
+    let target = |room: String, role| Target {
+        server: server.clone(),
+        room,
+        token: None,
+        role: Some(role),
+        name: None,
+    };
+    let mut r = BenchReport { rss_start_kib: rss_kib(pid), ..BenchReport::default() };
+    let failures = AtomicU64::new(0);
+
+    if o.idle > 0 {
+        progress(format!("connecting {} idle viewers", o.idle));
+        let idle = open_many(
+            (0..o.idle).map(|_| target("idle".into(), Role::View)).collect(),
+            o.concurrency,
+            &failures,
+        )
+        .await;
+        // Idle viewers still answer pings, as real ones would.
+        let mut readers = JoinSet::new();
+        for ws in idle {
+            readers.spawn(async move {
+                let mut ws = ws;
+                while let Some(Ok(_)) = ws.next().await {}
+            });
+        }
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        r.rss_idle_kib = rss_kib(pid);
+        r.bytes_per_idle_viewer =
+            Some((r.rss_idle_kib.saturating_sub(r.rss_start_kib) * 1024) as f64 / o.idle.max(1) as f64);
+        readers.abort_all();
+        while readers.join_next().await.is_some() {}
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+
+    let shared = Arc::new(Shared {
+        hist: (0..BUCKETS).map(|_| AtomicU32::new(0)).collect(),
+        max_us: AtomicU64::new(0),
+        delivered: AtomicU64::new(0),
+        gaps: AtomicU64::new(0),
+    });
+    progress(format!("connecting {} rooms × ({} publishers + {} viewers)", o.rooms, o.publishers, o.viewers));
+    let mut viewer_targets = Vec::new();
+    let mut pub_targets = Vec::new();
+    for room in 0..o.rooms {
+        for _ in 0..o.viewers {
+            viewer_targets.push(target(format!("bench-{room}"), Role::View));
+        }
+        for _ in 0..o.publishers {
+            pub_targets.push(target(format!("bench-{room}"), Role::Publish));
+        }
+    }
+    let viewers = open_many(viewer_targets, o.concurrency, &failures).await;
+    let publishers = open_many(pub_targets, o.concurrency, &failures).await;
+    let mut readers = JoinSet::new();
+    for ws in viewers {
+        readers.spawn(receive(ws, shared.clone(), o.publishers));
+    }
+    let sent = Arc::new(AtomicU64::new(0));
+    let start = tokio::time::Instant::now() + Duration::from_millis(500);
+    let traffic = Duration::from_secs_f64(o.seconds.max(0.0));
+    let period = Duration::from_secs_f64(1.0 / o.rate.max(0.001));
+    let mut pubs = JoinSet::new();
+    for (k, ws) in publishers.into_iter().enumerate() {
+        let (mut tx, rx) = ws.split();
+        if o.publishers > 1 {
+            readers.spawn(receive(rx, shared.clone(), o.publishers - 1));
+        }
+        let (sent, keyint, payload) = (sent.clone(), o.keyint.max(1), o.payload);
+        pubs.spawn(async move {
+            if tx.send(Message::binary(header().encode())).await.is_err() {
+                return;
+            }
+            // Spread publishers over the period so rooms do not all fire at once.
+            let offset = period.mul_f64((k % 97) as f64 / 97.0);
+            let mut tick = tokio::time::interval_at(start + offset, period);
+            let end = start + offset + traffic;
+            let mut seq = 0u32;
+            loop {
+                let t = tick.tick().await;
+                if t >= end {
+                    break;
+                }
+                let p = Packet::Frame(FramePacket {
+                    seq,
+                    timestamp_us: now_us(),
+                    intra: seq % keyint == 0,
+                    flags: 0,
+                    count: 1,
+                    payload: vec![0x5a; payload],
+                });
+                if tx.send(Message::binary(p.encode())).await.is_err() {
+                    return;
+                }
+                sent.fetch_add(1, Relaxed);
+                seq += 1;
+            }
+            let _ = tx.send(Message::binary(Packet::End.encode())).await;
+            // Keep the connection until the bench ends so the peer's End still reaches our reader.
+            std::future::pending::<()>().await;
+        });
+    }
+    progress(format!("traffic for {:.0} s at {} packets/s per publisher", o.seconds, o.rate));
+    let t0 = Instant::now();
+    tokio::time::sleep_until(start + traffic + period).await;
+    let traffic_s = t0.elapsed().as_secs_f64() - 0.5;
+    r.rss_end_kib = rss_kib(pid);
+    progress("draining".into());
+    let _ =
+        tokio::time::timeout(Duration::from_secs(10), async { while readers.join_next().await.is_some() {} })
+            .await;
+    readers.abort_all();
+    pubs.abort_all();
+    while pubs.join_next().await.is_some() {}
+    let metrics = http_get(addr, "/metrics")
+        .await
+        .map_err(|e| BenchError::Metrics(format!("http://{addr}/metrics"), e))?;
+    r.server_drops = crate::metrics::sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
+    r.sent = sent.load(Relaxed);
+    let receivers_per_packet = (o.viewers + o.publishers.saturating_sub(1)) as u64;
+    r.expected = r.sent * receivers_per_packet;
+    r.delivered = shared.delivered.load(Relaxed);
+    r.traffic_seconds = traffic_s.max(1e-3);
+    r.delivered_per_sec = r.delivered as f64 / r.traffic_seconds;
+    r.p50_ms = shared.percentile_ms(0.5);
+    r.p99_ms = shared.percentile_ms(0.99);
+    r.max_ms = shared.max_us.load(Relaxed) as f64 / 1000.0;
+    r.viewer_gaps = shared.gaps.load(Relaxed);
+    r.connect_failures = failures.load(Relaxed);
+    Ok(r)
+}
