@@ -13,6 +13,26 @@
 //! * [`quant`], [`predict`], [`entropy`], [`bitstream`], [`codec`] — the codec stages.
 //! * [`packet`], [`container`] — the postcard envelope and the `.salam` file.
 //! * [`fapfile`] — the MPEG-4 ASCII `.fap` format.
+//!
+//! Coding a call, end to end (the format is in `proto/SPEC.md`):
+//!
+//! ```
+//! use fap::codec::{Decoder, Encoder, Params};
+//! use fap::packet::Packet;
+//! // Any 29 points will do for the example; normally frame 1 of the tracks.
+//! let neutral: fap::FcpSet = std::array::from_fn(|i| [100.0 + 7.0 * i as f32, 80.0 + 3.0 * (i % 7) as f32]);
+//! let mut enc = Encoder::new(Params::default(), &neutral, 25.0, 640, 480);
+//! let Packet::Header(h) = enc.header(None) else { unreachable!() };
+//! let mut dec = Decoder::new(&h).unwrap();
+//! for t in 0..10u64 {
+//!     if let Some(Packet::Frame(p)) = enc.push(&neutral, None, t * 40_000) {
+//!         let frames = dec.decode(&p).unwrap();
+//!         assert_eq!(frames[0].index as u64, t);
+//!     }
+//! }
+//! let file = fap::container::write(&[enc.header(None)]); // a `.salam` file
+//! assert_eq!(&file[..5], b"SALAM");
+//! ```
 
 pub mod bitstream;
 pub mod codec;
