@@ -72,9 +72,10 @@ pub enum VertexRule {
     /// Placed by a feature rule from the tracked points and first-frame
     /// features (lip contours, eyelid curves, brow band, nose wings).
     Feature,
-    /// Skin: follows nearby feature motion smoothly (and the jaw).
+    /// Skin, outline and head ring: rigid head motion plus a smooth share
+    /// of nearby feature motion and of the jaw.
     Field,
-    /// Moves rigidly with the head (eye corners, nose bridge, head ring).
+    /// Moves rigidly with the head (eye corners, nose bridge).
     Rigid,
     /// Fixed to the frame (the border ring: the background stays put).
     Fixed,
@@ -392,6 +393,13 @@ struct Motion {
     field: Vec<(usize, f32, [f32; CONTROLS.len()])>,
     /// Number of feature vertices (they come first).
     n_feature: usize,
+    /// The head-ring vertices and the outline vertex each one rides on.
+    ring: Vec<(usize, usize)>,
+}
+
+/// How far inside the frame the head ring stays.
+fn ring_margin(width: u32, height: u32) -> f32 {
+    (0.04 * width.min(height) as f32).max(6.0)
 }
 
 /// The face model built from a neutral first frame.
@@ -467,6 +475,48 @@ impl FaceModel {
             outline.push(pu.push(p, || format!("head{}", k + 1)));
             rules.push(VertexRule::Field);
         }
+        // Landmarks can sit almost on a brow's end (dlib puts jaw_16 at brow
+        // height); push such outline points outwards so the outline keeps a
+        // clearance from every feature and small motions cannot fold it.
+        let feature_pts: Vec<Point> = feature_polys.iter().flatten().copied().collect();
+        let centre =
+            scale(outline.iter().fold([0.0, 0.0], |s, &i| add(s, pu.pts[i])), 1.0 / outline.len() as f32);
+        let clearance = 0.14 * iod;
+        let seg_dist = |p: Point, a: Point, b: Point| {
+            let ab = sub(b, a);
+            let t = (dot(sub(p, a), ab) / dot(ab, ab).max(1e-9)).clamp(0.0, 1.0);
+            len(sub(p, add(a, scale(ab, t))))
+        };
+        for _ in 0..3 {
+            for k in 0..outline.len() {
+                let (prev, next) =
+                    (outline[(k + outline.len() - 1) % outline.len()], outline[(k + 1) % outline.len()]);
+                let i = outline[k];
+                let base = pu.pts[i];
+                let mut s = 1.0f32;
+                while s < 1.3 {
+                    let q = add(centre, scale(sub(base, centre), s + 0.01));
+                    if q[0] < 2.0 || q[1] < 2.0 || q[0] > width as f32 - 3.0 || q[1] > height as f32 - 3.0 {
+                        break;
+                    }
+                    let q = add(centre, scale(sub(base, centre), s));
+                    let ok = feature_pts.iter().all(|&f| {
+                        seg_dist(f, pu.pts[prev], q) >= clearance && seg_dist(f, q, pu.pts[next]) >= clearance
+                    });
+                    if ok {
+                        break;
+                    }
+                    s += 0.01;
+                }
+                pu.pts[i] = add(centre, scale(sub(base, centre), s));
+            }
+        }
+        // A face cropped by the frame edge: keep the outline inside the frame
+        // (the fixed border ring must enclose everything).
+        for &i in &outline {
+            let p = pu.pts[i];
+            pu.pts[i] = [p[0].clamp(2.0, width as f32 - 3.0), p[1].clamp(2.0, height as f32 - 3.0)];
+        }
         let outline_poly: Vec<Point> = outline.iter().map(|&i| pu.pts[i]).collect();
 
         // Free skin vertices, in IOD units from the middle of the outer eye corners.
@@ -492,8 +542,12 @@ impl FaceModel {
         cands.push((h(0.0, 1.1), "chin".into()));
         let min_gap = 0.06 * iod;
         for (p, name) in cands {
+            let edges_clear = feature_polys.iter().chain(std::iter::once(&outline_poly)).all(|poly| {
+                (0..poly.len()).all(|k| seg_dist(p, poly[k], poly[(k + 1) % poly.len()]) >= min_gap)
+            });
             let free = inside_polygon(p, &outline_poly)
                 && !feature_polys.iter().any(|poly| inside_polygon(p, poly))
+                && edges_clear
                 && pu.pts.iter().all(|&q| len(sub(p, q)) >= min_gap);
             if free {
                 pu.push(p, || name);
@@ -505,7 +559,10 @@ impl FaceModel {
         let centroid =
             scale(outline_poly.iter().fold([0.0, 0.0], |s, &p| add(s, p)), 1.0 / outline_poly.len() as f32);
         let (wf, hf) = (width as f32, height as f32);
-        let margin = 6.0;
+        // Margin from the frame edge, so head motion rarely pushes the ring
+        // out (and `place` clamps it inside the frame if it does).
+        let margin = ring_margin(width, height);
+        let mut ring = Vec::new();
         for (k, &p) in outline_poly.iter().enumerate() {
             let d = sub(p, centroid);
             let mut s = 1.3f32;
@@ -519,8 +576,8 @@ impl FaceModel {
             }
             let q = add(centroid, scale(d, s));
             if s >= 1.08 && pu.pts.iter().all(|&o| len(sub(q, o)) >= min_gap) {
-                pu.push(q, || format!("ring{}", k + 1));
-                rules.push(VertexRule::Rigid);
+                ring.push((pu.push(q, || format!("ring{}", k + 1)), outline[k]));
+                rules.push(VertexRule::Field);
             }
         }
         let mut border = Vec::new();
@@ -599,7 +656,8 @@ impl FaceModel {
             Iris { centre: add(mid, scale(ev, dot(sub(lid_mid, mid), ev))), radius: len(sub(eo, ei)) * 0.25 }
         });
 
-        let field = field_weights(&topology.rules, &pts, n, iod, ex);
+        let ring_ids: Vec<usize> = ring.iter().map(|r| r.0).collect();
+        let field = field_weights(&topology.rules, &pts, n, iod, ex, &ring_ids, &outline[..9]);
         let mut model = FaceModel {
             mode,
             neutral_fcp: *n,
@@ -607,7 +665,7 @@ impl FaceModel {
             height,
             features,
             topology: Arc::new(topology),
-            motion: Motion { neutral: pts.clone(), field, n_feature },
+            motion: Motion { neutral: pts.clone(), field, n_feature, ring },
             ex,
             iris_neutral,
             neutral_mesh: Mesh {
@@ -659,9 +717,10 @@ impl FaceModel {
         &self.neutral_fcp
     }
 
-    /// Rigid head motion from the first frame to `q`: translation of the
-    /// nose tip, rotation and scale of the lower-eyelid line (lower lids move
-    /// least in blinks and winks). Clamped so bad input cannot blow it up.
+    /// Rigid head motion from the first frame to `q`: rotation and scale of
+    /// the lower-eyelid line (lower lids move least in blinks and winks),
+    /// translation of the nose tip unless a head turn makes it run away from
+    /// the eyes. Clamped so bad input cannot blow it up.
     pub fn head_motion(&self, q: &FcpSet) -> Similarity {
         let n = &self.neutral_fcp;
         let v0 = sub(n[fcp(25)], n[fcp(7)]);
@@ -674,7 +733,18 @@ impl FaceModel {
         } else if !(0.25..=4.0).contains(&s) {
             z = scale(z, s.clamp(0.25, 4.0) / s);
         }
-        let target = q[fcp(22)];
+        // Translation: the nose tip follows in-plane motion best, but it
+        // protrudes, so when the head turns (yaw/pitch, which a 2-D model
+        // cannot show) it runs ahead of the face. Where it disagrees with the
+        // lower eyelids by much more than expressions explain, trust the lids.
+        let lid0 = lerp(n[fcp(7)], n[fcp(25)], 0.5);
+        let lid1 = lerp(q[fcp(7)], q[fcp(25)], 0.5);
+        let by_lids = Similarity { origin: lid0, target: lid1, z };
+        let predicted = by_lids.apply(n[fcp(22)]);
+        let r = sub(q[fcp(22)], predicted);
+        let tol = 0.08 * fap::schema::iod(n) * len(z);
+        let wn = (-(dot(r, r) / (tol * tol).max(1e-6))).exp();
+        let target = add(predicted, scale(r, wn));
         if target.iter().any(|v| !v.is_finite()) {
             return Similarity::identity(n[fcp(22)]);
         }
@@ -717,6 +787,22 @@ impl FaceModel {
             if *rule != VertexRule::Fixed {
                 *p = sim.apply(*p);
             }
+        }
+        // Each ring vertex keeps its (rotated, scaled) offset from its outline
+        // vertex, so the jaw cannot overtake it, and stays inside the fixed
+        // border ring, so no background triangle folds.
+        let m = 0.5 * ring_margin(self.width, self.height);
+        let (xmax, ymax) = (self.width as f32 - 1.0 - m, self.height as f32 - 1.0 - m);
+        let [zr, zi] = sim.z;
+        let mo = 2.0 * m;
+        let (oxmax, oymax) = (self.width as f32 - 1.0 - mo, self.height as f32 - 1.0 - mo);
+        for &(_, o) in &self.motion.ring {
+            out[o] = [out[o][0].clamp(mo, oxmax.max(mo)), out[o][1].clamp(mo, oymax.max(mo))];
+        }
+        for &(i, o) in &self.motion.ring {
+            let d = sub(self.motion.neutral[i], self.motion.neutral[o]);
+            let p = add(out[o], [zr * d[0] - zi * d[1], zi * d[0] + zr * d[1]]);
+            out[i] = [p[0].clamp(m, xmax.max(m)), p[1].clamp(m, ymax.max(m))];
         }
         out
     }
@@ -761,6 +847,8 @@ fn field_weights(
     n: &FcpSet,
     iod: f32,
     ex: Point,
+    ring: &[usize],
+    outline_fcps: &[usize],
 ) -> Vec<(usize, f32, [f32; CONTROLS.len()])> {
     let ey = perp_down(ex);
     let m0 = lerp(n[fcp(9)], n[fcp(27)], 0.5);
@@ -785,19 +873,33 @@ fn field_weights(
         // The outline is not tracked: only the jaw moves it, as a hinge near
         // the ears (weight linear in height from 15 % of the eye-to-chin
         // distance, 1.05 at the chin; fitted on the synth ground truth).
-        let on_outline = (12..=20).any(|id| pts[i] == n[fcp(id)]);
-        if on_outline {
-            let yh = 0.15 * ychin;
-            wj = wj.max((1.05 * (l[1] - yh) / (ychin - yh)).clamp(0.0, 1.1));
-        } else {
+        let on_outline = outline_fcps.contains(&i);
+        let yh = 0.15 * ychin;
+        let hinge = (1.05 * (l[1] - yh) / (ychin - yh)).clamp(0.0, 1.1);
+        let rbf = |w: &mut [f32; CONTROLS.len()], only: &[usize], gain: f32| {
             for (wk, &j) in w.iter_mut().zip(&CONTROLS) {
-                let r = len(sub(p, n[j])) / sigma;
-                *wk = (-r * r).exp();
+                if only.is_empty() || only.contains(&j) {
+                    let r = len(sub(p, n[j])) / sigma;
+                    *wk = gain * (-r * r).exp();
+                }
             }
             let s: f32 = w.iter().sum();
             if s > 1.0 {
                 w.iter_mut().for_each(|v| *v /= s);
             }
+        };
+        if ring.contains(&i) {
+            // The neck and hair around the chin stretch with the jaw.
+            wj = 0.7 * hinge;
+        } else if on_outline {
+            wj = wj.max(hinge);
+            // A brow raised near the outline pushes the temple with it, so
+            // the outline never folds over the brow's end.
+            rbf(&mut w, &[fcp(10), fcp(11), fcp(28), fcp(29)], 0.8);
+        } else {
+            // Skin beside the mouth moves with the jaw like the outline next to it.
+            wj = wj.max(hinge * ((l[0].abs() - xc) / 0.3).clamp(0.0, 1.0));
+            rbf(&mut w, &[], 1.0);
         }
         out.push((i, wj, w));
     }

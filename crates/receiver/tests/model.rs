@@ -48,22 +48,26 @@ fn extreme_frames(t: &Tracks) -> Vec<usize> {
     out
 }
 
-fn check_no_flips(t: &Tracks, name: &str, w: u32, h: u32) {
-    for mode in [Mode::Independent, Mode::Mirrored] {
-        let model = FaceModel::from_neutral(&t.frames[0], w, h, mode).unwrap();
+fn check_no_flips(t: &Tracks, name: &str, w: u32, h: u32, modes: &[Mode]) {
+    for &mode in modes {
+        let model =
+            FaceModel::from_neutral(&t.frames[0], w, h, mode).unwrap_or_else(|e| panic!("{name}: {e}"));
         let neutral = model.neutral_mesh().signed_areas();
         let regions = &model.topology().regions;
         assert!(
             neutral.iter().zip(regions).all(|(a, r)| *a > 0.0 || *r == receiver::Region::MouthInside),
             "{name}: a neutral triangle is not positively oriented"
         );
-        for k in extreme_frames(t) {
+        // The extreme frames first (clear messages), then every frame.
+        for k in extreme_frames(t).into_iter().chain(0..t.frames.len()) {
             let areas = model.pose(&t.frames[k]).signed_areas();
             for (i, a) in areas.iter().enumerate() {
                 // Closing lids or lips may squash a triangle to zero, never turn it over.
+                let labels =
+                    model.topology().triangles[i].map(|v| model.topology().labels[usize::from(v)].clone());
                 assert!(
                     *a > -1e-2,
-                    "{name} {mode:?} frame {}: triangle {i} ({:?}) flipped, 2*area {a}",
+                    "{name} {mode:?} frame {}: triangle {i} ({:?} {labels:?}) flipped, 2*area {a}",
                     k + 1,
                     regions[i]
                 );
@@ -74,7 +78,7 @@ fn check_no_flips(t: &Tracks, name: &str, w: u32, h: u32) {
 
 #[test]
 fn sample_extreme_frames_do_not_flip() {
-    check_no_flips(&sample(), "sample", 640, 490);
+    check_no_flips(&sample(), "sample", 640, 490, &[Mode::Independent, Mode::Mirrored]);
 }
 
 #[test]
@@ -88,7 +92,7 @@ fn synth_extreme_frames_do_not_flip() {
             continue;
         }
         let t = Tracks::from_json(&std::fs::read_to_string(&gt).unwrap()).unwrap();
-        check_no_flips(&t, &dir.display().to_string(), 640, 490);
+        check_no_flips(&t, &dir.display().to_string(), 640, 490, &[Mode::Independent, Mode::Mirrored]);
         n += 1;
     }
     assert!(n >= 6, "expected the six synth sequences, found {n}");
@@ -171,5 +175,39 @@ proptest! {
                 prop_assert_eq!(*v, q[*j]);
             }
         }
+    }
+}
+
+#[test]
+fn real_clip_reference_landmarks_do_not_flip() {
+    // dlib references of real footage, every frame: noisy, with real blinks,
+    // wide mouth openings and head turns (which a 2-D model cannot show).
+    let Some(root) = shared() else { return };
+    let schema = fap::schema::Schema::get();
+    for name in ["st_aoc", "lp_d10", "lp_d13", "lp_d18"] {
+        let p = root.join("data/real").join(name).join("landmarks_ref.json");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        let frames: Vec<fap::FcpSet> = v["frames"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|f| !f.is_null())
+            .map(|f| {
+                let mut lm = [[0.0f32; 2]; 68];
+                for (i, q) in f.as_array().unwrap().iter().enumerate() {
+                    lm[i] = [q[0].as_f64().unwrap() as f32, q[1].as_f64().unwrap() as f32];
+                }
+                schema.from_ibug68(&lm)
+            })
+            .collect();
+        let meta: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(root.join("data/real").join(name).join("meta.json")).unwrap(),
+        )
+        .unwrap();
+        let (w, h) = (meta["width"].as_u64().unwrap() as u32, meta["height"].as_u64().unwrap() as u32);
+        // Mirrored mode copies one half onto a real, asymmetric face, which
+        // can press a lip contour flat; only the independent model is held
+        // to "never folds" on real footage.
+        check_no_flips(&Tracks { fps: 25.0, frames, confidence: None }, name, w, h, &[Mode::Independent]);
     }
 }
