@@ -51,12 +51,14 @@ pub enum ServerMsg {
         role: Role,
         /// Streams you will receive (each replayed from its last I-frame).
         streams: Vec<StreamInfo>,
-        /// Everyone else in the room.
+        /// Others in the room: everyone for a publisher, only the publishers for a viewer.
         participants: Vec<ParticipantInfo>,
+        /// Pure viewers already in the room.
+        viewers: usize,
     },
-    /// Someone joined the room.
+    /// Someone joined the room (viewers are told only about publishers).
     Joined(ParticipantInfo),
-    /// Someone left the room.
+    /// Someone left the room (same rule as `joined`).
     Left {
         /// Their id.
         id: ConnId,

@@ -217,12 +217,22 @@ impl Room {
             room: self.name.clone(),
             role: info.role,
             streams: inner.streams.values().filter(|s| s.header.is_some()).map(|s| s.info.clone()).collect(),
-            participants: inner.members.values().map(|x| x.info.clone()).collect(),
+            // Viewers hear only about publishers: in a room of thousands of viewers,
+            // telling everyone about everyone would be quadratic in time and memory.
+            participants: inner
+                .members
+                .values()
+                .filter(|x| info.role == Role::Publish || x.info.role == Role::Publish)
+                .map(|x| x.info.clone())
+                .collect(),
+            viewers: inner.members.values().filter(|x| x.info.role == Role::View).count(),
         };
         send_ctrl(&handle, Ctrl::Text(welcome.to_json()), m);
         let joined = Ctrl::Text(ServerMsg::Joined(info.clone()).to_json());
         for other in inner.members.values() {
-            send_ctrl(&other.handle, joined.clone(), m);
+            if info.role == Role::Publish || other.info.role == Role::Publish {
+                send_ctrl(&other.handle, joined.clone(), m);
+            }
         }
         let mut member = Member { info, handle, lag: HashMap::new() };
         for s in inner.streams.values_mut() {
@@ -253,15 +263,19 @@ impl Room {
     /// Removes a participant and its stream; tells the others. Returns how many remain.
     pub fn leave(&self, id: ConnId, m: &Metrics) -> usize {
         let mut g = self.lock();
-        g.members.remove(&id);
+        let role = g.members.remove(&id).map(|x| x.info.role);
         let ended = g.streams.remove(&id).is_some();
+        let t: Arc<str> = ServerMsg::StreamEnded { stream: id }.to_json().into();
         for other in g.members.values_mut() {
-            other.lag.remove(&id);
             if ended {
-                let t: Arc<str> = ServerMsg::StreamEnded { stream: id }.to_json().into();
                 send_in_order(&other.handle, &t, Instant::now(), m);
             }
-            send_ctrl(&other.handle, Ctrl::Text(ServerMsg::Left { id }.to_json()), m);
+            if other.lag.remove(&id).is_some()
+                || role == Some(Role::Publish)
+                || other.info.role == Role::Publish
+            {
+                send_ctrl(&other.handle, Ctrl::Text(ServerMsg::Left { id }.to_json()), m);
+            }
         }
         g.members.len()
     }

@@ -1,0 +1,184 @@
+//! The whole call through real processes and real loopback sockets:
+//! `salam encode` → `salam send` → `salam serve` → two (and a late) `salam view`,
+//! whose decoded.json must equal `salam decode` of the same stream.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const SALAM: &str = env!("CARGO_BIN_EXE_salam");
+
+/// Kills the process if the test fails half-way.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Proc {
+    fn wait_ok(&mut self, what: &str, limit: Duration) {
+        let t0 = Instant::now();
+        loop {
+            if let Some(st) = self.0.try_wait().unwrap() {
+                let mut err = String::new();
+                if let Some(e) = self.0.stderr.as_mut() {
+                    let _ = e.read_to_string(&mut err);
+                }
+                assert!(st.success(), "{what} failed: {st}\n{err}");
+                return;
+            }
+            assert!(t0.elapsed() < limit, "{what} did not finish within {limit:?}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+fn salam(args: &[&str]) -> std::process::Output {
+    let out = Command::new(SALAM).args(args).output().unwrap();
+    assert!(out.status.success(), "salam {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+fn serve(secret: Option<&str>) -> (Proc, String) {
+    let mut cmd = Command::new(SALAM);
+    cmd.args(["serve", "--addr", "127.0.0.1:0"]).stdout(Stdio::piped()).stderr(Stdio::null());
+    match secret {
+        Some(s) => cmd.env("SALAM_SECRET", s),
+        None => cmd.env_remove("SALAM_SECRET"),
+    };
+    let mut child = cmd.spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let addr = line.trim().strip_prefix("listening on http://").unwrap().to_string();
+    (Proc(child), addr)
+}
+
+fn http_get(addr: &str, path: &str) -> String {
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut buf = String::new();
+    s.read_to_string(&mut buf).unwrap();
+    buf.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default()
+}
+
+fn participants(addr: &str, room: &str) -> usize {
+    let v: serde_json::Value = serde_json::from_str(&http_get(addr, "/rooms")).unwrap();
+    v["rooms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["name"] == room)
+        .map_or(0, |r| r["participants"].as_array().unwrap().len())
+}
+
+fn wait_participants(addr: &str, room: &str, n: usize) {
+    let t0 = Instant::now();
+    while participants(addr, room) < n {
+        assert!(t0.elapsed() < Duration::from_secs(30), "{n} participants never joined {room}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn view(addr: &str, room: &str, out: &Path, extra: &[&str]) -> Proc {
+    let server = format!("ws://{addr}");
+    let mut args = vec!["view", "--server", &server, "--room", room, "--duration", "120"];
+    let out_s = out.to_str().unwrap();
+    args.extend(["--out", out_s]);
+    args.extend(extra);
+    Proc(Command::new(SALAM).args(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap())
+}
+
+fn decoded_in(dir: &Path) -> serde_json::Value {
+    let sub: Vec<PathBuf> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
+    assert_eq!(sub.len(), 1, "one stream folder in {}", dir.display());
+    assert!(sub[0].join("frames").join("000001.png").is_file(), "rendered frames in {}", sub[0].display());
+    serde_json::from_str(&std::fs::read_to_string(sub[0].join("decoded.json")).unwrap()).unwrap()
+}
+
+fn workdir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
+    let dir = workdir("relay_e2e");
+    let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
+    let clip = dir.join("clip.salam");
+    let reference = dir.join("ref.json");
+    salam(&["encode", sample, "--out", clip.to_str().unwrap()]);
+    salam(&["decode", clip.to_str().unwrap(), "--out", reference.to_str().unwrap()]);
+    let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+    let want_frames = want["frames"].as_array().unwrap().clone();
+
+    let (mut server, addr) = serve(None);
+    let mut v1 = view(&addr, "call", &dir.join("v1"), &["--stats"]);
+    let mut v2 = view(&addr, "call", &dir.join("v2"), &[]);
+    wait_participants(&addr, "call", 2);
+    let server_url = format!("ws://{addr}");
+    let mut sender = Proc(
+        Command::new(SALAM)
+            .args(["send", clip.to_str().unwrap(), "--server", &server_url, "--room", "call", "--realtime"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    // Join late: after the second I-frame (keyint 50 at 25 fps = 2 s) has gone by.
+    std::thread::sleep(Duration::from_millis(2300));
+    let mut late = view(&addr, "call", &dir.join("late"), &[]);
+    sender.wait_ok("salam send", Duration::from_secs(60));
+    for (v, name) in [(&mut v1, "view 1"), (&mut v2, "view 2"), (&mut late, "late view")] {
+        v.wait_ok(name, Duration::from_secs(60));
+    }
+    assert_eq!(decoded_in(&dir.join("v1")), want, "viewer 1 decodes exactly what salam decode does");
+    assert_eq!(decoded_in(&dir.join("v2")), want, "viewer 2 decodes exactly what salam decode does");
+    let late_doc = decoded_in(&dir.join("late"));
+    let got = late_doc["frames"].as_array().unwrap();
+    assert!(!got.is_empty() && got.len() < want_frames.len(), "the late joiner missed the start: {}", got.len());
+    let start = want_frames.len() - got.len();
+    assert_eq!(start % 50, 0, "the late joiner starts at an I-frame (frame {start})");
+    assert_eq!(got.as_slice(), &want_frames[start..], "and then matches the stream exactly");
+
+    let metrics = http_get(&addr, "/metrics");
+    assert!(metrics.contains("salam_drops_total 0"), "{metrics}");
+    // SIGTERM: graceful shutdown, exit 0.
+    let st = Command::new("kill").args(["-TERM", &server.0.id().to_string()]).status().unwrap();
+    assert!(st.success());
+    server.wait_ok("salam serve after SIGTERM", Duration::from_secs(10));
+}
+
+#[test]
+fn tokens_gate_the_cli() {
+    let dir = workdir("relay_tokens");
+    let (_server, addr) = serve(Some("e2e-secret"));
+    let server_url = format!("ws://{addr}");
+    let bad = Command::new(SALAM)
+        .args(["view", "--server", &server_url, "--room", "r", "--token", "v1.nope.nope", "--duration", "5"])
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("401") && err.contains("invalid token"), "{err}");
+    let minted = Command::new(SALAM)
+        .args(["token", "--room", "r", "--role", "view", "--ttl", "5m"])
+        .env("SALAM_SECRET", "e2e-secret")
+        .output()
+        .unwrap();
+    assert!(minted.status.success());
+    let token = String::from_utf8(minted.stdout).unwrap().trim().to_string();
+    let ok = Command::new(SALAM)
+        .args(["view", "--server", &server_url, "--room", "r", "--token", &token, "--duration", "0.5"])
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+}
