@@ -171,27 +171,33 @@ impl Texture {
         self.height
     }
 
-    /// Bilinear sample at a pixel position (clamped to the edges).
+    /// Bilinear sample at a pixel position (clamped to the edges), with
+    /// 8-bit fixed-point weights: this is the inner loop of texture mode.
     #[inline]
     fn sample(&self, x: f32, y: f32) -> [u8; 3] {
         let (w, h) = (self.width as usize, self.height as usize);
         let x = x.clamp(0.0, (w - 1) as f32);
         let y = y.clamp(0.0, (h - 1) as f32);
         let (x0, y0) = (x as usize, y as usize);
-        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let fx = ((x - x0 as f32) * 256.0) as u32;
+        let fy = ((y - y0 as f32) * 256.0) as u32;
+        let dx = usize::from(x0 + 1 < w);
+        let dy = if y0 + 1 < h { w } else { 0 };
         let ch = self.channels;
-        let at = |xx: usize, yy: usize, c: usize| f32::from(self.data[(yy * w + xx) * ch + c]);
-        let mut out = [0u8; 3];
-        for (c, o) in out.iter_mut().enumerate().take(ch) {
-            let top = at(x0, y0, c) + (at(x1, y0, c) - at(x0, y0, c)) * fx;
-            let bot = at(x0, y1, c) + (at(x1, y1, c) - at(x0, y1, c)) * fx;
-            *o = (top + (bot - top) * fy + 0.5) as u8;
-        }
+        let i = y0 * w + x0;
+        let d = &self.data;
+        let mix = |a: u8, b: u8, c: u8, e: u8| {
+            let top = u32::from(a) * (256 - fx) + u32::from(b) * fx;
+            let bot = u32::from(c) * (256 - fx) + u32::from(e) * fx;
+            ((top * (256 - fy) + bot * fy + 32768) >> 16) as u8
+        };
         if ch == 1 {
-            out = [out[0]; 3];
+            let v = mix(d[i], d[i + dx], d[i + dy], d[i + dy + dx]);
+            [v; 3]
+        } else {
+            let (i, dx, dy) = (i * 3, dx * 3, dy * 3);
+            [0, 1, 2].map(|c| mix(d[i + c], d[i + dx + c], d[i + dy + c], d[i + dy + dx + c]))
         }
-        out
     }
 }
 
