@@ -108,9 +108,9 @@ fn mean(scores: &[Score]) -> Score {
 }
 
 /// Texture-mode renders of `fcps` scored against the real frames 2..N.
-fn score_model(seq: &Seq, fcps: &[FcpSet], keyframe: &DynamicImage) -> Result<Score> {
+fn score_model(seq: &Seq, neutral: &FcpSet, fcps: &[FcpSet], keyframe: &DynamicImage) -> Result<Score> {
     let (w, h) = seq.frames[0].dimensions();
-    let model = FaceModel::from_neutral(&fcps[0], w, h, Mode::Independent).context("building the model")?;
+    let model = FaceModel::from_neutral(neutral, w, h, Mode::Independent).context("building the model")?;
     let tex = Texture::from_image(keyframe);
     let opts = RenderOptions::default();
     let mut out = Vec::new();
@@ -125,6 +125,8 @@ fn score_model(seq: &Seq, fcps: &[FcpSet], keyframe: &DynamicImage) -> Result<Sc
 /// Our stream of the ground-truth FCPs at default settings.
 struct Stream {
     decoded: Vec<FcpSet>,
+    /// The neutral FCPs the stream header carries.
+    neutral: FcpSet,
     keyframe: DynamicImage,
     /// Envelope bytes of the frame packets (payload included).
     packet_bytes: u64,
@@ -156,6 +158,7 @@ fn encode_stream(seq: &Seq) -> Result<Stream> {
     }
     packets.extend(enc.flush());
     let stats = enc.stats().clone();
+    let neutral = enc.codec_header().model.fcps;
     let (_, frames) = fap::codec::decode_packets(&packets).context("decoding our own stream")?;
     if frames.len() != seq.gt.len() {
         bail!("{}: decoded {} frames of {}", seq.name, frames.len(), seq.gt.len());
@@ -163,6 +166,7 @@ fn encode_stream(seq: &Seq) -> Result<Stream> {
     let keyframe = image::load_from_memory(&jpeg).context("keyframe JPEG")?;
     Ok(Stream {
         decoded: frames.into_iter().map(|f| f.fcps).collect(),
+        neutral,
         keyframe,
         packet_bytes: stats.packet_bytes,
         payload_bytes: stats.payload_bytes,
@@ -309,7 +313,7 @@ pub fn run(a: Args) -> Result<()> {
     );
     let mut rows = Vec::new();
     let mut table = String::from(
-        "| sequence | frames | GT PSNR dB | GT SSIM | stream PSNR dB | stream SSIM | stream kbit/s | H.264 kbit/s at equal SSIM | ratio | ratio incl. keyframes |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| sequence | frames | GT PSNR dB | GT SSIM | stream PSNR dB | stream SSIM | payload kbit/s | envelope kbit/s | H.264 kbit/s at equal SSIM | ratio vs payload | ratio vs envelope | whole clip incl. keyframes |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for dir in &dirs {
         let seq = load_seq(dir, a.frames, a.dilate)?;
@@ -317,12 +321,13 @@ pub fn run(a: Args) -> Result<()> {
         let n = seq.gt.len();
         let dur = n as f64 / seq.fps;
         let key = DynamicImage::ImageLuma8(seq.frames[0].clone());
-        let gt_score = score_model(&seq, &seq.gt, &key)?;
+        let gt_score = score_model(&seq, &seq.gt[0], &seq.gt, &key)?;
         bar.inc(1);
         let stream = encode_stream(&seq)?;
-        let st_score = score_model(&seq, &stream.decoded, &stream.keyframe)?;
+        let st_score = score_model(&seq, &stream.neutral, &stream.decoded, &stream.keyframe)?;
         bar.inc(1);
         let our_kbps = stream.packet_bytes as f64 * 8.0 / dur / 1000.0;
+        let pay_kbps = stream.payload_bytes as f64 * 8.0 / dur / 1000.0;
         let mut runs = Vec::new();
         for &crf in &crfs {
             runs.push(h264(&seq, dir, crf, &a.preset, &tmp)?);
@@ -332,9 +337,10 @@ pub fn run(a: Args) -> Result<()> {
             "sequence": seq.name, "frames": n, "fps": seq.fps,
             "gt": {"psnr": gt_score.psnr, "ssim": gt_score.ssim},
             "stream": {"psnr": st_score.psnr, "ssim": st_score.ssim, "packet_bytes": stream.packet_bytes,
-                       "payload_bytes": stream.payload_bytes, "header_bytes": stream.header_bytes, "kbps": our_kbps},
+                       "payload_bytes": stream.payload_bytes, "header_bytes": stream.header_bytes, "payload_kbps": pay_kbps, "envelope_kbps": our_kbps},
         });
-        let (mut h_kbps, mut ratio, mut ratio_all) = ("-".to_string(), "-".to_string(), "-".to_string());
+        let (mut h_kbps, mut ratio, mut ratio_env, mut ratio_all) =
+            ("-".to_string(), "-".to_string(), "-".to_string(), "-".to_string());
         if !runs.is_empty() {
             let mark = |o: std::cmp::Ordering| match o {
                 std::cmp::Ordering::Less => "≤ ",
@@ -343,29 +349,33 @@ pub fn run(a: Args) -> Result<()> {
             };
             let (steady, o1) = bytes_for_ssim(&runs, st_score.ssim, true);
             let (total, o2) = bytes_for_ssim(&runs, st_score.ssim, false);
-            let r = steady / stream.packet_bytes.max(1) as f64;
+            let r = steady / stream.payload_bytes.max(1) as f64;
+            let r_env = steady / stream.packet_bytes.max(1) as f64;
             let r_all = total / (stream.packet_bytes + stream.header_bytes).max(1) as f64;
             h_kbps = format!("{}{:.1}", mark(o1), steady * 8.0 / dur / 1000.0);
             ratio = format!("{}{:.0}×", mark(o1), r);
+            ratio_env = format!("{}{:.0}×", mark(o1), r_env);
             ratio_all = format!("{}{:.1}×", mark(o2), r_all);
             row["h264"] = json!(runs.iter().map(|r| json!({
                 "crf": r.crf, "total_bytes": r.total_bytes, "steady_bytes": r.steady_bytes,
                 "kbps": r.total_bytes as f64 * 8.0 / dur / 1000.0, "psnr": r.score.psnr, "ssim": r.score.ssim
             })).collect::<Vec<_>>());
-            row["match"] = json!({"steady_bytes": steady, "bound": format!("{o1:?}"), "ratio": r,
+            row["match"] = json!({"steady_bytes": steady, "bound": format!("{o1:?}"), "ratio_vs_payload": r, "ratio_vs_envelope": r_env,
                                   "total_bytes": total, "ratio_incl_keyframes": r_all});
         }
         table.push_str(&format!(
-            "| {} | {} | {:.2} | {:.4} | {:.2} | {:.4} | {:.3} | {} | {} | {} |\n",
+            "| {} | {} | {:.2} | {:.4} | {:.2} | {:.4} | {:.3} | {:.3} | {} | {} | {} | {} |\n",
             seq.name,
             n,
             gt_score.psnr,
             gt_score.ssim,
             st_score.psnr,
             st_score.ssim,
+            pay_kbps,
             our_kbps,
             h_kbps,
             ratio,
+            ratio_env,
             ratio_all
         ));
         rows.push(row);
@@ -396,4 +406,25 @@ pub fn run(a: Args) -> Result<()> {
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cmp::Ordering;
+
+    fn run_(crf: u32, bytes: u64, ssim: f64) -> H264 {
+        H264 { crf, total_bytes: bytes + 1000, steady_bytes: bytes, score: Score { psnr: 30.0, ssim } }
+    }
+
+    #[test]
+    fn matching_interpolates_log_linearly_and_flags_bounds() {
+        let runs = [run_(40, 1000, 0.80), run_(30, 4000, 0.90), run_(20, 16000, 0.96)];
+        let (b, o) = bytes_for_ssim(&runs, 0.85, true);
+        assert_eq!(o, Ordering::Equal);
+        assert!((b - 2000.0).abs() < 1.0, "{b}");
+        assert_eq!(bytes_for_ssim(&runs, 0.5, true), (1000.0, Ordering::Less));
+        assert_eq!(bytes_for_ssim(&runs, 0.99, true), (16000.0, Ordering::Greater));
+        assert!((bytes_for_ssim(&runs, 0.96, false).0 - 17000.0).abs() < 1e-6);
+    }
 }

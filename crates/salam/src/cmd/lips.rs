@@ -120,3 +120,30 @@ pub fn run(a: Args) -> Result<()> {
     eprintln!("wrote {} ({} frames)", a.out.display(), tracks.frames.len());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plots_the_sample_to_svg() {
+        let out = std::env::temp_dir().join(format!("salam-lips-{}.svg", std::process::id()));
+        let input =
+            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json"));
+        run(Args { input, out: out.clone(), size: "600x300".into() }).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("mouth width") && svg.contains("<polyline"));
+        std::fs::remove_file(&out).unwrap();
+    }
+
+    #[test]
+    fn curves_measure_the_right_points() {
+        let mut f = [[0.0f32; 2]; fap::NUM_FCP];
+        f[fcp(3)] = [0.0, 0.0];
+        f[fcp(23)] = [30.0, 40.0];
+        f[fcp(1)] = [10.0, 0.0];
+        f[fcp(2)] = [10.0, 12.0];
+        let (w, h) = lip_curves(&Tracks { fps: 25.0, frames: vec![f], confidence: None });
+        assert_eq!((w[0], h[0]), (50.0, 12.0));
+    }
+}

@@ -79,6 +79,16 @@ pub struct Animation {
     pub size: Option<(u32, u32)>,
     /// Keyframe from the stream header, if any.
     pub keyframe: Option<DynamicImage>,
+    /// The exact neutral FCPs from the stream header (the keyframe's
+    /// geometry); otherwise the first frame is the neutral one.
+    pub neutral: Option<FcpSet>,
+}
+
+impl Animation {
+    /// The FCPs the model is built from.
+    pub fn neutral(&self) -> FcpSet {
+        self.neutral.unwrap_or(self.frames[0])
+    }
 }
 
 /// Reads a tracks file or a `.salam` stream.
@@ -90,7 +100,7 @@ pub fn load_animation(path: &Path) -> Result<Animation> {
     let text = std::str::from_utf8(&bytes)
         .with_context(|| format!("{}: neither a .salam stream nor JSON", path.display()))?;
     let t = fap::Tracks::from_json(text).with_context(|| format!("{}", path.display()))?;
-    Ok(Animation { fps: t.fps, frames: t.frames, size: None, keyframe: None })
+    Ok(Animation { fps: t.fps, frames: t.frames, size: None, keyframe: None, neutral: None })
 }
 
 fn load_stream(path: &Path, bytes: &[u8]) -> Result<Animation> {
@@ -110,7 +120,8 @@ fn load_stream(path: &Path, bytes: &[u8]) -> Result<Animation> {
     let size =
         (header.width > 0 && header.height > 0).then(|| (u32::from(header.width), u32::from(header.height)));
     let fps = if header.fps.is_finite() && header.fps > 0.0 { f64::from(header.fps) } else { 25.0 };
-    Ok(Animation { fps, frames: decoded.into_iter().map(|f| f.fcps).collect(), size, keyframe })
+    let neutral = fap::codec::Decoder::new(&header).ok().map(|d| d.codec_header().model.fcps);
+    Ok(Animation { fps, frames: decoded.into_iter().map(|f| f.fcps).collect(), size, keyframe, neutral })
 }
 
 /// The frame file `k` (0-based) of a sequence folder.
@@ -161,7 +172,7 @@ pub fn run(a: Args) -> Result<()> {
         None => frame_size,
     };
     let mode = if a.mirrored { Mode::Mirrored } else { Mode::Independent };
-    let model = FaceModel::from_neutral(&anim.frames[0], frame_size.0, frame_size.1, mode)
+    let model = FaceModel::from_neutral(&anim.neutral(), frame_size.0, frame_size.1, mode)
         .with_context(|| format!("{}: frame 1", a.input.display()))?;
     let texture = texture_img.as_ref().map(Texture::from_image);
     let opts = RenderOptions { wireframe: a.wireframe, ..RenderOptions::default() };
@@ -236,7 +247,7 @@ pub fn run(a: Args) -> Result<()> {
 /// A rational frame rate for the y4m header.
 fn fps_ratio(fps: f64) -> (u64, u64) {
     let r = (fps * 1000.0).round() as u64;
-    if r % 1000 == 0 { (r / 1000, 1) } else { (r, 1000) }
+    if r.is_multiple_of(1000) { (r / 1000, 1) } else { (r, 1000) }
 }
 
 /// One `FRAME` of planar Y, Cb, Cr (full-resolution chroma).
@@ -255,4 +266,72 @@ fn write_y4m_frame(w: &mut impl Write, img: &RgbImage) -> Result<()> {
     w.write_all(b"FRAME\n")?;
     w.write_all(&planes)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SAMPLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam");
+
+    fn args(out: &Path) -> Args {
+        Args {
+            input: PathBuf::from(format!("{SAMPLE}/fcp_gt.json")),
+            out: out.to_path_buf(),
+            texture: None,
+            side_by_side: None,
+            size: Some("160x122".into()),
+            frame_size: None,
+            format: vec![Format::Png, Format::Y4m, Format::Gif],
+            mirrored: false,
+            wireframe: false,
+        }
+    }
+
+    #[test]
+    fn sizes_parse_or_fail_clearly() {
+        assert_eq!(parse_size("640x490").unwrap(), (640, 490));
+        assert!(parse_size("640").is_err());
+        assert!(parse_size("0x10").is_err());
+        assert!(parse_size("axb").is_err());
+    }
+
+    #[test]
+    fn renders_every_format_from_a_tracks_file() {
+        let dir = std::env::temp_dir().join(format!("salam-render-test-{}", std::process::id()));
+        let mut a = args(&dir);
+        a.texture = Some(format!("{SAMPLE}/frames/000001.jpg"));
+        run(a).unwrap();
+        assert!(dir.join("000001.png").is_file() && dir.join("000090.png").is_file());
+        let y4m = std::fs::metadata(dir.join("render.y4m")).unwrap().len() as usize;
+        let header = "YUV4MPEG2 W160 H122 F25:1 Ip A1:1 C444\n".len();
+        assert_eq!(y4m, header + 90 * (6 + 160 * 122 * 3));
+        let gif = image::open(dir.join("render.gif")).unwrap();
+        assert_eq!((gif.width(), gif.height()), (160, 122));
+        let png = image::open(dir.join("000045.png")).unwrap();
+        assert_eq!((png.width(), png.height()), (160, 122));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bad_inputs_name_the_file() {
+        let dir = std::env::temp_dir().join(format!("salam-render-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bad = dir.join("bad.json");
+        std::fs::write(&bad, "{\"schema\":\"fcp29\",\"frames\":[{\"1\":[1,2]}]}").unwrap();
+        let mut a = args(&dir.join("out"));
+        a.input = bad.clone();
+        let e = format!("{:#}", run(a).err().unwrap());
+        assert!(e.contains("bad.json") && e.contains("point 2"), "{e}");
+        let mut a = args(&dir.join("out"));
+        a.texture = Some(String::new());
+        let e = format!("{:#}", run(a).err().unwrap());
+        assert!(e.contains("--texture IMAGE"), "{e}");
+        let salam = dir.join("bad.salam");
+        std::fs::write(&salam, b"SALAM\x01garbage").unwrap();
+        let mut a = args(&dir.join("out"));
+        a.input = salam;
+        assert!(run(a).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
