@@ -7,7 +7,7 @@
 //! point per frame.
 
 use crate::input::Frame;
-use crate::warp::{Affine, sample_patch_fine, sample_rect};
+use crate::warp::{Affine, sample_patch, sample_patch_fine, sample_rect};
 
 /// Template side (the paper's 11×11 flow window).
 pub const TSIDE: usize = 11;
@@ -50,8 +50,18 @@ impl Template {
     /// Cuts the template around a (sub-pixel) canonical point of `frame` seen
     /// through `map`.
     pub fn cut(frame: &Frame, map: &Affine, centre: [f32; 2], zero_mean: bool) -> Template {
+        Template::cut_with(frame, map, centre, zero_mean, true)
+    }
+
+    /// As [`Template::cut`], sampling with the kernel the template will be
+    /// refined with (`fine`: Lanczos-2, else bilinear), so both see the same blur.
+    pub fn cut_with(frame: &Frame, map: &Affine, centre: [f32; 2], zero_mean: bool, fine: bool) -> Template {
         let mut p = [0f32; TN];
-        sample_patch_fine(frame, map, centre, TSIDE, &mut p);
+        if fine {
+            sample_patch_fine(frame, map, centre, TSIDE, &mut p);
+        } else {
+            sample_patch(frame, map, centre, TSIDE, &mut p);
+        }
         Template::new(&p, zero_mean)
     }
 }
@@ -183,16 +193,44 @@ pub fn parabola(a: f32, b: f32, c: f32) -> f32 {
 
 /// Refines a match to sub-pixel precision by Gauss–Newton on the ZNCC
 /// objective (Lucas–Kanade for a translation, with the patch normalised as
-/// the template is): the fixed point is the true correlation peak, where a
-/// parabola through three scores is biased by any asymmetry of the peak.
-/// Starts at the integer match; returns the refined canonical position and
-/// its ZNCC score.
+/// the template is), sampling with Lanczos-2: its fixed point is the true
+/// correlation peak, where a parabola through three scores, or bilinear
+/// sampling, is biased by up to ~0.1 px. Start from [`peak_offset`]'s
+/// estimate; `steps` Gauss–Newton steps, the last taken without re-scoring
+/// (it moves the point by hundredths of a pixel). Returns the refined
+/// canonical position and its ZNCC score.
+/// `fine: false` samples bilinearly (4× cheaper; for templates cut the same way).
 pub fn refine(
     frame: &Frame,
     map: &Affine,
     start: [f32; 2],
     t: &Template,
+    steps: usize,
+    fine: bool,
+    scratch: &mut Scratch,
+) -> ([f32; 2], f32) {
+    refine_with(frame, map, start, t, steps.max(1), fine, false, scratch)
+}
+
+/// Sub-pixel offset of the peak at `(dx, dy)` of the last search (offsets
+/// −r..=r), from parabolas through its neighbours: a cheap first estimate.
+pub fn peak_offset(scores: &[f32], nx: usize, ny: usize, dx: isize, dy: isize) -> [f32; 2] {
+    let (cx, cy) = ((dx + (nx / 2) as isize) as usize, (dy + (ny / 2) as isize) as usize);
+    let at = |x: usize, y: usize| scores[y * nx + x];
+    let ox = if cx >= 1 && cx + 1 < nx { parabola(at(cx - 1, cy), at(cx, cy), at(cx + 1, cy)) } else { 0.0 };
+    let oy = if cy >= 1 && cy + 1 < ny { parabola(at(cx, cy - 1), at(cx, cy), at(cx, cy + 1)) } else { 0.0 };
+    [ox, oy]
+}
+
+#[allow(clippy::too_many_arguments)]
+fn refine_with(
+    frame: &Frame,
+    map: &Affine,
+    start: [f32; 2],
+    t: &Template,
     iters: usize,
+    fine: bool,
+    rescore: bool,
     scratch: &mut Scratch,
 ) -> ([f32; 2], f32) {
     const S: usize = TSIDE + 2;
@@ -200,7 +238,11 @@ pub fn refine(
     let mut score = f32::NEG_INFINITY;
     for it in 0..=iters {
         let patch = &mut scratch.patch[..S * S];
-        sample_patch_fine(frame, map, p, S, patch);
+        if fine {
+            sample_patch_fine(frame, map, p, S, patch);
+        } else {
+            sample_patch(frame, map, p, S, patch);
+        }
         let inner = |i: usize, j: usize| patch[(j + 1) * S + i + 1];
         let mut mean = 0f32;
         for j in 0..TSIDE {
@@ -263,9 +305,9 @@ pub fn refine(
         let dx = (-(h22 * b1 - h12 * b2) / det).clamp(-1.0, 1.0);
         let dy = (-(h11 * b2 - h12 * b1) / det).clamp(-1.0, 1.0);
         p = [p[0] + dx, p[1] + dy];
-        if dx.abs() < 1e-3 && dy.abs() < 1e-3 {
-            // Converged: score the final position.
-            continue;
+        if (!rescore && it + 1 == iters) || (dx.abs() < 2e-3 && dy.abs() < 2e-3) {
+            // Converged: a step this small leaves the score as computed.
+            break;
         }
     }
     (p, score)

@@ -13,7 +13,7 @@
 //!   match is poor, and re-acquisition around the neutral position.
 
 use crate::input::Frame;
-use crate::ncc::{Scratch, TSIDE, Template, best, refine, search, search_rect};
+use crate::ncc::{Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
 use crate::warp::Affine;
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
 
@@ -71,6 +71,12 @@ pub struct Params {
     /// Run the coarse head search when fewer anchors than this share agree
     /// with the fine-only fit.
     pub coarse_below: f32,
+    /// Gauss–Newton steps refining each head anchor.
+    pub anchor_steps: usize,
+    /// Refine anchors with the Lanczos kernel (else bilinear).
+    pub anchor_fine: bool,
+    /// Gauss–Newton steps refining each tracked point.
+    pub point_steps: usize,
     /// Fit a full affine head map instead of a similarity.
     pub affine: bool,
     /// Vertical search reach of the lower lip, × `radius`.
@@ -90,7 +96,7 @@ impl Default for Params {
             radius: 6,
             head_radius: 6,
             fine_radius: 3,
-            anchors: 24,
+            anchors: 32,
             prior: 0.03,
             fallback: 0.5,
             reacquire: 1.0,
@@ -99,6 +105,9 @@ impl Default for Params {
             fallback_neutral: true,
             lower_reach: 2.5,
             affine: false,
+            anchor_steps: 1,
+            anchor_fine: true,
+            point_steps: 2,
             coarse_below: 0.6,
             corner_prior: 3.0,
             upper_prior: 3.0,
@@ -344,7 +353,7 @@ impl DefaultState {
                 let at_coarse = to_coarse.apply(at);
                 Anchor {
                     at,
-                    t: Template::cut(first, &Affine::IDENTITY, at, true),
+                    t: Template::cut_with(first, &Affine::IDENTITY, at, true, p.anchor_fine),
                     coarse: Template::cut(&quarter, &Affine::IDENTITY, at_coarse, true),
                     at_coarse,
                 }
@@ -411,7 +420,7 @@ impl DefaultState {
         // Usually the head moved little: a fine search around the last pose
         // finds most anchors. Only when it does not, pay for the coarse pass.
         let prev = self.head;
-        if let Some(share) = self.fine_fit(frame, self.p.fine_radius + 1, sc)
+        if let Some(share) = self.fine_fit(frame, self.p.fine_radius, sc)
             && share >= self.p.coarse_below
         {
             return share;
@@ -465,7 +474,9 @@ impl DefaultState {
             if s < 0.6 {
                 continue;
             }
-            let (q, s) = refine(frame, &prev, [a.at[0] + dx as f32, a.at[1] + dy as f32], &a.t, 3, sc);
+            let o = peak_offset(&sc.scores, n, n, dx, dy);
+            let start = [a.at[0] + dx as f32 + o[0], a.at[1] + dy as f32 + o[1]];
+            let (q, s) = refine(frame, &prev, start, &a.t, self.p.anchor_steps, self.p.anchor_fine, sc);
             self.src.push(a.at);
             self.dst.push(prev.apply(q));
             self.w0.push(s.max(0.0));
@@ -502,6 +513,7 @@ impl DefaultState {
             _ => self.p.prior,
         };
         let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
+        let mut at = 0;
         for (idx, &s) in sc.scores[..nx * ny].iter().enumerate() {
             let p = [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
             if p[1] < min_y {
@@ -513,12 +525,44 @@ impl DefaultState {
             let cost = s - prior * (ex * ex + ey * ey) - self.p.motion * (mx * mx + my * my);
             if cost > best.2 {
                 best = (p, s, cost);
+                at = idx;
             }
+        }
+        if best.1.is_finite() {
+            let o = peak_offset(&sc.scores, nx, ny, (at % nx) as isize - rx, (at / nx) as isize - ry);
+            best.0 = [best.0[0] + o[0], best.0[1] + o[1]];
         }
         best
     }
 
+    /// Reads the face region once, row by row, before the random-access
+    /// work: a fresh frame is not in cache, and streaming it in sequentially
+    /// (which the prefetcher follows) costs a fraction of taking the same
+    /// misses one patch pixel at a time.
+    fn warm_cache(&self, frame: &Frame) {
+        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+        for p in self.anchors.iter().map(|a| a.at).chain(self.u.iter().copied()) {
+            let q = self.head.apply(p);
+            for i in 0..2 {
+                lo[i] = lo[i].min(q[i]);
+                hi[i] = hi[i].max(q[i]);
+            }
+        }
+        let m = (self.p.radius as f32 * self.p.lower_reach.max(1.0)) + TSIDE as f32 + 4.0;
+        let x0 = ((lo[0] - m).max(0.0) as usize).min(frame.width);
+        let x1 = ((hi[0] + m).max(0.0) as usize).min(frame.width);
+        let y0 = ((lo[1] - m).max(0.0) as usize).min(frame.height);
+        let y1 = ((hi[1] + m).max(0.0) as usize).min(frame.height);
+        let mut acc = 0f32;
+        for y in y0..y1 {
+            // One read per 64-byte line is enough to bring it in.
+            acc += frame.data[y * frame.width + x0..y * frame.width + x1].iter().step_by(16).sum::<f32>();
+        }
+        std::hint::black_box(acc);
+    }
+
     fn track(&mut self, frame: &Frame, sc: &mut Scratch) -> (FcpSet, Confidence) {
+        self.warm_cache(frame);
         let head_conf = self.update_head(frame, sc);
         let mut conf = [head_conf; NUM_FCP];
         for (k, &id) in TRACKED.iter().enumerate() {
@@ -551,7 +595,7 @@ impl DefaultState {
                 conf[fcp(id)] = 0.5 * m.1.max(0.0);
                 continue;
             }
-            let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], 6, sc);
+            let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], self.p.point_steps, true, sc);
             // A refinement that runs away from the integer peak is not trusted.
             self.u[k] = if (q[0] - m.0[0]).abs() <= 1.0 && (q[1] - m.0[1]).abs() <= 1.0 { q } else { m.0 };
             conf[fcp(id)] = s.clamp(0.0, 1.0);

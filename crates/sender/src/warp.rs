@@ -219,10 +219,9 @@ const KSTEPS: usize = 1024;
 /// Lanczos-2 weights (taps −1, 0, 1, 2) for a fractional offset `t` in 0..1,
 /// from a table built once: evaluating the kernel's sines per sample would
 /// cost more than the sampling.
-#[inline(always)]
-fn kernel_weights(t: f32) -> [f32; 4] {
+fn kernel_table() -> &'static [[f32; 4]] {
     static TABLE: std::sync::OnceLock<Vec<[f32; 4]>> = std::sync::OnceLock::new();
-    let table = TABLE.get_or_init(|| {
+    TABLE.get_or_init(|| {
         let l = |x: f64| {
             if x.abs() < 1e-9 {
                 1.0
@@ -239,8 +238,7 @@ fn kernel_weights(t: f32) -> [f32; 4] {
                 w.map(|v| (v / s) as f32)
             })
             .collect()
-    });
-    table[((t * KSTEPS as f32 + 0.5) as usize).min(KSTEPS)]
+    })
 }
 
 /// As [`sample_patch`] with a 4×4 Lanczos-2 kernel: used for templates and
@@ -253,18 +251,24 @@ pub fn sample_patch_fine(frame: &Frame, map: &Affine, centre: [f32; 2], side: us
     let (ex, ey) = ([map.a, map.c], [map.b, map.d]);
     let (w, hh) = (frame.width as isize, frame.height as isize);
     let d = &frame.data;
+    let table = kernel_table();
+    let weights = |t: f32| table[((t * KSTEPS as f32 + 0.5) as usize).min(KSTEPS)];
     for j in 0..side {
         let (rx, ry) = (o[0] + j as f32 * ey[0], o[1] + j as f32 * ey[1]);
         for i in 0..side {
             let (x, y) = (rx + i as f32 * ex[0], ry + i as f32 * ex[1]);
             let (xi, yi) = (crate::input::ffloor(x) as isize, crate::input::ffloor(y) as isize);
-            let (wx, wy) = (kernel_weights(x - xi as f32), kernel_weights(y - yi as f32));
+            let (wx, wy) = (weights(x - xi as f32), weights(y - yi as f32));
             let mut acc = 0f32;
             if xi >= 1 && yi >= 1 && xi + 2 < w && yi + 2 < hh {
+                let base = ((yi - 1) * w + xi - 1) as usize;
+                let wu = w as usize;
                 for (r, &wyr) in wy.iter().enumerate() {
-                    let base = ((yi - 1 + r as isize) * w + xi - 1) as usize;
-                    let row = &d[base..base + 4];
-                    acc += wyr * (wx[0] * row[0] + wx[1] * row[1] + wx[2] * row[2] + wx[3] * row[3]);
+                    let row: &[f32; 4] = match d[base + r * wu..base + r * wu + 4].try_into() {
+                        Ok(a) => a,
+                        Err(_) => continue,
+                    };
+                    acc += wyr * ((wx[0] * row[0] + wx[1] * row[1]) + (wx[2] * row[2] + wx[3] * row[3]));
                 }
             } else {
                 for (r, &wyr) in wy.iter().enumerate() {

@@ -1,0 +1,39 @@
+//! Tracker-only speed without criterion, reading the process CPU time so a
+//! busy machine does not inflate the number (criterion measures wall time):
+//! `cargo run --release -p sender --example speed -- SEQ [N] [--paper]`
+
+use sender::{Method, Tracker, init::load_init, input::FrameSource};
+use std::path::PathBuf;
+
+/// User + system CPU seconds of this process, from /proc (Linux).
+fn cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let f: Vec<&str> = s.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    // Fields 14 and 15 (utime, stime) are 12 and 13 after the ")".
+    (tick(11) + tick(12)) / 100.0
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let seq = PathBuf::from(args.first().map(String::as_str).unwrap_or("data/sample/speech_salam"));
+    let n: usize = args.get(1).and_then(|v| v.parse().ok()).unwrap_or(3000);
+    let method = if args.iter().any(|a| a == "--paper") { Method::Paper } else { Method::Default };
+    let frames: Vec<_> = FrameSource::open(&seq).unwrap().take(60).map(|f| f.unwrap()).collect();
+    let init = load_init(&seq.join("fcp_init.json"), frames[0].width, frames[0].height).unwrap();
+    let mut t = Tracker::new(method, &frames[0], &init);
+    let (c0, w0) = (cpu_seconds(), std::time::Instant::now());
+    let mut sink = 0f32;
+    for k in 0..n {
+        let (p, _) = t.track(&frames[1 + k % (frames.len() - 1)]);
+        sink += p[0][0];
+    }
+    let (cpu, wall) = (cpu_seconds() - c0, w0.elapsed().as_secs_f64());
+    println!(
+        "{}: {n} frames, {:.0} frames/s per CPU second ({:.1} µs), {:.0} frames/s wall  [{sink:.0}]",
+        seq.display(),
+        n as f64 / cpu,
+        1e6 * cpu / n as f64,
+        n as f64 / wall
+    );
+}
