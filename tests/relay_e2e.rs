@@ -93,7 +93,8 @@ fn view(addr: &str, room: &str, out: &Path, extra: &[&str]) -> Proc {
 }
 
 fn decoded_in(dir: &Path) -> serde_json::Value {
-    let sub: Vec<PathBuf> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
+    let sub: Vec<PathBuf> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
     assert_eq!(sub.len(), 1, "one stream folder in {}", dir.display());
     assert!(sub[0].join("frames").join("000001.png").is_file(), "rendered frames in {}", sub[0].display());
     serde_json::from_str(&std::fs::read_to_string(sub[0].join("decoded.json")).unwrap()).unwrap()
@@ -114,7 +115,8 @@ fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
     let reference = dir.join("ref.json");
     salam(&["encode", sample, "--out", clip.to_str().unwrap()]);
     salam(&["decode", clip.to_str().unwrap(), "--out", reference.to_str().unwrap()]);
-    let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+    let want: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
     let want_frames = want["frames"].as_array().unwrap().clone();
 
     let (mut server, addr) = serve(None);
@@ -140,9 +142,13 @@ fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
     assert_eq!(decoded_in(&dir.join("v2")), want, "viewer 2 decodes exactly what salam decode does");
     let late_doc = decoded_in(&dir.join("late"));
     let got = late_doc["frames"].as_array().unwrap();
-    assert!(!got.is_empty() && got.len() < want_frames.len(), "the late joiner missed the start: {}", got.len());
+    assert!(
+        !got.is_empty() && got.len() < want_frames.len(),
+        "the late joiner missed the start: {}",
+        got.len()
+    );
     let start = want_frames.len() - got.len();
-    assert_eq!(start % 50, 0, "the late joiner starts at an I-frame (frame {start})");
+    assert!(start.is_multiple_of(50), "the late joiner starts at an I-frame (frame {start})");
     assert_eq!(got.as_slice(), &want_frames[start..], "and then matches the stream exactly");
 
     let metrics = http_get(&addr, "/metrics");

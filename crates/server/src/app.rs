@@ -10,6 +10,7 @@ use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Json, Response};
 use axum::routing::get;
+use axum::serve::ListenerExt;
 use serde::Deserialize;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -64,6 +65,12 @@ pub async fn serve(
 ) -> Result<(), ServeError> {
     check_bind(listener.local_addr()?, relay.config.secret.as_deref())?;
     let r = relay.clone();
+    // Packets are tiny and latency-bound: Nagle would hold them back waiting for ACKs.
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!("TCP_NODELAY: {e}");
+        }
+    });
     axum::serve(listener, router(relay.clone()))
         .with_graceful_shutdown(async move {
             shutdown.await;

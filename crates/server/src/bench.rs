@@ -85,6 +85,8 @@ pub struct BenchReport {
     pub rss_idle_kib: u64,
     /// Relay RSS at the end of the traffic phase, KiB.
     pub rss_end_kib: u64,
+    /// Relay RSS sampled during the traffic phase (ten samples), KiB: flat means bounded.
+    pub rss_samples_kib: Vec<u64>,
     /// (rss_idle - rss_start) / idle viewers, bytes.
     pub bytes_per_idle_viewer: Option<f64>,
     /// Connections that failed to open.
@@ -335,7 +337,7 @@ pub async fn run(
                 let p = Packet::Frame(FramePacket {
                     seq,
                     timestamp_us: now_us(),
-                    intra: seq % keyint == 0,
+                    intra: seq.is_multiple_of(keyint),
                     flags: 0,
                     count: 1,
                     payload: vec![0x5a; payload],
@@ -353,6 +355,11 @@ pub async fn run(
     }
     progress(format!("traffic for {:.0} s at {} packets/s per publisher", o.seconds, o.rate));
     let t0 = Instant::now();
+    let step = traffic / 10;
+    for i in 1..=10 {
+        tokio::time::sleep_until(start + step * i).await;
+        r.rss_samples_kib.push(rss_kib(pid));
+    }
     tokio::time::sleep_until(start + traffic + period).await;
     let traffic_s = t0.elapsed().as_secs_f64() - 0.5;
     r.rss_end_kib = rss_kib(pid);

@@ -559,7 +559,7 @@ mod tests {
         r.join(pi, ph, Instant::now(), &m);
         publish(&r, 1, &header(), &l, &m);
         for i in 0..7 {
-            publish(&r, 1, &frame(i, i % 3 == 0), &l, &m);
+            publish(&r, 1, &frame(i, i.is_multiple_of(3)), &l, &m);
         }
         let (vi, vh, mut vm, _vc) = member(2, Role::View, 16);
         r.join(vi, vh, Instant::now(), &m);

@@ -120,7 +120,7 @@ async fn two_viewers_get_bit_identical_packets() {
     let mut p = connect(&target(s.addr, "call", Role::Publish)).await.unwrap();
     let pid = welcome(&mut p).await;
     let mut sent = vec![header()];
-    sent.extend((0..60).map(|i| frame(i, i % 15 == 0, 30)));
+    sent.extend((0..60).map(|i| frame(i, i.is_multiple_of(15), 30)));
     sent.push(Packet::End);
     for pk in &sent {
         send(&mut p, pk).await;
@@ -145,7 +145,7 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
     welcome(&mut p).await;
     send(&mut p, &header()).await;
     for i in 0..25 {
-        send(&mut p, &frame(i, i % 10 == 0, 20)).await;
+        send(&mut p, &frame(i, i.is_multiple_of(10), 20)).await;
     }
     // The early viewer has everything once it has frame 24: the relay then holds 20..=24.
     loop {
@@ -171,7 +171,7 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
         }
     }
     for i in 25..32 {
-        send(&mut p, &frame(i, i % 10 == 0, 20)).await;
+        send(&mut p, &frame(i, i.is_multiple_of(10), 20)).await;
     }
     send(&mut p, &Packet::End).await;
     let a = collect_until_end(&mut early).await;
@@ -216,8 +216,8 @@ async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
     for i in 0..n {
         seen.wait_for(|&k| k + 8 > i).await.unwrap();
         // 16 KiB packets fill the stalled viewer's socket buffers quickly.
-        send(&mut p, &frame(i, i % 50 == 0, 16 * 1024)).await;
-        if i % 100 == 0 {
+        send(&mut p, &frame(i, i.is_multiple_of(50), 16 * 1024)).await;
+        if i.is_multiple_of(100) {
             let st = s.relay.stats();
             for part in &st[0].participants {
                 max_queued = max_queued.max(part.queued);

@@ -103,7 +103,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "drops: relay {}, gaps seen by viewers {}; connect failures {}",
         r.server_drops, r.viewer_gaps, r.connect_failures
     );
-    println!("relay RSS: start {} KiB, end {} KiB", r.rss_start_kib, r.rss_end_kib);
+    println!(
+        "relay RSS: start {} KiB, end {} KiB; during traffic {:?} KiB",
+        r.rss_start_kib, r.rss_end_kib, r.rss_samples_kib
+    );
     if let Some(b) = r.bytes_per_idle_viewer {
         println!(
             "idle: {} viewers → RSS {} KiB = {:.1} KiB per idle viewer",

@@ -234,16 +234,13 @@ async fn connect_with_backoff(t: &Target, retries: u32) -> anyhow::Result<WsStre
         match connect(t).await {
             Ok(mut ws) => {
                 // The welcome comes first; anything else means the relay refused us.
-                loop {
-                    match ws.next().await {
-                        Some(Ok(m)) => match classify(m) {
-                            Ok(Some(Event::Control(ServerMsg::Welcome { .. }))) => return Ok(ws),
-                            Ok(Some(Event::Closed { code, reason })) => {
-                                bail!("relay closed the connection ({code:?}): {reason}")
-                            }
-                            _ => {}
-                        },
-                        _ => break,
+                while let Some(Ok(m)) = ws.next().await {
+                    match classify(m) {
+                        Ok(Some(Event::Control(ServerMsg::Welcome { .. }))) => return Ok(ws),
+                        Ok(Some(Event::Closed { code, reason })) => {
+                            bail!("relay closed the connection ({code:?}): {reason}")
+                        }
+                        _ => {}
                     }
                 }
             }
