@@ -202,8 +202,12 @@ pub fn run(a: Args) -> Result<()> {
         let img = match &a.side_by_side {
             Some(seq) => {
                 let p = seq_frame(seq, k)?;
-                let frame =
+                let mut frame =
                     image::open(&p).with_context(|| format!("cannot read {}", p.display()))?.to_rgb8();
+                // Both halves at the output size, so --size scales the whole figure.
+                if frame.dimensions() != (w, h) {
+                    frame = image::imageops::resize(&frame, w, h, image::imageops::FilterType::Triangle);
+                }
                 let sx = frame.width() as f32 / frame_size.0 as f32;
                 let sy = frame.height() as f32 / frame_size.1 as f32;
                 let pts = q.map(|p| [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5]);
