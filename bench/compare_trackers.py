@@ -22,6 +22,7 @@ Needs: pip install opencv-python-headless numpy; a release build of salam
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -122,12 +123,14 @@ def track_salam(bin_path, seq, method, params=None):
     if params:
         cmd += ["--params", params]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
+    res = subprocess.run(cmd, check=True, stderr=subprocess.PIPE, text=True)
     secs = time.perf_counter() - t0
     with open(out) as f:
         frames = [fcp_map(m) for m in json.load(f)["frames"]]
     os.unlink(out)
-    return frames, len(frames) / secs
+    # salam reports its own rate (decode + track, without process start-up).
+    m = re.search(r"\(([0-9.]+) frames/s incl\. decode\)", res.stderr)
+    return frames, float(m.group(1)) if m else len(frames) / secs
 
 
 def main():

@@ -67,7 +67,7 @@ pub fn track_sequence(
     };
     let first = src.next().ok_or_else(|| input::InputError::NoFrames(src.name().to_path_buf()))??;
     let init = init::load_init(&init_path, first.width, first.height)?;
-    let fps = opts.fps.or(src.fps()).unwrap_or(25.0);
+    let fps = src.fps().or(opts.fps).unwrap_or(25.0);
     let mut tracker = Tracker::with_params(opts.method, &first, &init, opts.params.unwrap_or_default());
     let mut frames = vec![init];
     let mut confidence = vec![[1.0; fap::NUM_FCP]];

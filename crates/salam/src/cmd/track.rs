@@ -27,7 +27,7 @@ pub struct Args {
     /// default = frame-1 templates, head transform, priors, sub-pixel ZNCC.
     #[arg(long, value_enum, default_value = "default")]
     method: MethodArg,
-    /// Frame rate when neither the y4m header nor meta.json gives one.
+    /// Frame rate when neither the y4m header nor meta.json gives one (default 25).
     #[arg(long)]
     fps: Option<f64>,
     /// Output tracks file (the fcp_gt.json layout plus a "confidence" array).
@@ -71,6 +71,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let tracks = sender::track_sequence(&args.seq, &opts, &mut |done, total| {
         if total > 0 && bar.length() != Some(total as u64) {
             bar.set_length(total as u64);
+        } else if total == 0 && done == 1 {
+            // A live stream has no known length: count frames instead.
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "tracking {spinner} {pos} frames {per_sec} {elapsed}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+            );
         }
         bar.set_position(done as u64);
     })?;
