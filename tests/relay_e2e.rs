@@ -44,8 +44,12 @@ fn salam(args: &[&str]) -> std::process::Output {
 }
 
 fn serve(secret: Option<&str>) -> (Proc, String) {
+    serve_at("127.0.0.1:0", secret)
+}
+
+fn serve_at(addr: &str, secret: Option<&str>) -> (Proc, String) {
     let mut cmd = Command::new(SALAM);
-    cmd.args(["serve", "--addr", "127.0.0.1:0"]).stdout(Stdio::piped()).stderr(Stdio::null());
+    cmd.args(["serve", "--addr", addr]).stdout(Stdio::piped()).stderr(Stdio::null());
     match secret {
         Some(s) => cmd.env("SALAM_SECRET", s),
         None => cmd.env_remove("SALAM_SECRET"),
@@ -187,4 +191,41 @@ fn tokens_gate_the_cli() {
         .output()
         .unwrap();
     assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+}
+
+#[test]
+fn sender_reconnects_after_a_relay_restart_and_resumes_at_an_i_frame() {
+    let dir = workdir("relay_reconnect");
+    let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
+    let clip = dir.join("clip.salam");
+    let reference = dir.join("ref.json");
+    salam(&["encode", sample, "--out", clip.to_str().unwrap()]);
+    salam(&["decode", clip.to_str().unwrap(), "--out", reference.to_str().unwrap()]);
+    let want: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+    let want_frames = want["frames"].as_array().unwrap().clone();
+
+    let (first, addr) = serve(None);
+    let server_url = format!("ws://{addr}");
+    let mut sender = Proc(
+        Command::new(SALAM)
+            .args(["send", clip.to_str().unwrap(), "--server", &server_url, "--room", "re", "--realtime"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    wait_participants(&addr, "re", 1);
+    std::thread::sleep(Duration::from_millis(600));
+    drop(first);
+    let (_second, addr2) = serve_at(&addr, None);
+    assert_eq!(addr2, addr);
+    let mut v = view(&addr, "re", &dir.join("v"), &[]);
+    sender.wait_ok("salam send across a relay restart", Duration::from_secs(60));
+    v.wait_ok("salam view on the restarted relay", Duration::from_secs(60));
+    let got = decoded_in(&dir.join("v"));
+    let got = got["frames"].as_array().unwrap();
+    assert!(!got.is_empty() && got.len() < want_frames.len(), "{} frames after the restart", got.len());
+    let start = want_frames.len() - got.len();
+    assert!(start.is_multiple_of(50), "resumed at an I-frame (frame {start})");
+    assert_eq!(got.as_slice(), &want_frames[start..]);
 }
