@@ -3,19 +3,24 @@
 use anyhow::Context;
 use std::path::PathBuf;
 
-/// Track the 29 facial characteristic points through a frame sequence.
-///
-/// SEQ is a sequence folder (with frames/ and fcp_init.json), a folder of
-/// PNG/JPEG frames (sorted by name; 8/16-bit, gray or colour), a .y4m file,
-/// or - for y4m on stdin. A live camera works as a pipeline:
-///
-///   ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt gray - | salam track - --init face.json --out t.json
-///
-/// The frame rate comes from the y4m header or meta.json, else --fps.
-/// When SEQ has fcp_gt.json or landmarks_ref.json, the accuracy (NME, % of
-/// inter-ocular distance over the 13 tracked points, frames 2..N) is printed.
+/// Shown under `salam track --help`.
+const AFTER_HELP: &str = "\
+SEQ is a sequence folder (frames/ + fcp_init.json), a folder of PNG/JPEG frames
+(sorted by name; 8/16-bit, gray or colour), a .y4m file, or - for y4m on stdin.
+A live camera is a pipeline:
+
+  ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt gray - \\
+    | salam track - --init face.json --out t.json
+
+The frame rate comes from the y4m header or meta.json, else --fps.
+When SEQ has fcp_gt.json or landmarks_ref.json, the accuracy is printed:
+NME = error / inter-ocular distance (points 9-27), %, over the 13 tracked
+points and frames 2..N; failures = frames with a point over 10 %.";
+
+/// Arguments of `salam track`; the input forms and the live pipeline are
+/// spelled out in `--help` (AFTER_HELP) because users look there first.
 #[derive(clap::Args)]
-#[command(verbatim_doc_comment)]
+#[command(after_help = AFTER_HELP)]
 pub struct Args {
     /// Sequence folder, frame folder, .y4m file, or - for y4m on stdin.
     seq: PathBuf,
