@@ -252,6 +252,42 @@ pub fn sample_patch_fine(frame: &Frame, map: &Affine, centre: [f32; 2], side: us
     let (w, hh) = (frame.width as isize, frame.height as isize);
     let d = &frame.data;
     let table = kernel_table();
+    let corners = [
+        o,
+        map.apply([centre[0] + h, centre[1] + h]),
+        map.apply([centre[0] + h, centre[1] - h]),
+        map.apply([centre[0] - h, centre[1] + h]),
+    ];
+    let inside =
+        corners.iter().all(|p| p[0] >= 1.0 && p[1] >= 1.0 && p[0] < (w - 3) as f32 && p[1] < (hh - 3) as f32);
+    if inside {
+        // 16.16 fixed point as in `sample_rect`; the top 10 fraction bits
+        // index the kernel table directly.
+        const ONE: f32 = 65536.0;
+        let wu = frame.width;
+        let (ax, ay) = ((ex[0] * ONE) as i64, (ex[1] * ONE) as i64);
+        for j in 0..side {
+            let mut x = ((o[0] + j as f32 * ey[0]) * ONE) as i64;
+            let mut y = ((o[1] + j as f32 * ey[1]) * ONE) as i64;
+            for v in &mut out[j * side..(j + 1) * side] {
+                let wx = table[((x & 0xffff) >> 6) as usize];
+                let wy = table[((y & 0xffff) >> 6) as usize];
+                let base = ((y >> 16) as usize - 1) * wu + (x >> 16) as usize - 1;
+                let mut col = [0f32; 4];
+                for (r, &wyr) in wy.iter().enumerate() {
+                    if let Some(row) = d.get(base + r * wu..base + r * wu + 4) {
+                        for (c, &p) in col.iter_mut().zip(row) {
+                            *c += wyr * p;
+                        }
+                    }
+                }
+                *v = (col[0] * wx[0] + col[1] * wx[1]) + (col[2] * wx[2] + col[3] * wx[3]);
+                x += ax;
+                y += ay;
+            }
+        }
+        return;
+    }
     let weights = |t: f32| table[((t * KSTEPS as f32 + 0.5) as usize).min(KSTEPS)];
     for j in 0..side {
         let (rx, ry) = (o[0] + j as f32 * ey[0], o[1] + j as f32 * ey[1]);
@@ -260,21 +296,9 @@ pub fn sample_patch_fine(frame: &Frame, map: &Affine, centre: [f32; 2], side: us
             let (xi, yi) = (crate::input::ffloor(x) as isize, crate::input::ffloor(y) as isize);
             let (wx, wy) = (weights(x - xi as f32), weights(y - yi as f32));
             let mut acc = 0f32;
-            if xi >= 1 && yi >= 1 && xi + 2 < w && yi + 2 < hh {
-                let base = ((yi - 1) * w + xi - 1) as usize;
-                let wu = w as usize;
-                for (r, &wyr) in wy.iter().enumerate() {
-                    let row: &[f32; 4] = match d[base + r * wu..base + r * wu + 4].try_into() {
-                        Ok(a) => a,
-                        Err(_) => continue,
-                    };
-                    acc += wyr * ((wx[0] * row[0] + wx[1] * row[1]) + (wx[2] * row[2] + wx[3] * row[3]));
-                }
-            } else {
-                for (r, &wyr) in wy.iter().enumerate() {
-                    for (c, &wxc) in wx.iter().enumerate() {
-                        acc += wyr * wxc * frame.at_clamped(xi - 1 + c as isize, yi - 1 + r as isize);
-                    }
+            for (r, &wyr) in wy.iter().enumerate() {
+                for (c, &wxc) in wx.iter().enumerate() {
+                    acc += wyr * wxc * frame.at_clamped(xi - 1 + c as isize, yi - 1 + r as isize);
                 }
             }
             out[j * side + i] = acc;
