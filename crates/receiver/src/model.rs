@@ -395,6 +395,8 @@ struct Motion {
     n_feature: usize,
     /// The head-ring vertices and the outline vertex each one rides on.
     ring: Vec<(usize, usize)>,
+    /// The face outline (kept inside the frame, inside the ring).
+    outline: Vec<usize>,
 }
 
 /// How far inside the frame the head ring stays.
@@ -513,9 +515,11 @@ impl FaceModel {
         }
         // A face cropped by the frame edge: keep the outline inside the frame
         // (the fixed border ring must enclose everything).
+        // (The same bound `place` applies, so the neutral pose is unchanged.)
+        let mo = ring_margin(width, height);
         for &i in &outline {
             let p = pu.pts[i];
-            pu.pts[i] = [p[0].clamp(2.0, width as f32 - 3.0), p[1].clamp(2.0, height as f32 - 3.0)];
+            pu.pts[i] = [p[0].clamp(mo, width as f32 - 1.0 - mo), p[1].clamp(mo, height as f32 - 1.0 - mo)];
         }
         let outline_poly: Vec<Point> = outline.iter().map(|&i| pu.pts[i]).collect();
 
@@ -575,7 +579,10 @@ impl FaceModel {
                 s -= 0.02;
             }
             let q = add(centroid, scale(d, s));
-            if s >= 1.08 && pu.pts.iter().all(|&o| len(sub(q, o)) >= min_gap) {
+            // Near the frame edge a ring point only makes slivers with the
+            // border ring (which then fold as the head moves): leave it out.
+            let edge = q[0].min(q[1]).min(wf - 1.0 - q[0]).min(hf - 1.0 - q[1]);
+            if s >= 1.08 && edge >= 2.0 * margin && pu.pts.iter().all(|&o| len(sub(q, o)) >= min_gap) {
                 ring.push((pu.push(q, || format!("ring{}", k + 1)), outline[k]));
                 rules.push(VertexRule::Field);
             }
@@ -665,7 +672,7 @@ impl FaceModel {
             height,
             features,
             topology: Arc::new(topology),
-            motion: Motion { neutral: pts.clone(), field, n_feature, ring },
+            motion: Motion { neutral: pts.clone(), field, n_feature, ring, outline: outline.clone() },
             ex,
             iris_neutral,
             neutral_mesh: Mesh {
@@ -796,12 +803,25 @@ impl FaceModel {
         let [zr, zi] = sim.z;
         let mo = 2.0 * m;
         let (oxmax, oymax) = (self.width as f32 - 1.0 - mo, self.height as f32 - 1.0 - mo);
-        for &(_, o) in &self.motion.ring {
+        for &o in &self.motion.outline {
             out[o] = [out[o][0].clamp(mo, oxmax.max(mo)), out[o][1].clamp(mo, oymax.max(mo))];
         }
         for &(i, o) in &self.motion.ring {
             let d = sub(self.motion.neutral[i], self.motion.neutral[o]);
-            let p = add(out[o], [zr * d[0] - zi * d[1], zi * d[0] + zr * d[1]]);
+            let d = [zr * d[0] - zi * d[1], zi * d[0] + zr * d[1]];
+            // Shorten the offset (rather than clamp each axis) so the ring
+            // keeps its order along the outline near the frame edge.
+            let o = out[o];
+            let mut t = 1.0f32;
+            for (c, hi) in [(0, xmax.max(m)), (1, ymax.max(m))] {
+                if o[c] + d[c] > hi && d[c] > 0.0 {
+                    t = t.min((hi - o[c]) / d[c]);
+                }
+                if o[c] + d[c] < m && d[c] < 0.0 {
+                    t = t.min((m - o[c]) / d[c]);
+                }
+            }
+            let p = add(o, scale(d, t.max(0.0)));
             out[i] = [p[0].clamp(m, xmax.max(m)), p[1].clamp(m, ymax.max(m))];
         }
         out
