@@ -313,8 +313,11 @@ fn truncate(s: &str) -> String {
     s.chars().take(40).collect()
 }
 
+/// Decoded frames from the read-ahead thread, in order.
+type Ahead = std::sync::mpsc::Receiver<Result<Frame, InputError>>;
+
 enum Kind {
-    Dir { paths: Vec<PathBuf>, next: usize, first: Option<Frame> },
+    Dir { paths: Vec<PathBuf>, next: usize, first: Option<Frame>, ahead: Option<Ahead> },
     Y4m(Box<Y4mStream>),
 }
 
@@ -354,7 +357,7 @@ impl FrameSource {
         Ok(FrameSource {
             width: first.width,
             height: first.height,
-            kind: Kind::Dir { paths, next: 0, first: Some(first) },
+            kind: Kind::Dir { paths, next: 0, first: Some(first), ahead: None },
             fps,
             name: dir,
         })
@@ -407,13 +410,29 @@ impl Iterator for FrameSource {
     fn next(&mut self) -> Option<Self::Item> {
         let (w, h) = (self.width, self.height);
         match &mut self.kind {
-            Kind::Dir { paths, next, first } => {
+            Kind::Dir { paths, next, first, ahead } => {
                 let i = *next;
                 let path = paths.get(i)?;
                 *next += 1;
                 let f = match first.take() {
                     Some(f) => Ok(f),
-                    None => decode_image(path),
+                    None => {
+                        // Decoding costs more than tracking: a thread decodes
+                        // the next frames while this one is tracked.
+                        let rx = ahead.get_or_insert_with(|| {
+                            let rest = paths[i..].to_vec();
+                            let (tx, rx) = std::sync::mpsc::sync_channel(3);
+                            std::thread::spawn(move || {
+                                for p in rest {
+                                    if tx.send(decode_image(&p)).is_err() {
+                                        break;
+                                    }
+                                }
+                            });
+                            rx
+                        });
+                        rx.recv().unwrap_or_else(|_| decode_image(path))
+                    }
                 };
                 Some(f.and_then(|f| {
                     if f.width != w || f.height != h {
