@@ -14,9 +14,11 @@
 pub mod geom;
 pub mod metrics;
 pub mod model;
+pub mod player;
 pub mod raster;
 pub mod render;
 pub mod triangulate;
 
 pub use model::{FaceModel, Iris, Mesh, Mode, ModelError, Region, Topology, VertexRule};
+pub use player::{Player, PlayerError};
 pub use render::{RenderOptions, Texture};
