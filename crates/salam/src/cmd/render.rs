@@ -22,7 +22,7 @@ pub struct Args {
     pub out: PathBuf,
     /// Texture mode: warp a keyframe. Without a value, the stream header's
     /// keyframe; with IMAGE, that (neutral, first-frame) picture — needed for
-    /// a tracks file.
+    /// a tracks file. (Give INPUT first, or write --texture=IMAGE.)
     #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "IMAGE")]
     pub texture: Option<String>,
     /// Put the original frames of SEQ (SEQ/frames/000001.*) with the tracked
