@@ -79,6 +79,8 @@ pub struct Params {
     pub point_steps: usize,
     /// Fit a full affine head map instead of a similarity.
     pub affine: bool,
+    /// Horizontal spread of the mouth corners (fraction of IOD): smiles pull them far out.
+    pub corner_spread_x: f32,
     /// Vertical search reach of the lower lip, × `radius`.
     pub lower_reach: f32,
     /// Vertical search reach of the upper lip, × `radius`.
@@ -104,6 +106,7 @@ impl Default for Params {
             head_cut: 3.0,
             fallback_neutral: true,
             lower_reach: 2.5,
+            corner_spread_x: 0.15,
             affine: false,
             anchor_steps: 1,
             anchor_fine: true,
@@ -129,7 +132,7 @@ fn spread(p: &Params, id: usize) -> [f32; 2] {
         22 => [p.nose_spread, p.nose_spread],
         1 => [0.08, 0.12],
         2 => [0.10, 0.35],
-        3 | 23 => [0.15, 0.10],
+        3 | 23 => [p.corner_spread_x, 0.10],
         6 | 24 => [0.03, 0.08],
         7 | 25 => [0.03, 0.05],
         10 | 28 | 11 | 29 => [0.06, 0.10],
