@@ -313,7 +313,7 @@ pub fn run(a: Args) -> Result<()> {
     );
     let mut rows = Vec::new();
     let mut table = String::from(
-        "| sequence | frames | GT PSNR dB | GT SSIM | stream PSNR dB | stream SSIM | payload kbit/s | envelope kbit/s | H.264 kbit/s at equal SSIM | ratio vs payload | ratio vs envelope | whole clip incl. keyframes |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| sequence | frames | GT PSNR dB | GT SSIM | GT on JPEG key SSIM | stream PSNR dB | stream SSIM | payload kbit/s | envelope kbit/s | H.264 kbit/s at equal SSIM | ratio vs payload | ratio vs envelope | whole clip incl. keyframes |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for dir in &dirs {
         let seq = load_seq(dir, a.frames, a.dilate)?;
@@ -325,6 +325,9 @@ pub fn run(a: Args) -> Result<()> {
         bar.inc(1);
         let stream = encode_stream(&seq)?;
         let st_score = score_model(&seq, &stream.neutral, &stream.decoded, &stream.keyframe)?;
+        // Ground-truth FCPs on the stream's JPEG keyframe: splits the stream's
+        // loss into keyframe compression and FAP coding.
+        let gtj_score = score_model(&seq, &seq.gt[0], &seq.gt, &stream.keyframe)?;
         bar.inc(1);
         let our_kbps = stream.packet_bytes as f64 * 8.0 / dur / 1000.0;
         let pay_kbps = stream.payload_bytes as f64 * 8.0 / dur / 1000.0;
@@ -336,6 +339,7 @@ pub fn run(a: Args) -> Result<()> {
         let mut row = json!({
             "sequence": seq.name, "frames": n, "fps": seq.fps,
             "gt": {"psnr": gt_score.psnr, "ssim": gt_score.ssim},
+            "gt_jpeg_keyframe": {"psnr": gtj_score.psnr, "ssim": gtj_score.ssim},
             "stream": {"psnr": st_score.psnr, "ssim": st_score.ssim, "packet_bytes": stream.packet_bytes,
                        "payload_bytes": stream.payload_bytes, "header_bytes": stream.header_bytes, "payload_kbps": pay_kbps, "envelope_kbps": our_kbps},
         });
@@ -364,11 +368,12 @@ pub fn run(a: Args) -> Result<()> {
                                   "total_bytes": total, "ratio_incl_keyframes": r_all});
         }
         table.push_str(&format!(
-            "| {} | {} | {:.2} | {:.4} | {:.2} | {:.4} | {:.3} | {:.3} | {} | {} | {} | {} |\n",
+            "| {} | {} | {:.2} | {:.4} | {:.4} | {:.2} | {:.4} | {:.3} | {:.3} | {} | {} | {} | {} |\n",
             seq.name,
             n,
             gt_score.psnr,
             gt_score.ssim,
+            gtj_score.ssim,
             st_score.psnr,
             st_score.ssim,
             pay_kbps,
