@@ -69,6 +69,13 @@ pub struct Costs {
     pub flags: f64,
 }
 
+impl Costs {
+    /// All bits so far.
+    pub fn total(&self) -> f64 {
+        self.channel.iter().sum::<f64>() + self.flags
+    }
+}
+
 /// Writes one frame's levels.
 pub fn write_frame(
     enc: &mut RangeEncoder,

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Version of the payload bitstream inside a format-1 envelope.
-pub const BITSTREAM_VERSION: u8 = 1;
+pub const BITSTREAM_VERSION: u8 = 2;
 
 /// Packet flag bit 0: the face was lost in at least one frame of the packet.
 pub const FLAG_FACE_LOST: u8 = 1;
@@ -48,11 +48,24 @@ pub struct Params {
     /// hold band of the input: tracker jitter then does not retrigger it at
     /// once. Encoder-only; the decoder never sees it.
     pub smoothing: f32,
+    /// Payload rate (bit/s) above which the encoder widens the hold band, by
+    /// up to [`MAX_BOOST`] steps, while the running mean error of the tracked
+    /// points stays under [`ERROR_TARGET`]; 0 = never (a plain quantiser).
+    /// Encoder-only.
+    pub rate_budget: f32,
 }
 
 impl Default for Params {
     fn default() -> Self {
-        Params { qscale: 32, keyint: 50, frames_per_packet: 1, lost_below: 0.25, hold: 0.5, smoothing: 0.3 }
+        Params {
+            qscale: 32,
+            keyint: 50,
+            frames_per_packet: 1,
+            lost_below: 0.25,
+            hold: 0.5,
+            smoothing: 0.3,
+            rate_budget: RATE_BUDGET as f32,
+        }
     }
 }
 
@@ -219,6 +232,7 @@ pub struct Encoder {
     ctx: Contexts,
     pred: Predictor,
     smooth: Vec<f64>,
+    rc: RateControl,
     frame: u32,
     since_intra: u32,
     force_intra: bool,
@@ -249,6 +263,7 @@ impl Encoder {
         };
         let s = setup(&header.channels);
         let n = header.channels.len();
+        let rc = RateControl::new(fps, params.rate_budget);
         let stats = EncoderStats { costs: Costs { channel: vec![0.0; n], flags: 0.0 }, ..Default::default() };
         Encoder {
             params,
@@ -260,6 +275,7 @@ impl Encoder {
             ctx: Contexts::new(n),
             pred: Predictor::new(n),
             smooth: vec![0.0; n],
+            rc,
             frame: 0,
             since_intra: 0,
             force_intra: false,
@@ -343,6 +359,7 @@ impl Encoder {
         }
         dec.fill_derived();
         self.last = dec;
+        let before = self.stats.costs.total();
         let Some(open) = self.open.as_mut() else { return out };
         write_frame(
             &mut open.enc,
@@ -356,6 +373,9 @@ impl Encoder {
         if lost {
             open.flags |= FLAG_FACE_LOST;
         }
+        let bits = self.stats.costs.total() - before;
+        let err = tracked_error(&self.header.model, fcps, &self.last);
+        self.rc.update(bits, err);
         open.count += 1;
         self.frame = self.frame.wrapping_add(1);
         self.since_intra = self.since_intra.saturating_add(1);
@@ -400,7 +420,7 @@ impl Encoder {
     /// tracker jitter does not retrigger it at once.
     fn level(&mut self, k: usize, x: f64, intra: bool) -> i32 {
         let alpha = f64::from(self.params.smoothing).clamp(0.0, 1.0);
-        let dz = f64::from(self.params.hold).max(0.0);
+        let dz = f64::from(self.params.hold).max(0.0) + self.rc.boost;
         let lim = self.s.limits[k];
         let x = if x.is_finite() { x } else { 0.0 };
         let sm = &mut self.smooth[k];
@@ -438,6 +458,70 @@ impl Encoder {
     pub fn flush(&mut self) -> Option<Packet> {
         self.close()
     }
+}
+
+/// The default [`Params::rate_budget`], bit/s of payload: above it, and
+/// while the coding error has room, the hold band widens.
+pub const RATE_BUDGET: f64 = 1000.0;
+/// The mean coding error (tracked points, % of the neutral IOD) the hold
+/// band may widen up to.
+pub const ERROR_TARGET: f64 = 0.9;
+/// The most the hold band widens (steps): keeps the worst error near the
+/// band (≈ 3 % IOD at the default qscale).
+pub const MAX_BOOST: f64 = 0.35;
+
+/// Encoder-side rate control (no effect on the bitstream format): running
+/// averages of the payload bits per frame and of the coding error, and the
+/// extra hold they call for. Busy faces (fast talk, tracker jitter) cost
+/// bits wherever the error budget is unused; this spends the budget there
+/// and leaves calm faces at the configured hold.
+#[derive(Debug, Clone)]
+struct RateControl {
+    budget: f64,
+    bits: f64,
+    err: f64,
+    boost: f64,
+}
+
+impl RateControl {
+    fn new(fps: f32, budget: f32) -> Self {
+        let fps = if fps.is_finite() && fps > 0.0 { f64::from(fps) } else { 25.0 };
+        let budget = if budget.is_finite() { f64::from(budget.max(0.0)) / fps } else { 0.0 };
+        RateControl { budget, bits: 0.0, err: 0.0, boost: 0.0 }
+    }
+
+    fn update(&mut self, bits: f64, err: f64) {
+        if self.budget <= 0.0 {
+            return;
+        }
+        const RATE: f64 = 1.0 / 30.0;
+        self.bits += RATE * (bits - self.bits);
+        self.err += RATE * (err - self.err);
+        let d = if self.err > ERROR_TARGET {
+            -0.02
+        } else if self.bits > self.budget {
+            0.01
+        } else if self.bits < 0.9 * self.budget {
+            -0.005
+        } else {
+            0.0
+        };
+        self.boost = (self.boost + d).clamp(0.0, MAX_BOOST);
+    }
+}
+
+/// Mean distance of the tracked points between `fcps` and what `faps`
+/// decode to, in % of the neutral IOD.
+fn tracked_error(model: &NeutralModel, fcps: &FcpSet, faps: &FapFrame) -> f64 {
+    let dec = model.faps_to_fcps(faps);
+    let t = crate::schema::Schema::get().tracked_indices();
+    let iod = f64::from(crate::schema::iod(&model.fcps)).max(1e-3);
+    let sum: f64 = t
+        .iter()
+        .map(|&i| f64::from((fcps[i][0] - dec[i][0]).hypot(fcps[i][1] - dec[i][1])))
+        .filter(|e| e.is_finite())
+        .sum();
+    100.0 * sum / iod / t.len().max(1) as f64
 }
 
 /// Turns packets back into frames.

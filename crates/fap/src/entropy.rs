@@ -11,7 +11,8 @@
 //!
 //! Models adapt with a shift that grows with their use count (1 for the first
 //! symbol, up to 5), so a freshly reset model learns within a few frames —
-//! models are reset at every I-frame.
+//! models are reset at every I-frame. Symbol models start from typical
+//! statistics ([`INIT_ZERO`] etc.) rather than 1/2, at use count 2.
 
 /// Probability precision in bits.
 pub const PROB_BITS: u32 = 12;
@@ -233,7 +234,7 @@ pub const MAX_CLASS: usize = 20;
 const CLASS_CTX: usize = 14;
 
 /// Adaptive models for one signed integer source (one FAP's residuals).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SymbolModel {
     zero: [BitModel; 2],
     sign: [BitModel; 3],
@@ -245,6 +246,39 @@ pub struct SymbolModel {
     /// (selects `sign`): tracker jitter flips back, real motion keeps going.
     last_sign: u8,
 }
+
+impl Default for SymbolModel {
+    /// Starts from typical statistics instead of 1/2 (models are reset at
+    /// every I-frame, so what they would otherwise relearn each time costs
+    /// bits): a zero after a zero is likely, signs tend to flip (jitter),
+    /// large magnitudes are rare; `count` 2 keeps the first symbols from
+    /// wiping the prior.
+    fn default() -> Self {
+        let b = |p0: u16| BitModel { p0, count: INIT_COUNT };
+        let mut class = [b(INIT_CLASS); CLASS_CTX];
+        class[0] = b(INIT_CLASS0);
+        SymbolModel {
+            zero: [b(INIT_ZERO[0]), b(INIT_ZERO[1])],
+            sign: [b(INIT_SIGN[0]), b(INIT_SIGN[1]), b(INIT_SIGN[2])],
+            class,
+            prev_nz: false,
+            last_sign: 0,
+        }
+    }
+}
+
+/// Initial `p0` (probability of a 0 bit, of 4096) of the zero-flag models:
+/// after a zero, after a non-zero.
+pub const INIT_ZERO: [u16; 2] = [3072, 2048];
+/// Initial `p0` of the sign models (bit 1 = negative): no sign yet, last
+/// positive, last negative.
+pub const INIT_SIGN: [u16; 3] = [2048, 1638, 2458];
+/// Initial `p0` of the first magnitude-class bit (1 = |v| ≥ 2).
+pub const INIT_CLASS0: u16 = 2458;
+/// Initial `p0` of the further magnitude-class bits.
+pub const INIT_CLASS: u16 = 2867;
+/// Initial use count of every symbol-model bit (adaptation shift 2).
+pub const INIT_COUNT: u8 = 2;
 
 /// Result of [`SymbolModel::decode`] on a stream that is not ours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -3,8 +3,8 @@
 //! agree on what a value means.
 //!
 //! Head motion is a similarity transform in the face frame (see [`crate::fapu`]),
-//! fitted by least squares on the rigid points (eye corners 8, 9, 26, 27,
-//! nose bridge 21, nose tip 22): `b = s·R(θ)·a + t`. It travels as head_roll
+//! fitted by least squares on [`HEAD_FIT`] (eye corners 8, 9, 26, 27, nose
+//! bridge 21 — not the nose tip, whose own motion is pitch/yaw): `b = s·R(θ)·a + t`. It travels as head_roll
 //! (FAP 50 = −θ: positive tilts the head toward the subject's right, which is
 //! counter-clockwise on screen), head_scale (ext. 71 = ln s in 1e-5) and the
 //! translation t (ext. 69/70, in ES units along the face axes). What the
@@ -31,11 +31,14 @@
 //! Points that are not tracked come back from the neutral geometry moved by
 //! the head transform: eye corners and nose bridge rigidly, the inner lips
 //! with their outer lip point (4 with 1, 5 with 2), and the jaw outline
-//! (12–20) follows the lower lip point 2 vertically with the tracker's
-//! weights: 0, 0.15, 0.45, 0.8, 1 (chin), 0.8, 0.45, 0.15, 0.
+//! (12–20) follows the lower lip point 2 along the neutral image's vertical
+//! with the tracker's weights: 0, 0.15, 0.45, 0.8, 1 (chin), 0.8, 0.45, 0.15, 0.
+//! On the output of our tracker (which derives exactly these points the same
+//! way) every untracked point is therefore off only by the coding error of
+//! the head and the lower lip.
 
 use crate::faps::{FAP_SLOTS, FapFrame, Unit, channel};
-use crate::fapu::{FaceFrame, Fapu, RIGID};
+use crate::fapu::{FaceFrame, Fapu};
 use crate::schema::{FcpSet, NUM_FCP, fcp};
 use serde::{Deserialize, Serialize};
 
@@ -70,6 +73,12 @@ const RULES: [Rule; 12] = [
     rule(29, (77, 1.0), (35, -1.0)),
 ];
 
+/// The points the head similarity is fitted on: the rigid points without
+/// the nose tip, which the tracker follows on its own (its residual is
+/// yaw/pitch) — the others a tracker derives from its head transform, so on
+/// tracker output this fit recovers that transform exactly.
+pub const HEAD_FIT: [usize; 5] = [fcp(8), fcp(9), fcp(26), fcp(27), fcp(21)];
+
 /// A similarity in face-frame pixels: `b = z·a + t` with `z = s·e^{iθ}` as
 /// a complex number.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,16 +97,16 @@ impl Similarity {
 
     /// Least-squares similarity taking `a[i]` to `b[i]` over the rigid points.
     pub fn fit(a: &[[f64; 2]; NUM_FCP], b: &[[f64; 2]; NUM_FCP]) -> Similarity {
-        let n = RIGID.len() as f64;
+        let n = HEAD_FIT.len() as f64;
         let (mut ma, mut mb) = ([0.0; 2], [0.0; 2]);
-        for &i in &RIGID {
+        for &i in &HEAD_FIT {
             for k in 0..2 {
                 ma[k] += a[i][k] / n;
                 mb[k] += b[i][k] / n;
             }
         }
         let (mut num_r, mut num_i, mut den) = (0.0, 0.0, 0.0);
-        for &i in &RIGID {
+        for &i in &HEAD_FIT {
             let (ax, ay) = (a[i][0] - ma[0], a[i][1] - ma[1]);
             let (bx, by) = (b[i][0] - mb[0], b[i][1] - mb[1]);
             // conj(A)·B
@@ -250,9 +259,17 @@ impl NeutralModel {
             [depth * (f64::from(f.get(49)) * 1e-5).tan(), depth * (f64::from(f.get(48)) * 1e-5).tan()];
         d[fcp(4)] = d[fcp(1)];
         d[fcp(5)] = d[fcp(2)];
-        let lower = d[fcp(2)][1];
+        // The tracker moves the outline along the *image* vertical of the
+        // neutral frame by the lower lip's image-vertical displacement
+        // (`sender::tracker`); in face-frame axes (u = the face axis in the
+        // image) that is (u_y·w·lower, u_x·w·lower) with lower = the image-y
+        // component of the lip's face-frame displacement. Same result as the
+        // tracker for any tilt of the neutral face.
+        let (ux, uy) = (f64::from(self.frame.axis[0]), f64::from(self.frame.axis[1]));
+        let lower = d[fcp(2)][0] * uy + d[fcp(2)][1] * ux;
         for (i, di) in d.iter_mut().enumerate().take(fcp(20) + 1).skip(fcp(12)) {
-            *di = [0.0, Self::jaw_weight(i) * lower];
+            let w = Self::jaw_weight(i) * lower;
+            *di = [uy * w, ux * w];
         }
         let head = Similarity::from_faps(f.get(50), f.get(71), f.get(69), f.get(70), &self.fapu);
         let mut out = [[0.0f32; 2]; NUM_FCP];
@@ -350,6 +367,49 @@ mod tests {
         let p = m.faps_to_fcps(&f);
         assert!(p[fcp(24)][1] > fr[0][fcp(24)][1] + 1.0);
         assert!((p[fcp(6)][1] - fr[0][fcp(6)][1]).abs() < 1e-3);
+    }
+
+    /// Our tracker's rule for the untracked points (`sender::tracker`):
+    /// inner lips follow the outer ones, the outline follows the lower lip's
+    /// image-vertical motion, then everything rides a head similarity.
+    fn tracker_style(
+        init: &FcpSet,
+        moves: &[(usize, [f32; 2])],
+        rot: f32,
+        scale: f32,
+        t: [f32; 2],
+    ) -> FcpSet {
+        let mut c = *init;
+        for &(id, m) in moves {
+            c[fcp(id)] = [init[fcp(id)][0] + m[0], init[fcp(id)][1] + m[1]];
+        }
+        let du = |id: usize| [c[fcp(id)][0] - init[fcp(id)][0], c[fcp(id)][1] - init[fcp(id)][1]];
+        let (d1, d2) = (du(1), du(2));
+        c[fcp(4)] = [init[fcp(4)][0] + d1[0], init[fcp(4)][1] + d1[1]];
+        c[fcp(5)] = [init[fcp(5)][0] + d2[0], init[fcp(5)][1] + d2[1]];
+        for id in 12..=20 {
+            c[fcp(id)][1] += NeutralModel::jaw_weight(fcp(id)) as f32 * d2[1];
+        }
+        let (sn, cs) = (rot.sin() * scale, rot.cos() * scale);
+        c.map(|p| [cs * p[0] - sn * p[1] + t[0], sn * p[0] + cs * p[1] + t[1]])
+    }
+
+    #[test]
+    fn untracked_points_match_the_tracker_rule_even_on_a_tilted_face() {
+        let fr = sample();
+        // Tilt the neutral face 12° so face and image axes differ.
+        let (sn, cs) = (12f32.to_radians().sin(), 12f32.to_radians().cos());
+        let init = fr[0].map(|p| [cs * p[0] - sn * p[1] + 40.0, sn * p[0] + cs * p[1] - 30.0]);
+        let m = NeutralModel::new(&init);
+        let iod = f64::from(crate::schema::iod(&init));
+        let moves =
+            [(1, [1.5, -2.0]), (2, [-2.0, 9.0]), (3, [-3.0, 1.0]), (23, [2.5, -1.5]), (22, [2.0, 1.0])];
+        let p = tracker_style(&init, &moves, 0.07, 1.04, [6.0, -4.0]);
+        let back = m.faps_to_fcps(&round(&m.fcps_to_faps(&p)));
+        for i in 0..NUM_FCP {
+            let e = f64::from(((back[i][0] - p[i][0]).powi(2) + (back[i][1] - p[i][1]).powi(2)).sqrt());
+            assert!(e / iod < 0.005, "point {} error {:.4} IOD", i + 1, e / iod);
+        }
     }
 
     #[test]
