@@ -701,6 +701,12 @@ impl FaceModel {
             topo.triangles = oriented;
         }
         model.neutral_mesh = model.pose(n);
+        tracing::debug!(
+            vertices = model.motion.neutral.len(),
+            triangles = model.topology.triangles.len(),
+            ?mode,
+            "face model built"
+        );
         Ok(model)
     }
 
