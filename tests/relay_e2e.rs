@@ -87,6 +87,18 @@ fn wait_participants(addr: &str, room: &str, n: usize) {
     }
 }
 
+/// Packets the relay has received on the first stream of `room`.
+fn stream_packets(addr: &str, room: &str) -> u64 {
+    let v: serde_json::Value = serde_json::from_str(&http_get(addr, "/rooms")).unwrap();
+    v["rooms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["name"] == room)
+        .and_then(|r| r["streams"].get(0).and_then(|s| s["packets"].as_u64()))
+        .unwrap_or(0)
+}
+
 fn view(addr: &str, room: &str, out: &Path, extra: &[&str]) -> Proc {
     let server = format!("ws://{addr}");
     let mut args = vec!["view", "--server", &server, "--room", room, "--duration", "120"];
@@ -135,8 +147,12 @@ fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
             .spawn()
             .unwrap(),
     );
-    // Join late: after the second I-frame (keyint 50 at 25 fps = 2 s) has gone by.
-    std::thread::sleep(Duration::from_millis(2300));
+    // Join late: once the second I-frame (frame 50; header + 55 frames) has gone by.
+    let t0 = Instant::now();
+    while stream_packets(&addr, "call") < 56 {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the stream never got past frame 55");
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let mut late = view(&addr, "call", &dir.join("late"), &[]);
     sender.wait_ok("salam send", Duration::from_secs(60));
     for (v, name) in [(&mut v1, "view 1"), (&mut v2, "view 2"), (&mut late, "late view")] {
