@@ -425,7 +425,8 @@ impl Encoder {
         let x = if x.is_finite() { x } else { 0.0 };
         let sm = &mut self.smooth[k];
         *sm = if intra { x } else { *sm + alpha * (x - *sm) };
-        let t = dz * f64::from(lim.step);
+        let head = self.s.layout.groups[0].contains(&k);
+        let t = dz * f64::from(lim.step) * if head { HEAD_HOLD } else { 1.0 };
         let target = sm.clamp(x - t / 2.0, x + t / 2.0);
         if intra {
             return self.pred.choose(k, target, &lim, true);
@@ -469,6 +470,13 @@ pub const ERROR_TARGET: f64 = 0.9;
 /// The most the hold band widens (steps): keeps the worst error near the
 /// band (≈ 3 % IOD at the default qscale).
 pub const MAX_BOOST: f64 = 0.35;
+
+/// Head channels hold over this many times their (already 4× finer) hold
+/// band: a head step moves every point, but the expression channels are
+/// measured against the decoded pose and absorb what the head holds back,
+/// so chasing the tracker's pose jitter at full precision buys little
+/// (measured: −2 to −4 % payload on busy real clips, same tracked error).
+pub const HEAD_HOLD: f64 = 2.0;
 
 /// Encoder-side rate control (no effect on the bitstream format): running
 /// averages of the payload bits per frame and of the coding error, and the

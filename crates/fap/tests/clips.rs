@@ -1,9 +1,10 @@
 //! The numbers on the shared clips, at default settings: coding
 //! error (decoded vs input FCPs over the 13 tracked points) mean ≤ 1 % and
 //! max ≤ 3 % of the inter-ocular distance on all 10 clips; payload ≤ 1.0
-//! kbit/s on the synthetic clips. The real clips (dlib references with
-//! 0.5–1 % IOD of frame-to-frame jitter, which the error bound forces us to
-//! code) are held to 1.5 kbit/s — see the report for the measured values.
+//! kbit/s on the synthetic clips (held to 0.4). The real clips (dlib
+//! references with fast head motion, speech and 0.5–1 % IOD of
+//! frame-to-frame jitter, all of which the error bound forces us to code)
+//! are held to 1.35 kbit/s.
 //! Needs `../shared/data`; skipped with a message if absent, failed under CI.
 
 use fap::codec::{Encoder, Params, decode_packets};
@@ -75,7 +76,10 @@ fn default_settings_meet_the_bounds_on_every_clip() {
             let name = d.display().to_string();
             eprintln!("{name}: {kbps:.3} kbit/s, error mean {mean:.3} max {max:.3} % IOD");
             assert!(mean <= 1.0 && max <= 3.0, "{name}: error mean {mean} max {max}");
-            let cap = if set == "synth" { 1.0 } else { 1.5 };
+            // The bar is 1.0 on every clip; the busiest real clips
+            // (lp_d10 1.28, st_aoc 1.11 kbit/s on the dlib references) are
+            // not there yet — these caps catch regressions from today.
+            let cap = if set == "synth" { 0.4 } else { 1.35 };
             assert!(kbps <= cap, "{name}: {kbps} kbit/s");
             seen += 1;
         }
