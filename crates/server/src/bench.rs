@@ -75,6 +75,10 @@ pub struct BenchReport {
     pub p99_ms: f64,
     /// Worst case.
     pub max_ms: f64,
+    /// The relay's own arrival → socket-handoff latency, p50 upper bucket bound, milliseconds.
+    pub relay_p50_ms: f64,
+    /// Same, p99.
+    pub relay_p99_ms: f64,
     /// Sequence gaps seen by viewers (packets they never got).
     pub viewer_gaps: u64,
     /// The relay's own drop counter.
@@ -131,6 +135,25 @@ pub async fn http_get(addr: &str, path: &str) -> std::io::Result<String> {
     s.read_to_end(&mut buf).await?;
     let text = String::from_utf8_lossy(&buf).to_string();
     Ok(text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default())
+}
+
+/// Upper bound (ms) of the relay-latency bucket holding quantile `q`, from Prometheus text.
+pub fn histogram_quantile_ms(text: &str, q: f64) -> f64 {
+    let prefix = "salam_relay_latency_seconds_bucket{le=\"";
+    let buckets: Vec<(f64, f64)> = text
+        .lines()
+        .filter_map(|l| {
+            let rest = l.strip_prefix(prefix)?;
+            let (le, n) = rest.split_once("\"} ")?;
+            let le = if le == "+Inf" { f64::INFINITY } else { le.parse().ok()? };
+            Some((le, n.trim().parse().ok()?))
+        })
+        .collect();
+    let total = buckets.last().map_or(0.0, |b| b.1);
+    if total <= 0.0 {
+        return f64::NAN;
+    }
+    buckets.iter().find(|b| b.1 >= q * total).map_or(f64::NAN, |b| b.0 * 1000.0)
 }
 
 struct Shared {
@@ -374,6 +397,8 @@ pub async fn run(
         .await
         .map_err(|e| BenchError::Metrics(format!("http://{addr}/metrics"), e))?;
     r.server_drops = crate::metrics::sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
+    r.relay_p50_ms = histogram_quantile_ms(&metrics, 0.5);
+    r.relay_p99_ms = histogram_quantile_ms(&metrics, 0.99);
     r.sent = sent.load(Relaxed);
     let receivers_per_packet = (o.viewers + o.publishers.saturating_sub(1)) as u64;
     r.expected = r.sent * receivers_per_packet;
@@ -386,4 +411,18 @@ pub async fn run(
     r.viewer_gaps = shared.gaps.load(Relaxed);
     r.connect_failures = failures.load(Relaxed);
     Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn quantile_from_buckets() {
+        let m = crate::metrics::Metrics::default();
+        for us in [50u64, 60, 70, 3000] {
+            m.observe_latency(std::time::Duration::from_micros(us));
+        }
+        let t = m.render(0, 0);
+        assert_eq!(super::histogram_quantile_ms(&t, 0.5), 0.1);
+        assert_eq!(super::histogram_quantile_ms(&t, 0.99), 5.0);
+    }
 }

@@ -31,6 +31,9 @@ pub struct Args {
     /// Idle viewers connected first to measure relay memory per idle viewer.
     #[arg(long, default_value_t = 0)]
     idle: usize,
+    /// Worker threads of the relay child (default: one per core).
+    #[arg(long)]
+    relay_threads: Option<usize>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -50,9 +53,14 @@ impl Drop for Child {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let total = args.rooms * (args.viewers + args.publishers) + args.idle;
     let exe = std::env::current_exe().context("locating the salam binary")?;
+    let mut cmd = Command::new(exe);
+    if let Some(n) = args.relay_threads {
+        cmd.args(["serve", "--threads", &n.to_string()]);
+    } else {
+        cmd.arg("serve");
+    }
     let mut child = Child(
-        Command::new(exe)
-            .args(["serve", "--addr", "127.0.0.1:0"])
+        cmd.args(["--addr", "127.0.0.1:0"])
             .args(["--max-participants", &(args.viewers + args.publishers + args.idle + 16).to_string()])
             .args(["--max-rooms", &(args.rooms + 16).to_string()])
             .args(["--max-packets-per-sec", &((args.rate * 4.0).ceil() as u64 + 50).to_string()])
@@ -98,6 +106,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!(
         "delivered {} of {} ({:.0} packets/s); latency p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
         r.delivered, r.expected, r.delivered_per_sec, r.p50_ms, r.p99_ms, r.max_ms
+    );
+    println!(
+        "relay-internal latency (arrival → socket): p50 ≤ {} ms, p99 ≤ {} ms",
+        r.relay_p50_ms, r.relay_p99_ms
     );
     println!(
         "drops: relay {}, gaps seen by viewers {}; connect failures {}",

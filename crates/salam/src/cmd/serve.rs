@@ -29,6 +29,9 @@ pub struct Args {
     /// Packets queued per viewer before it starts losing P-frames.
     #[arg(long, default_value_t = 256)]
     queue: usize,
+    /// Worker threads of the relay (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 /// Runs `salam serve` until SIGTERM or Ctrl-C.
@@ -52,7 +55,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tracing::warn!("no SALAM_SECRET: serving open (no tokens), loopback only");
     }
     let relay = std::sync::Arc::new(server::Relay::new(server::Config { limits, secret }));
-    let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    let mut rt = tokio::runtime::Builder::new_multi_thread();
+    if let Some(n) = args.threads {
+        rt.worker_threads(n.max(1));
+    }
+    let rt = rt.enable_all().build().context("starting the async runtime")?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(args.addr)
             .await
