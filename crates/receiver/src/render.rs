@@ -23,7 +23,7 @@ pub struct RenderOptions {
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { wireframe: false, wire_colour: [30, 30, 30], cavity: 40 }
+        RenderOptions { wireframe: false, wire_colour: [30, 30, 30], cavity: 60 }
     }
 }
 
