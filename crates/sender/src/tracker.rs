@@ -10,7 +10,10 @@
 //!   sampled back to frame-1 coordinates (no drift, rotation/scale handled),
 //!   with zero-mean NCC, sub-pixel peaks, a displacement prior toward the
 //!   point's neutral position, fallback to the head-predicted position when the
-//!   match is poor, and re-acquisition around the neutral position.
+//!   match is poor, and re-acquisition around the neutral position. The lips
+//!   are matched first; the mouth corners' search centre and prior then follow
+//!   a share of the lips' vertical motion (a wide opening drags the corners
+//!   down faster than their own search reaches).
 
 use crate::input::Frame;
 use crate::ncc::{Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
@@ -90,6 +93,14 @@ pub struct Params {
     /// On fallback, go to the neutral position (true) or keep the previous
     /// head-relative position (false).
     pub fallback_neutral: bool,
+    /// Mouth corners follow this share of the two lips' summed vertical
+    /// displacement (a wide opening drags them down faster than their search reaches).
+    pub corner_couple: f32,
+    /// Horizontal search reach of the outer brows, × `radius`: a head turn
+    /// foreshortens the far brow beyond what the similarity head carries.
+    pub brow_reach_x: f32,
+    /// Horizontal spread of the outer brows (fraction of IOD).
+    pub brow_spread_x: f32,
 }
 
 impl Default for Params {
@@ -120,6 +131,9 @@ impl Default for Params {
             nose_spread: 0.1,
             upper_reach: 1.5,
             corner_reach: 1.0,
+            corner_couple: 0.3,
+            brow_reach_x: 2.0,
+            brow_spread_x: 0.12,
         }
     }
 }
@@ -135,7 +149,8 @@ fn spread(p: &Params, id: usize) -> [f32; 2] {
         3 | 23 => [p.corner_spread_x, 0.10],
         6 | 24 => [0.03, 0.08],
         7 | 25 => [0.03, 0.05],
-        10 | 28 | 11 | 29 => [0.06, 0.10],
+        10 | 28 => [0.06, 0.10],
+        11 | 29 => [p.brow_spread_x, 0.10],
         _ => [0.1, 0.1],
     }
 }
@@ -147,6 +162,7 @@ fn reach(p: &Params, id: usize) -> [f32; 2] {
         2 => [1.0, p.lower_reach],
         1 => [1.0, p.upper_reach],
         3 | 23 => [p.corner_reach, 1.0],
+        11 | 29 => [p.brow_reach_x, 1.0],
         _ => [1.0, 1.0],
     }
 }
@@ -500,6 +516,7 @@ impl DefaultState {
         frame: &Frame,
         k: usize,
         c: [f32; 2],
+        neutral: [f32; 2],
         min_y: f32,
         sc: &mut Scratch,
     ) -> ([f32; 2], f32, f32) {
@@ -507,7 +524,6 @@ impl DefaultState {
         let (rx, ry) = ((ext[0] * self.p.radius as f32) as usize, (ext[1] * self.p.radius as f32) as usize);
         let (nx, ny) = search_rect(frame, &self.head, c, rx, ry, &self.templates[k], sc);
         let (rx, ry) = (rx as isize, ry as isize);
-        let neutral = self.init[fcp(TRACKED[k])];
         let prev = self.u[k];
         let sg = self.sigma[k];
         let prior = match TRACKED[k] {
@@ -568,18 +584,27 @@ impl DefaultState {
         self.warm_cache(frame);
         let head_conf = self.update_head(frame, sc);
         let mut conf = [head_conf; NUM_FCP];
+        let lips0 = self.u[0][1] + self.u[1][1];
         for (k, &id) in TRACKED.iter().enumerate() {
-            let neutral = self.init[fcp(id)];
-            let c = self.u[k];
+            let mut neutral = self.init[fcp(id)];
+            let mut c = self.u[k];
+            if matches!(id, 3 | 23) {
+                // The lips are matched first: their motion this frame and
+                // their opening so far move the corners' search and prior.
+                let lips = self.u[0][1] + self.u[1][1];
+                let lips_n = self.init[fcp(1)][1] + self.init[fcp(2)][1];
+                c[1] += self.p.corner_couple * (lips - lips0);
+                neutral[1] += self.p.corner_couple * (lips - lips_n);
+            }
             // The lower lip stays below the upper lip by (most of) the two
             // lips' thickness: an open mouth's upper-lip/teeth edge looks
             // like the lower lip's edge and must not capture it.
             let min_y = if id == 2 { self.u[0][1] + self.lip_gap } else { f32::NEG_INFINITY };
-            let mut m = self.match_point(frame, k, c, min_y, sc);
+            let mut m = self.match_point(frame, k, c, neutral, min_y, sc);
             let sg = self.sigma[k];
             let far = ((self.u[k][0] - neutral[0]) / sg[0]).hypot((self.u[k][1] - neutral[1]) / sg[1]);
             if far > self.p.reacquire {
-                let m2 = self.match_point(frame, k, neutral, min_y, sc);
+                let m2 = self.match_point(frame, k, neutral, neutral, min_y, sc);
                 if m2.2 > m.2 {
                     m = m2;
                 }
