@@ -41,7 +41,8 @@ pub struct Params {
     /// A frame is "face lost" when the mean confidence of the tracked points is below this.
     pub lost_below: f32,
     /// A P-frame keeps a channel's previous value while the input is within
-    /// `hold` steps of it (0.5 = plain rounding, MPEG-4's quantiser).
+    /// `hold` steps of it (0.5 = plain rounding, MPEG-4's quantiser; head
+    /// channels [`HEAD_HOLD`] times that; [`Params::rate_budget`] may widen it).
     pub hold: f32,
     /// When a channel must move, it moves to an exponentially smoothed input
     /// (this is the smoothing factor; 1 = no smoothing), kept within half the
