@@ -151,6 +151,29 @@ impl Similarity {
     }
 }
 
+/// The untracked points of a frame from its tracked ones, in the neutral
+/// frame's image coordinates (before the head transform): what the
+/// synthesis assumes, so a tracker that derives its untracked points with
+/// this gets them back within the coding error of the head and lower lip.
+/// Inner lips 4 / 5 move with outer lips 1 / 2, the outline 12–20 follows
+/// the lower lip's vertical motion with the jaw weights, the rest stay at
+/// `neutral`. Tracked entries of `canon` are read, the others overwritten.
+pub fn derive_untracked(neutral: &FcpSet, canon: &mut FcpSet) {
+    let tracked = crate::schema::Schema::get().tracked_indices();
+    for (i, (c, n)) in canon.iter_mut().zip(neutral).enumerate() {
+        if !tracked.contains(&i) {
+            *c = *n;
+        }
+    }
+    let du = |id: usize| [canon[fcp(id)][0] - neutral[fcp(id)][0], canon[fcp(id)][1] - neutral[fcp(id)][1]];
+    let (d1, d2) = (du(1), du(2));
+    canon[fcp(4)] = [neutral[fcp(4)][0] + d1[0], neutral[fcp(4)][1] + d1[1]];
+    canon[fcp(5)] = [neutral[fcp(5)][0] + d2[0], neutral[fcp(5)][1] + d2[1]];
+    for (i, p) in canon.iter_mut().enumerate().take(fcp(20) + 1).skip(fcp(12)) {
+        p[1] += NeutralModel::jaw_weight(i) as f32 * d2[1];
+    }
+}
+
 /// Everything both ends know about the neutral face.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NeutralModel {
@@ -383,13 +406,17 @@ mod tests {
         for &(id, m) in moves {
             c[fcp(id)] = [init[fcp(id)][0] + m[0], init[fcp(id)][1] + m[1]];
         }
+        // The tracker's own code, as of this commit (sender::tracker).
+        let mut own = c;
         let du = |id: usize| [c[fcp(id)][0] - init[fcp(id)][0], c[fcp(id)][1] - init[fcp(id)][1]];
         let (d1, d2) = (du(1), du(2));
-        c[fcp(4)] = [init[fcp(4)][0] + d1[0], init[fcp(4)][1] + d1[1]];
-        c[fcp(5)] = [init[fcp(5)][0] + d2[0], init[fcp(5)][1] + d2[1]];
+        own[fcp(4)] = [init[fcp(4)][0] + d1[0], init[fcp(4)][1] + d1[1]];
+        own[fcp(5)] = [init[fcp(5)][0] + d2[0], init[fcp(5)][1] + d2[1]];
         for id in 12..=20 {
-            c[fcp(id)][1] += NeutralModel::jaw_weight(fcp(id)) as f32 * d2[1];
+            own[fcp(id)][1] += NeutralModel::jaw_weight(fcp(id)) as f32 * d2[1];
         }
+        derive_untracked(init, &mut c);
+        assert_eq!(c, own, "derive_untracked is the tracker's rule");
         let (sn, cs) = (rot.sin() * scale, rot.cos() * scale);
         c.map(|p| [cs * p[0] - sn * p[1] + t[0], sn * p[0] + cs * p[1] + t[1]])
     }
