@@ -101,6 +101,9 @@ pub struct Params {
     pub brow_reach_x: f32,
     /// Horizontal spread of the outer brows (fraction of IOD).
     pub brow_spread_x: f32,
+    /// Lower lids drop at most this far below neutral (fraction of IOD): a
+    /// closed lid's lash line looks like the lower lid's edge a little lower.
+    pub lid_down: f32,
 }
 
 impl Default for Params {
@@ -134,6 +137,7 @@ impl Default for Params {
             corner_couple: 0.3,
             brow_reach_x: 2.0,
             brow_spread_x: 0.12,
+            lid_down: 0.04,
         }
     }
 }
@@ -221,6 +225,8 @@ struct DefaultState {
     score_avg: Vec<f32>,
     /// Least canonical distance of the lower lip below the upper lip.
     lip_gap: f32,
+    /// Most canonical distance of a lower lid below its neutral position.
+    lid_down: f32,
     src: Vec<[f32; 2]>,
     dst: Vec<[f32; 2]>,
     w0: Vec<f32>,
@@ -401,6 +407,7 @@ impl DefaultState {
             lip_gap: p.lip_gap
                 * ((init[fcp(4)][1] - init[fcp(1)][1]).max(0.0)
                     + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)),
+            lid_down: p.lid_down * d,
             src: Vec::with_capacity(k),
             dst: Vec::with_capacity(k),
             w0: Vec::with_capacity(k),
@@ -518,6 +525,7 @@ impl DefaultState {
         c: [f32; 2],
         neutral: [f32; 2],
         min_y: f32,
+        max_y: f32,
         sc: &mut Scratch,
     ) -> ([f32; 2], f32, f32) {
         let ext = reach(&self.p, TRACKED[k]);
@@ -535,7 +543,7 @@ impl DefaultState {
         let mut at = 0;
         for (idx, &s) in sc.scores[..nx * ny].iter().enumerate() {
             let p = [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
-            if p[1] < min_y {
+            if p[1] < min_y || p[1] > max_y {
                 continue;
             }
             let ex = (p[0] - neutral[0]) / sg[0];
@@ -600,11 +608,12 @@ impl DefaultState {
             // lips' thickness: an open mouth's upper-lip/teeth edge looks
             // like the lower lip's edge and must not capture it.
             let min_y = if id == 2 { self.u[0][1] + self.lip_gap } else { f32::NEG_INFINITY };
-            let mut m = self.match_point(frame, k, c, neutral, min_y, sc);
+            let max_y = if matches!(id, 7 | 25) { neutral[1] + self.lid_down } else { f32::INFINITY };
+            let mut m = self.match_point(frame, k, c, neutral, min_y, max_y, sc);
             let sg = self.sigma[k];
             let far = ((self.u[k][0] - neutral[0]) / sg[0]).hypot((self.u[k][1] - neutral[1]) / sg[1]);
             if far > self.p.reacquire {
-                let m2 = self.match_point(frame, k, neutral, neutral, min_y, sc);
+                let m2 = self.match_point(frame, k, neutral, neutral, min_y, max_y, sc);
                 if m2.2 > m.2 {
                     m = m2;
                 }
@@ -626,6 +635,7 @@ impl DefaultState {
             let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], self.p.point_steps, true, sc);
             // A refinement that runs away from the integer peak is not trusted.
             self.u[k] = if (q[0] - m.0[0]).abs() <= 1.0 && (q[1] - m.0[1]).abs() <= 1.0 { q } else { m.0 };
+            self.u[k][1] = self.u[k][1].min(max_y);
             conf[fcp(id)] = s.clamp(0.0, 1.0);
             self.score_avg[k] += 0.1 * (m.1 - self.score_avg[k]);
         }
