@@ -472,12 +472,12 @@ pub const ERROR_TARGET: f64 = 0.9;
 /// band (≈ 3 % IOD at the default qscale).
 pub const MAX_BOOST: f64 = 0.35;
 
-/// Head channels hold over this many times their (already 4× finer) hold
-/// band: a head step moves every point, but the expression channels are
-/// measured against the decoded pose and absorb what the head holds back,
-/// so chasing the tracker's pose jitter at full precision buys little
-/// (measured: −2 to −4 % payload on busy real clips, same tracked error).
-pub const HEAD_HOLD: f64 = 2.0;
+/// Head channels hold over this many times their (already [`crate::quant::HEAD_DIV`]×
+/// finer) hold band: a head step moves every point, but the expression
+/// channels are measured against the decoded pose and absorb what the head
+/// holds back, so chasing the tracker's pose jitter at full precision buys
+/// little (measured on the busy real clips: a few % of payload, same error).
+pub const HEAD_HOLD: f64 = 1.5;
 
 /// Encoder-side rate control (no effect on the bitstream format): running
 /// averages of the payload bits per frame and of the coding error, and the

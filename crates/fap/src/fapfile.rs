@@ -1,7 +1,7 @@
 //! The MPEG-4 ASCII `.fap` file (mpeg4-fap.md §5), in the portable profile:
 //! header `2.1 <name> <int fps> <n>`, then per frame a 68-token mask line and
 //! a value line `<frame_no> <values of masked FAPs in FAP order>`; no
-//! comments, mask[1] = mask[2] = 0 (no viseme/expression), integer values.
+//! comments, `mask[1] = mask[2] = 0` (no viseme/expression), integer values.
 //! The parser is more lenient (skips `#` lines, reads tokens not lines,
 //! accepts FAP 1/2 entries with their 4/6 fields) but never allocates from a
 //! number it read.

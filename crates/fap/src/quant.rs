@@ -36,8 +36,11 @@ pub fn step_for(c: &Channel, qscale: u16, model: &NeutralModel) -> u32 {
     if step.is_finite() { (step.round() as u32).clamp(1, MAX_STEP) } else { 1 }
 }
 
-/// Head steps are this many times finer than expression steps.
-pub const HEAD_DIV: f64 = 4.0;
+/// Head steps are this many times finer than expression steps (3 rather
+/// than 4 with a wider head hold band, [`crate::codec::HEAD_HOLD`]: same
+/// band, fewer magnitude bits per move; −4 % payload on the busiest real
+/// clips for +0.01 % IOD mean error).
+pub const HEAD_DIV: f64 = 3.0;
 
 /// Quantises `x` (channel units) with `step`; non-finite input gives 0.
 pub fn quantize(x: f64, step: u32) -> i32 {
