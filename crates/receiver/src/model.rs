@@ -209,6 +209,9 @@ struct Features {
     brow_arch: f32,
     /// Neutral nose wings relative to the nose tip.
     wings: [Point; 2],
+    /// Least gap between the inner lip contours, so the mouth inside never
+    /// has zero area (a closed mouth is a hairline, not a fold).
+    lip_gap: f32,
 }
 
 /// Collects vertices (and, while building, their names and patches) in a
@@ -290,7 +293,10 @@ fn layout_features(pu: &mut Pusher, c: &FcpSet, n: &FcpSet, f: &Features) {
     let ev = perp_down(eu);
     let dir = unit_or(sub(b, t), ev);
     let tb = dot(sub(b, t), dir).max(0.0);
-    let k = if f.ul + f.ll > tb { tb / (f.ul + f.ll) } else { 1.0 };
+    // Pressed lips shrink both thicknesses and the gap together, so the
+    // four apexes stay strictly ordered whenever 1 is above 2.
+    let need = f.ul + f.ll + f.lip_gap;
+    let k = if need > tb { tb / need } else { 1.0 };
     let iu = add(t, scale(dir, f.ul * k));
     let il = sub(b, scale(dir, f.ll * k));
     let ir = pu.tied(r, fcp(3));
@@ -418,6 +424,9 @@ pub struct FaceModel {
     ex: Point,
     iris_neutral: [Iris; 2],
     neutral_mesh: Mesh,
+    /// Interocular distance of the first frame: the unit of every
+    /// plausibility rule in [`FaceModel::sanitise`].
+    iod: f32,
 }
 
 impl FaceModel {
@@ -446,6 +455,7 @@ impl FaceModel {
                 add(scale(ex, -0.17 * iod), scale(ey, -0.04 * iod)),
                 add(scale(ex, 0.17 * iod), scale(ey, -0.04 * iod)),
             ],
+            lip_gap: LIP_GAP * iod,
         };
 
         let mut pu = Pusher::new(true);
@@ -675,6 +685,7 @@ impl FaceModel {
             motion: Motion { neutral: pts.clone(), field, n_feature, ring, outline: outline.clone() },
             ex,
             iris_neutral,
+            iod,
             neutral_mesh: Mesh {
                 vertices: vec![],
                 topology: Arc::new(empty_topology()),
@@ -700,7 +711,13 @@ impl FaceModel {
         if let Some(topo) = Arc::get_mut(&mut model.topology) {
             topo.triangles = oriented;
         }
-        model.neutral_mesh = model.pose(n);
+        // The neutral mesh is the last resort of `pose`, so it must itself
+        // be strictly fold-free.
+        let neutral_mesh = model.pose_exact(n);
+        if model.folded(&neutral_mesh.vertices) {
+            return Err(ModelError::Degenerate("the neutral mesh has a zero-area or folded triangle"));
+        }
+        model.neutral_mesh = neutral_mesh;
         tracing::debug!(
             vertices = model.motion.neutral.len(),
             triangles = model.topology.triangles.len(),
@@ -766,8 +783,14 @@ impl FaceModel {
 
     /// Vertex positions for FCPs `q`, without the exact tie-up.
     fn place(&self, q: &FcpSet) -> Vec<Point> {
-        let n = &self.neutral_fcp;
         let sim = self.head_motion(q);
+        self.place_controls(&self.controls(q, &sim), &sim)
+    }
+
+    /// The FCPs in the head (neutral) frame; in mirrored mode the left half
+    /// is replaced by the mirrored motion of the right half.
+    fn controls(&self, q: &FcpSet, sim: &Similarity) -> FcpSet {
+        let n = &self.neutral_fcp;
         let mut c = [[0.0f32; 2]; fap::NUM_FCP];
         for (ci, &qi) in c.iter_mut().zip(q) {
             *ci = sim.invert(qi);
@@ -780,8 +803,14 @@ impl FaceModel {
                 c[fcp(l)] = add(n[fcp(l)], m);
             }
         }
+        c
+    }
+
+    /// Vertex positions for head-frame controls `c` under head motion `sim`.
+    fn place_controls(&self, c: &FcpSet, sim: &Similarity) -> Vec<Point> {
+        let n = &self.neutral_fcp;
         let mut pu = Pusher::new(false);
-        layout_features(&mut pu, &c, n, &self.features);
+        layout_features(&mut pu, c, n, &self.features);
         let mut head = pu.pts;
         let m = &self.motion;
         head.extend_from_slice(&m.neutral[m.n_feature..]);
@@ -833,24 +862,209 @@ impl FaceModel {
         out
     }
 
-    /// Poses the model for one frame's FCPs: every vertex tied to a driving
-    /// FCP equals it exactly (in mirrored mode the left half is mirrored).
+    /// Poses the model for one frame's FCPs. The result never has a folded
+    /// or zero-area triangle (every doubled signed area exceeds
+    /// [`MIN_AREA2`]·IOD²), whatever a peer sends.
+    ///
+    /// `q` is **sane** (see [`FaceModel::is_sane`]) when the pose with every
+    /// driving tied vertex set to its FCP (in mirrored mode the left half
+    /// mirrored) is already strictly fold-free in that sense; then every such
+    /// vertex equals its FCP bit for bit. Tracked real faces are sane except
+    /// on tracking failures: lids crossed or closed to within a hairline,
+    /// the lower lip on or above the upper one, corners inside the lip
+    /// mid-points, points far from the face.
+    ///
+    /// Otherwise, in order, until the mesh is fold-free:
+    /// 1. [`FaceModel::sanitise`] moves the implausible points in the head
+    ///    frame (tied vertices of untouched points still equal their FCPs);
+    /// 2. the controls are blended towards the neutral face under the same
+    ///    head motion, keeping the largest fold-free share (bisection);
+    /// 3. the neutral mesh (checked fold-free when the model was built).
     pub fn pose(&self, q: &FcpSet) -> Mesh {
-        let mut vertices = self.place(q);
+        let sim = self.head_motion(q);
+        let irises =
+            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * sim.scale() });
+        let mesh = |vertices| Mesh {
+            vertices,
+            topology: self.topology.clone(),
+            width: self.width,
+            height: self.height,
+            irises,
+        };
+        let c = self.controls(q, &sim);
+        let exact = self.tie(self.place_controls(&c, &sim), q, &[false; fap::NUM_FCP]);
+        if !self.folded(&exact) {
+            return mesh(exact);
+        }
+        let (c, moved) = self.sanitise(&c);
+        let fixed = self.tie(self.place_controls(&c, &sim), q, &moved);
+        if !self.folded(&fixed) {
+            tracing::trace!("pose: implausible FCPs moved");
+            return mesh(fixed);
+        }
+        let n = &self.neutral_fcp;
+        let blend = |t: f32| -> Vec<Point> {
+            let mut b = *n;
+            for (bi, ci) in b.iter_mut().zip(&c) {
+                *bi = lerp(*bi, *ci, t);
+            }
+            self.place_controls(&b, &sim)
+        };
+        let base = blend(0.0);
+        if self.folded(&base) {
+            tracing::trace!("pose: head-moved neutral folds, neutral mesh used");
+            return Mesh { irises: self.iris_neutral, ..self.neutral_mesh.clone() };
+        }
+        let (mut lo, mut hi, mut best) = (0.0f32, 1.0f32, base);
+        for _ in 0..BISECTION_STEPS {
+            let t = 0.5 * (lo + hi);
+            let v = blend(t);
+            if self.folded(&v) {
+                hi = t;
+            } else {
+                lo = t;
+                best = v;
+            }
+        }
+        tracing::trace!(share = lo, "pose: blended towards neutral");
+        mesh(best)
+    }
+
+    /// Whether `q` is sane: posing it needs no correction, so every driving
+    /// tied vertex equals its FCP (the contract of [`FaceModel::pose`]).
+    pub fn is_sane(&self, q: &FcpSet) -> bool {
+        !self.folded(&self.pose_exact(q).vertices)
+    }
+
+    /// The uncorrected pose: tied vertices at their FCPs, folds and all.
+    fn pose_exact(&self, q: &FcpSet) -> Mesh {
+        let sim = self.head_motion(q);
+        let vertices =
+            self.tie(self.place_controls(&self.controls(q, &sim), &sim), q, &[false; fap::NUM_FCP]);
+        let irises =
+            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * sim.scale() });
+        Mesh { vertices, topology: self.topology.clone(), width: self.width, height: self.height, irises }
+    }
+
+    /// Sets every driving tied vertex whose FCP was not `moved` to the FCP
+    /// exactly (the layout put it at the round trip through the head frame).
+    fn tie(&self, mut vertices: Vec<Point>, q: &FcpSet, moved: &[bool; fap::NUM_FCP]) -> Vec<Point> {
         let left: [usize; 5] = [fcp(23), fcp(24), fcp(25), fcp(28), fcp(29)];
         for (p, rule) in vertices.iter_mut().zip(&self.topology.rules) {
             if let VertexRule::Tied(j) = *rule
+                && !moved[j]
                 && (self.mode == Mode::Independent || !left.contains(&j))
             {
                 *p = q[j];
             }
         }
-        let sim = self.head_motion(q);
-        let irises =
-            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * sim.scale() });
-        Mesh { vertices, topology: self.topology.clone(), width: self.width, height: self.height, irises }
+        vertices
+    }
+
+    /// True if some triangle is turned over, (nearly) zero-area or not finite.
+    fn folded(&self, v: &[Point]) -> bool {
+        let min = MIN_AREA2 * self.iod * self.iod;
+        self.topology.triangles.iter().any(|t| {
+            let a = cross3(v[usize::from(t[0])], v[usize::from(t[1])], v[usize::from(t[2])]);
+            a.is_nan() || a <= min
+        })
+    }
+
+    /// Moves head-frame controls `c` into a plausible face (IOD units, head
+    /// axes: x from the subject's right to left eye, y down); returns the
+    /// result and which points it moved. The rules, in order:
+    /// every point within 0.8 IOD of neutral (the chin point 2 within 1.0);
+    /// the nose tip between the inner eye corners and above the upper lip;
+    /// mouth corners at least 0.4·MW apart and in order, lip mid-points in the
+    /// middle half between them, lower lip at least 0.04 below the upper;
+    /// each lid in the middle half of its eye, the lower lid at least 0.03
+    /// below the upper; brow ends in order, at least half their neutral
+    /// length apart and 0.08 above the eye.
+    pub fn sanitise(&self, c: &FcpSet) -> (FcpSet, [bool; fap::NUM_FCP]) {
+        let (n, d) = (&self.neutral_fcp, self.iod);
+        let (ex, ey) = (self.ex, perp_down(self.ex));
+        let to = |p: Point| [dot(p, ex), dot(p, ey)];
+        let mut l: Vec<Point> = c.iter().map(|&p| to(p)).collect();
+        let ln: Vec<Point> = n.iter().map(|&p| to(p)).collect();
+        let orig = l.clone();
+
+        for (j, (p, q)) in l.iter_mut().zip(&ln).enumerate() {
+            let r = if j == fcp(2) { 1.0 } else { 0.8 } * d;
+            let off = sub(*p, *q);
+            let k = len(off);
+            if k.is_nan() || k > r {
+                *p = if k.is_finite() { add(*q, scale(off, r / k)) } else { *q };
+            }
+        }
+        // Two values kept at least `gap` apart in order (a below b), moved
+        // symmetrically about their middle when they are not.
+        let order = |a: &mut f32, b: &mut f32, gap: f32| {
+            if *b - *a < gap {
+                let m = 0.5 * (*a + *b);
+                *a = m - 0.5 * gap;
+                *b = m + 0.5 * gap;
+            }
+        };
+        let (xa, xb) = (ln[fcp(26)][0].min(ln[fcp(8)][0]), ln[fcp(26)][0].max(ln[fcp(8)][0]));
+        l[fcp(22)][0] = l[fcp(22)][0].clamp(xa, xb);
+
+        // Mouth.
+        let mw = (ln[fcp(23)][0] - ln[fcp(3)][0]).abs();
+        let (mut xr, mut xl) = (l[fcp(3)][0], l[fcp(23)][0]);
+        order(&mut xr, &mut xl, 0.4 * mw);
+        (l[fcp(3)][0], l[fcp(23)][0]) = (xr, xl);
+        let w = xl - xr;
+        for j in [fcp(1), fcp(2)] {
+            l[j][0] = l[j][0].clamp(xr + 0.25 * w, xl - 0.25 * w);
+        }
+        l[fcp(1)][1] = l[fcp(1)][1].max(l[fcp(22)][1] + 0.08 * d);
+        let (mut yt, mut yb) = (l[fcp(1)][1], l[fcp(2)][1]);
+        order(&mut yt, &mut yb, 0.04 * d);
+        (l[fcp(1)][1], l[fcp(2)][1]) = (yt, yb);
+
+        for s in &SIDES {
+            let (ci, co) = (ln[s.inner], ln[s.outer]);
+            let (lo, hi) = (ci[0].min(co[0]), ci[0].max(co[0]));
+            let q = 0.25 * (hi - lo);
+            for j in [s.upper, s.lower] {
+                l[j][0] = l[j][0].clamp(lo + q, hi - q);
+            }
+            let (mut yu, mut yl) = (l[s.upper][1], l[s.lower][1]);
+            order(&mut yu, &mut yl, 0.03 * d);
+            (l[s.upper][1], l[s.lower][1]) = (yu, yl);
+            let top = yu.min(ci[1]).min(co[1]) - 0.08 * d;
+            for j in [s.brow_in, s.brow_out] {
+                l[j][1] = l[j][1].min(top);
+            }
+            // Brow ends in their neutral order along x.
+            let sign = if ln[s.brow_out][0] >= ln[s.brow_in][0] { 1.0 } else { -1.0 };
+            let span = 0.5 * (ln[s.brow_out][0] - ln[s.brow_in][0]).abs();
+            let (mut a, mut b) = (sign * l[s.brow_in][0], sign * l[s.brow_out][0]);
+            order(&mut a, &mut b, span);
+            (l[s.brow_in][0], l[s.brow_out][0]) = (sign * a, sign * b);
+        }
+
+        let mut out = *c;
+        let mut moved = [false; fap::NUM_FCP];
+        for j in 0..fap::NUM_FCP {
+            if l[j] != orig[j] {
+                moved[j] = true;
+                out[j] = add(scale(ex, l[j][0]), scale(ey, l[j][1]));
+            }
+        }
+        (out, moved)
     }
 }
+
+/// Least doubled signed area of a posed triangle, in IOD²: far above f32
+/// rounding at frame coordinates, far below any triangle a face shows.
+pub const MIN_AREA2: f32 = 1e-5;
+
+/// Least gap between the inner lip contours, in IOD.
+const LIP_GAP: f32 = 0.004;
+
+/// Bisection steps of the blend towards the neutral face (share to 1/256).
+const BISECTION_STEPS: usize = 8;
 
 fn empty_topology() -> Topology {
     Topology { triangles: vec![], regions: vec![], rules: vec![], labels: vec![], shade: vec![] }

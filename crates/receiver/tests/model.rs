@@ -62,12 +62,12 @@ fn check_no_flips(t: &Tracks, name: &str, w: u32, h: u32, modes: &[Mode]) {
         for k in extreme_frames(t).into_iter().chain(0..t.frames.len()) {
             let areas = model.pose(&t.frames[k]).signed_areas();
             for (i, a) in areas.iter().enumerate() {
-                // Closing lids or lips may squash a triangle to zero, never turn it over.
+                // Neither turned over nor squashed to zero area.
                 let labels =
                     model.topology().triangles[i].map(|v| model.topology().labels[usize::from(v)].clone());
                 assert!(
-                    *a > -1e-2,
-                    "{name} {mode:?} frame {}: triangle {i} ({:?} {labels:?}) flipped, 2*area {a}",
+                    *a > 0.0,
+                    "{name} {mode:?} frame {}: triangle {i} ({:?} {labels:?}) folded, 2*area {a}",
                     k + 1,
                     regions[i]
                 );
@@ -169,11 +169,94 @@ proptest! {
             p[0] += dx;
             p[1] += dy;
         }
+        // The contract holds for sane input (nearly every case here: the
+        // sample blinks, so some offsets cross a lid).
+        prop_assume!(model.is_sane(&q));
         let mesh = model.pose(&q);
         for (v, rule) in mesh.vertices.iter().zip(&mesh.topology.rules) {
             if let VertexRule::Tied(j) = rule {
                 prop_assert_eq!(*v, q[*j]);
             }
+        }
+    }
+
+    #[test]
+    fn random_perturbations_of_neutral_never_fold(
+        offsets in proptest::collection::vec((-0.5f32..0.5, -0.5f32..0.5), 29),
+        mirrored in any::<bool>(),
+    ) {
+        let n = sample().frames[0];
+        let iod = fap::schema::iod(&n);
+        let mode = if mirrored { Mode::Mirrored } else { Mode::Independent };
+        let model = FaceModel::from_neutral(&n, 640, 490, mode).unwrap();
+        let mut q = n;
+        for (p, (dx, dy)) in q.iter_mut().zip(&offsets) {
+            p[0] += dx * iod;
+            p[1] += dy * iod;
+        }
+        let areas = model.pose(&q).signed_areas();
+        let worst = areas.iter().copied().fold(f32::INFINITY, f32::min);
+        prop_assert!(worst > 0.0, "{mode:?}: a triangle folds, least 2*area {worst}");
+    }
+}
+
+/// Peer-controlled nonsense: every case must pose without a fold.
+#[test]
+fn wild_input_never_folds() {
+    let t = sample();
+    let n = t.frames[0];
+    let iod = fap::schema::iod(&n);
+    let mut cases: Vec<(&str, fap::FcpSet)> = Vec::new();
+    let mut q = n;
+    (q[5], q[6]) = (q[6], q[5]);
+    (q[23], q[24]) = (q[24], q[23]);
+    cases.push(("crossed lids", q));
+    let mut q = n;
+    q[6] = q[5];
+    q[24] = q[23];
+    cases.push(("lids on each other", q));
+    let mut q = n;
+    (q[0], q[1]) = (q[1], q[0]);
+    cases.push(("lower lip above upper lip", q));
+    let mut q = n;
+    q[1] = q[0];
+    cases.push(("lips on one point", q));
+    let mut q = n;
+    (q[2], q[22]) = (q[22], q[2]);
+    cases.push(("mouth corners swapped", q));
+    let mut q = n;
+    q[2] = q[0];
+    q[22] = q[1];
+    cases.push(("corners on the lip mid-points", q));
+    let mut q = n;
+    (q[9], q[10]) = (q[10], q[9]);
+    q[27][1] = q[24][1] + 0.3 * iod;
+    cases.push(("brows swapped and below the eye", q));
+    let mut q = n;
+    q[0][1] -= 3.0 * iod;
+    q[21][0] += 5.0 * iod;
+    q[1] = [1e6, -1e6];
+    cases.push(("points far outside the face", q));
+    cases.push(("everything on one point", [[300.0, 200.0]; 29]));
+    cases.push(("huge values", [[3e30, -3e30]; 29]));
+    let mut q = n;
+    for (k, p) in q.iter_mut().enumerate() {
+        *p = [p[0] + ((k * 37) % 11) as f32 * 9.0 - 45.0, p[1] - ((k * 53) % 7) as f32 * 13.0 + 39.0];
+    }
+    cases.push(("scrambled", q));
+    let mut q = n;
+    for p in q.iter_mut() {
+        p[0] += 400.0;
+    }
+    cases.push(("head off the frame", q));
+    for mode in [Mode::Independent, Mode::Mirrored] {
+        let model = FaceModel::from_neutral(&n, 640, 490, mode).unwrap();
+        for (name, q) in &cases {
+            let mesh = model.pose(q);
+            let worst = mesh.signed_areas().into_iter().fold(f32::INFINITY, f32::min);
+            assert!(worst > 0.0, "{name} ({mode:?}): a triangle folds, least 2*area {worst}");
+            assert!(mesh.vertices.iter().flatten().all(|v| v.is_finite()), "{name}: non-finite vertex");
+            assert!(!model.is_sane(q) || *name == "head off the frame", "{name} counted as sane");
         }
     }
 }
@@ -205,9 +288,7 @@ fn real_clip_reference_landmarks_do_not_flip() {
         )
         .unwrap();
         let (w, h) = (meta["width"].as_u64().unwrap() as u32, meta["height"].as_u64().unwrap() as u32);
-        // Mirrored mode copies one half onto a real, asymmetric face, which
-        // can press a lip contour flat; only the independent model is held
-        // to "never folds" on real footage.
-        check_no_flips(&Tracks { fps: 25.0, frames, confidence: None }, name, w, h, &[Mode::Independent]);
+        let t = Tracks { fps: 25.0, frames, confidence: None };
+        check_no_flips(&t, name, w, h, &[Mode::Independent, Mode::Mirrored]);
     }
 }

@@ -1,0 +1,68 @@
+//! The tracker's own output on every shared clip (real and synth) poses
+//! without a single folded or zero-area triangle in both modes: mis-tracked
+//! corners and crossed lids are what a real stream carries.
+
+use receiver::{FaceModel, Mode};
+use std::path::{Path, PathBuf};
+
+fn shared() -> Option<PathBuf> {
+    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared"));
+    if p.join("data/real").is_dir() && p.join("data/synth").is_dir() {
+        return Some(p.to_path_buf());
+    }
+    assert!(std::env::var_os("CI").is_none(), "CI is set but ../shared/data/{{real,synth}} is missing");
+    eprintln!("skipping: ../shared/data/real or synth not found");
+    None
+}
+
+fn frame_size(dir: &Path) -> (u32, u32) {
+    let text = std::fs::read_to_string(dir.join("meta.json")).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let dim = |k: &str| meta[k].as_u64().unwrap_or_else(|| panic!("{}: no {k}", dir.display())) as u32;
+    (dim("width"), dim("height"))
+}
+
+#[test]
+fn tracker_output_never_folds() {
+    let Some(root) = shared() else { return };
+    let mut clips: Vec<PathBuf> = ["real", "synth"]
+        .iter()
+        .flat_map(|k| std::fs::read_dir(root.join("data").join(k)).unwrap())
+        .map(|e| e.unwrap().path())
+        .filter(|d| d.join("frames").is_dir() && d.join("fcp_init.json").is_file())
+        .collect();
+    clips.sort();
+    assert!(clips.len() >= 10, "expected 4 real and 6 synth clips, found {}", clips.len());
+    let mut report = Vec::new();
+    for dir in &clips {
+        let tracks = sender::track_sequence(dir, &sender::TrackOptions::default(), &mut |_, _| {})
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        let (w, h) = frame_size(dir);
+        for mode in [Mode::Independent, Mode::Mirrored] {
+            let model = FaceModel::from_neutral(&tracks.frames[0], w, h, mode).unwrap();
+            let mut corrected = 0;
+            for (k, q) in tracks.frames.iter().enumerate() {
+                let mesh = model.pose(q);
+                let (i, a) = mesh
+                    .signed_areas()
+                    .into_iter()
+                    .enumerate()
+                    .fold((0, f32::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
+                assert!(
+                    a > 0.0,
+                    "{} {mode:?} frame {}: triangle {i} folded, 2*area {a}",
+                    dir.display(),
+                    k + 1
+                );
+                corrected += usize::from(!model.is_sane(q));
+            }
+            report.push(format!(
+                "{} {mode:?}: {} frames, {corrected} corrected",
+                dir.file_name().unwrap().to_string_lossy(),
+                tracks.frames.len()
+            ));
+        }
+    }
+    // Shown with --nocapture: how often the tracker needs the fallback.
+    println!("{}", report.join("\n"));
+}
