@@ -48,7 +48,7 @@ pub fn run(args: Args) -> Result<()> {
     let out = args.out;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let (s, o) = (path_arg(&seq), |name: &str| path_arg(&out.join(name)));
-    let step = |n: usize, what: &str| eprintln!("demo [{n}/5] {what}");
+    let step = |n: usize, what: &str| eprintln!("demo [{n}/6] {what}");
 
     step(1, "track the FCPs");
     crate::run_command(["track", &s, "--out", &o("tracks.json")])?;
@@ -80,20 +80,45 @@ pub fn run(args: Args) -> Result<()> {
     ])?;
     step(5, "plot the lips");
     crate::run_command(["lips", &o("tracks.json"), "--out", &o("lips.svg")])?;
+    step(6, "make the call: salam serve on loopback, salam send the stream, salam view it");
+    let relayed = relay_call(&out.join("call.salam"), &out.join("call"))?;
 
     let tracks = read_tracks(&out.join("tracks.json"))?;
     let decoded = read_tracks(&out.join("decoded.json"))?;
-    let bytes = std::fs::metadata(out.join("call.salam")).map(|m| m.len()).unwrap_or(0);
+    let file = std::fs::read(out.join("call.salam")).context("cannot read call.salam")?;
+    let bytes = file.len();
+    let payload: usize = fap::container::read(&file)
+        .context("call.salam")?
+        .iter()
+        .map(|p| if let fap::packet::Packet::Frame(f) = p { f.payload.len() } else { 0 })
+        .sum();
     let secs = tracks.frames.len() as f64 / tracks.fps;
     let (code_mean, code_max) = super::eval::error_pct(&tracks.frames, &decoded.frames);
     let mut rows = vec![
         ("frames".to_string(), format!("{} at {} fps ({secs:.1} s)", tracks.frames.len(), tracks.fps)),
+        ("FAP payload".into(), format!("{payload} B = {:.3} kbit/s", payload as f64 * 8.0 / secs / 1000.0)),
         (
             ".salam file".into(),
-            format!("{bytes} B incl. keyframe image = {:.2} kbit/s", bytes as f64 * 8.0 / secs / 1000.0),
+            format!(
+                "{bytes} B incl. the one-off keyframe image = {:.2} kbit/s",
+                bytes as f64 * 8.0 / secs / 1000.0
+            ),
         ),
         ("coding error".into(), format!("mean {code_mean:.2} %, max {code_max:.2} % of IOD")),
     ];
+    let local = std::fs::read(out.join("decoded.json")).unwrap_or_default();
+    rows.push((
+        "through the relay".into(),
+        format!(
+            "{} frames; viewer's decoded.json {} the local decode",
+            read_tracks(&relayed)?.frames.len(),
+            if std::fs::read(&relayed).unwrap_or_default() == local {
+                "is identical to"
+            } else {
+                "DIFFERS from"
+            }
+        ),
+    ));
     if let Ok(Some(reference)) = sender::eval::load_reference(&seq) {
         let sc = sender::eval::score(&tracks.frames, &reference);
         rows.push((
@@ -104,9 +129,74 @@ pub fn run(args: Args) -> Result<()> {
     write_index(&out, &rows)?;
     println!("demo: wrote {}/index.html", out.display());
     for (k, v) in &rows {
-        println!("  {k:<15} {v}");
+        println!("  {k:<18} {v}");
     }
     Ok(())
+}
+
+/// Kills the relay child process on every exit path.
+struct Relay(std::process::Child);
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs a real relay (`salam serve` as a child process on an ephemeral
+/// loopback port), a viewer and a sender through it; returns the viewer's
+/// `decoded.json`.
+fn relay_call(clip: &Path, view_dir: &Path) -> Result<PathBuf> {
+    use std::io::BufRead as _;
+    let exe = std::env::current_exe().context("cannot find the salam executable")?;
+    let mut child = std::process::Command::new(exe)
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .env_remove("SALAM_SECRET")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .context("cannot start salam serve")?;
+    let stdout = child.stdout.take().context("salam serve: no stdout")?;
+    let relay = Relay(child);
+    let mut line = String::new();
+    std::io::BufReader::new(stdout).read_line(&mut line).context("salam serve: no address")?;
+    let addr =
+        line.trim().strip_prefix("listening on http://").context("salam serve: unexpected first line")?;
+    let server = format!("ws://{addr}");
+    let _ = std::fs::remove_dir_all(view_dir);
+    let viewer = {
+        let (server, dir) = (server.clone(), path_arg(view_dir));
+        std::thread::spawn(move || {
+            crate::run_command([
+                "view",
+                "--server",
+                &server,
+                "--room",
+                "demo",
+                "--out",
+                &dir,
+                "--duration",
+                "60",
+            ])
+        })
+    };
+    // Send only once the viewer is in the room, so it sees the stream from its first packet.
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let t0 = std::time::Instant::now();
+    while !rt.block_on(server::bench::http_get(addr, "/rooms")).unwrap_or_default().contains("\"demo\"") {
+        anyhow::ensure!(t0.elapsed().as_secs() < 10, "the viewer did not join the relay within 10 s");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    crate::run_command(["send", &path_arg(clip), "--server", &server, "--room", "demo"])?;
+    viewer.join().map_err(|_| anyhow::anyhow!("the viewer thread panicked"))??;
+    drop(relay);
+    std::fs::read_dir(view_dir)
+        .with_context(|| format!("{}", view_dir.display()))?
+        .flatten()
+        .map(|e| e.path().join("decoded.json"))
+        .find(|p| p.is_file())
+        .with_context(|| format!("the viewer wrote no decoded.json under {}", view_dir.display()))
 }
 
 fn write_index(out: &Path, rows: &[(String, String)]) -> Result<()> {
@@ -125,6 +215,7 @@ fn write_index(out: &Path, rows: &[(String, String)]) -> Result<()> {
 <h2>Cartoon model</h2><img src="cartoon/render.gif" alt="cartoon model beside the tracked frames">
 <h2>Texture mode (keyframe warped by the mesh)</h2><img src="texture/render.gif" alt="texture-mapped model beside the tracked frames">
 <h2>Lips (mouth width and opening)</h2><img src="lips.svg" alt="lip plot">
+<p>The call went through a real relay on loopback (<code>salam serve</code>, <code>salam send</code>, <code>salam view</code>); the viewer's output is in <a href="call/">call/</a>.</p>
 <p>Files: <a href="tracks.json">tracks.json</a>, <a href="call.salam">call.salam</a>, <a href="decoded.json">decoded.json</a>.</p>
 </body></html>
 "#
