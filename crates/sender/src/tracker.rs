@@ -104,6 +104,13 @@ pub struct Params {
     /// Lower lids drop at most this far below neutral (fraction of IOD): a
     /// closed lid's lash line looks like the lower lid's edge a little lower.
     pub lid_down: f32,
+    /// The mouth closes by at most this much per frame (fraction of IOD):
+    /// a wide-open mouth's upper teeth look like a closed lower lip, and a
+    /// one-frame jump there is a capture, not a closing.
+    pub close_step: f32,
+    /// The mouth opens by at most this much per frame (fraction of IOD; off
+    /// by default: a fast opening is real, a one-frame drop follows the jaw).
+    pub open_step: f32,
 }
 
 impl Default for Params {
@@ -138,6 +145,8 @@ impl Default for Params {
             brow_reach_x: 2.0,
             brow_spread_x: 0.12,
             lid_down: 0.04,
+            close_step: 0.35,
+            open_step: 10.0,
         }
     }
 }
@@ -227,6 +236,9 @@ struct DefaultState {
     lip_gap: f32,
     /// Most canonical distance of a lower lid below its neutral position.
     lid_down: f32,
+    /// Canonical px per frame the mouth may close / open.
+    close_step: f32,
+    open_step: f32,
     src: Vec<[f32; 2]>,
     dst: Vec<[f32; 2]>,
     w0: Vec<f32>,
@@ -408,6 +420,8 @@ impl DefaultState {
                 * ((init[fcp(4)][1] - init[fcp(1)][1]).max(0.0)
                     + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)),
             lid_down: p.lid_down * d,
+            close_step: p.close_step * d,
+            open_step: p.open_step * d,
             src: Vec::with_capacity(k),
             dst: Vec::with_capacity(k),
             w0: Vec::with_capacity(k),
@@ -593,6 +607,7 @@ impl DefaultState {
         let head_conf = self.update_head(frame, sc);
         let mut conf = [head_conf; NUM_FCP];
         let lips0 = self.u[0][1] + self.u[1][1];
+        let opening0 = self.u[1][1] - self.u[0][1];
         for (k, &id) in TRACKED.iter().enumerate() {
             let mut neutral = self.init[fcp(id)];
             let mut c = self.u[k];
@@ -607,8 +622,14 @@ impl DefaultState {
             // The lower lip stays below the upper lip by (most of) the two
             // lips' thickness: an open mouth's upper-lip/teeth edge looks
             // like the lower lip's edge and must not capture it.
-            let min_y = if id == 2 { self.u[0][1] + self.lip_gap } else { f32::NEG_INFINITY };
-            let max_y = if matches!(id, 7 | 25) { neutral[1] + self.lid_down } else { f32::INFINITY };
+            let (min_y, max_y) = match id {
+                2 => (
+                    self.u[0][1] + self.lip_gap.max(opening0 - self.close_step),
+                    self.u[0][1] + opening0 + self.open_step,
+                ),
+                7 | 25 => (f32::NEG_INFINITY, neutral[1] + self.lid_down),
+                _ => (f32::NEG_INFINITY, f32::INFINITY),
+            };
             let mut m = self.match_point(frame, k, c, neutral, min_y, max_y, sc);
             let sg = self.sigma[k];
             let far = ((self.u[k][0] - neutral[0]) / sg[0]).hypot((self.u[k][1] - neutral[1]) / sg[1]);
@@ -635,7 +656,7 @@ impl DefaultState {
             let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], self.p.point_steps, true, sc);
             // A refinement that runs away from the integer peak is not trusted.
             self.u[k] = if (q[0] - m.0[0]).abs() <= 1.0 && (q[1] - m.0[1]).abs() <= 1.0 { q } else { m.0 };
-            self.u[k][1] = self.u[k][1].min(max_y);
+            self.u[k][1] = self.u[k][1].clamp(min_y.min(max_y), max_y);
             conf[fcp(id)] = s.clamp(0.0, 1.0);
             self.score_avg[k] += 0.1 * (m.1 - self.score_avg[k]);
         }
