@@ -111,6 +111,10 @@ pub struct Params {
     /// The mouth opens by at most this much per frame (fraction of IOD; off
     /// by default: a fast opening is real, a one-frame drop follows the jaw).
     pub open_step: f32,
+    /// Horizontal spread of a mouth corner moving inward (fraction of IOD):
+    /// an opening narrows the mouth a little, and the corner's template
+    /// slides along the dark lip line further than the corner moves.
+    pub corner_spread_in: f32,
 }
 
 impl Default for Params {
@@ -147,6 +151,7 @@ impl Default for Params {
             lid_down: 0.04,
             close_step: 0.35,
             open_step: 10.0,
+            corner_spread_in: 0.1,
         }
     }
 }
@@ -236,6 +241,8 @@ struct DefaultState {
     lip_gap: f32,
     /// Most canonical distance of a lower lid below its neutral position.
     lid_down: f32,
+    /// Canonical horizontal spread of a mouth corner moving inward.
+    corner_in: f32,
     /// Canonical px per frame the mouth may close / open.
     close_step: f32,
     open_step: f32,
@@ -420,6 +427,7 @@ impl DefaultState {
                 * ((init[fcp(4)][1] - init[fcp(1)][1]).max(0.0)
                     + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)),
             lid_down: p.lid_down * d,
+            corner_in: p.corner_spread_in * d * p.spread,
             close_step: p.close_step * d,
             open_step: p.open_step * d,
             src: Vec::with_capacity(k),
@@ -553,6 +561,13 @@ impl DefaultState {
             1 => self.p.prior * self.p.upper_prior,
             _ => self.p.prior,
         };
+        // Mouth corners: +1 when inward is +x (the subject's right corner), −1 for the left.
+        let inward = match TRACKED[k] {
+            3 => 1.0,
+            23 => -1.0,
+            _ => 0.0,
+        };
+        let sg_in = self.corner_in;
         let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
         let mut at = 0;
         for (idx, &s) in sc.scores[..nx * ny].iter().enumerate() {
@@ -560,7 +575,7 @@ impl DefaultState {
             if p[1] < min_y || p[1] > max_y {
                 continue;
             }
-            let ex = (p[0] - neutral[0]) / sg[0];
+            let ex = (p[0] - neutral[0]) / if (p[0] - neutral[0]) * inward > 0.0 { sg_in } else { sg[0] };
             let ey = (p[1] - neutral[1]) / sg[1];
             let (mx, my) = ((p[0] - prev[0]) / sg[0], (p[1] - prev[1]) / sg[1]);
             let cost = s - prior * (ex * ex + ey * ey) - self.p.motion * (mx * mx + my * my);
