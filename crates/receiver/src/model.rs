@@ -403,6 +403,9 @@ struct Motion {
     ring: Vec<(usize, usize)>,
     /// The face outline (kept inside the frame, inside the ring).
     outline: Vec<usize>,
+    /// Per vertex, the FCPs (bit `j` for index `j`) whose motion moves it:
+    /// what a local correction of a fold has to blend.
+    drivers: Vec<u32>,
 }
 
 /// How far inside the frame the head ring stays.
@@ -682,7 +685,14 @@ impl FaceModel {
             height,
             features,
             topology: Arc::new(topology),
-            motion: Motion { neutral: pts.clone(), field, n_feature, ring, outline: outline.clone() },
+            motion: Motion {
+                neutral: pts.clone(),
+                field,
+                n_feature,
+                ring,
+                outline: outline.clone(),
+                drivers: vec![],
+            },
             ex,
             iris_neutral,
             iod,
@@ -694,6 +704,7 @@ impl FaceModel {
                 irises: iris_neutral,
             },
         };
+        model.motion.drivers = drivers_of(&model.topology, &model.motion);
         // Orientation: from the neutral face, or from an opened mouth for the
         // (zero-area) mouth-inside triangles of a closed neutral mouth.
         let mut open = *n;
@@ -713,7 +724,7 @@ impl FaceModel {
         }
         // The neutral mesh is the last resort of `pose`, so it must itself
         // be strictly fold-free.
-        let neutral_mesh = model.pose_exact(n);
+        let neutral_mesh = model.pose_uncorrected(n);
         if model.folded(&neutral_mesh.vertices) {
             return Err(ModelError::Degenerate("the neutral mesh has a zero-area or folded triangle"));
         }
@@ -902,7 +913,49 @@ impl FaceModel {
             tracing::trace!("pose: implausible FCPs moved");
             return mesh(fixed);
         }
+        // Blend only the FCPs that move the folded triangles, widening the
+        // set while the folds move on; the rest of the face keeps its motion.
         let n = &self.neutral_fcp;
+        let mut mask = 0u32;
+        let mut current = fixed;
+        for _ in 0..LOCAL_ROUNDS {
+            let grown = mask | self.drivers_of_folds(&current);
+            if grown == mask {
+                break;
+            }
+            mask = grown;
+            let mut tied = moved;
+            for (j, t) in tied.iter_mut().enumerate() {
+                *t |= mask & (1 << j) != 0;
+            }
+            let blend = |t: f32| -> Vec<Point> {
+                let mut b = c;
+                for (j, bi) in b.iter_mut().enumerate() {
+                    if mask & (1 << j) != 0 {
+                        *bi = lerp(n[j], *bi, t);
+                    }
+                }
+                self.tie(self.place_controls(&b, &sim), q, &tied)
+            };
+            let base = blend(0.0);
+            if self.folded(&base) {
+                current = base;
+                continue;
+            }
+            let (mut lo, mut hi, mut best) = (0.0f32, 1.0f32, base);
+            for _ in 0..BISECTION_STEPS {
+                let t = 0.5 * (lo + hi);
+                let v = blend(t);
+                if self.folded(&v) {
+                    hi = t;
+                } else {
+                    lo = t;
+                    best = v;
+                }
+            }
+            tracing::trace!(share = lo, mask, "pose: FCPs near a fold blended towards neutral");
+            return mesh(best);
+        }
         let blend = |t: f32| -> Vec<Point> {
             let mut b = *n;
             for (bi, ci) in b.iter_mut().zip(&c) {
@@ -933,11 +986,12 @@ impl FaceModel {
     /// Whether `q` is sane: posing it needs no correction, so every driving
     /// tied vertex equals its FCP (the contract of [`FaceModel::pose`]).
     pub fn is_sane(&self, q: &FcpSet) -> bool {
-        !self.folded(&self.pose_exact(q).vertices)
+        !self.folded(&self.pose_uncorrected(q).vertices)
     }
 
-    /// The uncorrected pose: tied vertices at their FCPs, folds and all.
-    fn pose_exact(&self, q: &FcpSet) -> Mesh {
+    /// The uncorrected pose: tied vertices at their FCPs, folds and all
+    /// (what [`FaceModel::pose`] returns for sane input; for diagnostics).
+    pub fn pose_uncorrected(&self, q: &FcpSet) -> Mesh {
         let sim = self.head_motion(q);
         let vertices =
             self.tie(self.place_controls(&self.controls(q, &sim), &sim), q, &[false; fap::NUM_FCP]);
@@ -959,6 +1013,21 @@ impl FaceModel {
             }
         }
         vertices
+    }
+
+    /// The drivers (bit mask over FCP indices) of every folded triangle.
+    fn drivers_of_folds(&self, v: &[Point]) -> u32 {
+        let min = MIN_AREA2 * self.iod * self.iod;
+        let d = &self.motion.drivers;
+        let mut m = 0;
+        for t in &self.topology.triangles {
+            let [a, b, c] = t.map(usize::from);
+            let area = cross3(v[a], v[b], v[c]);
+            if area.is_nan() || area <= min {
+                m |= d[a] | d[b] | d[c];
+            }
+        }
+        m
     }
 
     /// True if some triangle is turned over, (nearly) zero-area or not finite.
@@ -1063,8 +1132,54 @@ pub const MIN_AREA2: f32 = 1e-5;
 /// Least gap between the inner lip contours, in IOD.
 const LIP_GAP: f32 = 0.004;
 
+/// Rounds of widening the set of FCPs blended locally before the whole
+/// face is blended.
+const LOCAL_ROUNDS: usize = 3;
+
 /// Bisection steps of the blend towards the neutral face (share to 1/256).
 const BISECTION_STEPS: usize = 8;
+
+/// Which FCPs move each vertex (see [`Motion::drivers`]): a tied vertex its
+/// own, a feature vertex those of its feature, a field vertex the controls
+/// with a noticeable weight (and the chin for the jaw), a ring vertex those
+/// of the outline vertex it rides on.
+fn drivers_of(topology: &Topology, motion: &Motion) -> Vec<u32> {
+    let bits = |ids: &[usize]| ids.iter().fold(0u32, |m, &j| m | (1 << j));
+    let mut out: Vec<u32> = topology
+        .rules
+        .iter()
+        .zip(&topology.labels)
+        .map(|(rule, label)| match *rule {
+            VertexRule::Tied(j) => 1 << j,
+            VertexRule::Feature => {
+                let side = if label.ends_with('l') { &SIDES[1] } else { &SIDES[0] };
+                if ["lipU", "inU", "inL", "lipD"].iter().any(|p| label.starts_with(p)) {
+                    bits(&[fcp(1), fcp(2), fcp(3), fcp(23)])
+                } else if label.starts_with("lid") {
+                    bits(&[side.upper, side.lower])
+                } else if label.starts_with("brow") {
+                    bits(&[side.brow_in, side.brow_out])
+                } else {
+                    bits(&[fcp(22)])
+                }
+            }
+            _ => 0,
+        })
+        .collect();
+    for (v, wj, w) in &motion.field {
+        let mut m = if *wj > 0.01 { 1 << fcp(2) } else { 0 };
+        for (wk, &j) in w.iter().zip(&CONTROLS) {
+            if *wk * (1.0 - wj) > 0.01 {
+                m |= 1 << j;
+            }
+        }
+        out[*v] |= m;
+    }
+    for &(i, o) in &motion.ring {
+        out[i] |= out[o];
+    }
+    out
+}
 
 fn empty_topology() -> Topology {
     Topology { triangles: vec![], regions: vec![], rules: vec![], labels: vec![], shade: vec![] }
