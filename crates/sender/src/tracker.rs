@@ -115,6 +115,9 @@ pub struct Params {
     /// an opening narrows the mouth a little, and the corner's template
     /// slides along the dark lip line further than the corner moves.
     pub corner_spread_in: f32,
+    /// The lower lip takes the lowest local peak whose cost is within this
+    /// of the best (0 = plain best).
+    pub lower_tol: f32,
 }
 
 impl Default for Params {
@@ -152,6 +155,7 @@ impl Default for Params {
             close_step: 0.35,
             open_step: 10.0,
             corner_spread_in: 0.1,
+            lower_tol: 0.08,
         }
     }
 }
@@ -568,20 +572,54 @@ impl DefaultState {
             _ => 0.0,
         };
         let sg_in = self.corner_in;
-        let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
-        let mut at = 0;
-        for (idx, &s) in sc.scores[..nx * ny].iter().enumerate() {
-            let p = [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
+        let pos =
+            |idx: usize| [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
+        let cost_at = |idx: usize, s: f32| {
+            let p = pos(idx);
             if p[1] < min_y || p[1] > max_y {
-                continue;
+                return f32::NEG_INFINITY;
             }
             let ex = (p[0] - neutral[0]) / if (p[0] - neutral[0]) * inward > 0.0 { sg_in } else { sg[0] };
             let ey = (p[1] - neutral[1]) / sg[1];
             let (mx, my) = ((p[0] - prev[0]) / sg[0], (p[1] - prev[1]) / sg[1]);
-            let cost = s - prior * (ex * ex + ey * ey) - self.p.motion * (mx * mx + my * my);
+            s - prior * (ex * ex + ey * ey) - self.p.motion * (mx * mx + my * my)
+        };
+        let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
+        let mut at = 0;
+        for (idx, &s) in sc.scores[..nx * ny].iter().enumerate() {
+            let cost = cost_at(idx, s);
             if cost > best.2 {
-                best = (p, s, cost);
+                best = (pos(idx), s, cost);
                 at = idx;
+            }
+        }
+        if TRACKED[k] == 2 && best.2.is_finite() && self.p.lower_tol > 0.0 {
+            // Inside an open mouth (teeth, tongue, the upper lip's inner
+            // edge) lie lower-lip look-alikes; below the real lower lip is
+            // only the chin. Of the near-best local peaks, take the lowest.
+            let floor = best.2 - self.p.lower_tol;
+            for idx in nx..nx * (ny - 1) {
+                let (x, s) = (idx % nx, sc.scores[idx]);
+                if x == 0 || x + 1 == nx || pos(idx)[1] <= best.0[1] {
+                    continue;
+                }
+                let peak = [
+                    idx - nx - 1,
+                    idx - nx,
+                    idx - nx + 1,
+                    idx - 1,
+                    idx + 1,
+                    idx + nx - 1,
+                    idx + nx,
+                    idx + nx + 1,
+                ]
+                .iter()
+                .all(|&j| sc.scores[j] <= s);
+                let cost = cost_at(idx, s);
+                if peak && cost >= floor && pos(idx)[1] > best.0[1] {
+                    best = (pos(idx), s, cost);
+                    at = idx;
+                }
             }
         }
         if best.1.is_finite() {
