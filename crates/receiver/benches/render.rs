@@ -1,6 +1,7 @@
 //! Render speed at 640x490 on one core: the cartoon model (target >= 200
 //! frames/s) and texture mode (target >= 100 frames/s), posing included.
 //! Uses the bundled sample (its frame 1 as keyframe, a mid-speech pose).
+//! `pose_sane` / `pose_wild`: the cost of the fold guard alone.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use receiver::{FaceModel, Mode, RenderOptions, Texture, render};
@@ -34,6 +35,20 @@ fn bench(c: &mut Criterion) {
             black_box(render::textured(&mesh, model.neutral_mesh(), &tex, 640, 490, &opts))
         })
     });
+    // The fold guard: a sane pose costs one area check; a peer's nonsense
+    // (crossed lids, lips swapped, a brow in the cheek) runs the corrections.
+    c.bench_function("pose_sane", |b| {
+        b.iter(|| {
+            k = (k + 1) % frames.len();
+            black_box(model.pose(&frames[k]))
+        })
+    });
+    let mut wild = frames[0];
+    (wild[5], wild[6]) = (wild[6], wild[5]);
+    (wild[0], wild[1]) = (wild[1], wild[0]);
+    wild[28][1] += 80.0;
+    wild[21] = [600.0, 20.0];
+    c.bench_function("pose_wild", |b| b.iter(|| black_box(model.pose(black_box(&wild)))));
 }
 
 criterion_group!(benches, bench);

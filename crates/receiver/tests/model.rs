@@ -200,6 +200,24 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    #[test]
+    fn any_fcp_set_a_peer_sends_never_folds(
+        pts in proptest::collection::vec((-2000.0f32..2600.0, -2000.0f32..2500.0), 29),
+        mirrored in any::<bool>(),
+    ) {
+        let mode = if mirrored { Mode::Mirrored } else { Mode::Independent };
+        let model = FaceModel::from_neutral(&sample().frames[0], 640, 490, mode).unwrap();
+        let mut q = [[0.0f32; 2]; 29];
+        for (p, (x, y)) in q.iter_mut().zip(&pts) {
+            *p = [*x, *y];
+        }
+        let worst = model.pose(&q).signed_areas().into_iter().fold(f32::INFINITY, f32::min);
+        prop_assert!(worst > 0.0, "{mode:?}: a triangle folds, least 2*area {worst}");
+    }
+}
+
 /// Peer-controlled nonsense: every case must pose without a fold.
 #[test]
 fn wild_input_never_folds() {
