@@ -16,7 +16,7 @@
 //!   down faster than their own search reaches).
 
 use crate::input::Frame;
-use crate::ncc::{Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
+use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
 use crate::warp::Affine;
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
 
@@ -118,6 +118,9 @@ pub struct Params {
     /// The lower lip takes the lowest local peak whose cost is within this
     /// of the best (0 = plain best).
     pub lower_tol: f32,
+    /// When the mouth is open, the lower lip's search also reaches this
+    /// share of its radius further up, toward the upper lip.
+    pub close_reach: f32,
 }
 
 impl Default for Params {
@@ -156,6 +159,7 @@ impl Default for Params {
             open_step: 10.0,
             corner_spread_in: 0.1,
             lower_tol: 0.08,
+            close_reach: 1.0,
         }
     }
 }
@@ -555,7 +559,25 @@ impl DefaultState {
         sc: &mut Scratch,
     ) -> ([f32; 2], f32, f32) {
         let ext = reach(&self.p, TRACKED[k]);
-        let (rx, ry) = ((ext[0] * self.p.radius as f32) as usize, (ext[1] * self.p.radius as f32) as usize);
+        let (rx, mut ry) =
+            ((ext[0] * self.p.radius as f32) as usize, (ext[1] * self.p.radius as f32) as usize);
+        let mut c = c;
+        if TRACKED[k] == 2
+            && self.p.close_reach > 0.0
+            && min_y < c[1] - ry as f32
+            && c[1] <= neutral[1] + ry as f32
+        {
+            // A mouth open at the start can shut faster than the search
+            // reaches: look up toward the upper lip too (else the lost lower
+            // lip falls back to the open neutral and the chin's edge
+            // captures it). Not while the lip is far below neutral, where
+            // the teeth would.
+            let lo = min_y.max(c[1] - ry as f32 * (1.0 + self.p.close_reach));
+            let hi = c[1] + ry as f32;
+            let half = ((hi - lo) / 2.0).ceil().min(MAX_RADIUS as f32);
+            c[1] = hi - half;
+            ry = half as usize;
+        }
         let (nx, ny) = search_rect(frame, &self.head, c, rx, ry, &self.templates[k], sc);
         let (rx, ry) = (rx as isize, ry as isize);
         let prev = self.u[k];
