@@ -435,6 +435,9 @@ pub struct FaceModel {
 impl FaceModel {
     /// Builds the model from the first frame's 29 FCPs in a `width` x
     /// `height` frame; the first frame is assumed neutral (as in the paper).
+    /// Lids or lips closed to a hairline in it are opened a little (there
+    /// would be no eye or mouth area to build on); [`FaceModel::neutral_fcps`]
+    /// returns the points used.
     pub fn from_neutral(n: &FcpSet, width: u32, height: u32, mode: Mode) -> Result<Self, ModelError> {
         if width == 0 || height == 0 || width > 16384 || height > 16384 {
             return Err(ModelError::FrameSize(width, height));
@@ -448,6 +451,8 @@ impl FaceModel {
         }
         let ex = unit_or(sub(n[fcp(27)], n[fcp(9)]), [1.0, 0.0]);
         let ey = perp_down(ex);
+        let opened = open_neutral(n, iod, ey);
+        let n = &opened;
         let ebw = |i: usize, o: usize| len(sub(n[o], n[i]));
         let features = Features {
             ul: len(sub(n[fcp(4)], n[fcp(1)])).min(0.3 * iod),
@@ -1138,6 +1143,29 @@ const LOCAL_ROUNDS: usize = 3;
 
 /// Bisection steps of the blend towards the neutral face (share to 1/256).
 const BISECTION_STEPS: usize = 8;
+
+/// A first frame caught mid-blink or with pressed lips has no eye or mouth
+/// area to build on: the lids are opened to at least 0.03 IOD and the lips to
+/// 0.06 IOD (the shared clips' first frames have ≥ 0.063 and ≥ 0.105) (symmetrically along the head's vertical `ey`); open features are
+/// returned unchanged.
+fn open_neutral(n: &FcpSet, iod: f32, ey: Point) -> FcpSet {
+    let mut out = *n;
+    let pairs = [(fcp(6), fcp(7), 0.03), (fcp(24), fcp(25), 0.03), (fcp(1), fcp(2), 0.06)];
+    for (up, lo, gap) in pairs {
+        let g = dot(sub(n[lo], n[up]), ey);
+        if g < gap * iod {
+            let push = scale(ey, 0.5 * (gap * iod - g));
+            out[up] = sub(n[up], push);
+            out[lo] = add(n[lo], push);
+            if up == fcp(1) {
+                // The inner lip points go with their outer ones.
+                out[fcp(4)] = sub(n[fcp(4)], push);
+                out[fcp(5)] = add(n[fcp(5)], push);
+            }
+        }
+    }
+    out
+}
 
 /// Which FCPs move each vertex (see [`Motion::drivers`]): a tied vertex its
 /// own, a feature vertex those of its feature, a field vertex the controls

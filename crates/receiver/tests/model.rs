@@ -310,3 +310,18 @@ fn real_clip_reference_landmarks_do_not_flip() {
         check_no_flips(&t, name, w, h, &[Mode::Independent, Mode::Mirrored]);
     }
 }
+
+#[test]
+fn a_first_frame_with_closed_eyes_or_pressed_lips_still_builds() {
+    let mut n = sample().frames[0];
+    n[6] = n[5];
+    n[24] = n[23];
+    n[1] = n[0];
+    for mode in [Mode::Independent, Mode::Mirrored] {
+        let model = FaceModel::from_neutral(&n, 640, 490, mode).unwrap();
+        let worst = model.neutral_mesh().signed_areas().into_iter().fold(f32::INFINITY, f32::min);
+        assert!(worst > 0.0, "{mode:?}: the neutral mesh folds, least 2*area {worst}");
+        let worst = model.pose(&sample().frames[0]).signed_areas().into_iter().fold(f32::INFINITY, f32::min);
+        assert!(worst > 0.0, "{mode:?}: an open face on a closed-eye model folds, least 2*area {worst}");
+    }
+}
