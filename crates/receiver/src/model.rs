@@ -1050,8 +1050,8 @@ impl FaceModel {
     /// every point within 0.8 IOD of neutral (the chin point 2 within 1.0);
     /// the nose tip between the inner eye corners and above the upper lip;
     /// mouth corners at least 0.4·MW apart and in order, lip mid-points in the
-    /// middle half between them, lower lip at least 0.04 below the upper;
-    /// each lid in the middle half of its eye, the lower lid at least 0.03
+    /// middle half between them, lower lip at least 0.02 below the upper;
+    /// each lid in the middle half of its eye, the lower lid at least 0.005
     /// below the upper; brow ends in order, at least half their neutral
     /// length apart and 0.08 above the eye.
     pub fn sanitise(&self, c: &FcpSet) -> (FcpSet, [bool; fap::NUM_FCP]) {
@@ -1093,7 +1093,7 @@ impl FaceModel {
         }
         l[fcp(1)][1] = l[fcp(1)][1].max(l[fcp(22)][1] + 0.08 * d);
         let (mut yt, mut yb) = (l[fcp(1)][1], l[fcp(2)][1]);
-        order(&mut yt, &mut yb, 0.04 * d);
+        order(&mut yt, &mut yb, 0.02 * d);
         (l[fcp(1)][1], l[fcp(2)][1]) = (yt, yb);
 
         for s in &SIDES {
@@ -1104,7 +1104,7 @@ impl FaceModel {
                 l[j][0] = l[j][0].clamp(lo + q, hi - q);
             }
             let (mut yu, mut yl) = (l[s.upper][1], l[s.lower][1]);
-            order(&mut yu, &mut yl, 0.03 * d);
+            order(&mut yu, &mut yl, 0.005 * d);
             (l[s.upper][1], l[s.lower][1]) = (yu, yl);
             let top = yu.min(ci[1]).min(co[1]) - 0.08 * d;
             for j in [s.brow_in, s.brow_out] {
