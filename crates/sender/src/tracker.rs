@@ -547,15 +547,16 @@ impl DefaultState {
         Some((kept / self.anchors.len().max(1) as f32).clamp(0.0, 1.0))
     }
 
-    /// Best prior-weighted match around canonical `c`; returns (position, raw score, cost).
+    /// Best prior-weighted match around canonical `c` with the prior centred
+    /// on `neutral`, within canonical rows `min_y..=max_y`; returns
+    /// (position, raw score, cost).
     fn match_point(
         &self,
         frame: &Frame,
         k: usize,
         c: [f32; 2],
         neutral: [f32; 2],
-        min_y: f32,
-        max_y: f32,
+        (min_y, max_y): (f32, f32),
         sc: &mut Scratch,
     ) -> ([f32; 2], f32, f32) {
         let ext = reach(&self.p, TRACKED[k]);
@@ -705,11 +706,11 @@ impl DefaultState {
                 7 | 25 => (f32::NEG_INFINITY, neutral[1] + self.lid_down),
                 _ => (f32::NEG_INFINITY, f32::INFINITY),
             };
-            let mut m = self.match_point(frame, k, c, neutral, min_y, max_y, sc);
+            let mut m = self.match_point(frame, k, c, neutral, (min_y, max_y), sc);
             let sg = self.sigma[k];
             let far = ((self.u[k][0] - neutral[0]) / sg[0]).hypot((self.u[k][1] - neutral[1]) / sg[1]);
             if far > self.p.reacquire {
-                let m2 = self.match_point(frame, k, neutral, neutral, min_y, max_y, sc);
+                let m2 = self.match_point(frame, k, neutral, neutral, (min_y, max_y), sc);
                 if m2.2 > m.2 {
                     m = m2;
                 }

@@ -1,6 +1,7 @@
 //! Accuracy bars on every shared sequence (`../shared/data`): the default
-//! tracker must stay under 1.5 % mean NME with ≤ 1 % failed frames on the
-//! synthetic clips, under 5 % on the real clips, and beat both the paper's
+//! tracker must stay under 1 % mean NME with ≤ 1 % failed frames on the
+//! synthetic clips, under 4.5 % with ≤ 70 % failed frames on the real clips
+//! (the dlib reference itself is off on raised brows), and beat both the paper's
 //! method and standing still on every one. Skipped with a message when the
 //! data is missing, but failing when `CI` is set.
 
@@ -54,7 +55,7 @@ fn every_shared_sequence_stays_under_the_bars() {
                 paper.mean_nme,
                 still.mean_nme
             );
-            let (bar, fail_bar) = if kind == "synth" { (1.5, 0.01) } else { (5.0, 1.0) };
+            let (bar, fail_bar) = if kind == "synth" { (1.0, 0.01) } else { (4.5, 0.7) };
             if d.mean_nme > bar || d.failure_frac > fail_bar {
                 failures.push(format!(
                     "{name}: {:.2} % NME, {:.1} % failed frames",
