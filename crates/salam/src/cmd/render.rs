@@ -193,7 +193,11 @@ pub fn run(a: Args) -> Result<()> {
         indicatif::ProgressStyle::with_template("render {bar:40} {pos}/{len} frames {per_sec} eta {eta}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
+    // Frames whose points would fold the mesh (tracking failures or a bad
+    // stream); the model corrects them, this only counts them for the log.
+    let mut corrected = 0usize;
     for (k, q) in anim.frames.iter().enumerate() {
+        corrected += usize::from(!model.is_sane(q));
         let mesh = model.pose(q);
         let img = match &texture {
             Some(t) => render::textured(&mesh, model.neutral_mesh(), t, w, h, &opts),
@@ -244,6 +248,9 @@ pub fn run(a: Args) -> Result<()> {
         wr.flush().context("cannot write render.y4m")?;
     }
     bar.finish_and_clear();
+    if corrected > 0 {
+        eprintln!("{corrected} frames had points that would fold the mesh (corrected by the model)");
+    }
     eprintln!("rendered {} frames at {w}x{h} into {}", anim.frames.len(), a.out.display());
     Ok(())
 }
