@@ -10,10 +10,25 @@
 //!   sampled back to frame-1 coordinates (no drift, rotation/scale handled),
 //!   with zero-mean NCC, sub-pixel peaks, a displacement prior toward the
 //!   point's neutral position, fallback to the head-predicted position when the
-//!   match is poor, and re-acquisition around the neutral position. The lips
-//!   are matched first; the mouth corners' search centre and prior then follow
-//!   a share of the lips' vertical motion (a wide opening drags the corners
-//!   down faster than their own search reaches).
+//!   match is poor, and re-acquisition around the neutral position.
+//!
+//! Shape rules on top of the per-point matches (each a [`Params`] field,
+//! chosen on all ten shared clips, real ones scored per region):
+//! * the lips are matched first; the mouth corners' search centre and prior
+//!   follow a share of the lips' vertical motion (`corner_couple`: a wide
+//!   opening drags the corners down faster than their own search reaches),
+//!   and a corner moving inward has a tighter prior than one moving out
+//!   (`corner_spread_in`: smiles widen a lot, openings narrow a little);
+//! * the lower lip stays below the upper lip by part of the lips' thickness,
+//!   the mouth closes by at most `close_step` per frame, and of the near-best
+//!   local peaks the lowest wins (`lower_tol`): teeth, tongue and the upper
+//!   lip's inner edge inside an open mouth look like the lower lip, the chin
+//!   below it does not; a lower lip at or above neutral also searches up to
+//!   the upper lip (`close_reach`: clips that start with the mouth open);
+//! * lower lids drop at most `lid_down` below neutral (a closed lid's lash
+//!   line otherwise drags them down), and the outer brows search and spread
+//!   further sideways (`brow_reach_x`, `brow_spread_x`: head turns
+//!   foreshorten them beyond what the similarity head carries).
 
 use crate::input::Frame;
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
