@@ -406,6 +406,8 @@ struct Motion {
     /// Per vertex, the FCPs (bit `j` for index `j`) whose motion moves it:
     /// what a local correction of a fold has to blend.
     drivers: Vec<u32>,
+    /// Per vertex, its neighbours in the mesh (for untangling skin).
+    neighbours: Vec<Vec<u16>>,
 }
 
 /// How far inside the frame the head ring stays.
@@ -697,6 +699,7 @@ impl FaceModel {
                 ring,
                 outline: outline.clone(),
                 drivers: vec![],
+                neighbours: vec![],
             },
             ex,
             iris_neutral,
@@ -727,6 +730,18 @@ impl FaceModel {
         if let Some(topo) = Arc::get_mut(&mut model.topology) {
             topo.triangles = oriented;
         }
+        let mut neighbours = vec![Vec::new(); model.motion.neutral.len()];
+        for t in &model.topology.triangles {
+            for k in 0..3 {
+                for d in [1, 2] {
+                    let (a, b) = (usize::from(t[k]), t[(k + d) % 3]);
+                    if !neighbours[a].contains(&b) {
+                        neighbours[a].push(b);
+                    }
+                }
+            }
+        }
+        model.motion.neighbours = neighbours;
         // The neutral mesh is the last resort of `pose`, so it must itself
         // be strictly fold-free.
         let neutral_mesh = model.pose_uncorrected(n);
@@ -912,6 +927,11 @@ impl FaceModel {
         if !self.folded(&exact) {
             return mesh(exact);
         }
+        let mut untangled = exact;
+        if self.untangle(&mut untangled) {
+            tracing::trace!("pose: skin untangled");
+            return mesh(untangled);
+        }
         let (c, moved) = self.sanitise(&c);
         let fixed = self.tie(self.place_controls(&c, &sim), q, &moved);
         if !self.folded(&fixed) {
@@ -1018,6 +1038,56 @@ impl FaceModel {
             }
         }
         vertices
+    }
+
+    /// Moves the free (skin, outline, head-ring) vertices of folded triangles
+    /// towards the mean of their neighbours, a few rounds, widening to their
+    /// free neighbours after half of them: a fold that is only skin lagging
+    /// behind a feature is undone without moving any tracked point. Returns
+    /// whether the result is fold-free.
+    fn untangle(&self, v: &mut [Point]) -> bool {
+        let min = MIN_AREA2 * self.iod * self.iod;
+        let rules = &self.topology.rules;
+        let nb = &self.motion.neighbours;
+        let mut movable = vec![false; v.len()];
+        for round in 0..UNTANGLE_ROUNDS {
+            movable.iter_mut().for_each(|m| *m = false);
+            let mut any = false;
+            for t in &self.topology.triangles {
+                let [a, b, c] = t.map(usize::from);
+                let area = cross3(v[a], v[b], v[c]);
+                if area.is_nan() || area <= min {
+                    any = true;
+                    for i in [a, b, c] {
+                        movable[i] |= rules[i] == VertexRule::Field;
+                    }
+                }
+            }
+            if !any {
+                return true;
+            }
+            if round >= UNTANGLE_ROUNDS / 2 {
+                let seeds: Vec<usize> = (0..v.len()).filter(|&i| movable[i]).collect();
+                for i in seeds {
+                    for &j in &nb[i] {
+                        movable[usize::from(j)] |= rules[usize::from(j)] == VertexRule::Field;
+                    }
+                }
+            }
+            let old = v.to_vec();
+            let mut moved = false;
+            for (i, p) in v.iter_mut().enumerate() {
+                if movable[i] && !nb[i].is_empty() {
+                    let s = nb[i].iter().fold([0.0f32; 2], |s, &j| add(s, old[usize::from(j)]));
+                    *p = scale(s, 1.0 / nb[i].len() as f32);
+                    moved = true;
+                }
+            }
+            if !moved {
+                return false;
+            }
+        }
+        !self.folded(v)
     }
 
     /// The drivers (bit mask over FCP indices) of every folded triangle.
@@ -1136,6 +1206,9 @@ pub const MIN_AREA2: f32 = 1e-5;
 
 /// Least gap between the inner lip contours, in IOD.
 const LIP_GAP: f32 = 0.004;
+
+/// Rounds of skin untangling before any tracked point is moved.
+const UNTANGLE_ROUNDS: usize = 8;
 
 /// Rounds of widening the set of FCPs blended locally before the whole
 /// face is blended.

@@ -2,7 +2,7 @@
 //! without a single folded or zero-area triangle in both modes: mis-tracked
 //! corners and crossed lids are what a real stream carries.
 
-use receiver::{FaceModel, Mode};
+use receiver::{FaceModel, Mode, VertexRule};
 use std::path::{Path, PathBuf};
 
 fn shared() -> Option<PathBuf> {
@@ -41,6 +41,9 @@ fn tracker_output_never_folds() {
         for mode in [Mode::Independent, Mode::Mirrored] {
             let model = FaceModel::from_neutral(&tracks.frames[0], w, h, mode).unwrap();
             let mut corrected = 0;
+            let (mut moved, mut worst_move) = (0, 0.0f32);
+            let iod = fap::schema::iod(&tracks.frames[0]);
+            let left = [22, 23, 24, 27, 28];
             for (k, q) in tracks.frames.iter().enumerate() {
                 let mesh = model.pose(q);
                 let (i, a) = mesh
@@ -55,9 +58,21 @@ fn tracker_output_never_folds() {
                     k + 1
                 );
                 corrected += usize::from(!model.is_sane(q));
+                // How far a driving tied vertex left its FCP (0 when only skin was untangled).
+                let mut far = 0.0f32;
+                for (v, r) in mesh.vertices.iter().zip(&model.topology().rules) {
+                    if let VertexRule::Tied(j) = *r
+                        && (mode == Mode::Independent || !left.contains(&j))
+                    {
+                        far = far.max(((v[0] - q[j][0]).powi(2) + (v[1] - q[j][1]).powi(2)).sqrt() / iod);
+                    }
+                }
+                moved += usize::from(far > 0.0);
+                worst_move = worst_move.max(far);
             }
             report.push(format!(
-                "{} {mode:?}: {} frames, {corrected} corrected",
+                "{} {mode:?}: {} frames, {corrected} corrected, {moved} with tracked points moved \
+                 (at most {worst_move:.3} IOD)",
                 dir.file_name().unwrap().to_string_lossy(),
                 tracks.frames.len()
             ));
