@@ -906,11 +906,14 @@ impl FaceModel {
     /// mid-points, points far from the face.
     ///
     /// Otherwise, in order, until the mesh is fold-free:
-    /// 1. [`FaceModel::sanitise`] moves the implausible points in the head
+    /// 1. the free skin, outline and head-ring vertices of the folded
+    ///    triangles are untangled (every tied vertex still equals its FCP);
+    /// 2. [`FaceModel::sanitise`] moves the implausible points in the head
     ///    frame (tied vertices of untouched points still equal their FCPs);
-    /// 2. the controls are blended towards the neutral face under the same
-    ///    head motion, keeping the largest fold-free share (bisection);
-    /// 3. the neutral mesh (checked fold-free when the model was built).
+    /// 3. the FCPs that move the folded triangles, then if need be all of
+    ///    them, are blended towards the neutral face under the same head
+    ///    motion, keeping the largest fold-free share (bisection);
+    /// 4. the neutral mesh (checked fold-free when the model was built).
     pub fn pose(&self, q: &FcpSet) -> Mesh {
         let sim = self.head_motion(q);
         let irises =
