@@ -208,18 +208,6 @@ fn reach(p: &Params, id: usize) -> [f32; 2] {
     }
 }
 
-/// How much of the lower lip's vertical motion each outline point follows
-/// (the paper ties the jaw to point 2; the chin moves fully, the temples not).
-fn jaw_weight(id: usize) -> f32 {
-    match id {
-        13 | 19 => 0.15,
-        14 | 18 => 0.45,
-        15 | 17 => 0.8,
-        16 => 1.0,
-        _ => 0.0,
-    }
-}
-
 /// A frame-by-frame FCP tracker (for live sending, or via [`crate::track_sequence`]).
 pub struct Tracker {
     inner: Inner,
@@ -755,16 +743,8 @@ impl DefaultState {
         for (k, &id) in TRACKED.iter().enumerate() {
             canon[fcp(id)] = self.u[k];
         }
-        let du = |id: usize| {
-            let k = TRACKED.iter().position(|&t| t == id).unwrap_or(0);
-            [self.u[k][0] - self.init[fcp(id)][0], self.u[k][1] - self.init[fcp(id)][1]]
-        };
-        let (d1, d2) = (du(1), du(2));
-        canon[fcp(4)] = [self.init[fcp(4)][0] + d1[0], self.init[fcp(4)][1] + d1[1]];
-        canon[fcp(5)] = [self.init[fcp(5)][0] + d2[0], self.init[fcp(5)][1] + d2[1]];
-        for id in 12..=20 {
-            canon[fcp(id)][1] += jaw_weight(id) * d2[1];
-        }
+        // The one rule for untracked points, shared with the decoder's synthesis.
+        fap::mapping::derive_untracked(&self.init, &mut canon);
         (canon.map(|p| self.head.apply(p)), conf)
     }
 }
