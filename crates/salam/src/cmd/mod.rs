@@ -10,6 +10,7 @@ pub mod eval;
 pub mod export_fap;
 pub mod lips;
 pub mod render;
+pub mod room;
 pub mod send;
 pub mod serve;
 pub mod token;

@@ -23,18 +23,8 @@ use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 pub struct Args {
     /// A recorded .salam file to replay, or a sequence (frame folder, .y4m, - for y4m on stdin) to track and encode live.
     input: PathBuf,
-    /// Relay address, ws://HOST:PORT.
-    #[arg(long)]
-    server: String,
-    /// Room to publish in.
-    #[arg(long)]
-    room: String,
-    /// Room token (from `salam token`), if the relay has a secret.
-    #[arg(long)]
-    token: Option<String>,
-    /// Display name shown to the other participants.
-    #[arg(long)]
-    name: Option<String>,
+    #[command(flatten)]
+    room: super::room::RoomArgs,
     /// Pace at the stream's frame rate (as a camera would); otherwise as fast as --max-rate allows.
     #[arg(long)]
     realtime: bool,
@@ -87,13 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         Source::Live
     };
-    let target = Target {
-        server: args.server.clone(),
-        room: args.room.clone(),
-        token: args.token.clone(),
-        role: Some(Role::Publish),
-        name: args.name.clone(),
-    };
+    let target = args.room.target(Role::Publish);
     target.url()?;
     let keyframe = Arc::new(AtomicBool::new(false));
     let (tx, rx) = mpsc::channel::<Packet>(64);

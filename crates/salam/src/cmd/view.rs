@@ -7,7 +7,7 @@ use fap::codec::Decoder;
 use fap::packet::{Packet, StreamHeader};
 use fap::{FcpSet, NUM_FCP, Tracks};
 use futures_util::{SinkExt, StreamExt};
-use server::client::{Event, Target, classify, connect, control_message};
+use server::client::{Event, classify, connect, control_message};
 use server::control::{ClientMsg, ConnId, ServerMsg, StreamInfo};
 use server::token::Role;
 use std::collections::BTreeMap;
@@ -17,18 +17,8 @@ use std::time::{Duration, Instant};
 /// Arguments of `salam view`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Relay address, ws://HOST:PORT.
-    #[arg(long)]
-    server: String,
-    /// Room to view.
-    #[arg(long)]
-    room: String,
-    /// Room token (from `salam token`), if the relay has a secret.
-    #[arg(long)]
-    token: Option<String>,
-    /// Display name shown to the other participants.
-    #[arg(long)]
-    name: Option<String>,
+    #[command(flatten)]
+    room: super::room::RoomArgs,
     /// Output folder: DIR/<stream>/decoded.json, and rendered frames DIR/<stream>/frames/ at the end.
     /// Without it decoded.json files go to ./<stream>/ and nothing is rendered.
     #[arg(long)]
@@ -240,13 +230,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Followed>> {
-    let target = Target {
-        server: args.server.clone(),
-        room: args.room.clone(),
-        token: args.token.clone(),
-        role: Some(Role::View),
-        name: args.name.clone(),
-    };
+    let target = args.room.target(Role::View);
     let mut ws = connect(&target).await?;
     let t0 = Instant::now();
     let deadline = args.duration.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d.max(0.0)));
@@ -256,7 +240,7 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
     if args.stats {
         bar.finish_and_clear();
     } else {
-        bar.set_message(format!("waiting for streams in room {}", args.room));
+        bar.set_message(format!("waiting for streams in room {}", args.room.room));
     }
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -333,7 +317,7 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
     let _ = tokio::time::timeout(Duration::from_secs(1), ws.close(None)).await;
     result?;
     if streams.is_empty() {
-        eprintln!("salam view: no stream appeared in room {}", args.room);
+        eprintln!("salam view: no stream appeared in room {}", args.room.room);
     }
     Ok(streams)
 }

@@ -1,0 +1,35 @@
+//! The relay-and-room arguments shared by `salam send` and `salam view`, so
+//! both spell and document them the same way.
+
+use server::client::Target;
+use server::token::Role;
+
+/// Where to connect and as whom.
+#[derive(clap::Args)]
+pub struct RoomArgs {
+    /// Relay address, ws://HOST:PORT.
+    #[arg(long)]
+    pub server: String,
+    /// Room to join.
+    #[arg(long)]
+    pub room: String,
+    /// Room token (from `salam token`), if the relay has a secret.
+    #[arg(long)]
+    pub token: Option<String>,
+    /// Display name shown to the other participants.
+    #[arg(long)]
+    pub name: Option<String>,
+}
+
+impl RoomArgs {
+    /// The client target for this room in `role`.
+    pub fn target(&self, role: Role) -> Target {
+        Target {
+            server: self.server.clone(),
+            room: self.room.clone(),
+            token: self.token.clone(),
+            role: Some(role),
+            name: self.name.clone(),
+        }
+    }
+}
