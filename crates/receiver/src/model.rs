@@ -970,17 +970,7 @@ impl FaceModel {
                 current = base;
                 continue;
             }
-            let (mut lo, mut hi, mut best) = (0.0f32, 1.0f32, base);
-            for _ in 0..BISECTION_STEPS {
-                let t = 0.5 * (lo + hi);
-                let v = blend(t);
-                if self.folded(&v) {
-                    hi = t;
-                } else {
-                    lo = t;
-                    best = v;
-                }
-            }
+            let (lo, best) = self.largest_fold_free(base, blend);
             tracing::trace!(share = lo, mask, "pose: FCPs near a fold blended towards neutral");
             return mesh(best);
         }
@@ -996,17 +986,7 @@ impl FaceModel {
             tracing::trace!("pose: head-moved neutral folds, neutral mesh used");
             return Mesh { irises: self.iris_neutral, ..self.neutral_mesh.clone() };
         }
-        let (mut lo, mut hi, mut best) = (0.0f32, 1.0f32, base);
-        for _ in 0..BISECTION_STEPS {
-            let t = 0.5 * (lo + hi);
-            let v = blend(t);
-            if self.folded(&v) {
-                hi = t;
-            } else {
-                lo = t;
-                best = v;
-            }
-        }
+        let (lo, best) = self.largest_fold_free(base, blend);
         tracing::trace!(share = lo, "pose: blended towards neutral");
         mesh(best)
     }
@@ -1106,6 +1086,23 @@ impl FaceModel {
             }
         }
         m
+    }
+
+    /// Bisects the blend share `t` in 0..1 (`blend(0)` = `base`, known not to
+    /// fold) for the largest share whose mesh does not fold; returns it and its mesh.
+    fn largest_fold_free(&self, base: Vec<Point>, blend: impl Fn(f32) -> Vec<Point>) -> (f32, Vec<Point>) {
+        let (mut lo, mut hi, mut best) = (0.0f32, 1.0f32, base);
+        for _ in 0..BISECTION_STEPS {
+            let t = 0.5 * (lo + hi);
+            let v = blend(t);
+            if self.folded(&v) {
+                hi = t;
+            } else {
+                lo = t;
+                best = v;
+            }
+        }
+        (lo, best)
     }
 
     /// True if some triangle is turned over, (nearly) zero-area or not finite.
