@@ -123,9 +123,9 @@ fn workdir(name: &str) -> PathBuf {
     d
 }
 
-#[test]
-fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
-    let dir = workdir("relay_e2e");
+/// Encodes the bundled sample's ground truth into `dir/clip.salam`; returns it
+/// and what `salam decode` gives for it (what every viewer must match).
+fn sample_clip(dir: &Path) -> (PathBuf, serde_json::Value) {
     let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
     let clip = dir.join("clip.salam");
     let reference = dir.join("ref.json");
@@ -133,6 +133,13 @@ fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
     salam(&["decode", clip.to_str().unwrap(), "--out", reference.to_str().unwrap()]);
     let want: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+    (clip, want)
+}
+
+#[test]
+fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
+    let dir = workdir("relay_e2e");
+    let (clip, want) = sample_clip(&dir);
     let want_frames = want["frames"].as_array().unwrap().clone();
 
     let (mut server, addr) = serve(None);
@@ -212,13 +219,7 @@ fn tokens_gate_the_cli() {
 #[test]
 fn sender_reconnects_after_a_relay_restart_and_resumes_at_an_i_frame() {
     let dir = workdir("relay_reconnect");
-    let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
-    let clip = dir.join("clip.salam");
-    let reference = dir.join("ref.json");
-    salam(&["encode", sample, "--out", clip.to_str().unwrap()]);
-    salam(&["decode", clip.to_str().unwrap(), "--out", reference.to_str().unwrap()]);
-    let want: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+    let (clip, want) = sample_clip(&dir);
     let want_frames = want["frames"].as_array().unwrap().clone();
 
     let (first, addr) = serve(None);
