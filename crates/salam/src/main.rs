@@ -53,10 +53,27 @@ fn main() {
         .with_writer(std::io::stderr)
         .init();
     if let Err(e) = dispatch(Cli::parse().command) {
-        // One line: the chain of causes joined, as users paste it into issues.
-        eprintln!("salam: {e:#}");
+        eprintln!("salam: {}", one_line(&e));
         std::process::exit(1);
     }
+}
+
+/// The chain of causes on one line, as users paste it into issues. Causes
+/// whose text the line already holds are skipped: many error types print
+/// their source inside their own message too.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
 }
 
 /// Runs `salam ARGS…` in-process, exactly as the command line would; the demo
@@ -85,5 +102,19 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::one_line;
+
+    #[test]
+    fn error_line_skips_causes_already_printed() {
+        let io = std::io::Error::new(std::io::ErrorKind::ConnectionRefused, "Connection refused");
+        let e = anyhow::Error::new(io).context("IO error: Connection refused").context("websocket");
+        assert_eq!(one_line(&e), "websocket: IO error: Connection refused");
+        let e = anyhow::anyhow!("byte 9: truncated").context("clip.salam");
+        assert_eq!(one_line(&e), "clip.salam: byte 9: truncated");
     }
 }
