@@ -6,9 +6,9 @@
 //! Columns: payload kbit/s at the clip's fps, coding error (decoded vs input
 //! FCPs, % IOD) over the 13 tracked points (mean, max) and over all 29.
 
-use fap::codec::{Encoder, Params, decode_packets};
+use fap::codec::{Encoder, Params, coding_error, decode_packets};
 use fap::packet::Packet;
-use fap::schema::{FcpSet, Schema, iod};
+use fap::schema::{FcpSet, Schema};
 use std::path::{Path, PathBuf};
 
 fn load(dir: &Path) -> Option<(Vec<FcpSet>, f64)> {
@@ -42,23 +42,9 @@ pub fn measure(frames: &[FcpSet], fps: f64, params: Params) -> [f64; 5] {
     pk.push(Packet::End);
     let bytes = enc.stats().payload_bytes as f64;
     let (_, dec) = decode_packets(&pk).expect("own stream decodes");
-    let tracked = Schema::get().tracked_indices();
-    let (mut ts, mut tm, mut als, mut am, mut tn, mut an) = (0.0, 0.0f64, 0.0, 0.0f64, 0.0, 0.0);
-    for (a, d) in frames.iter().zip(&dec) {
-        let s = f64::from(iod(a));
-        for (i, (p, q)) in a.iter().zip(&d.fcps).enumerate() {
-            let e = 100.0 * f64::from(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()) / s;
-            als += e;
-            an += 1.0;
-            am = am.max(e);
-            if tracked.contains(&i) {
-                ts += e;
-                tn += 1.0;
-                tm = tm.max(e);
-            }
-        }
-    }
-    [bytes * 8.0 / (frames.len() as f64 / fps) / 1000.0, ts / tn, tm, als / an, am]
+    let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
+    let [tmean, tmax, amean, amax] = coding_error(frames, &dec);
+    [bytes * 8.0 / (frames.len() as f64 / fps) / 1000.0, tmean, tmax, amean, amax]
 }
 
 fn main() {

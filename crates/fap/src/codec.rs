@@ -672,6 +672,29 @@ pub fn decode_packets(packets: &[Packet]) -> Result<(StreamHeader, Vec<DecodedFr
     dec.map(|(h, _)| (h, frames)).ok_or(CodecError::NoHeader)
 }
 
+/// Coding error of decoded vs encoder-input FCPs in % of each input frame's
+/// IOD: [tracked mean, tracked max, all-29 mean, all-29 max]. One definition
+/// for `salam encode`, `salam eval`, the demo and the rate–distortion tools.
+pub fn coding_error(input: &[FcpSet], decoded: &[FcpSet]) -> [f64; 4] {
+    let tracked = crate::schema::Schema::get().tracked_indices();
+    let (mut ts, mut tn, mut tm, mut als, mut an, mut am) = (0.0, 0usize, 0.0f64, 0.0, 0usize, 0.0f64);
+    for (a, b) in input.iter().zip(decoded) {
+        let d = f64::from(crate::schema::iod(a)).max(1e-6);
+        for i in 0..NUM_FCP {
+            let e = 100.0 * f64::from(((a[i][0] - b[i][0]).powi(2) + (a[i][1] - b[i][1]).powi(2)).sqrt()) / d;
+            als += e;
+            an += 1;
+            am = am.max(e);
+            if tracked.contains(&i) {
+                ts += e;
+                tn += 1;
+                tm = tm.max(e);
+            }
+        }
+    }
+    [ts / tn.max(1) as f64, tm, als / an.max(1) as f64, am]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

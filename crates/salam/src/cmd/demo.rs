@@ -93,7 +93,7 @@ pub fn run(args: Args) -> Result<()> {
         .map(|p| if let fap::packet::Packet::Frame(f) = p { f.payload.len() } else { 0 })
         .sum();
     let secs = tracks.frames.len() as f64 / tracks.fps;
-    let (code_mean, code_max) = super::eval::error_pct(&tracks.frames, &decoded.frames);
+    let [_, _, code_mean, code_max] = fap::codec::coding_error(&tracks.frames, &decoded.frames);
     let mut rows = vec![
         ("frames".to_string(), format!("{} at {} fps ({secs:.1} s)", tracks.frames.len(), tracks.fps)),
         ("FAP payload".into(), format!("{payload} B = {:.3} kbit/s", payload as f64 * 8.0 / secs / 1000.0)),

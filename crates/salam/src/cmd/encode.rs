@@ -2,7 +2,7 @@
 //! `.salam` stream; reports the rate, the coding error and bits per FAP.
 
 use anyhow::{Context, bail};
-use fap::codec::{Encoder, Params, decode_packets};
+use fap::codec::{Encoder, Params, coding_error, decode_packets};
 use fap::packet::Packet;
 use fap::schema::{FcpSet, Schema, iod};
 use serde_json::{Value, json};
@@ -159,27 +159,6 @@ fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec
     let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
     img.to_rgb8().write_with_encoder(enc).context("keyframe: JPEG encoding failed")?;
     Ok(out)
-}
-
-/// Coding error of decoded vs input FCPs in % IOD: (tracked mean, tracked max, all mean, all max).
-pub fn coding_error(input: &[FcpSet], decoded: &[FcpSet]) -> [f64; 4] {
-    let tracked = Schema::get().tracked_indices();
-    let (mut ts, mut tn, mut tm, mut als, mut an, mut am) = (0.0, 0usize, 0.0f64, 0.0, 0usize, 0.0f64);
-    for (a, b) in input.iter().zip(decoded) {
-        let d = f64::from(iod(a)).max(1e-6);
-        for i in 0..29 {
-            let e = 100.0 * f64::from(((a[i][0] - b[i][0]).powi(2) + (a[i][1] - b[i][1]).powi(2)).sqrt()) / d;
-            als += e;
-            an += 1;
-            am = am.max(e);
-            if tracked.contains(&i) {
-                ts += e;
-                tn += 1;
-                tm = tm.max(e);
-            }
-        }
-    }
-    [ts / tn.max(1) as f64, tm, als / an.max(1) as f64, am]
 }
 
 /// Encodes frames; returns (packets incl. header and End, the encoder's stats).

@@ -54,21 +54,6 @@ fn find_sequences(root: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// Mean and max point distance between two track sets, % of the first set's IOD per frame.
-pub fn error_pct(a: &[FcpSet], b: &[FcpSet]) -> (f64, f64) {
-    let (mut sum, mut n, mut max) = (0f64, 0usize, 0f64);
-    for (fa, fb) in a.iter().zip(b) {
-        let d = f64::from(fap::schema::iod(fa).max(1e-3));
-        for (p, q) in fa.iter().zip(fb) {
-            let e = f64::from(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()) / d * 100.0;
-            sum += e;
-            n += 1;
-            max = max.max(e);
-        }
-    }
-    (sum / n.max(1) as f64, max)
-}
-
 fn track(seq: &Path, method: Method) -> Result<(Tracks, f64)> {
     let t0 = Instant::now();
     let opts = TrackOptions { method, ..TrackOptions::default() };
@@ -105,7 +90,7 @@ fn eval_one(seq: &Path, paper: bool) -> Result<serde_json::Value> {
     if decoded.len() != tracks.frames.len() {
         bail!("{}: decoded {} of {} frames", seq.display(), decoded.len(), tracks.frames.len());
     }
-    let (code_mean, code_max) = error_pct(&tracks.frames, &decoded);
+    let [_, _, code_mean, code_max] = fap::codec::coding_error(&tracks.frames, &decoded);
     let secs = tracks.frames.len() as f64 / tracks.fps;
     Ok(json!({
         "name": name,
