@@ -1,13 +1,13 @@
 //! Rate–distortion table of the codec on the shared clips (synth: exact
 //! `fcp_gt.json`; real: dlib `landmarks_ref.json` through the fcp29 schema).
 //!
-//! `cargo run --release -p fap --example rate_distortion -- [DATA_DIR] [Q...]`
+//! `cargo run --release -p fap --example rate_distortion -- [--live] [DATA_DIR] [Q...]`
+//! (the file encoder with whole-clip look-ahead, or `--live`: frame by frame)
 //! (DATA_DIR defaults to `../shared/data` beside the repo; Q to 16 24 32 40 48).
 //! Columns: payload kbit/s at the clip's fps, coding error (decoded vs input
 //! FCPs, % IOD) over the 13 tracked points (mean, max) and over all 29.
 
-use fap::codec::{Encoder, Params, coding_error, decode_packets};
-use fap::packet::Packet;
+use fap::codec::{Params, coding_error, decode_packets, encode_clip};
 use fap::schema::{FcpSet, Schema};
 use std::path::{Path, PathBuf};
 
@@ -32,23 +32,18 @@ fn load(dir: &Path) -> Option<(Vec<FcpSet>, f64)> {
 }
 
 /// (payload kbit/s, tracked mean, tracked max, all mean, all max).
-pub fn measure(frames: &[FcpSet], fps: f64, params: Params) -> [f64; 5] {
-    let mut enc = Encoder::new(params, &frames[0], fps as f32, 0, 0);
-    let mut pk = vec![enc.header(None)];
-    for (i, f) in frames.iter().enumerate() {
-        pk.extend(enc.push(f, None, i as u64));
-    }
-    pk.extend(enc.flush());
-    pk.push(Packet::End);
-    let bytes = enc.stats().payload_bytes as f64;
+pub fn measure(frames: &[FcpSet], fps: f64, params: Params, lookahead: bool) -> [f64; 5] {
+    let (pk, st) = encode_clip(&params, frames, None, fps, (0, 0), None, lookahead);
     let (_, dec) = decode_packets(&pk).expect("own stream decodes");
     let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
     let [tmean, tmax, amean, amax] = coding_error(frames, &dec);
-    [bytes * 8.0 / (frames.len() as f64 / fps) / 1000.0, tmean, tmax, amean, amax]
+    [st.payload_bytes as f64 * 8.0 / (frames.len() as f64 / fps) / 1000.0, tmean, tmax, amean, amax]
 }
 
 fn main() {
     let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let live = args.iter().any(|a| a == "--live");
+    args.retain(|a| a != "--live");
     let data = if args.first().is_some_and(|a| Path::new(a).is_dir()) {
         PathBuf::from(args.remove(0))
     } else {
@@ -79,7 +74,7 @@ fn main() {
                     smoothing: env("SALAM_SMOOTHING", p.smoothing),
                     ..p
                 };
-                let m = measure(&frames, fps, params);
+                let m = measure(&frames, fps, params, !live);
                 let name = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                 println!(
                     "{:<32} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}",

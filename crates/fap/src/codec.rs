@@ -325,6 +325,29 @@ impl Encoder {
         confidence: Option<&[f32; NUM_FCP]>,
         timestamp_us: u64,
     ) -> Option<Packet> {
+        self.push_inner(fcps, confidence, timestamp_us, None)
+    }
+
+    /// Codes one frame at levels chosen beforehand ([`crate::lookahead::plan`]:
+    /// the accumulated level of every channel, coding order). `fcps` is
+    /// only used for the statistics and the rate control.
+    pub fn push_planned(
+        &mut self,
+        fcps: &FcpSet,
+        confidence: Option<&[f32; NUM_FCP]>,
+        timestamp_us: u64,
+        planned: &[i32],
+    ) -> Option<Packet> {
+        self.push_inner(fcps, confidence, timestamp_us, Some(planned))
+    }
+
+    fn push_inner(
+        &mut self,
+        fcps: &FcpSet,
+        confidence: Option<&[f32; NUM_FCP]>,
+        timestamp_us: u64,
+        planned: Option<&[i32]>,
+    ) -> Option<Packet> {
         let intra = self.frame == 0 || self.force_intra || self.since_intra >= self.params.keyint;
         let mut out = None;
         if intra && self.open.is_some() {
@@ -351,7 +374,10 @@ impl Encoder {
         }
         // Head first: the expression FAPs are measured against the pose the
         // decoder will reconstruct, so head quantisation error is absorbed.
-        let levels = self.plan(fcps, intra);
+        let levels = match planned {
+            Some(acc) => self.levels_for(acc, intra),
+            None => self.plan(fcps, intra),
+        };
         let mut dec = FapFrame::default();
         for (k, &level) in levels.iter().enumerate() {
             let lim = &self.s.limits[k];
@@ -415,6 +441,17 @@ impl Encoder {
         levels
     }
 
+    /// The levels that take the reconstruction to the accumulated levels `acc`.
+    fn levels_for(&self, acc: &[i32], intra: bool) -> Vec<i32> {
+        (0..self.header.channels.len())
+            .map(|k| {
+                let lim = &self.s.limits[k];
+                let a = acc.get(k).copied().unwrap_or(0).clamp(-lim.irange, lim.irange);
+                if intra { a } else { (a - self.pred.acc(k)).clamp(-lim.prange, lim.prange) }
+            })
+            .collect()
+    }
+
     /// One channel's level. Holds the previous value while it is within
     /// `hold` steps of the input; when it must move, it moves to a causally
     /// smoothed input (kept within half the hold band of the input), so
@@ -460,6 +497,43 @@ impl Encoder {
     pub fn flush(&mut self) -> Option<Packet> {
         self.close()
     }
+}
+
+/// Codes a whole clip (header, frame packets, `End`) with timestamps at
+/// `fps`. `lookahead` picks the file encoder ([`crate::lookahead`]: every
+/// level chosen over the whole clip, mean error [`crate::lookahead::target_error`])
+/// over the live, frame-by-frame one that `salam send` runs; the bitstream
+/// is the same.
+pub fn encode_clip(
+    params: &Params,
+    frames: &[FcpSet],
+    confidence: Option<&[[f32; NUM_FCP]]>,
+    fps: f64,
+    size: (u16, u16),
+    keyframe: Option<Vec<u8>>,
+    lookahead: bool,
+) -> (Vec<Packet>, EncoderStats) {
+    let Some(first) = frames.first() else {
+        return (vec![Packet::End], EncoderStats::default());
+    };
+    let mut enc = Encoder::new(params.clone(), first, fps as f32, size.0, size.1);
+    let planned = lookahead.then(|| {
+        let target = crate::lookahead::target_error(enc.params.qscale);
+        let lp = crate::lookahead::LookaheadParams::default();
+        crate::lookahead::plan_for_error(enc.codec_header(), frames, enc.params.keyint, target, &lp).0
+    });
+    let mut packets = vec![enc.header(keyframe)];
+    for (i, f) in frames.iter().enumerate() {
+        let ts = (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
+        let c = confidence.and_then(|c| c.get(i));
+        packets.extend(match planned.as_ref().and_then(|p| p.get(i)) {
+            Some(levels) => enc.push_planned(f, c, ts, levels),
+            None => enc.push(f, c, ts),
+        });
+    }
+    packets.extend(enc.flush());
+    packets.push(Packet::End);
+    (packets, enc.stats().clone())
 }
 
 /// The default [`Params::rate_budget`], bit/s of payload: above it, and

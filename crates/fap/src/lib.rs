@@ -41,6 +41,7 @@ pub mod entropy;
 pub mod fapfile;
 pub mod faps;
 pub mod fapu;
+pub mod lookahead;
 pub mod mapping;
 pub mod packet;
 pub mod predict;

@@ -78,6 +78,11 @@ impl Predictor {
         dequantize(acc, lim.step)
     }
 
+    /// The current accumulated level of channel `k`.
+    pub fn acc(&self, k: usize) -> i32 {
+        self.acc[k]
+    }
+
     /// The current decoded value of channel `k`.
     pub fn value(&self, k: usize, lim: &Limits) -> i32 {
         dequantize(self.acc[k], lim.step)

@@ -5,12 +5,15 @@
 //! a 68-point JSON ([`init::load_init`]); the tracker ([`tracker::Tracker`])
 //! follows the 29 FCPs frame by frame, either exactly as the seed paper does
 //! (11×11 template over a 21×21 window) or with the default method that goes
-//! beyond it. [`eval`] scores tracks against ground truth.
+//! beyond it. A whole file is then smoothed over neighbouring frames
+//! ([`smooth`]); the live sender skips that. [`eval`] scores tracks against
+//! ground truth.
 
 pub mod eval;
 pub mod init;
 pub mod input;
 pub mod ncc;
+pub mod smooth;
 pub mod tracker;
 pub mod warp;
 
@@ -29,6 +32,10 @@ pub struct TrackOptions {
     pub fps: Option<f64>,
     /// Tuning of the default tracker; `None` for the evaluated defaults.
     pub params: Option<Params>,
+    /// Track as the live sender does, frame by frame: no zero-phase
+    /// smoothing over neighbouring frames ([`smooth::zero_phase`], which
+    /// the default method otherwise applies to a whole file).
+    pub live: bool,
 }
 
 /// Why tracking a sequence failed.
@@ -79,6 +86,9 @@ pub fn track_sequence(
         confidence.push(c);
         progress(frames.len(), total);
     }
-    tracing::debug!(frames = frames.len(), "tracked");
+    if !opts.live && opts.method == Method::Default {
+        smooth::zero_phase(&mut frames);
+    }
+    tracing::debug!(frames = frames.len(), live = opts.live, "tracked");
     Ok(Tracks { fps, frames, confidence: Some(confidence) })
 }

@@ -136,7 +136,19 @@ pub struct Params {
     /// When the mouth is open, the lower lip's search also reaches this
     /// share of its radius further up, toward the upper lip.
     pub close_reach: f32,
+    /// Smoothing factor (1 = off) of the reported horizontal position of
+    /// the points that sit on a horizontal edge ([`EDGE_POINTS`]: lip
+    /// middles, lids, brows). Along an edge a template match is poorly
+    /// conditioned (the aperture problem), so their x jitters frame to
+    /// frame far more than the reference's (measured: lids 1.5–1.8 % IOD
+    /// per frame vs 0.9 on lp_d10), while their real sideways motion
+    /// relative to the head is slow. The search itself still starts from
+    /// the raw match.
+    pub edge_x_smooth: f32,
 }
+
+/// Tracked points on a horizontal edge, whose x [`Params::edge_x_smooth`] steadies.
+pub const EDGE_POINTS: [usize; 10] = [1, 2, 6, 7, 10, 11, 24, 25, 28, 29];
 
 impl Default for Params {
     fn default() -> Self {
@@ -175,6 +187,7 @@ impl Default for Params {
             corner_spread_in: 0.1,
             lower_tol: 0.08,
             close_reach: 1.0,
+            edge_x_smooth: 0.3,
         }
     }
 }
@@ -245,6 +258,8 @@ struct DefaultState {
     templates: Vec<Template>,
     /// Canonical (frame-1) positions of the tracked points, in TRACKED order.
     u: Vec<[f32; 2]>,
+    /// The reported canonical x of each tracked point ([`Params::edge_x_smooth`]).
+    out_x: Vec<f32>,
     sigma: Vec<[f32; 2]>,
     /// Running mean of each point's accepted match score.
     score_avg: Vec<f32>,
@@ -432,6 +447,7 @@ impl DefaultState {
             anchors,
             templates,
             u: TRACKED.iter().map(|&id| init[fcp(id)]).collect(),
+            out_x: TRACKED.iter().map(|&id| init[fcp(id)][0]).collect(),
             sigma,
             score_avg: vec![0.9; TRACKED.len()],
             lip_gap: p.lip_gap
@@ -740,8 +756,11 @@ impl DefaultState {
             self.score_avg[k] += 0.1 * (m.1 - self.score_avg[k]);
         }
         let mut canon = self.init;
+        let a = self.p.edge_x_smooth.clamp(0.0, 1.0);
         for (k, &id) in TRACKED.iter().enumerate() {
-            canon[fcp(id)] = self.u[k];
+            let x = &mut self.out_x[k];
+            *x = if EDGE_POINTS.contains(&id) { *x + a * (self.u[k][0] - *x) } else { self.u[k][0] };
+            canon[fcp(id)] = [*x, self.u[k][1]];
         }
         // The one rule for untracked points, shared with the decoder's synthesis.
         fap::mapping::derive_untracked(&self.init, &mut canon);
