@@ -2,7 +2,7 @@
 //! `.salam` stream; reports the rate, the coding error and bits per FAP.
 
 use anyhow::{Context, bail};
-use fap::codec::{Encoder, Params, coding_error, decode_packets};
+use fap::codec::{Params, coding_error, decode_packets};
 use fap::packet::Packet;
 use fap::schema::{FcpSet, Schema, iod};
 use serde_json::{Value, json};
@@ -44,6 +44,12 @@ pub struct Args {
     /// Print one JSON object instead of the human report.
     #[arg(long)]
     json: bool,
+    /// Code as a live call does (`salam send`): track and encode frame by
+    /// frame, with no look-ahead. By default a file is tracked whole
+    /// (zero-phase smoothing) and every level is chosen over the whole
+    /// clip; the bitstream is the same.
+    #[arg(long)]
+    live: bool,
 }
 
 struct Input {
@@ -111,7 +117,7 @@ fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
     Ok(Input { frames, confidence, fps, width, height, seq_dir })
 }
 
-fn track(seq: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
+fn track(seq: &Path, fps: Option<f64>, live: bool) -> anyhow::Result<Input> {
     let src = sender::input::FrameSource::open(seq)?;
     let (width, height) = (src.width().min(65535) as u16, src.height().min(65535) as u16);
     drop(src);
@@ -120,7 +126,7 @@ fn track(seq: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
         indicatif::ProgressStyle::with_template("tracking {bar:40} {pos}/{len} frames {per_sec} {elapsed}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let opts = sender::TrackOptions { fps, ..Default::default() };
+    let opts = sender::TrackOptions { fps, live, ..Default::default() };
     let t = sender::track_sequence(seq, &opts, &mut |done, total| {
         if total > 0 && bar.length() != Some(total as u64) {
             bar.set_length(total as u64);
@@ -161,7 +167,9 @@ fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec
     Ok(out)
 }
 
-/// Encodes frames; returns (packets incl. header and End, the encoder's stats).
+/// Encodes frames; returns (packets incl. header and End, the encoder's
+/// stats). `live`: frame by frame as `salam send` does, else with whole-clip
+/// look-ahead ([`fap::codec::encode_clip`]).
 pub fn encode_frames(
     frames: &[FcpSet],
     confidence: Option<&[[f32; 29]]>,
@@ -169,16 +177,9 @@ pub fn encode_frames(
     fps: f64,
     size: (u16, u16),
     keyframe: Option<Vec<u8>>,
+    live: bool,
 ) -> (Vec<Packet>, fap::codec::EncoderStats) {
-    let mut enc = Encoder::new(params, &frames[0], fps as f32, size.0, size.1);
-    let mut packets = vec![enc.header(keyframe)];
-    for (i, f) in frames.iter().enumerate() {
-        let ts = (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
-        packets.extend(enc.push(f, confidence.and_then(|c| c.get(i)), ts));
-    }
-    packets.extend(enc.flush());
-    packets.push(Packet::End);
-    (packets, enc.stats().clone())
+    fap::codec::encode_clip(&params, frames, confidence, fps, size, keyframe, !live)
 }
 
 /// Runs `salam encode`.
@@ -186,7 +187,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let is_seq = args.input.is_dir()
         || args.input.as_os_str() == "-"
         || args.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m"));
-    let input = if is_seq { track(&args.input, args.fps)? } else { load_json(&args.input, args.fps)? };
+    let input =
+        if is_seq { track(&args.input, args.fps, args.live)? } else { load_json(&args.input, args.fps)? };
     let keyframe = match &args.keyframe {
         None => None,
         Some(img) => Some(keyframe_jpeg(img.as_deref(), input.seq_dir.as_deref())?),
@@ -202,7 +204,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let conf = input.confidence.as_deref();
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("encoding {} frames", input.frames.len()));
-    let (packets, stats) = encode_frames(&input.frames, conf, params.clone(), input.fps, size, keyframe);
+    let (packets, stats) =
+        encode_frames(&input.frames, conf, params.clone(), input.fps, size, keyframe, args.live);
     let file = fap::container::write(&packets);
     std::fs::write(&args.out, &file).with_context(|| format!("{}: cannot write", args.out.display()))?;
     // Decode what we wrote: the error is what a receiver will see.
@@ -225,7 +228,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ks.dedup();
     for k in ks {
         let p = Params { frames_per_packet: k, ..params.clone() };
-        let (_, s) = encode_frames(&input.frames, conf, p, input.fps, size, None);
+        let (_, s) = encode_frames(&input.frames, conf, p, input.fps, size, None, args.live);
         let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * s.packets) as f64;
         wire.push(
             json!({"frames_per_packet": k, "packets": s.packets, "envelope_kbps": kbps(s.packet_bytes as f64),
@@ -259,6 +262,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "out": args.out.display().to_string(),
         "frames": input.frames.len(), "fps": input.fps, "duration_s": dur,
         "qscale": params.qscale, "keyint": params.keyint, "frames_per_packet": params.frames_per_packet,
+        "encoder": if args.live { "live" } else { "look-ahead" },
         "intra_frames": stats.intra_frames, "packets": stats.packets,
         "payload_bits": payload_bits, "payload_kbps": kbps(stats.payload_bytes as f64),
         "payload_bits_per_frame": payload_bits as f64 / n,
@@ -276,13 +280,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{} frames at {:.2} fps ({:.2} s), qscale {}, keyint {}, {} frame(s)/packet -> {}",
+        "{} frames at {:.2} fps ({:.2} s), qscale {}, keyint {}, {} frame(s)/packet, {} encoder -> {}",
         input.frames.len(),
         input.fps,
         dur,
         params.qscale,
         params.keyint,
         params.frames_per_packet,
+        if args.live { "live" } else { "look-ahead" },
         args.out.display()
     );
     println!(
@@ -345,6 +350,7 @@ mod tests {
             keyframe: None,
             fps: None,
             json: true,
+            live: false,
         })
         .unwrap();
         let decoded = dir.join("d.json");

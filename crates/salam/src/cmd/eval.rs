@@ -1,6 +1,8 @@
 //! `salam eval DATA_DIR --report OUT_DIR`: the numbers that matter, per clip,
-//! from one command — tracking error (paper mode and default), drift,
-//! failures, tracking speed, bitrate and the error coding adds.
+//! from one command — tracking error (paper mode, live and file default),
+//! drift, failures, tracking speed, bitrate and the error coding adds, both
+//! for a file (tracked whole, look-ahead encoder) and for a live call
+//! (frame by frame, as `salam send` does).
 //!
 //! It uses the same library calls as `track`, `encode` and `decode`, so what
 //! it reports is what users get. Writes `report.json` and `report.html`.
@@ -54,9 +56,9 @@ fn find_sequences(root: &Path) -> Vec<PathBuf> {
     out
 }
 
-fn track(seq: &Path, method: Method) -> Result<(Tracks, f64)> {
+fn track(seq: &Path, method: Method, live: bool) -> Result<(Tracks, f64)> {
     let t0 = Instant::now();
-    let opts = TrackOptions { method, ..TrackOptions::default() };
+    let opts = TrackOptions { method, live, ..TrackOptions::default() };
     let tracks =
         sender::track_sequence(seq, &opts, &mut |_, _| {}).with_context(|| format!("{}", seq.display()))?;
     let fps = tracks.frames.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9);
@@ -74,38 +76,52 @@ fn eval_one(seq: &Path, paper: bool) -> Result<serde_json::Value> {
             json!({"mean_nme": s.mean_nme, "final_nme": s.final_nme, "failure_frac": s.failure_frac, "regions": regions})
         })
     };
-    let (tracks, track_fps) = track(seq, Method::Default)?;
-    let paper_score = if paper { score(&track(seq, Method::Paper)?.0) } else { None };
+    // What a file gets (tracked whole, look-ahead encoder) and what a live
+    // call sends (frame by frame, both stages).
+    let (tracks, _) = track(seq, Method::Default, false)?;
+    let (live_tracks, track_fps) = track(seq, Method::Default, true)?;
+    let paper_score = if paper { score(&track(seq, Method::Paper, true)?.0) } else { None };
 
     let (w, h) = sender::input::FrameSource::open(seq)
         .map(|s| (s.width().min(65535) as u16, s.height().min(65535) as u16))
         .with_context(|| format!("{}", seq.display()))?;
-    let t0 = Instant::now();
-    let (packets, stats) =
-        super::encode::encode_frames(&tracks.frames, None, Params::default(), tracks.fps, (w, h), None);
-    let file = fap::container::write(&packets);
-    let (_, decoded) = fap::codec::decode_packets(&packets).context("decoding our own stream")?;
-    let codec_fps = tracks.frames.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-    let decoded: Vec<FcpSet> = decoded.iter().map(|f| f.fcps).collect();
-    if decoded.len() != tracks.frames.len() {
-        bail!("{}: decoded {} of {} frames", seq.display(), decoded.len(), tracks.frames.len());
-    }
-    let [_, _, code_mean, code_max] = fap::codec::coding_error(&tracks.frames, &decoded);
     let secs = tracks.frames.len() as f64 / tracks.fps;
+    let code = |t: &Tracks, live: bool| -> Result<serde_json::Value> {
+        let t0 = Instant::now();
+        let (packets, stats) =
+            super::encode::encode_frames(&t.frames, None, Params::default(), t.fps, (w, h), None, live);
+        let file = fap::container::write(&packets);
+        let (_, decoded) = fap::codec::decode_packets(&packets).context("decoding our own stream")?;
+        let codec_fps = t.frames.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+        let decoded: Vec<FcpSet> = decoded.iter().map(|f| f.fcps).collect();
+        if decoded.len() != t.frames.len() {
+            bail!("{}: decoded {} of {} frames", seq.display(), decoded.len(), t.frames.len());
+        }
+        let [mean, max, all_mean, all_max] = fap::codec::coding_error(&t.frames, &decoded);
+        Ok(json!({
+            "payload_kbps": stats.payload_bytes as f64 * 8.0 / secs / 1000.0,
+            "packet_kbps": stats.packet_bytes as f64 * 8.0 / secs / 1000.0,
+            "file_kbps": file.len() as f64 * 8.0 / secs / 1000.0,
+            "error_mean_pct_iod": mean,
+            "error_max_pct_iod": max,
+            "error_all_mean_pct_iod": all_mean,
+            "error_all_max_pct_iod": all_max,
+            "encode_decode_frames_per_s": codec_fps,
+        }))
+    };
     Ok(json!({
         "name": name,
         "path": seq.display().to_string(),
         "frames": tracks.frames.len(),
         "fps": tracks.fps,
-        "tracking": {"default": score(&tracks), "paper": paper_score, "frames_per_s_incl_decode": track_fps},
-        "coding": {
-            "payload_kbps": stats.payload_bytes as f64 * 8.0 / secs / 1000.0,
-            "packet_kbps": stats.packet_bytes as f64 * 8.0 / secs / 1000.0,
-            "file_kbps": file.len() as f64 * 8.0 / secs / 1000.0,
-            "error_mean_pct_iod": code_mean,
-            "error_max_pct_iod": code_max,
-            "encode_decode_frames_per_s": codec_fps,
+        "tracking": {
+            "default": score(&tracks),
+            "live": score(&live_tracks),
+            "paper": paper_score,
+            "frames_per_s_incl_decode": track_fps,
         },
+        "coding": code(&tracks, false)?,
+        "coding_live": code(&live_tracks, true)?,
     }))
 }
 
@@ -146,19 +162,21 @@ fn render_table(rows: &[serde_json::Value]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<34} {:>6} | {:>7} {:>7} {:>6} | {:>7} {:>6} | {:>8} | {:>7} {:>7} {:>7} {:>7}",
+        "{:<34} {:>6} | {:>7} {:>7} {:>6} | {:>7} | {:>7} {:>6} | {:>8} | {:>7} {:>7} {:>7} | {:>7} {:>7}",
         "sequence",
         "frames",
         "NME %",
         "final",
         "fail%",
+        "live",
         "paper",
         "fail%",
         "track/s",
         "kbit/s",
-        "wire",
         "err %",
-        "max %"
+        "max %",
+        "live kb",
+        "err %"
     );
     for r in rows {
         let d = &r["tracking"]["default"];
@@ -167,19 +185,21 @@ fn render_table(rows: &[serde_json::Value]) -> String {
         let pct = |v: &serde_json::Value| v.as_f64().map_or("-".to_string(), |x| format!("{:.1}", x * 100.0));
         let _ = writeln!(
             s,
-            "{:<34} {:>6} | {:>7} {:>7} {:>6} | {:>7} {:>6} | {:>8.0} | {:>7.3} {:>7.3} {:>7} {:>7}",
+            "{:<34} {:>6} | {:>7} {:>7} {:>6} | {:>7} | {:>7} {:>6} | {:>8.0} | {:>7.3} {:>7} {:>7} | {:>7.3} {:>7}",
             r["name"].as_str().unwrap_or(""),
             r["frames"],
             f(&d["mean_nme"]),
             f(&d["final_nme"]),
             pct(&d["failure_frac"]),
+            f(&r["tracking"]["live"]["mean_nme"]),
             f(&p["mean_nme"]),
             pct(&p["failure_frac"]),
             r["tracking"]["frames_per_s_incl_decode"].as_f64().unwrap_or(0.0),
             c["payload_kbps"].as_f64().unwrap_or(0.0),
-            c["packet_kbps"].as_f64().unwrap_or(0.0),
             f(&c["error_mean_pct_iod"]),
             f(&c["error_max_pct_iod"]),
+            r["coding_live"]["payload_kbps"].as_f64().unwrap_or(0.0),
+            f(&r["coding_live"]["error_mean_pct_iod"]),
         );
     }
     s

@@ -44,6 +44,10 @@ pub struct Args {
     /// Do not print the accuracy even when a reference exists.
     #[arg(long)]
     no_score: bool,
+    /// Track as a live call does (`salam send`): frame by frame, without
+    /// the zero-phase smoothing a whole file gets.
+    #[arg(long)]
+    live: bool,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -66,6 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         fps: args.fps,
         params,
+        live: args.live,
     };
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
