@@ -1,6 +1,7 @@
 //! Encode + decode speed (target ≥ 100,000 frames/s): the bundled sample's
 //! 90 frames, looped to 1,000, through Encoder → packets → Decoder (FCPs
-//! synthesised too), at 1 and 5 frames per packet.
+//! synthesised too), at 1 and 5 frames per packet; and the file encoder
+//! (whole-clip look-ahead) with the same decode.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fap::codec::{Decoder, Encoder, Params};
@@ -46,6 +47,15 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // The file encoder: whole-clip look-ahead (λ search included), then
+    // the same decode.
+    g.bench_function("lookahead-encode+decode/1fpp", |b| {
+        b.iter(|| {
+            let (pk, _) =
+                fap::codec::encode_clip(&Params::default(), &frames, None, 25.0, (640, 490), None, true);
+            black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
+        })
+    });
     g.finish();
 }
 

@@ -37,7 +37,8 @@ pub struct LookaheadParams {
     /// No frame's error on a head channel exceeds this (head steps): keeps
     /// the points that only follow the head (eye corners, outline) close.
     pub max_err_head: f64,
-    /// Candidate levels per frame: the nearest level ± this many.
+    /// Candidate levels per frame: the nearest level ± this many (with
+    /// `max_err` < 1 step only two can be chosen anyway).
     pub window: i32,
     /// What turning a group's "changed" flag on costs (bits), in the passes
     /// that line changes up within a group (a group left unchanged costs
@@ -54,7 +55,7 @@ impl Default for LookaheadParams {
             head_weight: 2.0,
             max_err: 0.9,
             max_err_head: 1.2,
-            window: 3,
+            window: 1,
             group_flag_bits: 1.5,
             passes: 1,
         }
@@ -175,84 +176,108 @@ fn argmin(c: &[f64], first: bool) -> (u16, f64) {
     c.iter().enumerate().fold((0u16, f64::INFINITY), |b, (i, &v)| if v < b.1 { (i as u16, v) } else { b })
 }
 
+/// What [`plan`] needs that does not depend on λ, computed once per clip.
+struct Clip<'a> {
+    header: &'a CodecHeader,
+    frames: &'a [FcpSet],
+    keyint: u32,
+    /// (step, irange, prange, group) per channel, coding order.
+    spec: Vec<(f64, i32, i32, Group)>,
+    head_idx: [Option<usize>; 4],
+    /// Exact head channels (roll, scale, tx, ty) per frame.
+    hf: Vec<[f64; 4]>,
+}
+
+impl<'a> Clip<'a> {
+    fn new(header: &'a CodecHeader, frames: &'a [FcpSet], keyint: u32) -> Self {
+        let chans = &header.channels;
+        let spec = chans
+            .iter()
+            .map(|c| {
+                let ch = channel(c.fap);
+                (
+                    f64::from(c.step.max(1)),
+                    ch.map_or(0, |c| i32::from(c.irange)),
+                    ch.map_or(0, |c| i32::from(c.prange)),
+                    ch.map_or(Group::Head, |c| c.group),
+                )
+            })
+            .collect();
+        let pos = |f: u8| chans.iter().position(|c| c.fap == f);
+        let model = &header.model;
+        let hf = frames.iter().map(|f| model.head(f).to_faps(&model.fapu)).collect();
+        Clip { header, frames, keyint, spec, head_idx: [pos(50), pos(71), pos(69), pos(70)], hf }
+    }
+
+    fn plan(&self, p: &LookaheadParams) -> Vec<Vec<i32>> {
+        let model = &self.header.model;
+        let chans = &self.header.channels;
+        let (n, nt) = (chans.len(), self.frames.len());
+        let mut levels = vec![vec![0i32; n]; nt];
+        let hw = p.head_weight / HEAD_DIV;
+        let weight =
+            |k: usize| if self.spec[k].3 == Group::Head { (hw, p.max_err_head) } else { (1.0, p.max_err) };
+        let run = |k: usize, x: &[f64], levels: &mut Vec<Vec<i32>>, others: Option<&[bool]>| {
+            let (step, ir, pr, _) = self.spec[k];
+            let (w, me) = weight(k);
+            for (t, l) in path(x, step, ir, pr, w, me, self.keyint, p, others).into_iter().enumerate() {
+                levels[t][k] = l;
+            }
+        };
+        // Head similarity first, from the exact head fit.
+        for (j, idx) in self.head_idx.iter().enumerate() {
+            if let Some(k) = *idx {
+                let x: Vec<f64> = self.hf.iter().map(|h| h[j]).collect();
+                run(k, &x, &mut levels, None);
+            }
+        }
+        // Everything else against the planned (decoded) head.
+        let values: Vec<crate::mapping::FapValues> = self
+            .frames
+            .iter()
+            .zip(&levels)
+            .map(|(f, lv)| {
+                let h =
+                    |i: usize| self.head_idx[i].map_or(0, |k| crate::quant::dequantize(lv[k], chans[k].step));
+                model.analyse(f, &Similarity::from_faps(h(0), h(1), h(2), h(3), &model.fapu))
+            })
+            .collect();
+        let input = |k: usize| -> Vec<f64> { values.iter().map(|v| v[usize::from(chans[k].fap)]).collect() };
+        let rest: Vec<usize> = (0..n).filter(|k| !self.head_idx.contains(&Some(*k))).collect();
+        for &k in &rest {
+            run(k, &input(k), &mut levels, None);
+        }
+        // Line changes up within groups: how many channels of each group
+        // change at each frame, kept current as channels are re-planned.
+        let changed = |lv: &[Vec<i32>], k: usize, t: usize| t > 0 && lv[t][k] != lv[t - 1][k];
+        let mut count = vec![[0u16; crate::faps::NUM_GROUPS]; nt];
+        for (t, c) in count.iter_mut().enumerate() {
+            for k in 0..n {
+                c[self.spec[k].3 as usize] += u16::from(changed(&levels, k, t));
+            }
+        }
+        for _ in 0..p.passes {
+            for &k in &rest {
+                let g = self.spec[k].3 as usize;
+                let others: Vec<bool> =
+                    (0..nt).map(|t| count[t][g] > u16::from(changed(&levels, k, t))).collect();
+                for (t, c) in count.iter_mut().enumerate() {
+                    c[g] -= u16::from(changed(&levels, k, t));
+                }
+                run(k, &input(k), &mut levels, Some(&others));
+                for (t, c) in count.iter_mut().enumerate() {
+                    c[g] += u16::from(changed(&levels, k, t));
+                }
+            }
+        }
+        levels
+    }
+}
+
 /// The accumulated (absolute) level of every channel, coding order, for
 /// every frame of `frames`, with I-frames every `keyint` frames from frame 0.
 pub fn plan(header: &CodecHeader, frames: &[FcpSet], keyint: u32, p: &LookaheadParams) -> Vec<Vec<i32>> {
-    let model = &header.model;
-    let chans = &header.channels;
-    let n = chans.len();
-    let mut levels = vec![vec![0i32; n]; frames.len()];
-    let spec = |k: usize| {
-        let c = channel(chans[k].fap);
-        (
-            f64::from(chans[k].step.max(1)),
-            c.map_or(0, |c| i32::from(c.irange)),
-            c.map_or(0, |c| i32::from(c.prange)),
-        )
-    };
-    let pos = |f: u8| chans.iter().position(|c| c.fap == f);
-    // Head similarity: roll, scale, tx, ty from the exact head fit.
-    let head_idx = [pos(50), pos(71), pos(69), pos(70)];
-    let hf: Vec<[f64; 4]> = frames.iter().map(|f| model.head(f).to_faps(&model.fapu)).collect();
-    let hw = p.head_weight / HEAD_DIV;
-    for (j, idx) in head_idx.iter().enumerate() {
-        if let Some(k) = *idx {
-            let (step, ir, pr) = spec(k);
-            let x: Vec<f64> = hf.iter().map(|h| h[j]).collect();
-            for (t, l) in path(&x, step, ir, pr, hw, p.max_err_head, keyint, p, None).into_iter().enumerate()
-            {
-                levels[t][k] = l;
-            }
-        }
-    }
-    // Everything else against the planned head.
-    let dq = |k: usize, l: i32| crate::quant::dequantize(l, chans[k].step);
-    let values: Vec<crate::mapping::FapValues> = frames
-        .iter()
-        .enumerate()
-        .map(|(t, f)| {
-            let h = |i: usize| head_idx[i].map_or(0, |k| dq(k, levels[t][k]));
-            let pose = Similarity::from_faps(h(0), h(1), h(2), h(3), &model.fapu);
-            model.analyse(f, &pose)
-        })
-        .collect();
-    for k in 0..n {
-        if head_idx.contains(&Some(k)) {
-            continue;
-        }
-        let (step, ir, pr) = spec(k);
-        let fap = usize::from(chans[k].fap);
-        let head = channel(chans[k].fap).is_some_and(|c| c.group == Group::Head);
-        let (w, me) = if head { (hw, p.max_err_head) } else { (1.0, p.max_err) };
-        let x: Vec<f64> = values.iter().map(|v| v[fap]).collect();
-        for (t, l) in path(&x, step, ir, pr, w, me, keyint, p, None).into_iter().enumerate() {
-            levels[t][k] = l;
-        }
-    }
-    let passes = p.passes;
-    let group_of = |k: usize| channel(chans[k].fap).map_or(Group::Head, |c| c.group);
-    for _ in 0..passes {
-        for k in 0..n {
-            if head_idx.contains(&Some(k)) {
-                continue;
-            }
-            let g = group_of(k);
-            let others: Vec<bool> = (0..frames.len())
-                .map(|t| {
-                    t > 0 && (0..n).any(|m| m != k && group_of(m) == g && levels[t][m] != levels[t - 1][m])
-                })
-                .collect();
-            let (step, ir, pr) = spec(k);
-            let fap = usize::from(chans[k].fap);
-            let head = g == Group::Head;
-            let (w, me) = if head { (hw, p.max_err_head) } else { (1.0, p.max_err) };
-            let x: Vec<f64> = values.iter().map(|v| v[fap]).collect();
-            for (t, l) in path(&x, step, ir, pr, w, me, keyint, p, Some(&others)).into_iter().enumerate() {
-                levels[t][k] = l;
-            }
-        }
-    }
-    levels
+    Clip::new(header, frames, keyint).plan(p)
 }
 
 /// The FCPs a decoder reconstructs from accumulated levels.
@@ -270,6 +295,15 @@ pub fn reconstruct(header: &CodecHeader, levels: &[Vec<i32>]) -> Vec<FcpSet> {
         .collect()
 }
 
+/// Where [`plan_for_error`] starts on busy clips (the real clips land at
+/// 0.13–0.8).
+pub const LAMBDA_TYPICAL: f64 = 0.2;
+/// [`plan_for_error`] stops this close below the error target (% IOD).
+pub const ERROR_TOLERANCE: f64 = 0.005;
+
+/// The λ range [`plan_for_error`] searches.
+pub const LAMBDA_RANGE: (f64, f64) = (0.02, 2.0);
+
 /// [`plan`] with the λ (found by bisection) whose mean coding error on the
 /// tracked points is closest below `target` (% IOD); returns the levels and λ.
 pub fn plan_for_error(
@@ -279,21 +313,58 @@ pub fn plan_for_error(
     target: f64,
     p: &LookaheadParams,
 ) -> (Vec<Vec<i32>>, f64) {
+    let clip = Clip::new(header, frames, keyint);
     let err = |lv: &[Vec<i32>]| crate::codec::coding_error(frames, &reconstruct(header, lv))[0];
-    let (mut lo, mut hi) = (1e-3f64.ln(), 4f64.ln());
-    let mut best = {
-        let lp = LookaheadParams { lambda: lo.exp(), ..*p };
-        (plan(header, frames, keyint, &lp), lo.exp())
+    // λ between these covers everything from "follow every jitter" to
+    // "hold as long as the per-frame bound allows". Calm clips stay within
+    // the budget even at the top (one plan); for busy ones the error falls
+    // with λ, and regula falsi (Illinois) on ln λ finds the largest λ within
+    // the budget in a few plans.
+    let f = |lambda: f64| {
+        let lv = clip.plan(&LookaheadParams { lambda, ..*p });
+        let e = err(&lv) - target;
+        (lv, e)
     };
-    for _ in 0..14 {
-        let mid = 0.5 * (lo + hi);
-        let lp = LookaheadParams { lambda: mid.exp(), ..*p };
-        let lv = plan(header, frames, keyint, &lp);
-        if err(&lv) <= target {
-            best = (lv, mid.exp());
-            lo = mid;
+    let (top, ft) = f(LAMBDA_RANGE.1);
+    if ft <= 0.0 {
+        return (top, LAMBDA_RANGE.1);
+    }
+    let (mut b, mut fb) = (LAMBDA_RANGE.1.ln(), ft);
+    let (mut a, mut lv) = (LAMBDA_TYPICAL.ln(), None);
+    let mut fa = f64::NAN;
+    for lambda in [LAMBDA_TYPICAL, LAMBDA_RANGE.0] {
+        let (l, e) = f(lambda);
+        if e <= 0.0 {
+            (a, fa, lv) = (lambda.ln(), e, Some(l));
+            break;
+        }
+        (b, fb) = (lambda.ln(), e);
+    }
+    let Some(mut best) = lv.map(|l| (l, a.exp())) else {
+        // Not reachable: the smallest λ comes closest.
+        let (l, _) = f(LAMBDA_RANGE.0);
+        return (l, LAMBDA_RANGE.0);
+    };
+    let mut side = 0;
+    for _ in 0..8 {
+        if fa > -ERROR_TOLERANCE || (b - a) < 0.02 {
+            break;
+        }
+        let c = (b - fb * (b - a) / (fb - fa)).clamp(a + 0.1 * (b - a), b - 0.1 * (b - a));
+        let (l, e) = f(c.exp());
+        if e <= 0.0 {
+            best = (l, c.exp());
+            (a, fa) = (c, e);
+            if side == -1 {
+                fb *= 0.5;
+            }
+            side = -1;
         } else {
-            hi = mid;
+            (b, fb) = (c, e);
+            if side == 1 {
+                fa *= 0.5;
+            }
+            side = 1;
         }
     }
     best
