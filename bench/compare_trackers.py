@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Compare FCP trackers on every shared sequence, in one table.
 
-Rows per sequence: `salam track --method default`, `salam track --method paper`,
+Rows per sequence: `salam track --method default` (a file, tracked whole:
+zero-phase smoothed), the same `--live` (frame by frame, as `salam send`
+tracks), `salam track --method paper`,
 OpenCV pyramidal Lucas-Kanade (cv2.calcOpticalFlowPyrLK, winSize 21,
 maxLevel 3, frame to frame from the same fcp_init.json on the same frames),
 and the static baseline (points never move). Columns: mean NME, final-frame
@@ -119,7 +121,10 @@ def track_lk(seq, init):
 def track_salam(bin_path, seq, method, params=None):
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tf:
         out = tf.name
-    cmd = [bin_path, "track", seq, "--method", method, "--out", out, "--no-score"]
+    live = method == "live"
+    cmd = [bin_path, "track", seq, "--method", "default" if live else method, "--out", out, "--no-score"]
+    if live or method == "paper":
+        cmd += ["--live"]
     if params:
         cmd += ["--params", params]
     t0 = time.perf_counter()
@@ -139,7 +144,7 @@ def main():
     ap.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "salam"))
     ap.add_argument("--no-build", action="store_true")
     ap.add_argument("--only", help="comma-separated sequence names")
-    ap.add_argument("--methods", default="default,paper,lk,static")
+    ap.add_argument("--methods", default="default,live,paper,lk,static")
     ap.add_argument("--params", help="JSON tuning passed to --method default")
     ap.add_argument("--regions", action="store_true", help="also print per-region NME")
     ap.add_argument("--json", help="write all numbers here")
@@ -164,8 +169,8 @@ def main():
         init = load_init(seq)
         for m in methods:
             fps = None
-            if m in ("default", "paper"):
-                frames, fps = track_salam(args.bin, seq, m, args.params if m == "default" else None)
+            if m in ("default", "live", "paper"):
+                frames, fps = track_salam(args.bin, seq, m, args.params if m in ("default", "live") else None)
             elif m == "lk":
                 frames = track_lk(seq, init)
             else:
@@ -190,7 +195,7 @@ def main():
                 print(f"average over {kind:5} {m:8} {v:6.2f} %")
         worse = [
             n for n in results
-            if any(results[n][m]["mean"] <= results[n]["default"]["mean"] for m in methods if m != "default")
+            if any(results[n][m]["mean"] <= results[n]["default"]["mean"] for m in methods if m not in ("default", "live"))
         ]
         print("default beats every baseline on every sequence" if not worse else f"default NOT best on: {worse}")
     if args.json:

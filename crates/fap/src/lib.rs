@@ -11,6 +11,7 @@
 //! * [`fapu`], [`mapping`] — neutral model, FAP units, FCP ↔ FAP.
 //! * [`faps`] — the FAP channel table and the decoded [`faps::FapFrame`].
 //! * [`quant`], [`predict`], [`entropy`], [`bitstream`], [`codec`] — the codec stages.
+//! * [`lookahead`] — the file encoder's whole-clip level choice (same bitstream).
 //! * [`packet`], [`container`] — the postcard envelope and the `.salam` file.
 //! * [`fapfile`] — the MPEG-4 ASCII `.fap` format.
 //!

@@ -17,7 +17,8 @@
 //! point's position relative to the head. Both are smoothed, then the
 //! untracked points are derived again ([`fap::mapping::derive_untracked`]),
 //! so the clip stays exactly what the decoder's synthesis assumes. Frame 1
-//! (the neutral face, which the codec measures its model on) is kept.
+//! (the neutral face, which the codec measures its model on) and the last
+//! frame (which has no successor) are kept.
 
 use fap::mapping::{NeutralModel, Similarity, derive_untracked};
 use fap::schema::{FcpSet, NUM_FCP, Schema};
@@ -53,9 +54,10 @@ pub fn zero_phase(frames: &mut [FcpSet]) {
     let parts: Vec<Split> = frames.iter().map(|f| split(&model, f)).collect();
     let tracked = Schema::get().tracked_indices();
     let last = parts.len() - 1;
-    for t in 1..parts.len() {
-        // The last frame has no successor: it is its own.
-        let (a, b, c) = (&parts[t - 1], &parts[t], &parts[(t + 1).min(last)]);
+    // The last frame has no successor: averaging it with the past only
+    // would make it lag, so it stays as tracked, like frame 1.
+    for t in 1..last {
+        let (a, b, c) = (&parts[t - 1], &parts[t], &parts[t + 1]);
         let head: [f64; 4] = std::array::from_fn(|i| tap(a.head[i], b.head[i], c.head[i]));
         let h = Similarity { zr: head[0], zi: head[1], t: [head[2], head[3]] };
         // Head-relative positions, back in the neutral frame's image coordinates.
