@@ -28,7 +28,10 @@ pub const BITSTREAM_VERSION: u8 = 2;
 /// Packet flag bit 0: the face was lost in at least one frame of the packet.
 pub const FLAG_FACE_LOST: u8 = 1;
 
-/// Encoder settings.
+/// Encoder settings. `qscale`, `keyint`, `frames_per_packet` and
+/// `lost_below` apply to both encoders; `hold`, `smoothing` and
+/// `rate_budget` steer only the live one (the file encoder, [`encode_clip`]
+/// with look-ahead, chooses levels by [`crate::lookahead`] instead).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
     /// Global quantiser scale: every expression channel's step is qscale × ES0 / 1024 px
