@@ -75,3 +75,51 @@ fn every_shared_sequence_stays_under_the_bars() {
     assert_eq!(n, 10, "expected 6 synthetic and 4 real sequences in {}", data.display());
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+/// Head-relative frame-to-frame x motion (rms, % IOD) of the edge points.
+fn edge_x_jitter(frames: &[fap::FcpSet]) -> f64 {
+    let model = fap::mapping::NeutralModel::new(&frames[0]);
+    let iod = f64::from(fap::schema::iod(&frames[0]));
+    let local = |f: &fap::FcpSet| {
+        let h = model.head(f);
+        model.to_face(f).map(|p| h.invert(p))
+    };
+    let (mut sum, mut n) = (0.0, 0.0);
+    for w in frames.windows(2) {
+        let (a, b) = (local(&w[0]), local(&w[1]));
+        for id in sender::tracker::EDGE_POINTS {
+            let i = fap::schema::fcp(id);
+            sum += (b[i][0] - a[i][0]).powi(2);
+            n += 1.0;
+        }
+    }
+    100.0 * (sum / n).sqrt() / iod
+}
+
+/// What the two steadying steps buy on the real clips: the live tracker's
+/// edge-x smoothing cuts the sideways jitter of lips, lids and brows, and a
+/// file's zero-phase smoothing cuts it further without costing accuracy
+/// (measured: 1.77 → 0.56 → 0.44 % IOD on lp_d10; ratios 0.32–0.34 and 0.79–0.81).
+#[test]
+fn edge_smoothing_and_file_smoothing_steady_the_real_clips() {
+    let Some(data) = shared() else { return };
+    for name in ["lp_d10", "lp_d13", "lp_d18", "st_aoc"] {
+        let seq = data.join("real").join(name);
+        let r = load_reference(&seq).unwrap().unwrap();
+        let tracks = |live: bool, params: Option<sender::Params>| {
+            let opts = TrackOptions { live, params, ..Default::default() };
+            track_sequence(&seq, &opts, &mut |_, _| {}).unwrap().frames
+        };
+        let raw = tracks(true, Some(sender::Params { edge_x_smooth: 1.0, ..Default::default() }));
+        let live = tracks(true, None);
+        let file = tracks(false, None);
+        let (jr, jl, jf) = (edge_x_jitter(&raw), edge_x_jitter(&live), edge_x_jitter(&file));
+        let (nr, nl, nf) = (score(&raw, &r).mean_nme, score(&live, &r).mean_nme, score(&file, &r).mean_nme);
+        eprintln!(
+            "{name}: edge x jitter {jr:.2} → live {jl:.2} → file {jf:.2} % IOD; NME {nr:.2} → {nl:.2} → {nf:.2}"
+        );
+        assert!(jl <= 0.5 * jr, "{name}: live edge jitter {jl} vs {jr} unsmoothed");
+        assert!(jf <= 0.9 * jl, "{name}: file edge jitter {jf} vs {jl} live");
+        assert!(nl <= nr + 0.02 && nf <= nl + 0.02, "{name}: NME {nr} → {nl} → {nf}");
+    }
+}
