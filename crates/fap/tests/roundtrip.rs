@@ -62,6 +62,42 @@ proptest! {
         }
     }
 }
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 16, ..ProptestConfig::default() })]
+
+    /// The file encoder on random clips (the neutral face, every point
+    /// jittering and drifting by up to `amp` px a frame, any qscale,
+    /// keyint and packet size): its stream decodes to exactly the planner's
+    /// reconstruction, every frame comes back, and the mean error stays in
+    /// the budget whenever the budget is reachable at all (it always is
+    /// above the per-frame caps' floor; the check is against the budget or
+    /// the live encoder's own error, whichever is larger).
+    #[test]
+    fn look_ahead_streams_decode_to_the_plan(seed in any::<u64>(), q in 8u16..64, keyint in 5u32..80, k in 1u8..6, amp in 0.1f32..4.0) {
+        let n0 = neutral();
+        let mut rng = seed | 1;
+        let mut next = move || { rng ^= rng << 13; rng ^= rng >> 7; rng ^= rng << 17; (rng >> 40) as f32 / (1u64 << 24) as f32 - 0.5 };
+        let mut cur = n0;
+        let frames: Vec<FcpSet> = (0..70).map(|_| {
+            for p in cur.iter_mut() { p[0] += amp * next(); p[1] += amp * next(); }
+            cur
+        }).collect();
+        let params = Params { qscale: q, keyint, frames_per_packet: k, ..Params::default() };
+        let (pk, _) = fap::codec::encode_clip(&params, &frames, None, 25.0, (640, 490), None, true);
+        let (h, dec) = decode_packets(&pk).unwrap();
+        prop_assert_eq!(dec.len(), frames.len());
+        let header = fap::codec::CodecHeader::from_stream(&h).unwrap();
+        let target = fap::lookahead::target_error(q);
+        let (plan, _) = fap::lookahead::plan_for_error(&header, &frames, keyint, target, &fap::lookahead::LookaheadParams::default());
+        let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
+        prop_assert_eq!(&fap::lookahead::reconstruct(&header, &plan), &dec);
+        let (live, _) = fap::codec::encode_clip(&params, &frames, None, 25.0, (640, 490), None, false);
+        let live: Vec<FcpSet> = decode_packets(&live).unwrap().1.iter().map(|d| d.fcps).collect();
+        let err = fap::codec::coding_error(&frames, &dec)[0];
+        let live_err = fap::codec::coding_error(&frames, &live)[0];
+        prop_assert!(err <= target.max(live_err) + 1e-9, "error {} vs budget {} (live {})", err, target, live_err);
+    }
+}
 
 #[test]
 fn decoding_from_any_intra_packet_equals_the_full_decode() {
