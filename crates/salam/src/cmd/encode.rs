@@ -26,7 +26,8 @@ pub struct Args {
     /// Output .salam file.
     #[arg(long)]
     out: PathBuf,
-    /// Quantiser scale: step = MPEG-4 QP × unit weight × Q (larger = fewer bits, more error).
+    /// Quantiser scale: every step is Q × ES0/1024 px, head steps a third of that (larger = fewer
+    /// bits, more error; the file encoder spends a mean error of 0.95 % IOD × Q/32).
     #[arg(long, default_value_t = Params::default().qscale)]
     qscale: u16,
     /// An I-frame at least every N frames (late joiners wait at most N frames).
