@@ -22,8 +22,8 @@ use crate::mapping::Similarity;
 use crate::quant::HEAD_DIV;
 use crate::schema::FcpSet;
 
-/// Settings of the look-ahead search (the defaults are what was measured
-/// best on the shared clips; see `crates/fap/README.md`).
+/// Settings of the look-ahead search (the defaults are what measured best
+/// on the shared clips; the numbers are in the README's Coding section).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LookaheadParams {
     /// Bits are worth this much error (in expression steps): larger codes
@@ -135,7 +135,7 @@ fn path(
                     // member changes): then a zero costs its symbol and a
                     // change nothing more; else a zero costs nothing here
                     // and a change also turns the group flag on.
-                    let bits = match others.map(|o| o[t]) {
+                    let bits = match others.and_then(|o| o.get(t).copied()) {
                         None => p_bits(d),
                         Some(true) => p_bits(d),
                         Some(false) => {
