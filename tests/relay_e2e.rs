@@ -69,14 +69,14 @@ fn http_get(addr: &str, path: &str) -> String {
     buf.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default()
 }
 
-fn participants(addr: &str, room: &str) -> usize {
+/// `room` as the relay's `/rooms` lists it, if it exists.
+fn room_info(addr: &str, room: &str) -> Option<serde_json::Value> {
     let v: serde_json::Value = serde_json::from_str(&http_get(addr, "/rooms")).unwrap();
-    v["rooms"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|r| r["name"] == room)
-        .map_or(0, |r| r["participants"].as_array().unwrap().len())
+    v["rooms"].as_array().unwrap().iter().find(|r| r["name"] == room).cloned()
+}
+
+fn participants(addr: &str, room: &str) -> usize {
+    room_info(addr, room).map_or(0, |r| r["participants"].as_array().unwrap().len())
 }
 
 fn wait_participants(addr: &str, room: &str, n: usize) {
@@ -89,14 +89,7 @@ fn wait_participants(addr: &str, room: &str, n: usize) {
 
 /// Packets the relay has received on the first stream of `room`.
 fn stream_packets(addr: &str, room: &str) -> u64 {
-    let v: serde_json::Value = serde_json::from_str(&http_get(addr, "/rooms")).unwrap();
-    v["rooms"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|r| r["name"] == room)
-        .and_then(|r| r["streams"].get(0).and_then(|s| s["packets"].as_u64()))
-        .unwrap_or(0)
+    room_info(addr, room).and_then(|r| r["streams"].get(0).and_then(|s| s["packets"].as_u64())).unwrap_or(0)
 }
 
 fn view(addr: &str, room: &str, out: &Path, extra: &[&str]) -> Proc {

@@ -225,6 +225,15 @@ pub struct EncoderStats {
     pub costs: Costs,
 }
 
+/// What [`Encoder`] codes for one frame.
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    /// Tracked points: the live encoder decides the levels.
+    Points(&'a FcpSet),
+    /// Accumulated levels decided beforehand.
+    Levels(&'a [i32]),
+}
+
 /// Turns FCP frames into packets.
 pub struct Encoder {
     params: Params,
@@ -328,28 +337,25 @@ impl Encoder {
         confidence: Option<&[f32; NUM_FCP]>,
         timestamp_us: u64,
     ) -> Option<Packet> {
-        self.push_inner(fcps, confidence, timestamp_us, None)
+        self.push_inner(Input::Points(fcps), confidence, timestamp_us)
     }
 
     /// Codes one frame at levels chosen beforehand ([`crate::lookahead::plan`]:
-    /// the accumulated level of every channel, coding order). `fcps` is
-    /// only used for the statistics and the rate control.
+    /// the accumulated level of every channel, coding order).
     pub fn push_planned(
         &mut self,
-        fcps: &FcpSet,
+        planned: &[i32],
         confidence: Option<&[f32; NUM_FCP]>,
         timestamp_us: u64,
-        planned: &[i32],
     ) -> Option<Packet> {
-        self.push_inner(fcps, confidence, timestamp_us, Some(planned))
+        self.push_inner(Input::Levels(planned), confidence, timestamp_us)
     }
 
     fn push_inner(
         &mut self,
-        fcps: &FcpSet,
+        input: Input<'_>,
         confidence: Option<&[f32; NUM_FCP]>,
         timestamp_us: u64,
-        planned: Option<&[i32]>,
     ) -> Option<Packet> {
         let intra = self.frame == 0 || self.force_intra || self.since_intra >= self.params.keyint;
         let mut out = None;
@@ -377,9 +383,9 @@ impl Encoder {
         }
         // Head first: the expression FAPs are measured against the pose the
         // decoder will reconstruct, so head quantisation error is absorbed.
-        let levels = match planned {
-            Some(acc) => self.levels_for(acc, intra),
-            None => self.plan(fcps, intra),
+        let levels = match input {
+            Input::Levels(acc) => self.levels_for(acc, intra),
+            Input::Points(fcps) => self.plan(fcps, intra),
         };
         let mut dec = FapFrame::default();
         for (k, &level) in levels.iter().enumerate() {
@@ -404,8 +410,11 @@ impl Encoder {
             open.flags |= FLAG_FACE_LOST;
         }
         let bits = self.stats.costs.total() - before;
-        let err = tracked_error(&self.header.model, fcps, &self.last);
-        self.rc.update(bits, err);
+        if let Input::Points(fcps) = input {
+            // Only the live encoder's hold band listens to the rate control.
+            let err = tracked_error(&self.header.model, fcps, &self.last);
+            self.rc.update(bits, err);
+        }
         open.count += 1;
         self.frame = self.frame.wrapping_add(1);
         self.since_intra = self.since_intra.saturating_add(1);
@@ -530,7 +539,7 @@ pub fn encode_clip(
         let ts = (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
         let c = confidence.and_then(|c| c.get(i));
         packets.extend(match planned.as_ref().and_then(|p| p.get(i)) {
-            Some(levels) => enc.push_planned(f, c, ts, levels),
+            Some(levels) => enc.push_planned(levels, c, ts),
             None => enc.push(f, c, ts),
         });
     }
@@ -775,16 +784,8 @@ pub fn coding_error(input: &[FcpSet], decoded: &[FcpSet]) -> [f64; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sample;
     use crate::schema::Schema;
-
-    fn sample() -> Vec<FcpSet> {
-        let text = std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../data/sample/speech_salam/fcp_gt.json"
-        ))
-        .unwrap();
-        crate::Tracks::from_json(&text).unwrap().frames
-    }
 
     fn encode(frames: &[FcpSet], params: Params) -> (Vec<Packet>, Vec<FapFrame>) {
         let mut enc = Encoder::new(params, &frames[0], 25.0, 640, 490);

@@ -223,12 +223,7 @@ mod tests {
 
     #[test]
     fn export_of_a_decoded_stream_parses_back_to_the_same_values() {
-        let text = std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../data/sample/speech_salam/fcp_gt.json"
-        ))
-        .unwrap();
-        let frames = crate::Tracks::from_json(&text).unwrap().frames;
+        let frames = crate::sample();
         let mut enc = crate::codec::Encoder::new(crate::codec::Params::default(), &frames[0], 25.0, 0, 0);
         let mut pk = vec![enc.header(None)];
         for (i, f) in frames.iter().enumerate() {

@@ -135,12 +135,7 @@ mod tests {
 
     /// A plausible upright face (IOD ≈ 110 px).
     pub(crate) fn face() -> FcpSet {
-        let text = std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../data/sample/speech_salam/fcp_gt.json"
-        ))
-        .unwrap();
-        crate::Tracks::from_json(&text).unwrap().frames[0]
+        crate::sample()[0]
     }
 
     #[test]

@@ -52,3 +52,12 @@ pub mod tracks;
 
 pub use schema::{FcpSet, NUM_FCP, Point, Region};
 pub use tracks::{Tracks, TracksError};
+
+/// The bundled sample's ground truth (`data/sample/speech_salam`), for the
+/// crate's unit tests.
+#[cfg(test)]
+pub(crate) fn sample() -> Vec<FcpSet> {
+    Tracks::from_json(include_str!("../../../data/sample/speech_salam/fcp_gt.json"))
+        .expect("bundled sample parses")
+        .frames
+}

@@ -135,16 +135,11 @@ fn path(
                     // member changes): then a zero costs its symbol and a
                     // change nothing more; else a zero costs nothing here
                     // and a change also turns the group flag on.
-                    let bits = match others.and_then(|o| o.get(t).copied()) {
-                        None => p_bits(d),
-                        Some(true) => p_bits(d),
-                        Some(false) => {
-                            if d == 0 {
-                                0.0
-                            } else {
-                                p_bits(d) + gflag
-                            }
-                        }
+                    let coded_anyway = others.and_then(|o| o.get(t).copied()).unwrap_or(true);
+                    let bits = match (coded_anyway, d) {
+                        (true, _) => p_bits(d),
+                        (false, 0) => 0.0,
+                        (false, _) => p_bits(d) + gflag,
                     };
                     let c = c + if d.abs() > prange { BIG } else { p.lambda * bits };
                     if c < best.1 {
@@ -381,10 +376,7 @@ mod tests {
     /// A talking face with tracker-like jitter: the head sways, the jaw
     /// opens and closes, brows rise, and every tracked point jitters.
     fn clip() -> Vec<FcpSet> {
-        let n0: FcpSet =
-            crate::Tracks::from_json(include_str!("../../../data/sample/speech_salam/fcp_gt.json"))
-                .unwrap()
-                .frames[0];
+        let n0: FcpSet = crate::sample()[0];
         let mut seed = 9u64;
         let mut jitter = move || {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

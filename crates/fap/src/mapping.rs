@@ -205,6 +205,13 @@ impl NeutralModel {
         out
     }
 
+    /// All 29 points with the head motion `head` undone: neutral-face
+    /// coordinates, where a point that only moved with the head sits at its
+    /// neutral position.
+    pub fn head_relative(&self, fcps: &FcpSet, head: &Similarity) -> [[f64; 2]; NUM_FCP] {
+        self.to_face(fcps).map(|p| head.invert(p))
+    }
+
     /// The exact (unquantised) head transform of a frame.
     pub fn head(&self, fcps: &FcpSet) -> Similarity {
         Similarity::fit(&self.to_face(&self.fcps), &self.to_face(fcps))
@@ -217,11 +224,8 @@ impl NeutralModel {
     pub fn analyse(&self, fcps: &FcpSet, head: &Similarity) -> FapValues {
         let mut v = [0.0; FAP_SLOTS];
         let n = self.to_face(&self.fcps);
-        let c = self.to_face(fcps);
-        let d = |i: usize| {
-            let a = head.invert(c[i]);
-            [a[0] - n[i][0], a[1] - n[i][1]]
-        };
+        let c = self.head_relative(fcps, head);
+        let d = |i: usize| [c[i][0] - n[i][0], c[i][1] - n[i][1]];
         for r in &RULES {
             let di = d(r.point);
             for ((fap, sign), comp) in [(r.x, di[0]), (r.y, di[1])] {
@@ -308,16 +312,8 @@ impl NeutralModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sample;
     use crate::schema::Schema;
-
-    fn sample() -> Vec<FcpSet> {
-        let text = std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../data/sample/speech_salam/fcp_gt.json"
-        ))
-        .unwrap();
-        crate::Tracks::from_json(&text).unwrap().frames
-    }
 
     fn round(v: &FapValues) -> FapFrame {
         let mut f = FapFrame::default();

@@ -5,17 +5,10 @@
 
 use fap::codec::{Encoder, Params, decode_packets};
 use fap::packet::Packet;
-use fap::schema::FcpSet;
 use proptest::prelude::*;
 
-fn sample() -> Vec<FcpSet> {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/sample/speech_salam/fcp_gt.json"
-    ))
-    .unwrap();
-    fap::Tracks::from_json(&text).unwrap().frames
-}
+mod common;
+use common::sample;
 
 fn valid_stream(k: u8) -> Vec<u8> {
     let frames = sample();

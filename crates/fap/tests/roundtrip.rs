@@ -7,13 +7,10 @@ use fap::packet::Packet;
 use fap::schema::FcpSet;
 use proptest::prelude::*;
 
+mod common;
+
 fn neutral() -> FcpSet {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/sample/speech_salam/fcp_gt.json"
-    ))
-    .unwrap();
-    fap::Tracks::from_json(&text).unwrap().frames[0]
+    common::sample()[0]
 }
 
 proptest! {
@@ -101,12 +98,7 @@ proptest! {
 
 #[test]
 fn decoding_from_any_intra_packet_equals_the_full_decode() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/sample/speech_salam/fcp_gt.json"
-    ))
-    .unwrap();
-    let frames = fap::Tracks::from_json(&text).unwrap().frames;
+    let frames = common::sample();
     for k in [1u8, 4] {
         let mut enc = Encoder::new(
             Params { keyint: 13, frames_per_packet: k, ..Params::default() },

@@ -17,14 +17,8 @@ fn dir() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../proto/vectors"))
 }
 
-fn sample() -> Vec<fap::FcpSet> {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/sample/speech_salam/fcp_gt.json"
-    ))
-    .unwrap();
-    fap::Tracks::from_json(&text).unwrap().frames
-}
+mod common;
+use common::sample;
 
 fn make(name: &str) -> Vec<Packet> {
     let frames = sample();

@@ -23,20 +23,31 @@
 use fap::mapping::{NeutralModel, Similarity, derive_untracked};
 use fap::schema::{FcpSet, NUM_FCP, Schema};
 
-/// Head similarity and head-relative tracked points of one frame.
+/// Head similarity and head-relative points of one frame.
 struct Split {
-    head: [f64; 4],
+    head: Similarity,
     local: [[f64; 2]; NUM_FCP],
 }
 
 fn split(model: &NeutralModel, f: &FcpSet) -> Split {
-    let h = model.head(f);
-    let face = model.to_face(f);
-    let mut local = [[0.0; 2]; NUM_FCP];
-    for (l, p) in local.iter_mut().zip(face) {
-        *l = h.invert(p);
+    let head = model.head(f);
+    Split { head, local: model.head_relative(f, &head) }
+}
+
+/// The frame that head `h` and head-relative tracked points `local` give:
+/// untracked points derived as the decoder derives them.
+fn rebuild(model: &NeutralModel, h: &Similarity, local: &[[f64; 2]; NUM_FCP]) -> FcpSet {
+    let neutral = &model.fcps;
+    let mut canon = *neutral;
+    for i in Schema::get().tracked_indices() {
+        let p = model.frame.to_image(local[i]);
+        canon[i] = [p[0] as f32, p[1] as f32];
     }
-    Split { head: [h.zr, h.zi, h.t[0], h.t[1]], local }
+    derive_untracked(neutral, &mut canon);
+    canon.map(|c| {
+        let q = model.frame.to_image(h.apply(model.frame.to_face([f64::from(c[0]), f64::from(c[1])])));
+        [q[0] as f32, q[1] as f32]
+    })
 }
 
 /// `[1, 2, 1] / 4` of three values.
@@ -52,30 +63,23 @@ pub fn zero_phase(frames: &mut [FcpSet]) {
     }
     let model = NeutralModel::new(&frames[0]);
     let parts: Vec<Split> = frames.iter().map(|f| split(&model, f)).collect();
-    let tracked = Schema::get().tracked_indices();
-    let last = parts.len() - 1;
     // The last frame has no successor: averaging it with the past only
     // would make it lag, so it stays as tracked, like frame 1.
-    for t in 1..last {
+    for t in 1..parts.len() - 1 {
         let (a, b, c) = (&parts[t - 1], &parts[t], &parts[t + 1]);
-        let head: [f64; 4] = std::array::from_fn(|i| tap(a.head[i], b.head[i], c.head[i]));
-        let h = Similarity { zr: head[0], zi: head[1], t: [head[2], head[3]] };
-        // Head-relative positions, back in the neutral frame's image coordinates.
-        let mut canon = frames[0];
-        for &i in tracked.iter() {
-            let l = [
-                tap(a.local[i][0], b.local[i][0], c.local[i][0]),
-                tap(a.local[i][1], b.local[i][1], c.local[i][1]),
-            ];
-            let p = model.frame.to_image(l);
-            canon[i] = [p[0] as f32, p[1] as f32];
-        }
-        derive_untracked(&frames[0], &mut canon);
-        let out = &mut frames[t];
-        for (o, c) in out.iter_mut().zip(canon) {
-            let q = model.frame.to_image(h.apply(model.frame.to_face([f64::from(c[0]), f64::from(c[1])])));
+        let (ha, hb, hc) = (&a.head, &b.head, &c.head);
+        let h = Similarity {
+            zr: tap(ha.zr, hb.zr, hc.zr),
+            zi: tap(ha.zi, hb.zi, hc.zi),
+            t: [tap(ha.t[0], hb.t[0], hc.t[0]), tap(ha.t[1], hb.t[1], hc.t[1])],
+        };
+        let local: [[f64; 2]; NUM_FCP] = std::array::from_fn(|i| {
+            std::array::from_fn(|k| tap(a.local[i][k], b.local[i][k], c.local[i][k]))
+        });
+        let out = rebuild(&model, &h, &local);
+        for (o, q) in frames[t].iter_mut().zip(out) {
             if q[0].is_finite() && q[1].is_finite() {
-                *o = [q[0] as f32, q[1] as f32];
+                *o = q;
             }
         }
     }
@@ -148,21 +152,11 @@ mod tests {
         let model = NeutralModel::new(&s[0]);
         for f in &s[1..] {
             // Undo the head, derive again: nothing may move.
-            let h = model.head(f);
-            let mut canon = s[0];
-            for &i in Schema::get().tracked_indices().iter() {
-                let l = model
-                    .frame
-                    .to_image(h.invert(model.frame.to_face([f64::from(f[i][0]), f64::from(f[i][1])])));
-                canon[i] = [l[0] as f32, l[1] as f32];
-            }
-            derive_untracked(&s[0], &mut canon);
+            let p = split(&model, f);
+            let back = rebuild(&model, &p.head, &p.local);
             for i in 0..NUM_FCP {
-                let q = model
-                    .frame
-                    .to_image(h.apply(model.frame.to_face([f64::from(canon[i][0]), f64::from(canon[i][1])])));
                 assert!(
-                    (q[0] as f32 - f[i][0]).abs() < 1e-2 && (q[1] as f32 - f[i][1]).abs() < 1e-2,
+                    (back[i][0] - f[i][0]).abs() < 1e-2 && (back[i][1] - f[i][1]).abs() < 1e-2,
                     "point {i}"
                 );
             }

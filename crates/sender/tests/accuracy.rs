@@ -80,10 +80,7 @@ fn every_shared_sequence_stays_under_the_bars() {
 fn edge_x_jitter(frames: &[fap::FcpSet]) -> f64 {
     let model = fap::mapping::NeutralModel::new(&frames[0]);
     let iod = f64::from(fap::schema::iod(&frames[0]));
-    let local = |f: &fap::FcpSet| {
-        let h = model.head(f);
-        model.to_face(f).map(|p| h.invert(p))
-    };
+    let local = |f: &fap::FcpSet| model.head_relative(f, &model.head(f));
     let (mut sum, mut n) = (0.0, 0.0);
     for w in frames.windows(2) {
         let (a, b) = (local(&w[0]), local(&w[1]));

@@ -2,7 +2,7 @@
 //! (queueing only, no sockets), and the late-join replay.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use fap::packet::{FramePacket, Packet, StreamHeader};
+use fap::packet::{FramePacket, Packet};
 use server::control::ParticipantInfo;
 use server::metrics::Metrics;
 use server::room::{MemberHandle, Room};
@@ -37,14 +37,7 @@ fn bench(c: &mut Criterion) {
             room.join(info, MemberHandle { media: mt, ctrl: ct }, Instant::now(), &m);
             rx.push((mr, cr));
         }
-        let h = Packet::Header(StreamHeader {
-            version: 1,
-            fps: 30.0,
-            width: 640,
-            height: 480,
-            codec: vec![0; 64],
-            keyframe_jpeg: None,
-        });
+        let h = server::bench::header();
         room.publish(1, &h, &h.encode(), Instant::now(), &limits, &m).unwrap();
         let mut seq = 0;
         g.throughput(Throughput::Elements(n as u64));

@@ -255,7 +255,9 @@ async fn open_many(targets: Vec<Target>, concurrency: usize, failures: &AtomicU6
     out
 }
 
-fn header() -> Packet {
+/// The stream header the load generators publish: a relay only forwards
+/// it, so its codec bytes are filler.
+pub fn header() -> Packet {
     Packet::Header(StreamHeader {
         version: 1,
         fps: 30.0,

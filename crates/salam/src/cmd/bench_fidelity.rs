@@ -142,23 +142,19 @@ fn encode_stream(seq: &Seq) -> Result<Stream> {
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 85)
         .encode_image(&seq.frames[0])
         .context("keyframe JPEG")?;
-    let mut enc = fap::codec::Encoder::new(
-        fap::codec::Params::default(),
-        &seq.gt[0],
-        seq.fps as f32,
-        w as u16,
-        h as u16,
+    // The live encoder: these ratios were measured with it (conservative
+    // beside the file encoder's look-ahead).
+    let (packets, stats) = fap::codec::encode_clip(
+        &fap::codec::Params::default(),
+        &seq.gt,
+        None,
+        seq.fps,
+        (w as u16, h as u16),
+        Some(jpeg.clone()),
+        false,
     );
-    let header = enc.header(Some(jpeg.clone()));
-    let header_bytes = header.encode().len() as u64;
-    let mut packets = vec![header];
-    for (k, f) in seq.gt.iter().enumerate() {
-        let ts = (k as f64 * 1e6 / seq.fps) as u64;
-        packets.extend(enc.push(f, None, ts));
-    }
-    packets.extend(enc.flush());
-    let stats = enc.stats().clone();
-    let neutral = enc.codec_header().model.fcps;
+    let header_bytes = packets.first().map_or(0, |p| p.encode().len()) as u64;
+    let neutral = seq.gt[0];
     let (_, frames) = fap::codec::decode_packets(&packets).context("decoding our own stream")?;
     if frames.len() != seq.gt.len() {
         bail!("{}: decoded {} frames of {}", seq.name, frames.len(), seq.gt.len());

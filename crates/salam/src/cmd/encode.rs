@@ -168,21 +168,6 @@ fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec
     Ok(out)
 }
 
-/// Encodes frames; returns (packets incl. header and End, the encoder's
-/// stats). `live`: frame by frame as `salam send` does, else with whole-clip
-/// look-ahead ([`fap::codec::encode_clip`]).
-pub fn encode_frames(
-    frames: &[FcpSet],
-    confidence: Option<&[[f32; 29]]>,
-    params: Params,
-    fps: f64,
-    size: (u16, u16),
-    keyframe: Option<Vec<u8>>,
-    live: bool,
-) -> (Vec<Packet>, fap::codec::EncoderStats) {
-    fap::codec::encode_clip(&params, frames, confidence, fps, size, keyframe, !live)
-}
-
 /// Runs `salam encode`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let is_seq = args.input.is_dir()
@@ -206,7 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("encoding {} frames", input.frames.len()));
     let (packets, stats) =
-        encode_frames(&input.frames, conf, params.clone(), input.fps, size, keyframe, args.live);
+        fap::codec::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, !args.live);
     let file = fap::container::write(&packets);
     std::fs::write(&args.out, &file).with_context(|| format!("{}: cannot write", args.out.display()))?;
     // Decode what we wrote: the error is what a receiver will see.
@@ -229,7 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ks.dedup();
     for k in ks {
         let p = Params { frames_per_packet: k, ..params.clone() };
-        let (_, s) = encode_frames(&input.frames, conf, p, input.fps, size, None, args.live);
+        let (_, s) = fap::codec::encode_clip(&p, &input.frames, conf, input.fps, size, None, !args.live);
         let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * s.packets) as f64;
         wire.push(
             json!({"frames_per_packet": k, "packets": s.packets, "envelope_kbps": kbps(s.packet_bytes as f64),
