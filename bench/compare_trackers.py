@@ -69,19 +69,30 @@ def load_reference(seq, ibug):
     return out
 
 
-def score(tracks, ref, regions=None):
+def load_unscored(seq):
+    """0-based indices of the points meta.json marks reference_unreliable."""
+    meta = os.path.join(seq, "meta.json")
+    if not os.path.exists(meta):
+        return set()
+    with open(meta) as f:
+        pts = json.load(f).get("reference_unreliable", {}).get("points", [])
+    return {int(i) - 1 for i in pts}
+
+
+def score(tracks, ref, regions=None, unscored=()):
     errs, last, fails = [], None, 0
     per_region = {}
+    pts = [i for i in TRACKED if i not in unscored]
     for t, r in list(zip(tracks, ref))[1:]:
         if r is None:
             continue
         d = np.hypot(*(r[8] - r[26]))
-        e = 100.0 * np.hypot(*(t[TRACKED] - r[TRACKED]).T) / d
+        e = 100.0 * np.hypot(*(t[pts] - r[pts]).T) / d
         errs.append(e.mean())
         last = e.mean()
         fails += int((e > 10.0).any())
         if regions:
-            for k, i in enumerate(TRACKED):
+            for k, i in enumerate(pts):
                 per_region.setdefault(regions[i], []).append(e[k])
     n = max(len(errs), 1)
     out = {"mean": float(np.mean(errs)), "final": float(last), "fail": 100.0 * fails / n}
@@ -166,6 +177,7 @@ def main():
     results = {}
     for kind, name, seq in seqs:
         ref = load_reference(seq, ibug)
+        unscored = load_unscored(seq)
         init = load_init(seq)
         for m in methods:
             fps = None
@@ -175,7 +187,7 @@ def main():
                 frames = track_lk(seq, init)
             else:
                 frames = [init] * len(ref)
-            s = score(frames, ref, regions if args.regions else None)
+            s = score(frames, ref, regions if args.regions else None, unscored)
             s["fps"] = fps
             results.setdefault(name, {})[m] = s
             fps_s = f"{fps:7.0f}" if fps else "      -"

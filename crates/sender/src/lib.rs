@@ -13,6 +13,7 @@ pub mod eval;
 pub mod init;
 pub mod input;
 pub mod ncc;
+pub mod pose;
 pub mod smooth;
 pub mod tracker;
 pub mod warp;

@@ -32,6 +32,7 @@
 
 use crate::input::Frame;
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
+use crate::pose::{Pose, depth_at, fcp_depths};
 use crate::warp::Affine;
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
 
@@ -145,6 +146,10 @@ pub struct Params {
     /// relative to the head is slow. The search itself still starts from
     /// the raw match.
     pub edge_x_smooth: f32,
+    /// Scale of the generic face depth the head pose uses
+    /// ([`crate::pose::fcp_depth`]): 1 = anthropometric means, 0 = a flat
+    /// face (the planar similarity or affine map of `affine`).
+    pub depth: f32,
 }
 
 /// Tracked points on a horizontal edge, whose x [`Params::edge_x_smooth`] steadies.
@@ -188,6 +193,7 @@ impl Default for Params {
             lower_tol: 0.08,
             close_reach: 1.0,
             edge_x_smooth: 0.3,
+            depth: 0.5,
         }
     }
 }
@@ -240,6 +246,8 @@ struct PaperState {
 
 struct Anchor {
     at: [f32; 2],
+    /// Depth of the generic face here (px), for the head pose.
+    z: f32,
     t: Template,
     /// Template at the coarse pyramid level (4× wider context) and its position there.
     coarse: Template,
@@ -253,7 +261,11 @@ const COARSE: u32 = 2;
 struct DefaultState {
     p: Params,
     init: FcpSet,
-    head: Affine,
+    head: Pose,
+    /// Depth (px) of each FCP of the generic face scaled to this one.
+    depth: [f32; NUM_FCP],
+    /// The head pose near each tracked point (its depth applied), this frame.
+    local: Vec<Affine>,
     anchors: Vec<Anchor>,
     templates: Vec<Template>,
     /// Canonical (frame-1) positions of the tracked points, in TRACKED order.
@@ -273,6 +285,7 @@ struct DefaultState {
     close_step: f32,
     open_step: f32,
     src: Vec<[f32; 2]>,
+    src_z: Vec<f32>,
     dst: Vec<[f32; 2]>,
     w0: Vec<f32>,
     w: Vec<f32>,
@@ -417,12 +430,14 @@ impl DefaultState {
         first.half_into(&mut half);
         half.half_into(&mut quarter);
         let to_coarse = Affine::to_level(COARSE);
+        let depth = fcp_depths(init, p.depth);
         let anchors = pick_anchors(first, init, p.anchors)
             .into_iter()
             .map(|at| {
                 let at_coarse = to_coarse.apply(at);
                 Anchor {
                     at,
+                    z: depth_at(init, &depth, at),
                     t: Template::cut_with(first, &Affine::IDENTITY, at, true, p.anchor_fine),
                     coarse: Template::cut(&quarter, &Affine::IDENTITY, at_coarse, true),
                     at_coarse,
@@ -443,7 +458,9 @@ impl DefaultState {
         DefaultState {
             p,
             init: *init,
-            head: Affine::IDENTITY,
+            head: Pose::IDENTITY,
+            depth,
+            local: vec![Affine::IDENTITY; TRACKED.len()],
             anchors,
             templates,
             u: TRACKED.iter().map(|&id| init[fcp(id)]).collect(),
@@ -458,6 +475,7 @@ impl DefaultState {
             close_step: p.close_step * d,
             open_step: p.open_step * d,
             src: Vec::with_capacity(k),
+            src_z: Vec::with_capacity(k),
             dst: Vec::with_capacity(k),
             w0: Vec::with_capacity(k),
             w: Vec::with_capacity(k),
@@ -467,10 +485,9 @@ impl DefaultState {
 
     /// Computes the ¼-resolution frame around the predicted anchors only.
     fn coarse_roi(&mut self, frame: &Frame) {
-        let map = self.head.at_level(COARSE);
         let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
         for a in &self.anchors {
-            let p = map.apply(a.at_coarse);
+            let p = self.head.local(a.z).at_level(COARSE).apply(a.at_coarse);
             for i in 0..2 {
                 lo[i] = lo[i].min(p[i]);
                 hi[i] = hi[i].max(p[i]);
@@ -510,13 +527,14 @@ impl DefaultState {
         self.coarse_roi(frame);
         let from_coarse = Affine::to_level(COARSE).inverse().unwrap_or(Affine::IDENTITY);
         self.src.clear();
+        self.src_z.clear();
         self.dst.clear();
         self.w0.clear();
-        let map = self.head.at_level(COARSE);
         for a in &self.anchors {
             if !a.coarse.textured {
                 continue;
             }
+            let map = self.head.local(a.z).at_level(COARSE);
             let n = search(&self.quarter, &map, a.at_coarse, self.p.head_radius, &a.coarse, sc);
             let (dx, dy, s) = best(&sc.scores, n);
             if s < 0.5 {
@@ -524,15 +542,26 @@ impl DefaultState {
             }
             let c = [a.at_coarse[0] + dx as f32, a.at_coarse[1] + dy as f32];
             self.src.push(a.at);
+            self.src_z.push(a.z);
             self.dst.push(from_coarse.apply(map.apply(c)));
             self.w0.push(s.max(0.0));
         }
         let cut = self.p.head_cut * (1 << COARSE) as f32;
         if self.src.len() >= 3
-            && let Some(m) =
-                Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, self.p.affine, &mut self.w)
+            && let Some(m) = self.fit_head(cut)
         {
             self.head = m;
+        }
+    }
+
+    /// The robust head fit of the anchor matches in `src`/`dst`: the rigid
+    /// 3-D pose, or with `depth` 0 the planar similarity (affine).
+    fn fit_head(&mut self, cut: f32) -> Option<Pose> {
+        if self.p.depth > 0.0 {
+            Pose::fit_robust(&self.src, &self.src_z, &self.dst, &self.w0, cut, &mut self.w)
+        } else {
+            Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, self.p.affine, &mut self.w)
+                .map(|m| Pose::from_affine(&m))
         }
     }
 
@@ -540,10 +569,11 @@ impl DefaultState {
     /// sets `head` and returns the share of anchors that agree with it.
     fn fine_fit(&mut self, frame: &Frame, radius: usize, sc: &mut Scratch) -> Option<f32> {
         self.src.clear();
+        self.src_z.clear();
         self.dst.clear();
         self.w0.clear();
-        let prev = self.head;
         for a in &self.anchors {
+            let prev = self.head.local(a.z);
             let n = search(frame, &prev, a.at, radius, &a.t, sc);
             let (dx, dy, s) = best(&sc.scores, n);
             if s < 0.6 {
@@ -553,15 +583,14 @@ impl DefaultState {
             let start = [a.at[0] + dx as f32 + o[0], a.at[1] + dy as f32 + o[1]];
             let (q, s) = refine(frame, &prev, start, &a.t, self.p.anchor_steps, self.p.anchor_fine, sc);
             self.src.push(a.at);
+            self.src_z.push(a.z);
             self.dst.push(prev.apply(q));
             self.w0.push(s.max(0.0));
         }
         if self.src.len() < 3 {
             return None;
         }
-        let m =
-            Affine::fit_robust(&self.src, &self.dst, &self.w0, self.p.head_cut, self.p.affine, &mut self.w)?;
-        self.head = m;
+        self.head = self.fit_head(self.p.head_cut)?;
         let kept: f32 = self.w.iter().zip(&self.w0).map(|(w, w0)| if *w0 > 0.0 { w / w0 } else { 0.0 }).sum();
         Some((kept / self.anchors.len().max(1) as f32).clamp(0.0, 1.0))
     }
@@ -598,7 +627,7 @@ impl DefaultState {
             c[1] = hi - half;
             ry = half as usize;
         }
-        let (nx, ny) = search_rect(frame, &self.head, c, rx, ry, &self.templates[k], sc);
+        let (nx, ny) = search_rect(frame, &self.local[k], c, rx, ry, &self.templates[k], sc);
         let (rx, ry) = (rx as isize, ry as isize);
         let prev = self.u[k];
         let sg = self.sigma[k];
@@ -677,8 +706,9 @@ impl DefaultState {
     /// misses one patch pixel at a time.
     fn warm_cache(&self, frame: &Frame) {
         let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-        for p in self.anchors.iter().map(|a| a.at).chain(self.u.iter().copied()) {
-            let q = self.head.apply(p);
+        let tracked = self.u.iter().zip(TRACKED).map(|(&p, id)| (p, self.depth[fcp(id)]));
+        for (p, z) in self.anchors.iter().map(|a| (a.at, a.z)).chain(tracked) {
+            let q = self.head.apply(p, z);
             for i in 0..2 {
                 lo[i] = lo[i].min(q[i]);
                 hi[i] = hi[i].max(q[i]);
@@ -700,6 +730,9 @@ impl DefaultState {
     fn track(&mut self, frame: &Frame, sc: &mut Scratch) -> (FcpSet, Confidence) {
         self.warm_cache(frame);
         let head_conf = self.update_head(frame, sc);
+        for (l, id) in self.local.iter_mut().zip(TRACKED) {
+            *l = self.head.local(self.depth[fcp(id)]);
+        }
         let mut conf = [head_conf; NUM_FCP];
         let lips0 = self.u[0][1] + self.u[1][1];
         let opening0 = self.u[1][1] - self.u[0][1];
@@ -748,7 +781,7 @@ impl DefaultState {
                 conf[fcp(id)] = 0.5 * m.1.max(0.0);
                 continue;
             }
-            let (q, s) = refine(frame, &self.head, m.0, &self.templates[k], self.p.point_steps, true, sc);
+            let (q, s) = refine(frame, &self.local[k], m.0, &self.templates[k], self.p.point_steps, true, sc);
             // A refinement that runs away from the integer peak is not trusted.
             self.u[k] = if (q[0] - m.0[0]).abs() <= 1.0 && (q[1] - m.0[1]).abs() <= 1.0 { q } else { m.0 };
             self.u[k][1] = self.u[k][1].clamp(min_y.min(max_y), max_y);
@@ -764,6 +797,7 @@ impl DefaultState {
         }
         // The one rule for untracked points, shared with the decoder's synthesis.
         fap::mapping::derive_untracked(&self.init, &mut canon);
-        (canon.map(|p| self.head.apply(p)), conf)
+        let image = std::array::from_fn(|i| self.head.apply(canon[i], self.depth[i]));
+        (image, conf)
     }
 }

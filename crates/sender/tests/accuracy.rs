@@ -1,9 +1,11 @@
-//! Accuracy bars on every shared sequence (`../shared/data`): the default
-//! tracker must stay under 1 % mean NME with ≤ 1 % failed frames on the
-//! synthetic clips, under 4.5 % with ≤ 70 % failed frames on the real clips
-//! (the dlib reference itself is off on raised brows), and beat both the paper's
-//! method and standing still on every one. Skipped with a message when the
-//! data is missing, but failing when `CI` is set.
+//! Accuracy bars on every sequence the shared data folders hold
+//! (`../shared/data/{synth,real}`, however many: a new clip extends the
+//! test): the default tracker must stay under 1 % mean NME with ≤ 1 % failed
+//! frames on the synthetic clips, under 4.5 % with ≤ 70 % failed frames on
+//! the real clips, and beat both the paper's method and standing still on
+//! every one. Points a clip's `meta.json` marks `reference_unreliable` are
+//! not scored. Skipped with a message when the data is missing, but
+//! failing when `CI` is set.
 
 use sender::eval::{Score, load_reference, score};
 use sender::{Method, TrackOptions, track_sequence};
@@ -19,6 +21,15 @@ fn shared() -> Option<PathBuf> {
     None
 }
 
+/// Every sequence folder of one kind (`synth` or `real`), sorted.
+fn clips(data: &Path, kind: &str) -> Vec<PathBuf> {
+    let mut names: Vec<_> = std::fs::read_dir(data.join(kind))
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join("frames").is_dir()).collect())
+        .unwrap_or_default();
+    names.sort();
+    names
+}
+
 fn run(seq: &Path, method: Method) -> Score {
     let opts = TrackOptions { method, ..Default::default() };
     let t = track_sequence(seq, &opts, &mut |_, _| {}).unwrap();
@@ -31,21 +42,16 @@ fn run(seq: &Path, method: Method) -> Score {
 fn every_shared_sequence_stays_under_the_bars() {
     let Some(data) = shared() else { return };
     let mut failures = Vec::new();
-    let mut n = 0;
     for kind in ["synth", "real"] {
-        let mut names: Vec<_> = std::fs::read_dir(data.join(kind))
-            .unwrap()
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.join("frames").is_dir())
-            .collect();
-        names.sort();
+        let names = clips(&data, kind);
+        assert!(!names.is_empty(), "no {kind} sequences in {}", data.display());
         for seq in names {
-            n += 1;
             let name = seq.file_name().unwrap().to_string_lossy().to_string();
             let d = run(&seq, Method::Default);
             let paper = run(&seq, Method::Paper);
             let r = load_reference(&seq).unwrap().unwrap();
             let init: Vec<_> = r.iter().map(|_| r[0].unwrap()).collect();
+            assert_eq!(r.unscored, sender::eval::load_unreliable(&seq).unwrap(), "{name}");
             let still = score(&init, &r);
             eprintln!(
                 "{name:34} default {:5.2} % (final {:5.2}, fail {:4.1} %)  paper {:5.2}  static {:5.2}",
@@ -72,7 +78,6 @@ fn every_shared_sequence_stays_under_the_bars() {
             }
         }
     }
-    assert_eq!(n, 10, "expected 6 synthetic and 4 real sequences in {}", data.display());
     assert!(failures.is_empty(), "{failures:#?}");
 }
 
@@ -100,8 +105,8 @@ fn edge_x_jitter(frames: &[fap::FcpSet]) -> f64 {
 #[test]
 fn edge_smoothing_and_file_smoothing_steady_the_real_clips() {
     let Some(data) = shared() else { return };
-    for name in ["lp_d10", "lp_d13", "lp_d18", "st_aoc"] {
-        let seq = data.join("real").join(name);
+    for seq in clips(&data, "real") {
+        let name = seq.file_name().unwrap().to_string_lossy().to_string();
         let r = load_reference(&seq).unwrap().unwrap();
         let tracks = |live: bool, params: Option<sender::Params>| {
             let opts = TrackOptions { live, params, ..Default::default() };

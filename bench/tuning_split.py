@@ -1,0 +1,120 @@
+#!/usr/bin/env python3
+"""Choose tracker constants on one half of the clips, report them on the other.
+
+The honest-evaluation protocol for `sender::Params`: every clip found under
+DATA/synth and DATA/real (any number; a new clip joins a half by itself) is
+put in half A or B — within each kind, clips sorted by a hash of their name
+(FNV-1a) alternate A, B, A, … so the split is fixed per name and balanced
+per kind. For each half in turn, the constants named in --grid are chosen on
+that half (coordinate descent from the current defaults, each value scored
+as the mean of the real clips' mean NME plus the mean of the synthetic
+clips'), then reported on the other half, which had no say. Both tables
+are printed (markdown), with the clips used for choosing beside them, so the
+gap between "tuned on" and "never seen" is visible.
+
+Scoring is bench/compare_trackers.py's (NME over the 13 tracked points,
+frames 2..N, `reference_unreliable` points left out).
+
+    python3 bench/tuning_split.py --grid '{"depth": [0, 0.5, 1]}' [--data ../shared/data] [--bin target/release/salam]
+"""
+
+import argparse
+import concurrent.futures as cf
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import compare_trackers as ct  # noqa: E402
+
+
+def fnv1a(name):
+    h = 0xCBF29CE484222325
+    for b in name.encode():
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def split(data):
+    halves = {"A": [], "B": []}
+    for kind in ("synth", "real"):
+        d = os.path.join(data, kind)
+        if not os.path.isdir(d):
+            continue
+        names = [n for n in os.listdir(d) if os.path.isdir(os.path.join(d, n, "frames"))]
+        for i, n in enumerate(sorted(names, key=fnv1a)):
+            halves["AB"[i % 2]].append((kind, n, os.path.join(d, n)))
+    return halves
+
+
+def run_clip(args, ibug, regions, clip, params):
+    kind, name, seq = clip
+    frames, _ = ct.track_salam(args.bin, seq, "default", json.dumps(params) if params else None)
+    ref = ct.load_reference(seq, ibug)
+    s = ct.score(frames, ref, regions, ct.load_unscored(seq))
+    return name, kind, s
+
+
+def evaluate(args, ibug, regions, clips, params, pool):
+    futs = [pool.submit(run_clip, args, ibug, regions, c, params) for c in clips]
+    return [f.result() for f in futs]
+
+
+def objective(rows):
+    by = {}
+    for _, kind, s in rows:
+        by.setdefault(kind, []).append(s["mean"])
+    return sum(sum(v) / len(v) for v in by.values())
+
+
+def choose(args, ibug, regions, clips, grid, pool):
+    params = {}
+    best = objective(evaluate(args, ibug, regions, clips, params, pool))
+    log = [f"defaults: {best:.3f}"]
+    for key, values in grid.items():
+        for v in values:
+            trial = dict(params, **{key: v})
+            o = objective(evaluate(args, ibug, regions, clips, trial, pool))
+            log.append(f"{key}={v}: {o:.3f}")
+            if o < best - 1e-9:
+                best, params = o, trial
+    return params, log
+
+
+def table(rows):
+    out = ["| clip | mean NME | final | frames > 10 % | mouth | eyes | brows | nose |",
+           "|---|---|---|---|---|---|---|---|"]
+    for name, kind, s in sorted(rows, key=lambda r: (r[1], r[0])):
+        r = s.get("regions", {})
+        reg = " | ".join(f"{r[k]:.2f}" if k in r else "–" for k in ("mouth", "eye", "brow", "nose"))
+        tag = " (real)" if kind == "real" else ""
+        out.append(f"| {name}{tag} | {s['mean']:.2f} | {s['final']:.2f} | {s['fail']:.1f} % | {reg} |")
+    return "\n".join(out)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", default=os.path.join(ct.ROOT, "..", "shared", "data"))
+    ap.add_argument("--bin", default=os.path.join(ct.ROOT, "target", "release", "salam"))
+    ap.add_argument("--grid", required=True, help='JSON: {"param": [values, ...], ...}')
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
+    args = ap.parse_args()
+    grid = json.loads(args.grid)
+    ibug, regions = ct.load_schema()
+    halves = split(args.data)
+    with cf.ThreadPoolExecutor(args.jobs) as pool:
+        for tune, held in (("A", "B"), ("B", "A")):
+            params, log = choose(args, ibug, regions, halves[tune], grid, pool)
+            names = ", ".join(n for _, n, _ in halves[tune])
+            print(f"## Chosen on half {tune} ({names})\n")
+            print("search: " + "; ".join(log))
+            print(f"\nchosen: {json.dumps(params) if params else 'the defaults'}\n")
+            print(f"### Half {tune} (used for choosing)\n")
+            print(table(evaluate(args, ibug, regions, halves[tune], params, pool)) + "\n")
+            print(f"### Half {held} (held out)\n")
+            print(table(evaluate(args, ibug, regions, halves[held], params, pool)) + "\n", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
