@@ -129,7 +129,7 @@ def track_lk(seq, init):
     return out
 
 
-def track_salam(bin_path, seq, method, params=None):
+def track_salam(bin_path, seq, method, params=None, extra=()):
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tf:
         out = tf.name
     live = method == "live"
@@ -138,6 +138,7 @@ def track_salam(bin_path, seq, method, params=None):
         cmd += ["--live"]
     if params:
         cmd += ["--params", params]
+    cmd += list(extra)
     t0 = time.perf_counter()
     res = subprocess.run(cmd, check=True, stderr=subprocess.PIPE, text=True)
     secs = time.perf_counter() - t0
@@ -159,7 +160,9 @@ def main():
     ap.add_argument("--params", help="JSON tuning passed to --method default")
     ap.add_argument("--regions", action="store_true", help="also print per-region NME")
     ap.add_argument("--json", help="write all numbers here")
+    ap.add_argument("--markdown", help="write one per-region table per method here (implies --regions)")
     args = ap.parse_args()
+    args.regions = args.regions or bool(args.markdown)
     ibug, regions = load_schema()
     if not args.no_build:
         subprocess.run(["cargo", "build", "--release", "-q", "-p", "salam"], cwd=ROOT, check=True)
@@ -213,7 +216,29 @@ def main():
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=1)
+    if args.markdown:
+        with open(args.markdown, "w") as f:
+            f.write(markdown(results, seqs, methods))
     return 0
+
+
+def markdown(results, seqs, methods):
+    """One table per method: all-points and per-region mean NME, final, failures."""
+    names = {"default": "salam (file)", "live": "salam --live", "paper": "--method paper",
+             "lk": "OpenCV LK", "static": "static"}
+    out = []
+    for m in methods:
+        out.append(f"**{names.get(m, m)}**\n")
+        out.append("| clip | all | mouth | eyes | brows | nose | final | frames > 10 % |")
+        out.append("|---|---|---|---|---|---|---|---|")
+        for kind, name, seq in seqs:
+            s = results[name][m]
+            r = s.get("regions", {})
+            reg = " | ".join(f"{r[k]:.2f}" if k in r else "–" for k in ("mouth", "eye", "brow", "nose"))
+            tag = " (real)" if kind == "real" else ""
+            out.append(f"| {name}{tag} | {s['mean']:.2f} | {reg} | {s['final']:.2f} | {s['fail']:.1f} |")
+        out.append("")
+    return "\n".join(out) + "\n"
 
 
 if __name__ == "__main__":

@@ -13,9 +13,13 @@ are printed (markdown), with the clips used for choosing beside them, so the
 gap between "tuned on" and "never seen" is visible.
 
 Scoring is bench/compare_trackers.py's (NME over the 13 tracked points,
-frames 2..N, `reference_unreliable` points left out).
+frames 2..N, `reference_unreliable` points left out). With
+--train-mouth-model the mouth's shape model is trained too, on the
+references of the tuning half only (bench/train_mouth_model.py), and used
+on both halves, so the held-out half is also unseen by the model.
 
     python3 bench/tuning_split.py --grid '{"depth": [0, 0.5, 1]}' [--data ../shared/data] [--bin target/release/salam]
+    python3 bench/tuning_split.py --train-mouth-model --grid '{"mouth_model": [false, true]}'
 """
 
 import argparse
@@ -26,6 +30,8 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import compare_trackers as ct  # noqa: E402
+import train_mouth_model  # noqa: E402
+import tempfile  # noqa: E402
 
 
 def fnv1a(name):
@@ -49,7 +55,8 @@ def split(data):
 
 def run_clip(args, ibug, regions, clip, params):
     kind, name, seq = clip
-    frames, _ = ct.track_salam(args.bin, seq, "default", json.dumps(params) if params else None)
+    extra = ["--mouth-model", args.model_file] if args.model_file else []
+    frames, _ = ct.track_salam(args.bin, seq, "default", json.dumps(params) if params else None, extra)
     ref = ct.load_reference(seq, ibug)
     s = ct.score(frames, ref, regions, ct.load_unscored(seq))
     return name, kind, s
@@ -98,17 +105,27 @@ def main():
     ap.add_argument("--bin", default=os.path.join(ct.ROOT, "target", "release", "salam"))
     ap.add_argument("--grid", required=True, help='JSON: {"param": [values, ...], ...}')
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--train-mouth-model", action="store_true",
+                    help="train the mouth's shape model on the tuning half's references")
     args = ap.parse_args()
+    args.model_file = None
     grid = json.loads(args.grid)
     ibug, regions = ct.load_schema()
     halves = split(args.data)
     with cf.ThreadPoolExecutor(args.jobs) as pool:
         for tune, held in (("A", "B"), ("B", "A")):
+            if args.train_mouth_model:
+                args.model_file = os.path.join(tempfile.mkdtemp(), f"mouth_{tune}.json")
+                model = train_mouth_model.train([seq for _, _, seq in halves[tune]])
+                with open(args.model_file, "w") as f:
+                    json.dump(model, f)
             params, log = choose(args, ibug, regions, halves[tune], grid, pool)
             names = ", ".join(n for _, n, _ in halves[tune])
             print(f"## Chosen on half {tune} ({names})\n")
             print("search: " + "; ".join(log))
             print(f"\nchosen: {json.dumps(params) if params else 'the defaults'}\n")
+            if args.model_file:
+                print(f"mouth model trained on half {tune} only\n")
             print(f"### Half {tune} (used for choosing)\n")
             print(table(evaluate(args, ibug, regions, halves[tune], params, pool)) + "\n")
             print(f"### Half {held} (held out)\n")

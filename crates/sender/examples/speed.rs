@@ -1,6 +1,6 @@
 //! Tracker-only speed without criterion, reading the process CPU time so a
 //! busy machine does not inflate the number (criterion measures wall time):
-//! `cargo run --release -p sender --example speed -- SEQ [N] [--paper]`
+//! `cargo run --release -p sender --example speed -- SEQ [N] [--paper] [--params JSON]`
 
 use sender::{Method, Tracker, init::load_init, input::FrameSource};
 use std::path::PathBuf;
@@ -21,7 +21,13 @@ fn main() {
     let method = if args.iter().any(|a| a == "--paper") { Method::Paper } else { Method::Default };
     let frames: Vec<_> = FrameSource::open(&seq).unwrap().take(60).map(|f| f.unwrap()).collect();
     let init = load_init(&seq.join("fcp_init.json"), frames[0].width, frames[0].height).unwrap();
-    let mut t = Tracker::new(method, &frames[0], &init);
+    let params = args
+        .iter()
+        .position(|a| a == "--params")
+        .and_then(|i| args.get(i + 1))
+        .map(|j| serde_json::from_str(j).unwrap_or_else(|e| panic!("--params: {e}")))
+        .unwrap_or_default();
+    let mut t = Tracker::with_params(method, &frames[0], &init, params);
     let (c0, w0) = (cpu_seconds(), std::time::Instant::now());
     let mut sink = 0f32;
     for k in 0..n {

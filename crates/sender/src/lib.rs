@@ -14,6 +14,8 @@ pub mod init;
 pub mod input;
 pub mod ncc;
 pub mod pose;
+pub mod scale;
+pub mod shape;
 pub mod smooth;
 pub mod tracker;
 pub mod warp;
@@ -37,6 +39,9 @@ pub struct TrackOptions {
     /// smoothing over neighbouring frames ([`smooth::zero_phase`], which
     /// the default method otherwise applies to a whole file).
     pub live: bool,
+    /// The mouth's shape model; `None` for the built-in one
+    /// ([`shape::MouthModel::builtin`]; [`Params::mouth_model`] turns it off).
+    pub mouth_model: Option<shape::MouthModel>,
 }
 
 /// Why tracking a sequence failed.
@@ -76,7 +81,13 @@ pub fn track_sequence(
     let first = src.next().ok_or_else(|| input::InputError::NoFrames(src.name().to_path_buf()))??;
     let init = init::load_init(&init_path, first.width, first.height)?;
     let fps = src.fps().or(opts.fps).unwrap_or(25.0);
-    let mut tracker = Tracker::with_params(opts.method, &first, &init, opts.params.unwrap_or_default());
+    let mut tracker = Tracker::with_model(
+        opts.method,
+        &first,
+        &init,
+        opts.params.unwrap_or_default(),
+        opts.mouth_model.clone(),
+    );
     let mut frames = vec![init];
     let mut confidence = vec![[1.0; fap::NUM_FCP]];
     progress(1, total);

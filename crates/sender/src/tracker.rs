@@ -4,7 +4,8 @@
 //!   window in the previous frame is correlated (normalised, no mean removal)
 //!   over the 21×21 window around the same integer position in the new frame;
 //!   the best match is the new position. Kept as the baseline we report against.
-//! * [`Method::Default`]: a head transform (similarity, robust IRLS fit) from
+//! * [`Method::Default`]: a head transform (similarity, robust IRLS fit, or
+//!   with [`Params::depth`] the rigid 3-D pose of [`crate::pose`]) from
 //!   textured rigid anchors matched against their frame-1 templates; every
 //!   tracked point then matched against its own frame-1 template in the frame
 //!   sampled back to frame-1 coordinates (no drift, rotation/scale handled),
@@ -13,7 +14,9 @@
 //!   match is poor, and re-acquisition around the neutral position.
 //!
 //! Shape rules on top of the per-point matches (each a [`Params`] field,
-//! chosen on all ten shared clips, real ones scored per region):
+//! chosen on the ten clips shared first, real ones scored per region; the
+//! three real clips that came later, lp_d3, lp_d9 and lp_d14, had no say, and
+//! `bench/tuning_split.py` is how any constant is chosen from now on):
 //! * the lips are matched first; the mouth corners' search centre and prior
 //!   follow a share of the lips' vertical motion (`corner_couple`: a wide
 //!   opening drags the corners down faster than their own search reaches),
@@ -33,6 +36,8 @@
 use crate::input::Frame;
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
 use crate::pose::{Pose, depth_at, fcp_depths};
+use crate::scale::Resampler;
+use crate::shape::MouthModel;
 use crate::warp::Affine;
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
 
@@ -148,9 +153,30 @@ pub struct Params {
     pub edge_x_smooth: f32,
     /// Scale of the generic face depth the head pose uses
     /// ([`crate::pose::fcp_depth`]): 1 = anthropometric means, 0 = a flat
-    /// face (the planar similarity or affine map of `affine`).
+    /// face (the planar similarity or affine map of `affine`). Off by
+    /// default: on the tuning split (`bench/tuning_split.py`) half A chose 1
+    /// and half B chose 0; 1 helps turning heads (lp_d3 4.09 → 3.56 % NME,
+    /// its nose 4.19 → 2.63) but costs the mouth on calm ones (st_aoc mouth
+    /// 3.71 → 5.36), whose anchors sit above the mouth it extrapolates to.
     pub depth: f32,
+    /// Faces larger than this inter-ocular distance (px) are tracked in
+    /// frames scaled down to it ([`crate::scale`]); 0 = never scale (the
+    /// default). On the tuning split half A chose 130 and half B 100, but
+    /// neither gain held on the other half (B at 130: 2.625 vs 2.620
+    /// unscaled; A at 100: 3.234 vs 3.262), and the resampling pass costs
+    /// ~300 µs per frame on a face that fills a 640×490 frame.
+    pub face_iod: f32,
+    /// Constrain the four mouth points by the mouth's shape model
+    /// ([`crate::shape`]): a point the model rejects is put where the
+    /// others say it is. Off by default: trained and switched on with half
+    /// B of the tuning split it helped there (2.62 → 2.52) and hurt the
+    /// held-out half A (lp_d18's mouth 4.25 → 6.51, wink_asym's one-sided
+    /// smile 0 → 19 % failed frames): 13 faces do not span a mouth's shapes.
+    pub mouth_model: bool,
 }
+
+/// The mouth points of the shape model, in its order.
+const MOUTH: [usize; 4] = [1, 2, 3, 23];
 
 /// Tracked points on a horizontal edge, whose x [`Params::edge_x_smooth`] steadies.
 pub const EDGE_POINTS: [usize; 10] = [1, 2, 6, 7, 10, 11, 24, 25, 28, 29];
@@ -193,7 +219,9 @@ impl Default for Params {
             lower_tol: 0.08,
             close_reach: 1.0,
             edge_x_smooth: 0.3,
-            depth: 0.5,
+            depth: 0.0,
+            face_iod: 0.0,
+            mouth_model: false,
         }
     }
 }
@@ -231,6 +259,27 @@ fn reach(p: &Params, id: usize) -> [f32; 2] {
 pub struct Tracker {
     inner: Inner,
     scratch: Scratch,
+    /// Set when the face is tracked in scaled frames ([`Params::face_iod`]).
+    scaled: Option<(Resampler, Frame)>,
+    /// The scaled frame's rectangle to compute next, `[x0, x1, y0, y1]`.
+    roi: [usize; 4],
+}
+
+/// Where the tracker will read in the next frame: the points' box with a
+/// margin of one inter-ocular distance (the coarse head search reaches
+/// ±24 px plus a 44 px template at ¼ resolution: 0.5 IOD at 130 px; the
+/// rest is head motion), clamped to the frame.
+fn face_roi(p: &FcpSet, f: &Frame) -> [usize; 4] {
+    let m = iod(p).max(10.0);
+    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+    for q in p {
+        for i in 0..2 {
+            lo[i] = lo[i].min(q[i]);
+            hi[i] = hi[i].max(q[i]);
+        }
+    }
+    let c = |v: f32, n: usize| (v.max(0.0) as usize).min(n);
+    [c(lo[0] - m, f.width), c(hi[0] + m + 1.0, f.width), c(lo[1] - m, f.height), c(hi[1] + m + 1.0, f.height)]
 }
 
 enum Inner {
@@ -275,6 +324,8 @@ struct DefaultState {
     sigma: Vec<[f32; 2]>,
     /// Running mean of each point's accepted match score.
     score_avg: Vec<f32>,
+    /// The mouth's shape model ([`Params::mouth_model`]).
+    mouth: Option<MouthModel>,
     /// Least canonical distance of the lower lip below the upper lip.
     lip_gap: f32,
     /// Most canonical distance of a lower lid below its neutral position.
@@ -301,6 +352,29 @@ impl Tracker {
 
     /// As [`Tracker::new`] with explicit tuning.
     pub fn with_params(method: Method, first: &Frame, init: &FcpSet, p: Params) -> Tracker {
+        Tracker::with_model(method, first, init, p, None)
+    }
+
+    /// As [`Tracker::with_params`] with a mouth model other than the
+    /// built-in one (e.g. trained on one half of the clips, for the tuning split).
+    pub fn with_model(
+        method: Method,
+        first: &Frame,
+        init: &FcpSet,
+        p: Params,
+        model: Option<MouthModel>,
+    ) -> Tracker {
+        let mouth = p.mouth_model.then(|| model.unwrap_or_else(MouthModel::builtin));
+        let d = iod(init);
+        if method == Method::Default && p.face_iod > 0.0 && d > p.face_iod {
+            let mut r = Resampler::new(first.width, first.height, p.face_iod / d);
+            let mut small = Frame { width: 0, height: 0, data: Vec::new() };
+            r.resize(first, &mut small);
+            let init = init.map(|q| r.to_small(q));
+            let inner = Inner::Default(Box::new(DefaultState::new(&small, &init, p, mouth)));
+            let roi = face_roi(&init, &small);
+            return Tracker { inner, scratch: Scratch::default(), scaled: Some((r, small)), roi };
+        }
         let inner = match method {
             Method::Paper => {
                 let pos = init.map(|q| [q[0].round(), q[1].round()]);
@@ -310,13 +384,22 @@ impl Tracker {
                     .collect();
                 Inner::Paper(Box::new(PaperState { init: *init, pos, templates }))
             }
-            Method::Default => Inner::Default(Box::new(DefaultState::new(first, init, p))),
+            Method::Default => Inner::Default(Box::new(DefaultState::new(first, init, p, mouth))),
         };
-        Tracker { inner, scratch: Scratch::default() }
+        Tracker { inner, scratch: Scratch::default(), scaled: None, roi: [0; 4] }
     }
 
     /// Tracks one new frame; returns all 29 points and their confidence.
     pub fn track(&mut self, frame: &Frame) -> (FcpSet, Confidence) {
+        if let Some((r, small)) = &mut self.scaled {
+            r.resize_roi(frame, small, self.roi);
+            let (p, c) = match &mut self.inner {
+                Inner::Paper(s) => s.track(small, &mut self.scratch),
+                Inner::Default(s) => s.track(small, &mut self.scratch),
+            };
+            self.roi = face_roi(&p, small);
+            return (p.map(|q| r.to_full(q)), c);
+        }
         match &mut self.inner {
             Inner::Paper(s) => s.track(frame, &mut self.scratch),
             Inner::Default(s) => s.track(frame, &mut self.scratch),
@@ -423,7 +506,7 @@ fn pick_anchors(f: &Frame, init: &FcpSet, n: usize) -> Vec<[f32; 2]> {
 }
 
 impl DefaultState {
-    fn new(first: &Frame, init: &FcpSet, p: Params) -> DefaultState {
+    fn new(first: &Frame, init: &FcpSet, p: Params, mouth: Option<MouthModel>) -> DefaultState {
         let d = iod(init).max(10.0);
         let mut half = Frame { width: 0, height: 0, data: Vec::new() };
         let mut quarter = half.clone();
@@ -467,6 +550,7 @@ impl DefaultState {
             out_x: TRACKED.iter().map(|&id| init[fcp(id)][0]).collect(),
             sigma,
             score_avg: vec![0.9; TRACKED.len()],
+            mouth,
             lip_gap: p.lip_gap
                 * ((init[fcp(4)][1] - init[fcp(1)][1]).max(0.0)
                     + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)),
@@ -700,6 +784,26 @@ impl DefaultState {
         best
     }
 
+    /// Fits the four mouth points to the shape model; a point it rejects
+    /// moves to where the model puts it and keeps half its confidence.
+    fn constrain_mouth(&mut self, conf: &mut Confidence) {
+        let Some(model) = &self.mouth else { return };
+        let d = iod(&self.init).max(1.0);
+        let ks = MOUTH.map(|id| TRACKED.iter().position(|&t| t == id).unwrap_or(0));
+        let x = ks.map(|k| {
+            let n = self.init[fcp(TRACKED[k])];
+            [(self.u[k][0] - n[0]) / d, (self.u[k][1] - n[1]) / d]
+        });
+        let (recon, rejected) = model.fit(&x, ks.map(|k| conf[fcp(TRACKED[k])]));
+        for ((&k, r), out) in ks.iter().zip(recon).zip(rejected) {
+            if out {
+                let n = self.init[fcp(TRACKED[k])];
+                self.u[k] = [n[0] + r[0] * d, n[1] + r[1] * d];
+                conf[fcp(TRACKED[k])] *= 0.5;
+            }
+        }
+    }
+
     /// Reads the face region once, row by row, before the random-access
     /// work: a fresh frame is not in cache, and streaming it in sequentially
     /// (which the prefetcher follows) costs a fraction of taking the same
@@ -788,6 +892,7 @@ impl DefaultState {
             conf[fcp(id)] = s.clamp(0.0, 1.0);
             self.score_avg[k] += 0.1 * (m.1 - self.score_avg[k]);
         }
+        self.constrain_mouth(&mut conf);
         let mut canon = self.init;
         let a = self.p.edge_x_smooth.clamp(0.0, 1.0);
         for (k, &id) in TRACKED.iter().enumerate() {

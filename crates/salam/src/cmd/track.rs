@@ -41,6 +41,10 @@ pub struct Args {
     /// Tuning of the default tracker as JSON, e.g. '{"prior":0.2}' (for experiments).
     #[arg(long, hide = true)]
     params: Option<String>,
+    /// The mouth's shape model, as written by bench/train_mouth_model.py
+    /// (default: the built-in one; for the tuning split).
+    #[arg(long, hide = true)]
+    mouth_model: Option<PathBuf>,
     /// Do not print the accuracy even when a reference exists.
     #[arg(long)]
     no_score: bool,
@@ -62,6 +66,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(s) => Some(serde_json::from_str::<sender::Params>(s).context("--params")?),
         None => None,
     };
+    let mouth_model = match &args.mouth_model {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            Some(sender::shape::MouthModel::from_json(&text).with_context(|| format!("{}", p.display()))?)
+        }
+        None => None,
+    };
     let opts = sender::TrackOptions {
         init: args.init.clone(),
         method: match args.method {
@@ -71,6 +82,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fps: args.fps,
         params,
         live: args.live,
+        mouth_model,
     };
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
