@@ -173,6 +173,15 @@ pub struct Params {
     /// held-out half A (lp_d18's mouth 4.25 → 6.51, wink_asym's one-sided
     /// smile 0 → 19 % failed frames): 13 faces do not span a mouth's shapes.
     pub mouth_model: bool,
+    /// An upper lid whose template no longer matches goes to the darkest
+    /// row between its neutral place and the lower lid — a shut eye's lash
+    /// line — instead of back to neutral (open). A 1-D search along the
+    /// lid's normal, as active shape models do, where the template fails.
+    /// Off by default: lp_d14's shut eyes gain (failed frames 13.4 → 6.0 %)
+    /// but lp_d10's wide-open ones lose (eyes 2.58 → 2.78: a lid that
+    /// went up, not down, lands on the iris); the tuning split's halves
+    /// disagree (A: 3.262 → 3.252, B: 2.620 → 2.624).
+    pub lid_profile: bool,
 }
 
 /// The mouth points of the shape model, in its order.
@@ -222,6 +231,7 @@ impl Default for Params {
             depth: 0.0,
             face_iod: 0.0,
             mouth_model: false,
+            lid_profile: false,
         }
     }
 }
@@ -784,6 +794,33 @@ impl DefaultState {
         best
     }
 
+    /// The darkest canonical row (mean over a few pixels across) between
+    /// upper lid `k`'s neutral place and its lower lid now; `None` when
+    /// there is no room between them.
+    fn lash_line(&self, frame: &Frame, k: usize, neutral: [f32; 2]) -> Option<f32> {
+        let lower = self.u[k + 1][1]; // TRACKED lists each lower lid right after its upper lid
+        let (y0, y1) = (neutral[1], lower - 1.0);
+        if y1 <= y0 + 1.0 {
+            return None;
+        }
+        let map = &self.local[k];
+        let mut best = (f32::INFINITY, y0);
+        let mut y = y0;
+        while y <= y1 {
+            let v: f32 = (-3..=3)
+                .map(|dx| {
+                    let q = map.apply([neutral[0] + dx as f32, y]);
+                    frame.bilinear(q[0], q[1])
+                })
+                .sum();
+            if v < best.0 {
+                best = (v, y);
+            }
+            y += 0.5;
+        }
+        Some(best.1)
+    }
+
     /// Fits the four mouth points to the shape model; a point it rejects
     /// moves to where the model puts it and keeps half its confidence.
     fn constrain_mouth(&mut self, conf: &mut Confidence) {
@@ -874,6 +911,12 @@ impl DefaultState {
             if m.1 < self.p.fallback || !m.1.is_finite() {
                 if self.p.fallback_neutral {
                     self.u[k] = neutral;
+                }
+                if self.p.lid_profile
+                    && matches!(id, 6 | 24)
+                    && let Some(y) = self.lash_line(frame, k, neutral)
+                {
+                    self.u[k] = [neutral[0], y];
                 }
                 conf[fcp(id)] = 0.25 * m.1.max(0.0);
                 continue;
