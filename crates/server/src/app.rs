@@ -51,7 +51,7 @@ pub fn check_bind(addr: SocketAddr, secret: Option<&[u8]>) -> Result<(), ServeEr
 pub fn router(relay: Arc<Relay>) -> Router {
     Router::new()
         .route("/ws/{room}", get(ws_handler))
-        .route("/healthz", get(|| async { "ok\n" }))
+        .route("/healthz", get(|State(relay): State<Arc<Relay>>| async move { relay.health() }))
         .route("/metrics", get(metrics_handler))
         .route("/rooms", get(rooms_handler))
         .with_state(relay)

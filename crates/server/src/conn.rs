@@ -223,7 +223,8 @@ fn publish(relay: &Relay, room: &Room, id: ConnId, role: Role, bucket: &mut Buck
     })?;
     m.packets_in.fetch_add(1, Relaxed);
     m.bytes_in.fetch_add(b.len() as u64, Relaxed);
-    room.publish(id, &packet, b, std::time::Instant::now(), limits, m)
+    relay
+        .publish(room, id, &packet, b, std::time::Instant::now())
         .map_err(|e| Closing::new(close::POLICY, "protocol", e.to_string()))
 }
 

@@ -3,6 +3,7 @@
 //!
 //! * [`app`] — routes and `serve` (graceful shutdown).
 //! * [`relay`] — the room registry and shared state.
+//! * [`cluster`] — rooms across relay nodes over NATS (`--nats`).
 //! * [`room`] — fan-out, late-join replay and the lagging-viewer policy.
 //! * [`conn`] — one websocket: rules, limits, reader and writer tasks.
 //! * [`control`] — the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
@@ -14,6 +15,7 @@
 pub mod app;
 pub mod bench;
 pub mod client;
+pub mod cluster;
 pub mod config;
 pub mod conn;
 pub mod control;

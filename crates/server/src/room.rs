@@ -6,7 +6,7 @@
 //! its viewers are doing.
 
 use crate::config::Limits;
-use crate::control::{ConnId, ParticipantInfo, ServerMsg, StreamInfo, frame_packet};
+use crate::control::{ConnId, ParticipantInfo, STREAM_PREFIX, ServerMsg, StreamInfo, frame_packet};
 use crate::metrics::Metrics;
 use crate::token::Role;
 use axum::body::Bytes;
@@ -87,6 +87,8 @@ struct Member {
     handle: MemberHandle,
     /// Streams this member lags on: it gets nothing of them until their next I-frame.
     lag: HashMap<ConnId, Lag>,
+    /// A stand-in for a publisher on another node (`cluster`): it feeds the room but takes no media.
+    remote: bool,
 }
 
 struct Stream {
@@ -107,6 +109,19 @@ struct Stream {
 struct Inner {
     members: HashMap<ConnId, Member>,
     streams: HashMap<ConnId, Stream>,
+}
+
+/// A stream's late-join state, for a node that joins it through the cluster.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    /// Publisher's display name.
+    pub name: String,
+    /// The stream header packet.
+    pub header: Bytes,
+    /// Packets since (and including) the last I-frame; empty unless `gop_valid`.
+    pub gop: Vec<Bytes>,
+    /// False when the replay overflowed: joiners wait for the next I-frame.
+    pub gop_valid: bool,
 }
 
 /// Per-stream figures for `/rooms`.
@@ -210,6 +225,16 @@ impl Room {
     /// Adds a participant: queues its welcome, tells the others, and replays every
     /// stream from its last I-frame (header first) into its media queue.
     pub fn join(&self, info: ParticipantInfo, handle: MemberHandle, now: Instant, m: &Metrics) {
+        self.admit(info, handle, now, m, false);
+    }
+
+    /// Adds the stand-in of a publisher on another node: the others see it as a
+    /// publisher, its stream is fed by the cluster bridge, and media never goes to it.
+    pub fn join_remote(&self, info: ParticipantInfo, handle: MemberHandle, now: Instant, m: &Metrics) {
+        self.admit(info, handle, now, m, true);
+    }
+
+    fn admit(&self, info: ParticipantInfo, handle: MemberHandle, now: Instant, m: &Metrics, remote: bool) {
         let mut g = self.lock();
         let inner = &mut *g;
         let welcome = ServerMsg::Welcome {
@@ -234,8 +259,8 @@ impl Room {
                 send_ctrl(&other.handle, joined.clone(), m);
             }
         }
-        let mut member = Member { info, handle, lag: HashMap::new() };
-        for s in inner.streams.values_mut() {
+        let mut member = Member { info, handle, lag: HashMap::new(), remote };
+        for s in inner.streams.values_mut().filter(|_| !remote) {
             let Some(header) = s.header.clone() else { continue };
             let mut ok = member.handle.media.try_send(Media::packet(&header, now)).is_ok();
             let mut lag = Lag { need_header: !ok };
@@ -278,6 +303,45 @@ impl Room {
             }
         }
         g.members.len()
+    }
+
+    /// Participants connected to this node (not the stand-ins of remote publishers):
+    /// when none are left, the room has no reason to exist here.
+    pub fn local_len(&self) -> usize {
+        self.lock().members.values().filter(|x| !x.remote).count()
+    }
+
+    /// What a late joiner on another node needs of `stream`: its header, the
+    /// packets since its last I-frame, all as the publisher sent them (no stream
+    /// id prefix). `None` if the stream has not sent a header.
+    pub fn snapshot(&self, stream: ConnId) -> Option<Snapshot> {
+        let g = self.lock();
+        let s = g.streams.get(&stream)?;
+        let raw = |b: &Bytes| b.slice(STREAM_PREFIX.min(b.len())..);
+        Some(Snapshot {
+            name: s.info.name.clone(),
+            header: raw(s.header.as_ref()?),
+            gop: if s.gop_valid { s.gop.iter().map(raw).collect() } else { Vec::new() },
+            gop_valid: s.gop_valid,
+        })
+    }
+
+    /// Puts every viewer of `stream` on this node in the lagging state and drops the
+    /// replay: packets of it were lost upstream (a gap on the cluster bus), so
+    /// nobody may get P-frames until the next I-frame, exactly as for one lagging viewer.
+    pub fn await_keyframe(&self, stream: ConnId) {
+        let mut g = self.lock();
+        let inner = &mut *g;
+        if let Some(s) = inner.streams.get_mut(&stream) {
+            s.gop.clear();
+            s.gop_bytes = 0;
+            s.gop_valid = false;
+        }
+        for (id, v) in inner.members.iter_mut() {
+            if *id != stream && !v.remote {
+                v.lag.entry(stream).or_insert(Lag { need_header: false });
+            }
+        }
     }
 
     /// Lists live streams other than `id`'s own.
@@ -477,6 +541,9 @@ impl Room {
 
 /// Queues one packet for a member without waiting; false if its queue is full (or gone).
 fn deliver(v: &Member, data: &Bytes, now: Instant, m: &Metrics) -> bool {
+    if v.remote {
+        return true;
+    }
     match v.handle.media.try_send(Media::packet(data, now)) {
         Ok(()) => true,
         Err(TrySendError::Full(_)) => {
