@@ -32,6 +32,10 @@ pub struct Args {
     /// Worker threads of the relay (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Join a cluster of relay nodes through this NATS server (nats://HOST:4222):
+    /// rooms then span every node on it. Without it the relay runs alone.
+    #[arg(long, value_name = "URL")]
+    nats: Option<String>,
 }
 
 /// Runs `salam serve` until SIGTERM or Ctrl-C.
@@ -65,6 +69,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("binding {}", args.addr))?;
         let local = listener.local_addr()?;
+        if let Some(url) = &args.nats {
+            server::cluster::start(relay.clone(), url).await?;
+        }
         // One stdout line a script (or `salam bench relay`) can wait for.
         println!("listening on http://{local}");
         std::io::stdout().flush()?;

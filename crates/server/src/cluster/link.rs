@@ -150,9 +150,24 @@ impl Link {
         let mut one = |name: &str, kind: &str, help: &str, v: u64| {
             let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}");
         };
-        one("salam_nats_connected", "gauge", "1 while the NATS connection is up.", u64::from(self.connected()));
-        one("salam_nats_disconnects_total", "counter", "NATS connection losses.", m.disconnects.load(Relaxed));
-        one("salam_nats_published_total", "counter", "Messages published to NATS.", m.published.load(Relaxed));
+        one(
+            "salam_nats_connected",
+            "gauge",
+            "1 while the NATS connection is up.",
+            u64::from(self.connected()),
+        );
+        one(
+            "salam_nats_disconnects_total",
+            "counter",
+            "NATS connection losses.",
+            m.disconnects.load(Relaxed),
+        );
+        one(
+            "salam_nats_published_total",
+            "counter",
+            "Messages published to NATS.",
+            m.published.load(Relaxed),
+        );
         one(
             "salam_nats_publish_drops_total",
             "counter",
@@ -165,7 +180,12 @@ impl Link {
             "Room messages received from other nodes.",
             m.received.load(Relaxed),
         );
-        one("salam_nats_syncs_total", "counter", "Late-join states fetched from other nodes.", m.syncs.load(Relaxed));
+        one(
+            "salam_nats_syncs_total",
+            "counter",
+            "Late-join states fetched from other nodes.",
+            m.syncs.load(Relaxed),
+        );
         one(
             "salam_nats_sync_failures_total",
             "counter",
@@ -178,7 +198,12 @@ impl Link {
             "Remote streams ended because their node went silent.",
             m.node_timeouts.load(Relaxed),
         );
-        one("salam_nats_malformed_total", "counter", "Bus messages that did not parse.", m.malformed.load(Relaxed));
+        one(
+            "salam_nats_malformed_total",
+            "counter",
+            "Bus messages that did not parse.",
+            m.malformed.load(Relaxed),
+        );
         s
     }
 }

@@ -314,7 +314,8 @@ impl Bridge {
     /// and the live packets that arrived meanwhile into the local room.
     async fn sync(self: Arc<Self>, key: Key) {
         let (room_name, node, stream) = (&key.0, key.1, key.2);
-        let req = self.client.request(wire::node_subject(node, "sync"), wire::encode_target(stream, room_name));
+        let req =
+            self.client.request(wire::node_subject(node, "sync"), wire::encode_target(stream, room_name));
         let snap = match tokio::time::timeout(SYNC_TIMEOUT, req).await {
             Ok(Ok(reply)) => wire::decode_snapshot(&reply.payload).ok().flatten(),
             _ => None,
@@ -423,7 +424,11 @@ impl Bridge {
         let now = Instant::now();
         let dead: Vec<NodeId> = {
             let mut heard = lock(&self.heard);
-            let dead = heard.iter().filter(|(_, t)| now.duration_since(**t) > NODE_TIMEOUT).map(|(n, _)| *n).collect();
+            let dead = heard
+                .iter()
+                .filter(|(_, t)| now.duration_since(**t) > NODE_TIMEOUT)
+                .map(|(n, _)| *n)
+                .collect();
             heard.retain(|_, t| now.duration_since(*t) <= NODE_TIMEOUT);
             dead
         };
@@ -433,7 +438,12 @@ impl Bridge {
         let mut r = lock(&self.remotes);
         let gone: Vec<Key> = r.by_key.keys().filter(|k| dead.contains(&k.1)).cloned().collect();
         for k in gone {
-            tracing::info!(room = k.0, node = format!("{:016x}", k.1), stream = k.2, "remote node silent: stream ends");
+            tracing::info!(
+                room = k.0,
+                node = format!("{:016x}", k.1),
+                stream = k.2,
+                "remote node silent: stream ends"
+            );
             self.metrics.node_timeouts.fetch_add(1, Relaxed);
             self.drop_remote(&mut r, &k);
         }

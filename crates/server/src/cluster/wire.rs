@@ -87,7 +87,8 @@ impl<'a> Reader<'a> {
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], WireError> {
-        let end = self.at.checked_add(n).filter(|&e| e <= self.b.len()).ok_or(WireError::Truncated(self.at))?;
+        let end =
+            self.at.checked_add(n).filter(|&e| e <= self.b.len()).ok_or(WireError::Truncated(self.at))?;
         let s = &self.b[self.at..end];
         self.at = end;
         Ok(s)
@@ -229,13 +230,15 @@ mod tests {
     #[test]
     fn packet_layout_is_the_documented_one() {
         let b = encode_packet(0x0102030405060708, 7, 9, &[0xaa, 0xbb]);
-        assert_eq!(
-            b.as_ref(),
-            &[1, 1, 2, 3, 4, 5, 6, 7, 8, 0, 0, 0, 7, 0, 0, 0, 0, 0, 0, 0, 9, 0xaa, 0xbb],
-        );
+        assert_eq!(b.as_ref(), &[1, 1, 2, 3, 4, 5, 6, 7, 8, 0, 0, 0, 7, 0, 0, 0, 0, 0, 0, 0, 9, 0xaa, 0xbb],);
         assert_eq!(
             decode_room(&b),
-            Ok(RoomMsg::Packet { node: 0x0102030405060708, stream: 7, seq: 9, packet: Bytes::from_static(&[0xaa, 0xbb]) })
+            Ok(RoomMsg::Packet {
+                node: 0x0102030405060708,
+                stream: 7,
+                seq: 9,
+                packet: Bytes::from_static(&[0xaa, 0xbb])
+            })
         );
         assert_eq!(decode_room(&encode_gone(5, 6)), Ok(RoomMsg::Gone { node: 5, stream: 6 }));
     }

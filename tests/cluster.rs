@@ -1,0 +1,375 @@
+//! Rooms across relay nodes: a real Debian `nats-server` on a free loopback
+//! port and two real `salam serve --nats` processes, driven by websocket
+//! clients. Skips (with the reason) when `nats-server` is not installed, and
+//! fails instead when `CI` is set: `.ci/run` installs it.
+
+use fap::packet::{FramePacket, Packet};
+use futures_util::{SinkExt, StreamExt};
+use server::bench::http_get;
+use server::client::{Event, Target, WsStream, classify, connect};
+use server::control::ServerMsg;
+use server::token::Role;
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+const SALAM: &str = env!("CARGO_BIN_EXE_salam");
+
+/// The real packets of the bundled sample stream.
+const SAMPLE: &[u8] = include_bytes!("../proto/vectors/sample_default.salam");
+
+/// Kills the process however the test ends.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn nats_binary() -> Option<PathBuf> {
+    let dirs =
+        std::env::var_os("PATH").map(|p| std::env::split_paths(&p).collect::<Vec<_>>()).unwrap_or_default();
+    dirs.into_iter()
+        .chain(["/usr/sbin".into(), "/usr/bin".into()])
+        .map(|d| d.join("nats-server"))
+        .find(|p| p.is_file())
+}
+
+/// The nats-server binary, or `None` (printed) when the test must skip.
+fn nats_or_skip(test: &str) -> Option<PathBuf> {
+    let found = nats_binary();
+    if found.is_none() {
+        assert!(std::env::var_os("CI").is_none(), "{test}: nats-server not installed, and CI is set");
+        eprintln!("{test}: SKIPPED: nats-server not installed (apt-get install nats-server)");
+    }
+    found
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Starts nats-server on loopback `port` and waits until it accepts.
+fn start_nats(bin: &PathBuf, port: u16) -> Proc {
+    let child = Command::new(bin)
+        .args(["-a", "127.0.0.1", "-p", &port.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t0.elapsed() < Duration::from_secs(10), "nats-server did not listen on {port}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Proc(child)
+}
+
+/// A relay node on its own loopback port, joined to NATS at `port`.
+fn start_node(nats_port: u16) -> (Proc, String) {
+    let mut child = Command::new(SALAM)
+        .args(["serve", "--addr", "127.0.0.1:0", "--nats", &format!("nats://127.0.0.1:{nats_port}")])
+        .env_remove("SALAM_SECRET")
+        .env("SALAM_LOG", "error")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let addr = line.trim().strip_prefix("listening on http://").expect("listening line").to_string();
+    (Proc(child), addr)
+}
+
+/// Waits until `/healthz` of `addr` contains `want`.
+async fn wait_health(addr: &str, want: &str, limit: Duration) -> String {
+    let t0 = Instant::now();
+    loop {
+        let h = http_get(addr, "/healthz").await.unwrap_or_default();
+        if h.contains(want) {
+            return h;
+        }
+        assert!(t0.elapsed() < limit, "{addr} /healthz never said {want:?}; last: {h:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn metric(addr: &str, name: &str) -> f64 {
+    let m = http_get(addr, "/metrics").await.unwrap();
+    server::metrics::sample(&m, name).unwrap_or_else(|| panic!("no {name} in {m}"))
+}
+
+async fn join(addr: &str, room: &str, role: Role) -> WsStream {
+    let t = Target {
+        server: format!("ws://{addr}"),
+        room: room.into(),
+        token: None,
+        role: Some(role),
+        name: None,
+    };
+    let mut ws = connect(&t).await.unwrap();
+    match next(&mut ws).await {
+        Event::Control(ServerMsg::Welcome { .. }) => ws,
+        e => panic!("expected welcome, got {e:?}"),
+    }
+}
+
+/// Next meaningful event within 20 s, skipping pings.
+async fn next(ws: &mut WsStream) -> Event {
+    next_within(ws, Duration::from_secs(20)).await.expect("no event within 20 s")
+}
+
+async fn next_within(ws: &mut WsStream, limit: Duration) -> Option<Event> {
+    let deadline = tokio::time::Instant::now() + limit;
+    loop {
+        match tokio::time::timeout_at(deadline, ws.next()).await {
+            Err(_) => return None,
+            Ok(Some(Ok(m))) => {
+                if let Some(e) = classify(m).unwrap() {
+                    return Some(e);
+                }
+            }
+            Ok(Some(Err(e))) => return Some(Event::Closed { code: None, reason: e.to_string() }),
+            Ok(None) => return Some(Event::Closed { code: None, reason: "eof".into() }),
+        }
+    }
+}
+
+/// Raw packets until the stream's End.
+async fn collect_until_end(ws: &mut WsStream) -> Vec<Vec<u8>> {
+    let mut out = Vec::new();
+    loop {
+        match next(ws).await {
+            Event::Packet { packet: Packet::End, raw, .. } => {
+                out.push(raw);
+                return out;
+            }
+            Event::Packet { raw, .. } => out.push(raw),
+            Event::Closed { code, reason } => panic!("closed early: {code:?} {reason}"),
+            Event::Control(_) => {}
+        }
+    }
+}
+
+/// The sample stream's header and frames, ending with End.
+fn sample_packets() -> Vec<Packet> {
+    let mut p: Vec<Packet> =
+        fap::container::read(SAMPLE).unwrap().into_iter().filter(|p| *p != Packet::End).collect();
+    p.truncate(150);
+    p.push(Packet::End);
+    p
+}
+
+async fn send(ws: &mut WsStream, p: &Packet) {
+    ws.send(Message::binary(p.encode())).await.unwrap();
+}
+
+fn frame(seq: u32, intra: bool) -> Packet {
+    Packet::Frame(FramePacket {
+        seq,
+        timestamp_us: u64::from(seq) * 20_000,
+        intra,
+        flags: 0,
+        count: 1,
+        payload: vec![seq as u8; 12],
+    })
+}
+
+/// A publisher sending the sample header, then a frame every 20 ms (an I-frame
+/// every 25) until `stop`; answers nothing (the relay's keyframe requests are
+/// served by the regular I-frames).
+fn stream_forever(mut ws: WsStream, stop: Arc<AtomicBool>) -> tokio::task::JoinHandle<WsStream> {
+    tokio::spawn(async move {
+        send(&mut ws, &sample_packets()[0]).await;
+        let mut seq = 0;
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        while !stop.load(Relaxed) {
+            tick.tick().await;
+            if ws.send(Message::binary(frame(seq, seq % 25 == 0).encode())).await.is_err() {
+                break;
+            }
+            // Keep the socket read so pings are answered.
+            while let Ok(Some(_)) = tokio::time::timeout(Duration::ZERO, ws.next()).await {}
+            seq += 1;
+        }
+        ws
+    })
+}
+
+/// Frame seqs received within `limit` (stream lifecycle messages are recorded as None).
+async fn frames_for(ws: &mut WsStream, limit: Duration) -> Vec<Option<u32>> {
+    let deadline = tokio::time::Instant::now() + limit;
+    let mut out = Vec::new();
+    while let Some(e) = next_within(ws, deadline.saturating_duration_since(tokio::time::Instant::now())).await
+    {
+        match e {
+            Event::Packet { packet: Packet::Frame(f), .. } => out.push(Some(f.seq)),
+            Event::Control(ServerMsg::StreamEnded { .. }) => out.push(None),
+            Event::Closed { code, reason } => panic!("closed: {code:?} {reason}"),
+            _ => {}
+        }
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cross_node_delivery_is_bit_identical_to_one_node() {
+    let Some(bin) = nats_or_skip("cross_node_delivery_is_bit_identical_to_one_node") else { return };
+    let port = free_port();
+    let _nats = start_nats(&bin, port);
+    let (_a, a) = start_node(port);
+    let (_b, b) = start_node(port);
+    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
+    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let mut va = join(&a, "call.1", Role::View).await;
+    let mut vb = join(&b, "call.1", Role::View).await;
+    let mut p = join(&a, "call.1", Role::Publish).await;
+    // B subscribes to the room asynchronously after its viewer joined.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let sent = sample_packets();
+    for pk in &sent {
+        send(&mut p, pk).await;
+        tokio::time::sleep(Duration::from_millis(8)).await;
+    }
+    let want: Vec<Vec<u8>> = sent.iter().map(Packet::encode).collect();
+    assert_eq!(collect_until_end(&mut va).await, want, "viewer on the publisher's node");
+    assert_eq!(collect_until_end(&mut vb).await, want, "viewer on the other node");
+    assert_eq!(metric(&b, "salam_drops_total").await, 0.0);
+    assert!(metric(&b, "salam_nats_received_total").await >= want.len() as f64);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn late_join_across_nodes_replays_from_the_last_intra() {
+    let Some(bin) = nats_or_skip("late_join_across_nodes_replays_from_the_last_intra") else { return };
+    let port = free_port();
+    let _nats = start_nats(&bin, port);
+    let (_a, a) = start_node(port);
+    let (_b, b) = start_node(port);
+    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
+    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let mut p = join(&a, "late", Role::Publish).await;
+    let header = sample_packets()[0].clone();
+    send(&mut p, &header).await;
+    for i in 0..12 {
+        send(&mut p, &frame(i, i == 0 || i == 7)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Nobody on B until now: B has never seen the stream.
+    let mut vb = join(&b, "late", Role::View).await;
+    let mut va = join(&a, "late", Role::View).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // The first packet B hears of the stream makes it fetch the state from A.
+    send(&mut p, &frame(12, false)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    send(&mut p, &Packet::End).await;
+    let mut want = vec![header.encode()];
+    want.extend((7..13).map(|i| frame(i, i == 7).encode()));
+    want.push(Packet::End.encode());
+    assert_eq!(collect_until_end(&mut va).await, want, "late joiner on the publisher's node");
+    assert_eq!(collect_until_end(&mut vb).await, want, "late joiner on the other node: same packets");
+    assert_eq!(metric(&b, "salam_nats_syncs_total").await, 1.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_node_killed_mid_call_ends_its_streams_elsewhere() {
+    let Some(bin) = nats_or_skip("a_node_killed_mid_call_ends_its_streams_elsewhere") else { return };
+    let port = free_port();
+    let _nats = start_nats(&bin, port);
+    let (mut node_a, a) = start_node(port);
+    let (_b, b) = start_node(port);
+    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
+    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let mut vb = join(&b, "kill", Role::View).await;
+    // A call local to B as well: it must not notice A's death.
+    let mut vb_local = join(&b, "kill", Role::View).await;
+    let stop = Arc::new(AtomicBool::new(false));
+    let pa = stream_forever(join(&a, "kill", Role::Publish).await, stop.clone());
+    let pb = stream_forever(join(&b, "kill", Role::Publish).await, stop.clone());
+    let before = frames_for(&mut vb, Duration::from_secs(1)).await;
+    assert!(before.iter().flatten().count() > 40, "both streams reach B: {before:?}");
+    node_a.0.kill().unwrap();
+    node_a.0.wait().unwrap();
+    let t0 = Instant::now();
+    let mut ended = None;
+    let mut left = false;
+    while t0.elapsed() < Duration::from_secs(10) && !(ended.is_some() && left) {
+        match next(&mut vb).await {
+            Event::Control(ServerMsg::StreamEnded { stream }) => ended = Some(stream),
+            Event::Control(ServerMsg::Left { .. }) => left = true,
+            Event::Closed { code, reason } => panic!("viewer on B closed: {code:?} {reason}"),
+            _ => {}
+        }
+    }
+    let took = t0.elapsed();
+    assert!(ended.is_some() && left, "stream of the killed node never ended on B");
+    assert!(took < Duration::from_secs(6), "took {took:?}");
+    // B's own publisher still reaches B's viewers.
+    let after = frames_for(&mut vb_local, Duration::from_secs(1)).await;
+    assert!(after.iter().flatten().count() > 20, "local stream on B after A died: {after:?}");
+    assert_eq!(metric(&b, "salam_nats_node_timeouts_total").await, 1.0);
+    stop.store(true, Relaxed);
+    let _ = (pa.await, pb.await);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin() {
+    let Some(bin) = nats_or_skip("nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin") else {
+        return;
+    };
+    let port = free_port();
+    let nats = start_nats(&bin, port);
+    let (_a, a) = start_node(port);
+    let (_b, b) = start_node(port);
+    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
+    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let mut va = join(&a, "blip", Role::View).await;
+    let mut vb = join(&b, "blip", Role::View).await;
+    let stop = Arc::new(AtomicBool::new(false));
+    let pa = stream_forever(join(&a, "blip", Role::Publish).await, stop.clone());
+    let before = frames_for(&mut vb, Duration::from_secs(1)).await;
+    assert!(before.iter().flatten().count() > 20, "remote viewer before the outage: {before:?}");
+
+    drop(nats);
+    wait_health(&a, "nats: disconnected", Duration::from_secs(10)).await;
+    assert_eq!(metric(&a, "salam_nats_connected").await, 0.0);
+    assert!(metric(&a, "salam_nats_disconnects_total").await >= 1.0);
+    // The local viewer keeps its call through the outage, without a gap.
+    let during = frames_for(&mut va, Duration::from_secs(2)).await;
+    let seqs: Vec<u32> = during.iter().flatten().copied().collect();
+    assert!(seqs.len() > 60, "local frames during the outage: {during:?}");
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "local stream had a gap: {seqs:?}");
+    assert!(!during.contains(&None), "local stream ended: {during:?}");
+    // The remote viewer is told the stream ended rather than left hanging.
+    let cut = frames_for(&mut vb, Duration::from_secs(5)).await;
+    assert!(cut.contains(&None), "B never ended the unreachable stream: {cut:?}");
+
+    let _nats = start_nats(&bin, port);
+    wait_health(&a, "nats: connected", Duration::from_secs(15)).await;
+    wait_health(&b, "nats: connected", Duration::from_secs(15)).await;
+    // Back: B fetches the stream's state again and the viewer there gets it from an I-frame.
+    let t0 = Instant::now();
+    let mut got = Vec::new();
+    while t0.elapsed() < Duration::from_secs(10) && got.len() < 20 {
+        match next(&mut vb).await {
+            Event::Packet { packet: Packet::Header(_), .. } => got.clear(),
+            Event::Packet { packet: Packet::Frame(f), .. } => {
+                if got.is_empty() {
+                    assert!(f.intra, "first frame after rejoin is not an I-frame");
+                }
+                got.push(f.seq);
+            }
+            Event::Closed { code, reason } => panic!("viewer on B closed: {code:?} {reason}"),
+            _ => {}
+        }
+    }
+    assert!(got.len() >= 20, "stream did not come back to B: {got:?}");
+    assert!(got.windows(2).all(|w| w[1] == w[0] + 1), "gap after rejoin: {got:?}");
+    stop.store(true, Relaxed);
+    let _ = pa.await;
+}
