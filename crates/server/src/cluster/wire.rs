@@ -256,7 +256,7 @@ mod tests {
         assert_eq!(seq, 42);
         assert_eq!((d.name.as_str(), d.header.as_ref(), d.gop_valid), ("alice", &b"hdr"[..], true));
         assert_eq!(d.gop, s.gop);
-        assert_eq!(decode_snapshot(&encode_snapshot(None)), Ok(None));
+        assert!(matches!(decode_snapshot(&encode_snapshot(None)), Ok(None)));
     }
 
     #[test]
