@@ -10,7 +10,7 @@ use server::client::{Event, Target, WsStream, classify, connect};
 use server::control::ServerMsg;
 use server::token::Role;
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
@@ -32,18 +32,9 @@ impl Drop for Proc {
     }
 }
 
-fn nats_binary() -> Option<PathBuf> {
-    let dirs =
-        std::env::var_os("PATH").map(|p| std::env::split_paths(&p).collect::<Vec<_>>()).unwrap_or_default();
-    dirs.into_iter()
-        .chain(["/usr/sbin".into(), "/usr/bin".into()])
-        .map(|d| d.join("nats-server"))
-        .find(|p| p.is_file())
-}
-
 /// The nats-server binary, or `None` (printed) when the test must skip.
 fn nats_or_skip(test: &str) -> Option<PathBuf> {
-    let found = nats_binary();
+    let found = server::bench::nats_server_binary();
     if found.is_none() {
         assert!(std::env::var_os("CI").is_none(), "{test}: nats-server not installed, and CI is set");
         eprintln!("{test}: SKIPPED: nats-server not installed (apt-get install nats-server)");
@@ -55,20 +46,8 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-/// Starts nats-server on loopback `port` and waits until it accepts.
-fn start_nats(bin: &PathBuf, port: u16) -> Proc {
-    let child = Command::new(bin)
-        .args(["-a", "127.0.0.1", "-p", &port.to_string()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(t0.elapsed() < Duration::from_secs(10), "nats-server did not listen on {port}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    Proc(child)
+fn start_nats(bin: &Path, port: u16) -> Proc {
+    Proc(server::bench::spawn_nats_server(bin, port).unwrap())
 }
 
 /// A relay node on its own loopback port, joined to NATS at `port`.

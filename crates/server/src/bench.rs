@@ -268,28 +268,75 @@ pub fn header() -> Packet {
     })
 }
 
-/// Runs the bench against the relay at `addr` (HOST:PORT) whose process is `pid`.
+/// One relay process under test.
+#[derive(Debug, Clone)]
+pub struct Node {
+    /// HOST:PORT it listens on.
+    pub addr: String,
+    /// Its process id, for RSS.
+    pub pid: u32,
+}
+
+/// Summed RSS of the relay processes, KiB.
+fn nodes_rss_kib(nodes: &[Node]) -> u64 {
+    nodes.iter().map(|n| rss_kib(n.pid)).sum()
+}
+
+/// Where Debian puts `nats-server` (`/usr/sbin`, often not on a user's PATH), or PATH.
+pub fn nats_server_binary() -> Option<std::path::PathBuf> {
+    let path =
+        std::env::var_os("PATH").map(|p| std::env::split_paths(&p).collect::<Vec<_>>()).unwrap_or_default();
+    path.into_iter()
+        .chain(["/usr/sbin".into(), "/usr/bin".into()])
+        .map(|d| d.join("nats-server"))
+        .find(|p| p.is_file())
+}
+
+/// Starts `nats-server` on loopback `port` (core NATS, no config file) and
+/// waits until it accepts connections; the caller owns (and kills) the child.
+pub fn spawn_nats_server(bin: &std::path::Path, port: u16) -> std::io::Result<std::process::Child> {
+    let mut child = std::process::Command::new(bin)
+        .args(["-a", "127.0.0.1", "-p", &port.to_string()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()?;
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if t0.elapsed() > Duration::from_secs(10) || child.try_wait()?.is_some() {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(std::io::Error::other(format!("nats-server did not listen on 127.0.0.1:{port}")));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(child)
+}
+
+/// Runs the bench against relay `nodes` (one, or several joined on NATS):
+/// publishers on the first node, viewers spread over all of them in turn.
+/// RSS is summed over the nodes, drops too; relay latency is the worst node's.
 pub async fn run(
-    addr: &str,
-    pid: u32,
+    nodes: &[Node],
     o: &BenchOptions,
     progress: &(dyn Fn(String) + Sync),
 ) -> Result<BenchReport, BenchError> {
-    let server = format!("ws://{addr}");
-    let target = |room: String, role| Target {
-        server: server.clone(),
+    if nodes.is_empty() {
+        return Ok(BenchReport::default());
+    }
+    let target = |node: usize, room: String, role| Target {
+        server: format!("ws://{}", nodes[node % nodes.len()].addr),
         room,
         token: None,
         role: Some(role),
         name: None,
     };
-    let mut r = BenchReport { rss_start_kib: rss_kib(pid), ..BenchReport::default() };
+    let mut r = BenchReport { rss_start_kib: nodes_rss_kib(nodes), ..BenchReport::default() };
     let failures = AtomicU64::new(0);
 
     if o.idle > 0 {
         progress(format!("connecting {} idle viewers", o.idle));
         let idle = open_many(
-            (0..o.idle).map(|_| target("idle".into(), Role::View)).collect(),
+            (0..o.idle).map(|_| target(0, "idle".into(), Role::View)).collect(),
             o.concurrency,
             &failures,
         )
@@ -303,7 +350,7 @@ pub async fn run(
             });
         }
         tokio::time::sleep(Duration::from_secs(2)).await;
-        r.rss_idle_kib = rss_kib(pid);
+        r.rss_idle_kib = nodes_rss_kib(nodes);
         r.bytes_per_idle_viewer =
             Some((r.rss_idle_kib.saturating_sub(r.rss_start_kib) * 1024) as f64 / o.idle.max(1) as f64);
         readers.abort_all();
@@ -321,11 +368,11 @@ pub async fn run(
     let mut viewer_targets = Vec::new();
     let mut pub_targets = Vec::new();
     for room in 0..o.rooms {
-        for _ in 0..o.viewers {
-            viewer_targets.push(target(format!("bench-{room}"), Role::View));
+        for v in 0..o.viewers {
+            viewer_targets.push(target(v, format!("bench-{room}"), Role::View));
         }
         for _ in 0..o.publishers {
-            pub_targets.push(target(format!("bench-{room}"), Role::Publish));
+            pub_targets.push(target(0, format!("bench-{room}"), Role::Publish));
         }
     }
     let viewers = open_many(viewer_targets, o.concurrency, &failures).await;
@@ -383,11 +430,11 @@ pub async fn run(
     let step = traffic / 10;
     for i in 1..=10 {
         tokio::time::sleep_until(start + step * i).await;
-        r.rss_samples_kib.push(rss_kib(pid));
+        r.rss_samples_kib.push(nodes_rss_kib(nodes));
     }
     tokio::time::sleep_until(start + traffic + period).await;
     let traffic_s = t0.elapsed().as_secs_f64() - 0.5;
-    r.rss_end_kib = rss_kib(pid);
+    r.rss_end_kib = nodes_rss_kib(nodes);
     progress("draining".into());
     let _ =
         tokio::time::timeout(Duration::from_secs(10), async { while readers.join_next().await.is_some() {} })
@@ -395,12 +442,15 @@ pub async fn run(
     readers.abort_all();
     pubs.abort_all();
     while pubs.join_next().await.is_some() {}
-    let metrics = http_get(addr, "/metrics")
-        .await
-        .map_err(|e| BenchError::Metrics(format!("http://{addr}/metrics"), e))?;
-    r.server_drops = crate::metrics::sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
-    r.relay_p50_ms = histogram_quantile_ms(&metrics, 0.5);
-    r.relay_p99_ms = histogram_quantile_ms(&metrics, 0.99);
+    for n in nodes {
+        let addr = &n.addr;
+        let metrics = http_get(addr, "/metrics")
+            .await
+            .map_err(|e| BenchError::Metrics(format!("http://{addr}/metrics"), e))?;
+        r.server_drops += crate::metrics::sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
+        r.relay_p50_ms = r.relay_p50_ms.max(histogram_quantile_ms(&metrics, 0.5));
+        r.relay_p99_ms = r.relay_p99_ms.max(histogram_quantile_ms(&metrics, 0.99));
+    }
     r.sent = sent.load(Relaxed);
     let receivers_per_packet = (o.viewers + o.publishers.saturating_sub(1)) as u64;
     r.expected = r.sent * receivers_per_packet;
