@@ -453,7 +453,11 @@ impl Bridge {
     /// requests to the owning nodes; the rest (welcome, joins) is for humans.
     async fn proxy_ctrl_loop(self: Arc<Self>, mut rx: mpsc::Receiver<Ctrl>) {
         while let Some(c) = rx.recv().await {
+            // Most of it is presence (every local viewer's join): skip without parsing.
             let Ctrl::Text(t) = c else { continue };
+            if !t.contains("keyframe_request") {
+                continue;
+            }
             let Ok(ServerMsg::KeyframeRequest { stream: proxy }) = serde_json::from_str(&t) else { continue };
             let key = lock(&self.remotes).by_proxy.get(&proxy).cloned();
             if let Some((room, node, stream)) = key {
