@@ -687,6 +687,62 @@ mod tests {
     }
 
     #[test]
+    fn remote_stand_in_feeds_the_room_but_takes_no_media() {
+        let (r, l, m) = (Room::new("r"), Limits::default(), Metrics::default());
+        let (pi, ph, _pm, _pc) = member(1, Role::Publish, 8);
+        r.join(pi, ph, Instant::now(), &m);
+        publish(&r, 1, &header(), &l, &m);
+        publish(&r, 1, &frame(0, true), &l, &m);
+        let (xi, xh, mut xm, _xc) = member(2, Role::Publish, 8);
+        r.join_remote(xi, xh, Instant::now(), &m);
+        let (vi, vh, mut vm, _vc) = member(3, Role::View, 8);
+        r.join(vi, vh, Instant::now(), &m);
+        assert_eq!(seqs(&mut vm), vec![None, Some(0)], "local viewer replayed as usual");
+        publish(&r, 2, &header(), &l, &m);
+        publish(&r, 2, &frame(5, true), &l, &m);
+        publish(&r, 1, &frame(1, false), &l, &m);
+        assert_eq!(seqs(&mut vm), vec![None, Some(5), Some(1)], "the stand-in's stream reaches viewers");
+        assert!(xm.try_recv().is_err(), "the stand-in gets no media");
+        assert_eq!((r.len(), r.local_len()), (3, 2));
+        assert_eq!(m.drops.load(Relaxed), 0);
+        assert_eq!(m.keyframe_requests.load(Relaxed), 0, "the stand-in never lags");
+    }
+
+    #[test]
+    fn snapshot_is_the_late_join_state_without_prefix() {
+        let (r, l, m) = (Room::new("r"), Limits::default(), Metrics::default());
+        let (pi, ph, _pm, _pc) = member(1, Role::Publish, 8);
+        r.join(pi, ph, Instant::now(), &m);
+        assert!(r.snapshot(1).is_none());
+        publish(&r, 1, &header(), &l, &m);
+        for i in 0..4 {
+            publish(&r, 1, &frame(i, i == 2), &l, &m);
+        }
+        let s = r.snapshot(1).unwrap();
+        assert_eq!((s.name.as_str(), s.gop_valid), ("p1", true));
+        assert_eq!(s.header.as_ref(), header().encode().as_slice());
+        let gop: Vec<Vec<u8>> = s.gop.iter().map(|b| b.to_vec()).collect();
+        assert_eq!(gop, vec![frame(2, true).encode(), frame(3, false).encode()]);
+    }
+
+    #[test]
+    fn await_keyframe_holds_viewers_until_the_next_intra() {
+        let (r, l, m) = (Room::new("r"), Limits::default(), Metrics::default());
+        let (pi, ph, _pm, _pc) = member(1, Role::Publish, 8);
+        r.join(pi, ph, Instant::now(), &m);
+        let (vi, vh, mut vm, _vc) = member(2, Role::View, 8);
+        r.join(vi, vh, Instant::now(), &m);
+        publish(&r, 1, &header(), &l, &m);
+        publish(&r, 1, &frame(0, true), &l, &m);
+        r.await_keyframe(1);
+        publish(&r, 1, &frame(3, false), &l, &m);
+        publish(&r, 1, &frame(4, true), &l, &m);
+        publish(&r, 1, &frame(5, false), &l, &m);
+        assert_eq!(seqs(&mut vm), vec![None, Some(0), Some(4), Some(5)]);
+        assert!(!r.snapshot(1).unwrap().gop.is_empty(), "replay valid again from the I-frame");
+    }
+
+    #[test]
     fn frame_before_header_is_refused() {
         let (r, l, m) = (Room::new("r"), Limits::default(), Metrics::default());
         let (pi, ph, _pm, _pc) = member(1, Role::Publish, 8);
