@@ -6,7 +6,7 @@
 use fap::packet::{FramePacket, Packet};
 use futures_util::{SinkExt, StreamExt};
 use server::bench::http_get;
-use server::client::{Event, Target, WsStream, classify, connect};
+use server::client::{Event, Target, WsStream, connect, next_event};
 use server::control::ServerMsg;
 use server::token::Role;
 use std::io::{BufRead, BufReader};
@@ -66,6 +66,28 @@ fn start_node(nats_port: u16) -> (Proc, String) {
     (Proc(child), addr)
 }
 
+/// nats-server and two relay nodes on it, each connected.
+struct Cluster {
+    port: u16,
+    nats: Option<Proc>,
+    node_a: Proc,
+    _node_b: Proc,
+    a: String,
+    b: String,
+}
+
+impl Cluster {
+    async fn start(bin: &Path) -> Self {
+        let port = free_port();
+        let nats = Some(start_nats(bin, port));
+        let (node_a, a) = start_node(port);
+        let (node_b, b) = start_node(port);
+        wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
+        wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+        Self { port, nats, node_a, _node_b: node_b, a, b }
+    }
+}
+
 /// Waits until `/healthz` of `addr` contains `want`.
 async fn wait_health(addr: &str, want: &str, limit: Duration) -> String {
     let t0 = Instant::now();
@@ -105,19 +127,7 @@ async fn next(ws: &mut WsStream) -> Event {
 }
 
 async fn next_within(ws: &mut WsStream, limit: Duration) -> Option<Event> {
-    let deadline = tokio::time::Instant::now() + limit;
-    loop {
-        match tokio::time::timeout_at(deadline, ws.next()).await {
-            Err(_) => return None,
-            Ok(Some(Ok(m))) => {
-                if let Some(e) = classify(m).unwrap() {
-                    return Some(e);
-                }
-            }
-            Ok(Some(Err(e))) => return Some(Event::Closed { code: None, reason: e.to_string() }),
-            Ok(None) => return Some(Event::Closed { code: None, reason: "eof".into() }),
-        }
-    }
+    next_event(ws, limit).await.unwrap()
 }
 
 /// Raw packets until the stream's End.
@@ -200,12 +210,8 @@ async fn frames_for(ws: &mut WsStream, limit: Duration) -> Vec<Option<u32>> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cross_node_delivery_is_bit_identical_to_one_node() {
     let Some(bin) = nats_or_skip("cross_node_delivery_is_bit_identical_to_one_node") else { return };
-    let port = free_port();
-    let _nats = start_nats(&bin, port);
-    let (_a, a) = start_node(port);
-    let (_b, b) = start_node(port);
-    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
-    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let c = Cluster::start(&bin).await;
+    let (a, b) = (c.a.clone(), c.b.clone());
     let mut va = join(&a, "call.1", Role::View).await;
     let mut vb = join(&b, "call.1", Role::View).await;
     let mut p = join(&a, "call.1", Role::Publish).await;
@@ -226,12 +232,8 @@ async fn cross_node_delivery_is_bit_identical_to_one_node() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn late_join_across_nodes_replays_from_the_last_intra() {
     let Some(bin) = nats_or_skip("late_join_across_nodes_replays_from_the_last_intra") else { return };
-    let port = free_port();
-    let _nats = start_nats(&bin, port);
-    let (_a, a) = start_node(port);
-    let (_b, b) = start_node(port);
-    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
-    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let c = Cluster::start(&bin).await;
+    let (a, b) = (c.a.clone(), c.b.clone());
     let mut p = join(&a, "late", Role::Publish).await;
     let header = sample_packets()[0].clone();
     send(&mut p, &header).await;
@@ -258,12 +260,8 @@ async fn late_join_across_nodes_replays_from_the_last_intra() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_node_killed_mid_call_ends_its_streams_elsewhere() {
     let Some(bin) = nats_or_skip("a_node_killed_mid_call_ends_its_streams_elsewhere") else { return };
-    let port = free_port();
-    let _nats = start_nats(&bin, port);
-    let (mut node_a, a) = start_node(port);
-    let (_b, b) = start_node(port);
-    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
-    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let mut c = Cluster::start(&bin).await;
+    let (a, b) = (c.a.clone(), c.b.clone());
     let mut vb = join(&b, "kill", Role::View).await;
     // A call local to B as well: it must not notice A's death.
     let mut vb_local = join(&b, "kill", Role::View).await;
@@ -272,8 +270,8 @@ async fn a_node_killed_mid_call_ends_its_streams_elsewhere() {
     let pb = stream_forever(join(&b, "kill", Role::Publish).await, stop.clone());
     let before = frames_for(&mut vb, Duration::from_secs(1)).await;
     assert!(before.iter().flatten().count() > 40, "both streams reach B: {before:?}");
-    node_a.0.kill().unwrap();
-    node_a.0.wait().unwrap();
+    c.node_a.0.kill().unwrap();
+    c.node_a.0.wait().unwrap();
     let t0 = Instant::now();
     let mut ended = None;
     let mut left = false;
@@ -301,12 +299,8 @@ async fn nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin() {
     let Some(bin) = nats_or_skip("nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin") else {
         return;
     };
-    let port = free_port();
-    let nats = start_nats(&bin, port);
-    let (_a, a) = start_node(port);
-    let (_b, b) = start_node(port);
-    wait_health(&a, "nats: connected", Duration::from_secs(10)).await;
-    wait_health(&b, "nats: connected", Duration::from_secs(10)).await;
+    let mut c = Cluster::start(&bin).await;
+    let (a, b) = (c.a.clone(), c.b.clone());
     let mut va = join(&a, "blip", Role::View).await;
     let mut vb = join(&b, "blip", Role::View).await;
     let stop = Arc::new(AtomicBool::new(false));
@@ -314,7 +308,7 @@ async fn nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin() {
     let before = frames_for(&mut vb, Duration::from_secs(1)).await;
     assert!(before.iter().flatten().count() > 20, "remote viewer before the outage: {before:?}");
 
-    drop(nats);
+    c.nats = None;
     wait_health(&a, "nats: disconnected", Duration::from_secs(10)).await;
     assert_eq!(metric(&a, "salam_nats_connected").await, 0.0);
     assert!(metric(&a, "salam_nats_disconnects_total").await >= 1.0);
@@ -328,7 +322,7 @@ async fn nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin() {
     let cut = frames_for(&mut vb, Duration::from_secs(5)).await;
     assert!(cut.contains(&None), "B never ended the unreachable stream: {cut:?}");
 
-    let _nats = start_nats(&bin, port);
+    c.nats = Some(start_nats(&bin, c.port));
     wait_health(&a, "nats: connected", Duration::from_secs(15)).await;
     wait_health(&b, "nats: connected", Duration::from_secs(15)).await;
     // Back: B fetches the stream's state again and the viewer there gets it from an I-frame.

@@ -161,6 +161,26 @@ pub fn classify(msg: Message) -> Result<Option<Event>, ClientError> {
     }))
 }
 
+/// The next meaningful event within `limit` (pings skipped); `Ok(None)` when
+/// nothing came. A read error or the end of the socket is `Closed`. For
+/// callers that wait on the relay with a deadline (tests, tools).
+pub async fn next_event(ws: &mut WsStream, limit: std::time::Duration) -> Result<Option<Event>, ClientError> {
+    use futures_util::StreamExt;
+    let deadline = tokio::time::Instant::now() + limit;
+    loop {
+        match tokio::time::timeout_at(deadline, ws.next()).await {
+            Err(_) => return Ok(None),
+            Ok(Some(Ok(m))) => {
+                if let Some(e) = classify(m)? {
+                    return Ok(Some(e));
+                }
+            }
+            Ok(Some(Err(e))) => return Ok(Some(Event::Closed { code: None, reason: e.to_string() })),
+            Ok(None) => return Ok(Some(Event::Closed { code: None, reason: "eof".into() })),
+        }
+    }
+}
+
 /// A control message as a websocket text message.
 pub fn control_message(c: &crate::control::ClientMsg) -> Message {
     Message::text(serde_json::to_string(c).unwrap_or_default())

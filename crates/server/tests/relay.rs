@@ -1,8 +1,8 @@
 //! End-to-end relay tests over real loopback sockets (127.0.0.1:0 only).
 
 use fap::packet::{FramePacket, Packet, StreamHeader};
-use futures_util::{SinkExt, StreamExt};
-use server::client::{ClientError, Event, Target, WsStream, classify, connect};
+use futures_util::SinkExt;
+use server::client::{ClientError, Event, Target, WsStream, connect, next_event};
 use server::control::{ClientMsg, ServerMsg};
 use server::token::{Claims, Role, mint, unix_now};
 use server::{Config, Limits, Relay};
@@ -59,18 +59,7 @@ fn frame(seq: u32, intra: bool, payload: usize) -> Packet {
 
 /// Next meaningful event, skipping pings.
 async fn next(ws: &mut WsStream) -> Event {
-    loop {
-        match tokio::time::timeout(Duration::from_secs(20), ws.next()).await {
-            Ok(Some(Ok(m))) => {
-                if let Some(e) = classify(m).unwrap() {
-                    return e;
-                }
-            }
-            Ok(Some(Err(e))) => return Event::Closed { code: None, reason: e.to_string() },
-            Ok(None) => return Event::Closed { code: None, reason: "eof".into() },
-            Err(_) => panic!("no event within 20 s"),
-        }
-    }
+    next_event(ws, Duration::from_secs(20)).await.unwrap().expect("no event within 20 s")
 }
 
 /// Reads until the welcome; returns own id.
