@@ -65,13 +65,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let rt = rt.enable_all().build().context("starting the async runtime")?;
     rt.block_on(async move {
+        // Before listening: a bad URL is an error at start, not after "listening on".
+        // An unreachable NATS is not: the node serves local calls and joins when it can.
+        if let Some(url) = &args.nats {
+            server::cluster::start(relay.clone(), url).await?;
+        }
         let listener = tokio::net::TcpListener::bind(args.addr)
             .await
             .with_context(|| format!("binding {}", args.addr))?;
         let local = listener.local_addr()?;
-        if let Some(url) = &args.nats {
-            server::cluster::start(relay.clone(), url).await?;
-        }
         // One stdout line a script (or `salam bench relay`) can wait for.
         println!("listening on http://{local}");
         std::io::stdout().flush()?;
