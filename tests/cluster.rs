@@ -346,3 +346,33 @@ async fn nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin() {
     stop.store(true, Relaxed);
     let _ = pa.await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keyframe_requests_reach_the_publisher_on_its_node() {
+    let Some(bin) = nats_or_skip("keyframe_requests_reach_the_publisher_on_its_node") else { return };
+    let c = Cluster::start(&bin).await;
+    let mut vb = join(&c.b, "kf", Role::View).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut p = join(&c.a, "kf", Role::Publish).await;
+    send(&mut p, &sample_packets()[0]).await;
+    send(&mut p, &frame(0, true)).await;
+    // The stream id the viewer on B knows the publisher by (B's own numbering).
+    let shown = loop {
+        if let Event::Control(ServerMsg::StreamStarted(info)) = next(&mut vb).await {
+            break info.id;
+        }
+    };
+    vb.send(server::client::control_message(&server::control::ClientMsg::KeyframeRequest { stream: shown }))
+        .await
+        .unwrap();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+        match next_within(&mut p, left).await {
+            Some(Event::Control(ServerMsg::KeyframeRequest { .. })) => break,
+            Some(_) => {}
+            None => panic!("no keyframe_request reached the publisher within 5 s"),
+        }
+    }
+    assert!(metric(&c.a, "salam_keyframe_requests_total").await >= 1.0);
+}
