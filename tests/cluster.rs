@@ -376,3 +376,30 @@ async fn keyframe_requests_reach_the_publisher_on_its_node() {
     }
     assert!(metric(&c.a, "salam_keyframe_requests_total").await >= 1.0);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_node_shut_down_ends_its_streams_elsewhere_at_once() {
+    let Some(bin) = nats_or_skip("a_node_shut_down_ends_its_streams_elsewhere_at_once") else { return };
+    let c = Cluster::start(&bin).await;
+    let mut vb = join(&c.b, "bye", Role::View).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let stop = Arc::new(AtomicBool::new(false));
+    let pa = stream_forever(join(&c.a, "bye", Role::Publish).await, stop.clone());
+    let before = frames_for(&mut vb, Duration::from_millis(500)).await;
+    assert!(before.iter().flatten().count() > 10, "stream reaches B: {before:?}");
+    let t0 = Instant::now();
+    // SIGTERM: the node closes its sockets and tells the bus before it exits.
+    assert!(Command::new("kill").args(["-TERM", &c.node_a.0.id().to_string()]).status().unwrap().success());
+    loop {
+        match next(&mut vb).await {
+            Event::Control(ServerMsg::Left { .. }) => break,
+            Event::Closed { code, reason } => panic!("viewer on B closed: {code:?} {reason}"),
+            _ => {}
+        }
+    }
+    let took = t0.elapsed();
+    assert!(took < Duration::from_secs(2), "took {took:?}: the heartbeat timeout, not the departure");
+    assert_eq!(metric(&c.b, "salam_nats_node_timeouts_total").await, 0.0);
+    stop.store(true, Relaxed);
+    let _ = pa.await;
+}
