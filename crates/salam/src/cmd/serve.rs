@@ -32,6 +32,10 @@ pub struct Args {
     /// Worker threads of the relay (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Join a cluster of relay nodes through this NATS server (nats://HOST:4222):
+    /// rooms then span every node on it. Without it the relay runs alone.
+    #[arg(long, value_name = "URL")]
+    nats: Option<String>,
 }
 
 /// Runs `salam serve` until SIGTERM or Ctrl-C.
@@ -61,6 +65,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let rt = rt.enable_all().build().context("starting the async runtime")?;
     rt.block_on(async move {
+        // Before listening: a bad URL is an error at start, not after "listening on".
+        // An unreachable NATS is not: the node serves local calls and joins when it can.
+        if let Some(url) = &args.nats {
+            server::cluster::start(relay.clone(), url).await?;
+        }
         let listener = tokio::net::TcpListener::bind(args.addr)
             .await
             .with_context(|| format!("binding {}", args.addr))?;
