@@ -26,6 +26,8 @@ enum Command {
     ExportFap(cmd::export_fap::Args),
     /// Render the animated face model to frames.
     Render(cmd::render::Args),
+    /// The face model's posed meshes as JSON (the browser model's conformance data).
+    Mesh(cmd::mesh::Args),
     /// Plot mouth width and opening over time (the paper's Fig. 8).
     Lips(cmd::lips::Args),
     /// Run the websocket relay server.
@@ -92,6 +94,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Track(a) => cmd::track::run(a),
         Command::Encode(a) => cmd::encode::run(a),
         Command::Decode(a) => cmd::decode::run(a),
+        Command::Mesh(a) => cmd::mesh::run(a),
         Command::ExportFap(a) => cmd::export_fap::run(a),
         Command::Render(a) => cmd::render::run(a),
         Command::Lips(a) => cmd::lips::run(a),

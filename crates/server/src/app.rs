@@ -1,4 +1,5 @@
-//! HTTP surface: `/ws/{room}`, `/healthz`, `/metrics`, `/rooms`, and `serve`
+//! HTTP surface: `/ws/{room}`, `/healthz`, `/metrics`, `/rooms`, the pages
+//! ([`crate::web`]), and `serve`
 //! with graceful shutdown.
 
 use crate::conn;
@@ -22,6 +23,13 @@ use tokio::net::TcpListener;
 /// Websocket read buffer per connection. Packets are a few dozen bytes, and
 /// thousands of idle viewers must stay cheap (tungstenite allocates it eagerly).
 const READ_BUFFER: usize = 4 * 1024;
+
+/// The websocket subprotocol the relay answers to when a client offers it
+/// (browsers offer it beside `token.<T>`).
+pub const PROTOCOL: &str = "salam";
+
+/// Prefix of the subprotocol that carries a room token (`token.v1.…`).
+pub const TOKEN_PROTOCOL_PREFIX: &str = "token.";
 
 /// How long `serve` waits, after the listener stops, for connections to send their close frames.
 const DRAIN: Duration = Duration::from_secs(5);
@@ -54,6 +62,7 @@ pub fn router(relay: Arc<Relay>) -> Router {
         .route("/healthz", get(|| async { "ok\n" }))
         .route("/metrics", get(metrics_handler))
         .route("/rooms", get(rooms_handler))
+        .merge(crate::web::routes())
         .with_state(relay)
 }
 
@@ -111,6 +120,16 @@ async fn ws_handler(
     if !valid_room(&room) {
         return refuse(StatusCode::BAD_REQUEST, "room names are 1-64 of [A-Za-z0-9._-]".into());
     }
+    // A foreign web page must not reach a relay on the user's machine
+    // through the user's browser (browsers always send Origin).
+    let origin = headers.get(header::ORIGIN).map(|v| v.to_str().unwrap_or("?"));
+    let host = headers.get(header::HOST).and_then(|v| v.to_str().ok());
+    if !crate::web::origin_allowed(origin, host, &relay.config.allowed_origins) {
+        return refuse(
+            StatusCode::FORBIDDEN,
+            format!("origin {} not allowed (salam serve --allow-origin)", origin.unwrap_or("")),
+        );
+    }
     let asked = match q.role.as_deref().map(str::parse::<Role>).transpose() {
         Ok(r) => r,
         Err(e) => return refuse(StatusCode::BAD_REQUEST, e.to_string()),
@@ -123,10 +142,17 @@ async fn ws_handler(
                 .and_then(|v| v.to_str().ok())
                 .and_then(|v| v.strip_prefix("Bearer "))
                 .map(str::to_string);
-            let Some(token) = q.token.or(bearer) else {
+            // Browsers cannot set headers on a websocket and must not put a
+            // token in a URL (logs, history): they offer it as a subprotocol.
+            let offered = headers
+                .get(header::SEC_WEBSOCKET_PROTOCOL)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| v.split(',').find_map(|p| p.trim().strip_prefix(TOKEN_PROTOCOL_PREFIX)))
+                .map(str::to_string);
+            let Some(token) = q.token.or(bearer).or(offered) else {
                 return refuse(
                     StatusCode::UNAUTHORIZED,
-                    "token required (?token= or Authorization: Bearer)".into(),
+                    "token required (?token=, Authorization: Bearer, or subprotocol token.T)".into(),
                 );
             };
             let claims = match verify(secret, &token, &room, unix_now()) {
@@ -144,7 +170,8 @@ async fn ws_handler(
     };
     let name: String = q.name.unwrap_or_default().chars().filter(|c| !c.is_control()).take(32).collect();
     let limit = relay.config.limits.max_message_bytes;
-    ws.max_message_size(limit)
+    ws.protocols([PROTOCOL])
+        .max_message_size(limit)
         .max_frame_size(limit)
         .read_buffer_size(READ_BUFFER)
         .write_buffer_size(0)

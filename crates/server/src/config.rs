@@ -45,4 +45,7 @@ pub struct Config {
     pub limits: Limits,
     /// HMAC key for room tokens; `None` runs open (loopback only).
     pub secret: Option<Vec<u8>>,
+    /// Web origins besides the relay's own whose pages may open websockets
+    /// (`--allow-origin`); requests without `Origin` (native clients) always may.
+    pub allowed_origins: Vec<String>,
 }

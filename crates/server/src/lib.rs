@@ -9,6 +9,7 @@
 //! * [`token`] — HMAC-SHA256 room tokens.
 //! * [`metrics`] — Prometheus counters and the latency histogram.
 //! * [`client`] — the native websocket client used by `salam send`/`view`, tests and the bench.
+//! * [`web`] — the embedded browser receiver (`/`, `/room/{room}`, `/web/…`) and the Origin rule.
 //! * [`bench`] — the load generator behind `salam bench relay`.
 
 pub mod app;
@@ -21,6 +22,7 @@ pub mod metrics;
 pub mod relay;
 pub mod room;
 pub mod token;
+pub mod web;
 
 pub use app::{ServeError, check_bind, router, serve};
 pub use config::{Config, Limits};

@@ -182,7 +182,7 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
 #[tokio::test]
 async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
     let limits = Limits { viewer_queue: 16, max_packets_per_sec: 1_000_000, ..Limits::default() };
-    let s = start(Config { limits, secret: None }).await;
+    let s = start(Config { limits, secret: None, allowed_origins: vec![] }).await;
     let mut stalled = connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut stalled).await;
     let mut fast = connect(&target(s.addr, "r", Role::View)).await.unwrap();
@@ -238,7 +238,7 @@ async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
 #[tokio::test]
 async fn tokens_are_checked() {
     let secret = b"test-secret".to_vec();
-    let s = start(Config { limits: Limits::default(), secret: Some(secret.clone()) }).await;
+    let s = start(Config { limits: Limits::default(), secret: Some(secret.clone()), allowed_origins: vec![] }).await;
     let tok = |room: &str, role, exp| mint(&secret, &Claims { room: room.into(), role, exp }).unwrap();
     let mut t = target(s.addr, "r", Role::View);
     t.role = None;
@@ -325,7 +325,7 @@ async fn limits_close_with_codes_and_reasons() {
         max_rooms: 2,
         ..Limits::default()
     };
-    let s = start(Config { limits, secret: None }).await;
+    let s = start(Config { limits, secret: None, allowed_origins: vec![] }).await;
     let mut big = connect(&target(s.addr, "a", Role::Publish)).await.unwrap();
     welcome(&mut big).await;
     let _ = big.send(Message::binary(frame(0, true, 4000).encode())).await;

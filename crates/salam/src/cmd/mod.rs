@@ -9,6 +9,7 @@ pub mod encode;
 pub mod eval;
 pub mod export_fap;
 pub mod lips;
+pub mod mesh;
 pub mod render;
 pub mod room;
 pub mod send;

@@ -29,6 +29,10 @@ pub struct Args {
     /// Packets queued per viewer before it starts losing P-frames.
     #[arg(long, default_value_t = 256)]
     queue: usize,
+    /// A web origin (e.g. https://app.example) whose pages may also open
+    /// websockets here; repeatable. The relay's own pages always may.
+    #[arg(long = "allow-origin", value_name = "ORIGIN")]
+    allow_origin: Vec<String>,
     /// Worker threads of the relay (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -54,7 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if secret.is_none() {
         tracing::warn!("no SALAM_SECRET: serving open (no tokens), loopback only");
     }
-    let relay = std::sync::Arc::new(server::Relay::new(server::Config { limits, secret }));
+    let relay = std::sync::Arc::new(server::Relay::new(server::Config { limits, secret, allowed_origins: args.allow_origin }));
     let mut rt = tokio::runtime::Builder::new_multi_thread();
     if let Some(n) = args.threads {
         rt.worker_threads(n.max(1));

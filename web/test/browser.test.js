@@ -1,0 +1,265 @@
+// The viewer in real Chromium (Debian's, driven by playwright-core): a relay,
+// `salam send --realtime` of a real clip, and pages that must decode every
+// frame to what `salam decode` writes; a late joiner; a relay restart; a
+// page of a foreign origin. Screenshots go to $SALAM_WEB_OUT (default
+// target/web-test).
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn } from 'node:child_process';
+import { existsSync, mkdirSync, readFileSync, writeFileSync, mkdtempSync } from 'node:fs';
+import { createServer } from 'node:http';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+import { readContainer } from '../envelope.js';
+import { salam, salamBin, ROOT, tmp } from './salam.js';
+
+const CHROMIUM = '/usr/bin/chromium';
+let playwright = null;
+try {
+  playwright = await import('playwright-core');
+} catch {
+  playwright = null;
+}
+const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? 'no /usr/bin/chromium (apt-get install chromium)'
+  : !playwright ? 'no playwright-core (npm ci in web/)' : '';
+const OUT = process.env.SALAM_WEB_OUT || join(ROOT, 'target/web-test');
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+if (why) {
+  if (process.env.CI) test('browser test prerequisites', () => assert.fail(why));
+  else test(`browser tests (skipped: ${why})`, { skip: why }, () => {});
+}
+
+const children = new Set();
+function run(args, onLine) {
+  const p = spawn(salamBin(), args, { stdio: ['ignore', 'pipe', 'pipe'] });
+  children.add(p);
+  let err = '';
+  p.stderr.on('data', (d) => { err += d; });
+  p.stdout.on('data', (d) => onLine?.(String(d)));
+  p.done = new Promise((res) => p.on('exit', (code) => { children.delete(p); res({ code, err }); }));
+  return p;
+}
+
+/** Starts `salam serve` on `port` (0 = any); resolves with {proc, port}. */
+function serve(port = 0, extra = []) {
+  return new Promise((resolve, reject) => {
+    const p = run(['serve', '--addr', `127.0.0.1:${port}`, ...extra], (s) => {
+      const m = s.match(/listening on http:\/\/127\.0\.0\.1:(\d+)/);
+      if (m) resolve({ proc: p, port: Number(m[1]) });
+    });
+    p.done.then(({ code, err }) => reject(new Error(`salam serve exited ${code}: ${err}`)));
+  });
+}
+
+async function stop(p) {
+  if (!p || p.exitCode !== null) return;
+  p.kill('SIGTERM');
+  await p.done;
+}
+
+async function waitFor(fn, ms, what) {
+  const t0 = Date.now();
+  for (;;) {
+    const v = await fn();
+    if (v) return v;
+    if (Date.now() - t0 > ms) throw new Error(`timed out after ${ms} ms waiting for ${what}`);
+    await sleep(100);
+  }
+}
+
+let browser = null;
+let clip = null;
+let want = null;
+let intra = [];
+let relay = null;
+
+before(async () => {
+  if (why) return;
+  mkdirSync(OUT, { recursive: true });
+  const real = join(ROOT, '../shared/data/real/lp_d13');
+  const src = existsSync(real) ? real : join(ROOT, 'data/sample/speech_salam');
+  if (!existsSync(real) && process.env.CI) throw new Error('../shared/data/real/lp_d13 is missing');
+  const d = tmp();
+  clip = join(d, 'clip.salam');
+  salam('encode', src, '--out', clip, '--keyframe');
+  salam('decode', clip, '--out', join(d, 'decoded.json'));
+  want = JSON.parse(readFileSync(join(d, 'decoded.json'), 'utf8')).frames;
+  intra = readContainer(new Uint8Array(readFileSync(clip))).filter((p) => p.type === 'frame' && p.intra).map((p) => p.seq);
+  const userDataDir = mkdtempSync(join(tmpdir(), 'salam-chromium-'));
+  browser = await playwright.chromium.launchPersistentContext(userDataDir, {
+    executablePath: CHROMIUM,
+    headless: true,
+    viewport: { width: 720, height: 640 },
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+      '--disable-background-networking', '--disable-component-update', '--disable-sync',
+      '--enable-unsafe-swiftshader', '--use-angle=swiftshader'],
+  });
+  relay = await serve();
+});
+
+after(async () => {
+  await browser?.close();
+  for (const p of children) await stop(p);
+});
+
+function send(port, room, extra = []) {
+  return run(['send', clip, '--server', `ws://127.0.0.1:${port}`, '--room', room, '--realtime', ...extra]);
+}
+
+async function open(port, room) {
+  const page = await browser.newPage();
+  const logs = [];
+  page.on('console', (m) => logs.push(m.text()));
+  page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
+  await page.goto(`http://127.0.0.1:${port}/room/${room}`);
+  await waitFor(() => page.evaluate(() => window.salam?.connected()), 10000, 'the page to connect');
+  page.logs = logs;
+  return page;
+}
+
+/** Checks every decoded frame the page still holds against `salam decode`. */
+async function compare(page, id, from, to) {
+  const got = await page.evaluate(([i, a, b]) => {
+    const out = [];
+    for (let f = a; f < b; f++) out.push(window.salam.fcps(i, f));
+    return out;
+  }, [id, from, to]);
+  let worst = 0;
+  got.forEach((g, k) => {
+    assert.ok(g, `frame ${from + k} not decoded`);
+    for (let j = 1; j <= 29; j++) {
+      const w = want[from + k][String(j)];
+      worst = Math.max(worst, Math.abs(g[String(j)][0] - w[0]), Math.abs(g[String(j)][1] - w[1]));
+    }
+  });
+  assert.ok(worst <= 1e-3, `FCPs differ from salam decode by ${worst} px`);
+  return worst;
+}
+
+test('the page decodes every frame of a live call like salam decode', { skip: why }, async () => {
+  const page = await open(relay.port, 'call');
+  const sender = send(relay.port, 'call');
+  const n = want.length;
+  // A screenshot mid-expression (frame ~60 % through the clip).
+  await waitFor(async () => (await page.evaluate(() => window.salam.streams()[0]?.frames ?? 0)) >= Math.floor(n * 0.6), 60000, 'frames');
+  await page.screenshot({ path: join(OUT, 'viewer-texture.png') });
+  await page.click('#cartoon');
+  await sleep(300);
+  await page.screenshot({ path: join(OUT, 'viewer-cartoon.png') });
+  await page.click('#cartoon');
+  const { code } = await sender.done;
+  assert.equal(code, 0, 'salam send');
+  const [s] = await waitFor(async () => {
+    const st = await page.evaluate(() => window.salam.streams());
+    return st.length && st[0].frames >= n ? st : null;
+  }, 10000, 'all frames');
+  assert.equal(s.frames, n, 'frames decoded');
+  assert.equal(s.resyncs, 0);
+  await compare(page, s.id, 0, n);
+  const perf = await page.evaluate(() => window.salam.perf());
+  writeFileSync(join(OUT, 'perf.json'), JSON.stringify({ perf, streams: [s], logs: page.logs }, null, 1));
+  assert.ok(perf[0].renders > 10 && perf[0].webgl, JSON.stringify(perf));
+  await page.setViewportSize({ width: 360, height: 640 });
+  await sleep(200);
+  await page.screenshot({ path: join(OUT, 'viewer-360px.png') });
+  assert.ok(!page.logs.some((l) => l.startsWith('pageerror')), page.logs.join('\n'));
+  await page.close();
+});
+
+test('a late joiner starts at an I-frame', { skip: why }, async () => {
+  const sender = send(relay.port, 'late');
+  await sleep(2500);
+  const page = await open(relay.port, 'late');
+  const s = await waitFor(async () => (await page.evaluate(() => window.salam.streams()))[0]?.firstFrame ?? null, 10000, 'a decoded frame');
+  const [st] = await page.evaluate(() => window.salam.streams());
+  assert.ok(st.firstFrame > 0, 'joined late');
+  assert.ok(intra.includes(st.firstFrame), `first frame ${st.firstFrame} is not an I-frame (${intra})`);
+  void s;
+  await sender.done;
+  const [fin] = await waitFor(async () => {
+    const x = await page.evaluate(() => window.salam.streams());
+    return x[0]?.ended ? x : null;
+  }, 10000, 'the stream end');
+  await compare(page, fin.id, fin.firstFrame, want.length);
+  await page.close();
+});
+
+test('the page recovers after the relay restarts', { skip: why }, async () => {
+  const r = await serve();
+  const page = await open(r.port, 'restart');
+  const sender = send(r.port, 'restart');
+  await waitFor(async () => (await page.evaluate(() => window.salam.streams()))[0]?.frames > 30, 20000, 'frames before the restart');
+  await stop(r.proc);
+  await waitFor(async () => !(await page.evaluate(() => window.salam.connected())), 5000, 'the page to notice');
+  const msg = await page.textContent('#message');
+  assert.match(msg, /reconnecting/);
+  await page.screenshot({ path: join(OUT, 'viewer-relay-down.png') });
+  const before = (await page.evaluate(() => window.salam.streams()))[0].frames;
+  const r2 = await serve(r.port);
+  await waitFor(async () => page.evaluate(() => window.salam.connected()), 15000, 'the page to reconnect');
+  const after = await waitFor(async () => {
+    const x = (await page.evaluate(() => window.salam.streams()))[0];
+    return x && x.frames > before + 25 ? x : null;
+  }, 20000, 'frames after the restart');
+  assert.ok(after.frames > before);
+  await stop(sender);
+  // The frames decoded after the restart are the clip's own.
+  const last = await page.evaluate((id) => {
+    const out = [];
+    for (let f = 0; f < 100000; f++) if (window.salam.fcps(id, f)) out.push(f);
+    return out;
+  }, after.id);
+  const tail = last.filter((f) => f < want.length).slice(-20);
+  await compare(page, after.id, tail[0], tail[tail.length - 1] + 1);
+  await page.close();
+  await stop(r2.proc);
+});
+
+test('a page from another origin is refused', { skip: why }, async () => {
+  const html = (port) => `<!doctype html><script>
+    const ws = new WebSocket('ws://127.0.0.1:${port}/ws/call?role=view');
+    window.result = new Promise((r) => { ws.onopen = () => r('open'); ws.onerror = () => r('refused'); });
+  </script>`;
+  const foreign = createServer((req, res) => {
+    res.writeHead(200, { 'content-type': 'text/html' });
+    res.end(html(Number(new URL(req.url, 'http://x').searchParams.get('relay'))));
+  });
+  await new Promise((r) => foreign.listen(0, '127.0.0.1', r));
+  const fport = foreign.address().port;
+  const page = await browser.newPage();
+  await page.goto(`http://127.0.0.1:${fport}/?relay=${relay.port}`);
+  assert.equal(await page.evaluate(() => window.result), 'refused');
+  // The same page, allowed by --allow-origin, may connect.
+  const r = await serve(0, ['--allow-origin', `http://127.0.0.1:${fport}`]);
+  await page.goto(`http://127.0.0.1:${fport}/?relay=${r.port}`);
+  assert.equal(await page.evaluate(() => window.result), 'open');
+  await page.close();
+  foreign.close();
+  await stop(r.proc);
+});
+
+test('pages are served with CSP, types and validators', { skip: why }, async () => {
+  const base = `http://127.0.0.1:${relay.port}`;
+  const room = await fetch(`${base}/room/call`);
+  assert.equal(room.status, 200);
+  assert.match(room.headers.get('content-type'), /^text\/html/);
+  assert.match(room.headers.get('content-security-policy'), /script-src 'self'/);
+  assert.equal(room.headers.get('cache-control'), 'no-cache');
+  const js = await fetch(`${base}/web/codec.js`);
+  assert.match(js.headers.get('content-type'), /^text\/javascript/);
+  const again = await fetch(`${base}/web/codec.js`, { headers: { 'if-none-match': js.headers.get('etag') } });
+  assert.equal(again.status, 304);
+  assert.equal((await fetch(`${base}/room/bad%2Fname`)).status, 400);
+  assert.equal((await fetch(`${base}/web/package.json`)).status, 404);
+  const page = await browser.newPage();
+  await page.goto(`${base}/`);
+  await page.fill('#room', 'call');
+  await page.fill('#token', 'secret-token');
+  await page.click('button[type=submit]');
+  await page.waitForURL(/\/room\/call/);
+  assert.ok(!page.url().includes('?'), 'no query string');
+  await waitFor(() => page.evaluate(() => window.salam?.connected()), 10000, 'connect');
+  assert.ok(!page.url().includes('secret-token'), 'the token left the address bar');
+  await page.close();
+});

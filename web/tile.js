@@ -1,0 +1,127 @@
+// One tile per stream: the model built from the stream header, a short
+// queue of decoded frames, and drawing at the display's rate by
+// interpolating the FCPs between the two frames around the playout time.
+
+import { FaceModel } from './model.js';
+import { GlRenderer, CanvasRenderer } from './render.js';
+
+const QUEUE = 64;
+const JITTER_MS = 30;
+
+export class Tile {
+  constructor(stream) {
+    this.el = document.createElement('section');
+    this.el.className = 'tile';
+    this.el.dataset.stream = String(stream.id);
+    this.canvas = document.createElement('canvas');
+    this.label = document.createElement('span');
+    this.label.className = 'name';
+    this.state = document.createElement('span');
+    this.state.className = 'state';
+    this.state.hidden = true;
+    this.stats = document.createElement('pre');
+    this.stats.className = 'stats';
+    this.el.append(this.canvas, this.label, this.state, this.stats);
+    this.stream = stream;
+    this.queue = [];
+    this.offset = null;
+    this.renderMs = [];
+    this.renders = 0;
+    this.lastKey = null;
+  }
+
+  /** A (new) stream header: new model, new keyframe, empty queue. */
+  setStream(header, codecHeader) {
+    this.label.textContent = this.stream.name;
+    this.queue = [];
+    this.offset = null;
+    this.lastKey = null;
+    this.fps = header.fps > 0 ? header.fps : 25;
+    this.packetFrames = Math.max(1, codecHeader.framesPerPacket || 1);
+    const w = header.width || 640;
+    const h = header.height || 480;
+    this.canvas.width = w;
+    this.canvas.height = h;
+    // A canvas keeps its first context type: a fresh canvas per header.
+    const fresh = this.canvas.cloneNode();
+    this.canvas.replaceWith(fresh);
+    this.canvas = fresh;
+    try {
+      this.model = new FaceModel(codecHeader.model.fcps, w, h);
+    } catch (e) {
+      this.model = null;
+      this.setState(`cannot build the face model: ${e.message}`);
+      return;
+    }
+    try {
+      this.renderer = new GlRenderer(this.canvas, this.model);
+      this.gl = true;
+    } catch {
+      this.renderer = new CanvasRenderer(this.canvas, this.model);
+      this.gl = false;
+    }
+    if (header.keyframeJpeg && this.gl) {
+      const blob = new Blob([header.keyframeJpeg], { type: 'image/jpeg' });
+      const r = this.renderer;
+      createImageBitmap(blob).then((b) => r.setKeyframe(b), () => this.setState('keyframe is not a JPEG: cartoon only'));
+    }
+    this.setState('');
+  }
+
+  setState(text) {
+    this.state.hidden = !text;
+    this.state.textContent = text;
+  }
+
+  /** A decoded frame and its stream time (ms). */
+  push(frame, streamMs) {
+    const now = performance.now();
+    const cand = now - streamMs;
+    // Playout clock: the earliest arrival seen (less jitter), reset on a jump.
+    if (this.offset === null || cand < this.offset || cand - this.offset > 1000) this.offset = cand;
+    this.queue.push({ t: streamMs, fcps: frame.fcps });
+    if (this.queue.length > QUEUE) this.queue.shift();
+    this.stream.tile?.setState(this.stream.ended ? 'stream ended' : '');
+  }
+
+  draw(now, cartoon) {
+    if (!this.model || !this.queue.length) return;
+    const delay = (this.packetFrames * 1000) / this.fps + JITTER_MS;
+    const t = now - this.offset - delay;
+    const q = this.queue;
+    let a = q[0], b = q[0];
+    for (let i = 0; i < q.length; i++) {
+      if (q[i].t <= t) a = q[i];
+      if (q[i].t >= t) { b = q[i]; break; }
+      b = q[i];
+    }
+    const span = b.t - a.t;
+    const k = span > 0 ? Math.min(Math.max((t - a.t) / span, 0), 1) : 1;
+    const textured = !cartoon && this.renderer.canTexture;
+    const key = `${a.t}:${b.t}:${k.toFixed(3)}:${textured}`;
+    if (key === this.lastKey) return;
+    this.lastKey = key;
+    const t0 = performance.now();
+    const fcps = a.fcps.map((p, i) => [p[0] + (b.fcps[i][0] - p[0]) * k, p[1] + (b.fcps[i][1] - p[1]) * k]);
+    this.renderer.draw(this.model.pose(fcps), textured);
+    this.renderMs.push(performance.now() - t0);
+    if (this.renderMs.length > 120) this.renderMs.shift();
+    this.renders++;
+  }
+
+  showStats(text) {
+    this.stats.hidden = !text;
+    this.stats.textContent = text;
+  }
+
+  /** Pose + draw time per rendered frame (mean of the last 120), renders so far. */
+  perf() {
+    const r = this.renderMs;
+    return {
+      renderMs: r.length ? r.reduce((s, x) => s + x, 0) / r.length : 0,
+      renders: this.renders,
+      webgl: !!this.gl,
+      textured: !!this.renderer?.canTexture,
+    };
+  }
+}

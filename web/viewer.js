@@ -1,0 +1,251 @@
+// The viewer page (/room/{room}): one websocket to the relay as a viewer,
+// one decoder and one tile per stream, drawing at the display's rate.
+// The token comes from the fragment (#token=…) and travels only as a
+// websocket subprotocol: never in a URL, never logged.
+
+import { parseRelayMessage } from './envelope.js';
+import { Decoder, CodecError } from './codec.js';
+import { Tile } from './tile.js';
+
+const room = decodeURIComponent(location.pathname.split('/').pop() || '');
+const frag = new URLSearchParams(location.hash.slice(1));
+const token = frag.get('token') || '';
+const myName = frag.get('name') || '';
+if (token) history.replaceState(null, '', location.pathname); // out of the address bar and history
+
+const $ = (id) => document.getElementById(id);
+$('room-name').textContent = room;
+document.title = `Salam — ${room}`;
+
+/** Frames kept per stream for `window.salam.fcps` (the issue asks ≥ 1,000). */
+const KEEP_FRAMES = 2000;
+const KEYFRAME_REQUEST_MS = 250;
+
+const streams = new Map();
+let ws = null;
+let attempts = 0;
+let everOpen = false;
+
+function setConn(state, text) {
+  const el = $('conn');
+  el.dataset.state = state;
+  el.textContent = text;
+}
+
+function message(text) {
+  const el = $('message');
+  el.hidden = !text;
+  el.textContent = text || '';
+}
+
+function stream(id, name) {
+  let s = streams.get(id);
+  if (!s) {
+    s = {
+      id, name: name || `stream ${id}`, decoder: null, header: null, frames: 0, resyncs: 0,
+      fcps: new Map(), bytes: [], faceLost: false, ended: false, waitingIntra: true, lastKeyReq: 0,
+      latency: [], decodeMs: 0, decoded: 0, tile: null,
+    };
+    streams.set(id, s);
+  }
+  if (name) s.name = name;
+  return s;
+}
+
+function requestKeyframe(s) {
+  const now = performance.now();
+  if (ws && ws.readyState === 1 && now - s.lastKeyReq > KEYFRAME_REQUEST_MS) {
+    s.lastKeyReq = now;
+    ws.send(JSON.stringify({ type: 'keyframe_request', stream: s.id }));
+  }
+}
+
+function onHeader(s, h) {
+  try {
+    s.decoder = new Decoder(h);
+  } catch (e) {
+    s.decoder = null;
+    s.error = `cannot decode this stream: ${e.message}`;
+    return;
+  }
+  s.header = h;
+  s.ended = false;
+  s.error = '';
+  s.waitingIntra = true;
+  if (!s.tile) {
+    s.tile = new Tile(s);
+    $('tiles').append(s.tile.el);
+  }
+  s.tile.setStream(h, s.decoder.header);
+  $('empty').hidden = true;
+}
+
+function onFrame(s, p, bytes) {
+  const wall = Date.now();
+  s.bytes.push([performance.now(), bytes]);
+  if (!s.decoder) return;
+  if (s.waitingIntra && !p.intra) {
+    requestKeyframe(s);
+    return;
+  }
+  const t0 = performance.now();
+  let out;
+  try {
+    out = s.decoder.decode(p);
+  } catch (e) {
+    if (!(e instanceof CodecError)) throw e;
+    if (!s.waitingIntra) s.resyncs++;
+    s.waitingIntra = true;
+    requestKeyframe(s);
+    return;
+  }
+  s.decodeMs += performance.now() - t0;
+  s.decoded += out.length;
+  s.waitingIntra = false;
+  const fps = s.header.fps > 0 ? s.header.fps : 25;
+  out.forEach((f, k) => {
+    s.fcps.set(f.index, f.fcps);
+    if (s.fcps.size > KEEP_FRAMES) s.fcps.delete(s.fcps.keys().next().value);
+    s.frames++;
+    const streamMs = p.timestampUs / 1000 + (k * 1000) / fps;
+    s.tile.push(f, streamMs);
+  });
+  s.faceLost = out[out.length - 1].faceLost;
+  s.latency.push([performance.now(), wall - p.timestampUs / 1000]);
+}
+
+function onBinary(buf) {
+  let msg;
+  try {
+    msg = parseRelayMessage(new Uint8Array(buf));
+  } catch {
+    return; // not a packet we understand: skip it, keep the call going
+  }
+  const s = stream(msg.id);
+  const p = msg.packet;
+  if (p.type === 'header') onHeader(s, p);
+  else if (p.type === 'frame') onFrame(s, p, buf.byteLength - 4);
+  else {
+    s.ended = true;
+    s.tile?.setState('stream ended');
+  }
+}
+
+function onText(text) {
+  let m;
+  try {
+    m = JSON.parse(text);
+  } catch {
+    return;
+  }
+  switch (m.type) {
+    case 'welcome':
+      for (const st of m.streams || []) stream(st.id, st.name);
+      break;
+    case 'stream_started':
+      stream(m.id, m.name).tile?.setState('');
+      break;
+    case 'stream_ended': {
+      const s = streams.get(m.stream);
+      if (s) {
+        s.ended = true;
+        s.tile?.setState('stream ended');
+      }
+      break;
+    }
+    case 'face_lost': {
+      const s = streams.get(m.stream);
+      if (s) s.faceLost = !!m.lost;
+      break;
+    }
+    case 'error':
+      message(`relay: ${m.message}`);
+      break;
+    default:
+  }
+}
+
+function connect() {
+  const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
+  const q = new URLSearchParams({ role: 'view' });
+  if (myName) q.set('name', myName);
+  const protocols = token ? ['salam', `token.${token}`] : ['salam'];
+  setConn(everOpen ? 'reconnecting' : 'connecting', everOpen ? 'reconnecting…' : 'connecting…');
+  ws = new WebSocket(`${proto}//${location.host}/ws/${encodeURIComponent(room)}?${q}`, protocols);
+  ws.binaryType = 'arraybuffer';
+  ws.onopen = () => {
+    attempts = 0;
+    everOpen = true;
+    setConn('open', 'connected');
+    message('');
+    // After a reconnect the relay replays each stream from its last I-frame;
+    // the decoders must resync there, not continue from before.
+    for (const s of streams.values()) s.waitingIntra = true;
+  };
+  ws.onmessage = (e) => (typeof e.data === 'string' ? onText(e.data) : onBinary(e.data));
+  ws.onclose = (e) => {
+    ws = null;
+    const delay = Math.min(8000, 500 * 2 ** attempts) * (0.8 + 0.4 * Math.random());
+    attempts++;
+    for (const s of streams.values()) s.tile?.setState('relay connection lost');
+    const why = e.reason ? ` (${e.reason})` : '';
+    message(everOpen
+      ? `Lost the relay${why}; reconnecting in ${(delay / 1000).toFixed(1)} s. If the relay restarted, the picture comes back at the next I-frame.`
+      : `Cannot reach the relay${why}; retrying in ${(delay / 1000).toFixed(1)} s.`);
+    setConn('reconnecting', 'disconnected');
+    setTimeout(connect, delay);
+  };
+}
+
+function rate(list, now, windowMs) {
+  while (list.length && list[0][0] < now - windowMs) list.shift();
+  return list;
+}
+
+function frame() {
+  const now = performance.now();
+  const showStats = $('stats-on').checked;
+  const cartoon = $('cartoon').checked;
+  for (const s of streams.values()) {
+    if (!s.tile) continue;
+    const b = rate(s.bytes, now, 2000);
+    s.kbps = (b.reduce((a, x) => a + x[1], 0) * 8) / 2000;
+    const lat = rate(s.latency, now, 2000);
+    s.latencyMs = lat.length ? lat.reduce((a, x) => a + x[1], 0) / lat.length : NaN;
+    s.packetsPerSec = b.length / 2;
+    s.tile.draw(now, cartoon);
+    if (showStats) s.tile.showStats(statsText(s));
+    else s.tile.showStats('');
+  }
+  requestAnimationFrame(frame);
+}
+
+function statsText(s) {
+  const t = s.tile.perf();
+  return [
+    `${s.kbps.toFixed(2)} kbit/s  ${s.packetsPerSec.toFixed(1)} pkt/s`,
+    `latency ${Number.isFinite(s.latencyMs) ? s.latencyMs.toFixed(1) : '–'} ms  resyncs ${s.resyncs}`,
+    `frames ${s.frames}  face ${s.faceLost ? 'LOST' : 'ok'}`,
+    `decode ${(s.decoded ? s.decodeMs / s.decoded : 0).toFixed(3)} ms/frame  render ${t.renderMs.toFixed(2)} ms`,
+  ].join('\n');
+}
+
+/** Test and debug hooks (the issue's contract): no secrets in them. */
+window.salam = {
+  streams: () => [...streams.values()].map((s) => ({
+    id: s.id, name: s.name, frames: s.frames, resyncs: s.resyncs, kbps: s.kbps ?? 0,
+    ended: s.ended, waitingIntra: s.waitingIntra, firstFrame: s.fcps.keys().next().value ?? null,
+  })),
+  fcps: (id, frame) => {
+    const p = streams.get(id)?.fcps.get(frame);
+    if (!p) return null;
+    return Object.fromEntries(p.map((q, i) => [String(i + 1), [q[0], q[1]]]));
+  },
+  perf: () => [...streams.values()].filter((s) => s.tile).map((s) => ({
+    id: s.id, decodeMsPerFrame: s.decoded ? s.decodeMs / s.decoded : 0, ...s.tile.perf(),
+  })),
+  connected: () => !!ws && ws.readyState === 1,
+};
+
+connect();
+requestAnimationFrame(frame);
