@@ -69,6 +69,7 @@ export class Tile {
   }
 
   setState(text) {
+    this.stateText = text;
     this.state.hidden = !text;
     this.state.textContent = text;
   }
@@ -81,7 +82,7 @@ export class Tile {
     if (this.offset === null || cand < this.offset || cand - this.offset > 1000) this.offset = cand;
     this.queue.push({ t: streamMs, fcps: frame.fcps });
     if (this.queue.length > QUEUE) this.queue.shift();
-    this.stream.tile?.setState(this.stream.ended ? 'stream ended' : '');
+    if (this.stateText) this.setState('');
   }
 
   draw(now, cartoon) {

@@ -139,9 +139,17 @@ function onText(text) {
     return;
   }
   switch (m.type) {
-    case 'welcome':
+    case 'welcome': {
+      const live = new Set((m.streams || []).map((st) => st.id));
+      for (const s of streams.values()) {
+        if (!live.has(s.id)) {
+          s.ended = true;
+          s.tile?.setState('stream ended');
+        }
+      }
       for (const st of m.streams || []) stream(st.id, st.name);
       break;
+    }
     case 'stream_started':
       stream(m.id, m.name).tile?.setState('');
       break;

@@ -189,29 +189,27 @@ test('the page recovers after the relay restarts', { skip: why }, async () => {
   const r = await serve();
   const page = await open(r.port, 'restart');
   const sender = send(r.port, 'restart');
-  await waitFor(async () => (await page.evaluate(() => window.salam.streams()))[0]?.frames > 30, 20000, 'frames before the restart');
+  const total = async () => (await page.evaluate(() => window.salam.streams())).reduce((a, s) => a + s.frames, 0);
+  await waitFor(async () => (await total()) > 30, 20000, 'frames before the restart');
   await stop(r.proc);
   await waitFor(async () => !(await page.evaluate(() => window.salam.connected())), 5000, 'the page to notice');
-  const msg = await page.textContent('#message');
-  assert.match(msg, /reconnecting/);
+  assert.match(await page.textContent('#message'), /reconnecting/);
   await page.screenshot({ path: join(OUT, 'viewer-relay-down.png') });
-  const before = (await page.evaluate(() => window.salam.streams()))[0].frames;
+  const before = await total();
   const r2 = await serve(r.port);
   await waitFor(async () => page.evaluate(() => window.salam.connected()), 15000, 'the page to reconnect');
-  const after = await waitFor(async () => {
-    const x = (await page.evaluate(() => window.salam.streams()))[0];
-    return x && x.frames > before + 25 ? x : null;
-  }, 20000, 'frames after the restart');
-  assert.ok(after.frames > before);
+  await waitFor(async () => (await total()) > before + 25, 20000, 'frames after the restart');
   await stop(sender);
-  // The frames decoded after the restart are the clip's own.
-  const last = await page.evaluate((id) => {
+  // The frames decoded since the restart (the newest stream) are the clip's own.
+  const s = (await page.evaluate(() => window.salam.streams())).at(-1);
+  const have = await page.evaluate((id) => {
     const out = [];
     for (let f = 0; f < 100000; f++) if (window.salam.fcps(id, f)) out.push(f);
     return out;
-  }, after.id);
-  const tail = last.filter((f) => f < want.length).slice(-20);
-  await compare(page, after.id, tail[0], tail[tail.length - 1] + 1);
+  }, s.id);
+  const recent = have.filter((f) => f < want.length).slice(-20);
+  assert.ok(recent.length === 20 && recent[19] - recent[0] === 19, `contiguous frames after the restart: ${recent}`);
+  await compare(page, s.id, recent[0], recent[19] + 1);
   await page.close();
   await stop(r2.proc);
 });

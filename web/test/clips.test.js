@@ -21,7 +21,7 @@ const list = why ? [] : clips();
 if (!why && process.env.CI) test('the shared clips are all there', () => assert.ok(list.length >= 14, `${list.length} clips`));
 
 for (const [name, dir] of list) {
-  test(`clip ${name}`, () => {
+  test(`clip ${name}`, (t) => {
     const d = tmp();
     const file = join(d, 'clip.salam');
     salam('encode', dir, '--out', file);
@@ -38,34 +38,33 @@ for (const [name, dir] of list) {
       }
     });
     assert.ok(worst <= 1e-3, `${name}: FCPs differ by ${worst} px`);
+    t.diagnostic(`${frames.length} frames, worst FCP difference ${worst.toExponential(2)} px`);
 
-    salam('mesh', file, '--out', join(d, 'mesh.json'), '--every', '10');
-    const mesh = JSON.parse(readFileSync(join(d, 'mesh.json'), 'utf8'));
-    const model = new FaceModel(mesh.neutral_fcps, mesh.width, mesh.height, mesh.mirrored);
-    assert.equal(header.width, mesh.width);
-    assert.equal(model.neutralMesh.vertices.length, mesh.neutral_vertices.length, 'vertex count');
-    assert.equal(model.triangles.length, mesh.triangles.length, 'triangle count');
-    assert.deepEqual(model.triangles, mesh.triangles, 'triangles');
-    let meshWorst = 0;
-    let where = '';
-    for (const c of mesh.cases) {
-      const got = model.pose(c.fcps);
-      c.vertices.forEach((v, k) => {
-        const e = Math.max(Math.abs(got.vertices[k][0] - v[0]), Math.abs(got.vertices[k][1] - v[1]));
+    for (const mirrored of [false, true]) {
+      const out = join(d, `mesh-${mirrored}.json`);
+      salam('mesh', file, '--out', out, '--every', '10', ...(mirrored ? ['--mirrored'] : []));
+      const mesh = JSON.parse(readFileSync(out, 'utf8'));
+      const model = new FaceModel(mesh.neutral_fcps, mesh.width, mesh.height, mesh.mirrored);
+      assert.equal(header.width, mesh.width);
+      assert.equal(model.neutralMesh.vertices.length, mesh.neutral_vertices.length, 'vertex count');
+      assert.deepEqual(model.triangles, mesh.triangles, 'triangles');
+      let meshWorst = 0;
+      let where = '';
+      const check = (e, what) => {
         if (e > meshWorst) {
           meshWorst = e;
-          where = `${c.name} vertex ${k} (${model.labels[k]})`;
+          where = what;
         }
-      });
-      c.irises.forEach((ir, k) => {
-        const e = Math.max(Math.abs(got.irises[k].centre[0] - ir.centre[0]), Math.abs(got.irises[k].centre[1] - ir.centre[1]), Math.abs(got.irises[k].radius - ir.radius));
-        if (e > meshWorst) {
-          meshWorst = e;
-          where = `${c.name} iris ${k}`;
-        }
-      });
+      };
+      for (const c of mesh.cases) {
+        const got = model.pose(c.fcps);
+        c.vertices.forEach((v, k) => check(Math.max(Math.abs(got.vertices[k][0] - v[0]), Math.abs(got.vertices[k][1] - v[1])), `${c.name} vertex ${k} (${model.labels[k]})`));
+        c.irises.forEach((ir, k) => check(Math.max(Math.abs(got.irises[k].centre[0] - ir.centre[0]), Math.abs(got.irises[k].centre[1] - ir.centre[1]), Math.abs(got.irises[k].radius - ir.radius)), `${c.name} iris ${k}`));
+      }
+      const insane = mesh.cases.filter((c) => !c.sane).length;
+      assert.ok(meshWorst <= 0.01, `${name}: mesh differs by ${meshWorst} px at ${where}`);
+      assert.ok(insane > 0, 'the adversarial sets reach the fold guard');
+      t.diagnostic(`${mirrored ? 'mirrored' : 'independent'}: ${mesh.cases.length} meshes (${insane} need the fold guard), worst vertex difference ${meshWorst.toExponential(2)} px`);
     }
-    assert.ok(meshWorst <= 0.01, `${name}: mesh differs by ${meshWorst} px at ${where}`);
-    assert.ok(mesh.cases.some((c) => !c.sane), 'the adversarial sets reach the fold guard');
   });
 }

@@ -403,3 +403,49 @@ async fn idle_connections_time_out_in_virtual_time() {
         }
     }
 }
+
+/// Upgrades with raw headers (what a browser sends), returning the HTTP status
+/// and the subprotocol the relay chose.
+async fn upgrade(addr: SocketAddr, path: &str, extra: &[(&str, &str)]) -> (u16, Option<String>) {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let mut req = format!("ws://{addr}{path}").into_client_request().unwrap();
+    for (k, v) in extra {
+        req.headers_mut().insert(*k, v.parse().unwrap());
+    }
+    match tokio_tungstenite::connect_async(req).await {
+        Ok((_, resp)) => (
+            resp.status().as_u16(),
+            resp.headers().get("sec-websocket-protocol").map(|v| v.to_str().unwrap().to_string()),
+        ),
+        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => (resp.status().as_u16(), None),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[tokio::test]
+async fn origin_is_checked_and_a_token_may_come_as_a_subprotocol() {
+    let secret = b"origin-secret".to_vec();
+    let config = Config {
+        limits: Limits::default(),
+        secret: Some(secret.clone()),
+        allowed_origins: vec!["https://app.example".into()],
+    };
+    let s = start(config).await;
+    let tok = mint(&secret, &Claims { room: "r".into(), role: Role::View, exp: unix_now() + 60 }).unwrap();
+    let proto = format!("salam, token.{tok}");
+    let path = "/ws/r?role=view";
+    let own = format!("http://{}", s.addr);
+    // The relay's own pages, an allowed origin, and native clients (no Origin) get in.
+    assert_eq!(upgrade(s.addr, path, &[("origin", &own), ("sec-websocket-protocol", &proto)]).await, (101, Some("salam".into())));
+    let allowed = [("origin", "https://app.example"), ("sec-websocket-protocol", proto.as_str())];
+    assert_eq!(upgrade(s.addr, path, &allowed).await.0, 101);
+    assert_eq!(upgrade(s.addr, path, &[("sec-websocket-protocol", &proto)]).await.0, 101);
+    // A foreign page is refused before its token is even looked at.
+    let foreign = [("origin", "http://evil.example"), ("sec-websocket-protocol", proto.as_str())];
+    assert_eq!(upgrade(s.addr, path, &foreign).await.0, 403);
+    // Without the token subprotocol a secret relay still wants a token.
+    assert_eq!(upgrade(s.addr, path, &[("origin", &own), ("sec-websocket-protocol", "salam")]).await.0, 401);
+    // The pages themselves are served.
+    assert_eq!(s.relay.config.allowed_origins.len(), 1);
+    assert!(server::web::page_bytes() > 10_000);
+}
