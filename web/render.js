@@ -10,38 +10,33 @@ const IRIS = [84, 120, 160];
 const PUPIL = [18, 18, 24];
 const CAVITY = 60;
 
+// Software GL (SwiftShader) runs every branch of a shader on every pixel,
+// so each job has its own tiny program: the keyframe warp, flat vertex
+// colours (the cartoon's shading and the background gradient are linear,
+// so per-vertex colours are exact), and the irises, drawn only on the eyes.
 const VS = `#version 300 es
-in vec2 a_pos; in vec2 a_uv; in float a_region; in float a_shade;
+in vec2 a_pos; in vec2 a_uv; in vec3 a_colour; in float a_cavity;
 uniform vec2 u_size;
-out vec2 v_uv; out vec2 v_pix; flat out int v_region; out float v_shade;
+out vec2 v_uv; out vec2 v_pix; out vec3 v_colour; out float v_cavity;
 void main() {
   vec2 c = (a_pos + 0.5) / u_size * 2.0 - 1.0;
   gl_Position = vec4(c.x, -c.y, 0.0, 1.0);
-  v_uv = a_uv; v_pix = a_pos; v_region = int(a_region); v_shade = a_shade;
+  v_uv = a_uv; v_pix = a_pos; v_colour = a_colour; v_cavity = a_cavity;
 }`;
-
-const FS = `#version 300 es
-precision highp float;
-in vec2 v_uv; in vec2 v_pix; flat in int v_region; in float v_shade;
-uniform sampler2D u_tex; uniform int u_textured; uniform vec3 u_iris[2]; uniform vec2 u_size;
-uniform vec3 u_colours[8];
+const HEAD = `#version 300 es
+precision mediump float;
+in vec2 v_uv; in vec2 v_pix; in vec3 v_colour; in float v_cavity;
 out vec4 o;
+`;
+const FS_TEXTURE = `${HEAD}uniform sampler2D u_tex;
+void main() { o = vec4(mix(texture(u_tex, v_uv).rgb, vec3(${CAVITY}.0 / 255.0), v_cavity), 1.0); }`;
+const FS_COLOUR = `${HEAD}void main() { o = vec4(v_colour, 1.0); }`;
+const FS_EYE = `${HEAD}uniform vec3 u_iris[2];
 void main() {
-  vec3 base = u_colours[v_region] / 255.0;
-  if (u_textured == 1) {
-    o = v_region == ${Region.MouthInside} ? vec4(vec3(${CAVITY}.0 / 255.0), 1.0) : vec4(texture(u_tex, v_uv).rgb, 1.0);
-    return;
-  }
-  if (v_region == ${Region.EyeWhite}) {
-    vec3 i = distance(u_iris[0].xy, v_pix) < distance(u_iris[1].xy, v_pix) ? u_iris[0] : u_iris[1];
-    float d = distance(i.xy, v_pix);
-    vec3 c = mix(base, vec3(${IRIS.join(',')}) / 255.0, clamp(i.z - d + 0.5, 0.0, 1.0));
-    o = vec4(mix(c, vec3(${PUPIL.join(',')}) / 255.0, clamp(i.z * 0.42 - d + 0.5, 0.0, 1.0)), 1.0);
-  } else if (v_region == ${Region.Background}) {
-    o = vec4(mix(base, vec3(24.0, 28.0, 38.0) / 255.0, v_pix.y / u_size.y), 1.0);
-  } else {
-    o = vec4(base * clamp(v_shade, 0.0, 1.0), 1.0);
-  }
+  vec3 i = distance(u_iris[0].xy, v_pix) < distance(u_iris[1].xy, v_pix) ? u_iris[0] : u_iris[1];
+  float d = distance(i.xy, v_pix);
+  vec3 c = mix(v_colour, vec3(${IRIS.join(',')}) / 255.0, clamp(i.z - d + 0.5, 0.0, 1.0));
+  o = vec4(mix(c, vec3(${PUPIL.join(',')}) / 255.0, clamp(i.z * 0.42 - d + 0.5, 0.0, 1.0)), 1.0);
 }`;
 
 function compile(gl, type, src) {
@@ -52,56 +47,77 @@ function compile(gl, type, src) {
   return s;
 }
 
+const ATTRS = ['a_pos', 'a_uv', 'a_colour', 'a_cavity'];
+
+function program(gl, fs) {
+  const p = gl.createProgram();
+  gl.attachShader(p, compile(gl, gl.VERTEX_SHADER, VS));
+  gl.attachShader(p, compile(gl, gl.FRAGMENT_SHADER, fs));
+  ATTRS.forEach((a, k) => gl.bindAttribLocation(p, k, a));
+  gl.linkProgram(p);
+  if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(p));
+  return p;
+}
+
 /** WebGL2 renderer of one model into one canvas. */
 export class GlRenderer {
   constructor(canvas, model) {
-    const gl = canvas.getContext('webgl2', { antialias: true, preserveDrawingBuffer: true });
+    // No MSAA: in texture mode the mesh tiles the whole frame (no silhouette
+    // to alias), and with software GL multisampling doubles the draw time.
+    const gl = canvas.getContext('webgl2', { antialias: false });
     if (!gl) throw new Error('no WebGL2');
     this.gl = gl;
     this.model = model;
-    const p = gl.createProgram();
-    gl.attachShader(p, compile(gl, gl.VERTEX_SHADER, VS));
-    gl.attachShader(p, compile(gl, gl.FRAGMENT_SHADER, FS));
-    gl.linkProgram(p);
-    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(p));
-    this.p = p;
-    gl.useProgram(p);
-    const tris = model.triangles;
-    const nv = tris.length * 3;
+    this.progs = { texture: program(gl, FS_TEXTURE), colour: program(gl, FS_COLOUR), eye: program(gl, FS_EYE) };
+    // Eye whites last, so the cartoon draws them with the iris program.
+    const order = model.triangles.map((_, k) => k);
+    order.sort((a, b) => (model.regions[a] === Region.EyeWhite) - (model.regions[b] === Region.EyeWhite));
+    this.order = order.map((k) => model.triangles[k]);
+    this.eyeStart = order.findIndex((k) => model.regions[k] === Region.EyeWhite);
+    if (this.eyeStart < 0) this.eyeStart = order.length;
+    const nv = order.length * 3;
     this.pos = new Float32Array(nv * 2);
     const uv = new Float32Array(nv * 2);
-    const region = new Float32Array(nv);
-    const shade = new Float32Array(nv);
+    const colour = new Float32Array(nv * 3);
+    const cavity = new Float32Array(nv);
     const nm = model.neutralMesh.vertices;
-    tris.forEach((t, k) => {
+    order.forEach((k, slot) => {
+      const r = model.regions[k];
+      const base = COLOURS[r];
       for (let c = 0; c < 3; c++) {
-        const v = t[c];
-        const o = k * 3 + c;
+        const v = model.triangles[k][c];
+        const o = slot * 3 + c;
         uv[o * 2] = (nm[v][0] + 0.5) / model.width;
         uv[o * 2 + 1] = (nm[v][1] + 0.5) / model.height;
-        region[o] = model.regions[k];
-        shade[o] = model.shade[v];
+        cavity[o] = r === Region.MouthInside ? 1 : 0;
+        let rgb;
+        if (r === Region.Background) {
+          const t = Math.min(Math.max(nm[v][1] / model.height, 0), 1);
+          rgb = base.map((x, i) => x + ([24, 28, 38][i] - x) * t);
+        } else if (r === Region.EyeWhite) rgb = base;
+        else rgb = base.map((x) => x * Math.min(Math.max(model.shade[v], 0), 1));
+        for (let i = 0; i < 3; i++) colour[o * 3 + i] = rgb[i] / 255;
       }
     });
     this.vao = gl.createVertexArray();
     gl.bindVertexArray(this.vao);
-    const attr = (name, data, size, usage) => {
+    const attr = (loc, data, size, usage) => {
       const b = gl.createBuffer();
       gl.bindBuffer(gl.ARRAY_BUFFER, b);
       gl.bufferData(gl.ARRAY_BUFFER, data, usage);
-      const loc = gl.getAttribLocation(p, name);
       gl.enableVertexAttribArray(loc);
       gl.vertexAttribPointer(loc, size, gl.FLOAT, false, 0, 0);
       return b;
     };
-    this.posBuf = attr('a_pos', this.pos, 2, gl.DYNAMIC_DRAW);
-    attr('a_uv', uv, 2, gl.STATIC_DRAW);
-    attr('a_region', region, 1, gl.STATIC_DRAW);
-    attr('a_shade', shade, 1, gl.STATIC_DRAW);
-    gl.uniform2f(gl.getUniformLocation(p, 'u_size'), model.width, model.height);
-    gl.uniform3fv(gl.getUniformLocation(p, 'u_colours'), new Float32Array(COLOURS.flat()));
-    this.uIris = gl.getUniformLocation(p, 'u_iris');
-    this.uTextured = gl.getUniformLocation(p, 'u_textured');
+    this.posBuf = attr(0, this.pos, 2, gl.DYNAMIC_DRAW);
+    attr(1, uv, 2, gl.STATIC_DRAW);
+    attr(2, colour, 3, gl.STATIC_DRAW);
+    attr(3, cavity, 1, gl.STATIC_DRAW);
+    for (const p of Object.values(this.progs)) {
+      gl.useProgram(p);
+      gl.uniform2f(gl.getUniformLocation(p, 'u_size'), model.width, model.height);
+    }
+    this.uIris = gl.getUniformLocation(this.progs.eye, 'u_iris');
     this.tex = null;
   }
 
@@ -121,29 +137,41 @@ export class GlRenderer {
     return !!this.tex;
   }
 
+  /** Waits for the GPU (a 1-pixel read): for benchmarks only. */
+  finish() {
+    const gl = this.gl;
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.px ??= new Uint8Array(4));
+  }
+
   draw(mesh, textured) {
     const gl = this.gl;
     const v = mesh.vertices;
-    const tris = this.model.triangles;
-    for (let k = 0; k < tris.length; k++) {
+    const tris = this.order;
+    const pos = this.pos;
+    for (let k = 0, o = 0; k < tris.length; k++) {
       const t = tris[k];
-      for (let c = 0; c < 3; c++) {
-        const o = (k * 3 + c) * 2;
-        this.pos[o] = v[t[c]][0];
-        this.pos[o + 1] = v[t[c]][1];
+      for (let c = 0; c < 3; c++, o += 2) {
+        pos[o] = v[t[c]][0];
+        pos[o + 1] = v[t[c]][1];
       }
     }
     gl.viewport(0, 0, gl.drawingBufferWidth, gl.drawingBufferHeight);
-    gl.useProgram(this.p);
     gl.bindVertexArray(this.vao);
     gl.bindBuffer(gl.ARRAY_BUFFER, this.posBuf);
-    gl.bufferSubData(gl.ARRAY_BUFFER, 0, this.pos);
+    gl.bufferSubData(gl.ARRAY_BUFFER, 0, pos);
+    const n = tris.length * 3;
+    if (textured && this.tex) {
+      gl.useProgram(this.progs.texture);
+      gl.bindTexture(gl.TEXTURE_2D, this.tex);
+      gl.drawArrays(gl.TRIANGLES, 0, n);
+      return;
+    }
+    gl.useProgram(this.progs.colour);
+    gl.drawArrays(gl.TRIANGLES, 0, this.eyeStart * 3);
+    gl.useProgram(this.progs.eye);
     const ir = mesh.irises;
-    gl.uniform3fv(this.uIris, new Float32Array([ir[0].centre[0], ir[0].centre[1], ir[0].radius, ir[1].centre[0], ir[1].centre[1], ir[1].radius]));
-    const tex = textured && this.tex;
-    gl.uniform1i(this.uTextured, tex ? 1 : 0);
-    if (tex) gl.bindTexture(gl.TEXTURE_2D, this.tex);
-    gl.drawArrays(gl.TRIANGLES, 0, tris.length * 3);
+    gl.uniform3fv(this.uIris, [ir[0].centre[0], ir[0].centre[1], ir[0].radius, ir[1].centre[0], ir[1].centre[1], ir[1].radius]);
+    gl.drawArrays(gl.TRIANGLES, this.eyeStart * 3, n - this.eyeStart * 3);
   }
 }
 
@@ -159,6 +187,8 @@ export class CanvasRenderer {
   }
 
   setKeyframe() {}
+
+  finish() {}
 
   draw(mesh) {
     const { ctx, model } = this;

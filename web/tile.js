@@ -110,6 +110,24 @@ export class Tile {
     this.renders++;
   }
 
+  /**
+   * Throughput benchmark: poses and draws `n` queued frames back to back,
+   * then waits for the GPU once; ms per frame (pose, draw, GPU) and of the pose alone.
+   */
+  bench(n, textured) {
+    const q = this.queue;
+    if (!this.model || !q.length) return null;
+    this.renderer.finish();
+    let t0 = performance.now();
+    for (let i = 0; i < n; i++) this.model.pose(q[i % q.length].fcps);
+    const poseMs = (performance.now() - t0) / n;
+    t0 = performance.now();
+    for (let i = 0; i < n; i++) this.renderer.draw(this.model.pose(q[i % q.length].fcps), textured && this.renderer.canTexture);
+    this.renderer.finish();
+    this.lastKey = null;
+    return { frames: n, poseMs, renderMs: (performance.now() - t0) / n, textured: textured && this.renderer.canTexture };
+  }
+
   showStats(text) {
     this.stats.hidden = !text;
     this.stats.textContent = text;

@@ -253,6 +253,8 @@ window.salam = {
     id: s.id, decodeMsPerFrame: s.decoded ? s.decodeMs / s.decoded : 0, ...s.tile.perf(),
   })),
   connected: () => !!ws && ws.readyState === 1,
+  /** Decode + render benchmark of stream `id` over its queued frames (see Tile.bench). */
+  bench: (id, n = 300, textured = true) => streams.get(id)?.tile?.bench(n, textured) ?? null,
 };
 
 connect();

@@ -23,6 +23,7 @@ try {
 const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? 'no /usr/bin/chromium (apt-get install chromium)'
   : !playwright ? 'no playwright-core (npm ci in web/)' : '';
 const OUT = process.env.SALAM_WEB_OUT || join(ROOT, 'target/web-test');
+const OPTS = why ? { skip: why } : {};
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
 if (why) {
@@ -137,10 +138,11 @@ async function compare(page, id, from, to) {
   return worst;
 }
 
-test('the page decodes every frame of a live call like salam decode', { skip: why }, async () => {
+test('the page decodes every frame of a live call like salam decode', OPTS, async () => {
   const page = await open(relay.port, 'call');
   const sender = send(relay.port, 'call');
   const n = want.length;
+  await waitFor(async () => (await page.evaluate(() => window.salam.streams()[0]?.frames ?? 0)) > 0, 10000, 'a first frame');
   // A screenshot mid-expression (frame ~60 % through the clip).
   await waitFor(async () => (await page.evaluate(() => window.salam.streams()[0]?.frames ?? 0)) >= Math.floor(n * 0.6), 60000, 'frames');
   await page.screenshot({ path: join(OUT, 'viewer-texture.png') });
@@ -158,7 +160,14 @@ test('the page decodes every frame of a live call like salam decode', { skip: wh
   assert.equal(s.resyncs, 0);
   await compare(page, s.id, 0, n);
   const perf = await page.evaluate(() => window.salam.perf());
-  writeFileSync(join(OUT, 'perf.json'), JSON.stringify({ perf, streams: [s], logs: page.logs }, null, 1));
+  // The page's own benchmark (numbers for the README, not a pass/fail bar).
+  const bench = await page.evaluate((id) => [window.salam.bench(id, 300, true), window.salam.bench(id, 300, false)], s.id);
+  // Page weight: the document and every file it loaded (the keyframe comes in the stream).
+  const weight = await page.evaluate(() => performance.getEntriesByType('navigation').concat(performance.getEntriesByType('resource'))
+    .reduce((a, e) => a + e.encodedBodySize, 0));
+  const overlay = await page.textContent('.tile .stats');
+  writeFileSync(join(OUT, 'perf.json'), JSON.stringify({ bench, perf, weight, overlay, streams: [s], logs: page.logs }, null, 1));
+  assert.ok(weight > 10000 && weight <= 100 * 1024, `page weight ${weight} B`);
   assert.ok(perf[0].renders > 10 && perf[0].webgl, JSON.stringify(perf));
   await page.setViewportSize({ width: 360, height: 640 });
   await sleep(200);
@@ -167,7 +176,7 @@ test('the page decodes every frame of a live call like salam decode', { skip: wh
   await page.close();
 });
 
-test('a late joiner starts at an I-frame', { skip: why }, async () => {
+test('a late joiner starts at an I-frame', OPTS, async () => {
   const sender = send(relay.port, 'late');
   await sleep(2500);
   const page = await open(relay.port, 'late');
@@ -185,7 +194,7 @@ test('a late joiner starts at an I-frame', { skip: why }, async () => {
   await page.close();
 });
 
-test('the page recovers after the relay restarts', { skip: why }, async () => {
+test('the page recovers after the relay restarts', OPTS, async () => {
   const r = await serve();
   const page = await open(r.port, 'restart');
   const sender = send(r.port, 'restart');
@@ -214,7 +223,7 @@ test('the page recovers after the relay restarts', { skip: why }, async () => {
   await stop(r2.proc);
 });
 
-test('a page from another origin is refused', { skip: why }, async () => {
+test('a page from another origin is refused', OPTS, async () => {
   const html = (port) => `<!doctype html><script>
     const ws = new WebSocket('ws://127.0.0.1:${port}/ws/call?role=view');
     window.result = new Promise((r) => { ws.onopen = () => r('open'); ws.onerror = () => r('refused'); });
@@ -237,7 +246,7 @@ test('a page from another origin is refused', { skip: why }, async () => {
   await stop(r.proc);
 });
 
-test('pages are served with CSP, types and validators', { skip: why }, async () => {
+test('pages are served with CSP, types and validators', OPTS, async () => {
   const base = `http://127.0.0.1:${relay.port}`;
   const room = await fetch(`${base}/room/call`);
   assert.equal(room.status, 200);

@@ -104,6 +104,8 @@ pub fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
                 }
             }),
         )
+        // Browsers ask for it on every page; there is none, and a 404 would only fill logs.
+        .route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }))
         .route("/web/{file}", get(|Path(f): Path<String>, h: HeaderMap| async move { serve_asset(&f, &h) }))
 }
 
