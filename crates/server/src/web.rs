@@ -60,7 +60,8 @@ fn content_type(name: &str) -> &'static str {
 
 /// FNV-1a of the body: a stable validator that changes with the file.
 fn etag(body: &[u8]) -> String {
-    let h = body.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3));
+    let h =
+        body.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3));
     format!("\"{h:016x}\"")
 }
 
@@ -144,7 +145,9 @@ mod tests {
         for a in ASSETS {
             assert_ne!(content_type(a.name), "application/octet-stream", "{}", a.name);
         }
-        assert!(ASSETS.iter().any(|a| a.name == "room.html") && ASSETS.iter().any(|a| a.name == "index.html"));
+        assert!(
+            ASSETS.iter().any(|a| a.name == "room.html") && ASSETS.iter().any(|a| a.name == "index.html")
+        );
         assert_ne!(etag(b"a"), etag(b"b"));
     }
 }

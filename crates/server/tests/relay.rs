@@ -238,7 +238,9 @@ async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
 #[tokio::test]
 async fn tokens_are_checked() {
     let secret = b"test-secret".to_vec();
-    let s = start(Config { limits: Limits::default(), secret: Some(secret.clone()), allowed_origins: vec![] }).await;
+    let s =
+        start(Config { limits: Limits::default(), secret: Some(secret.clone()), allowed_origins: vec![] })
+            .await;
     let tok = |room: &str, role, exp| mint(&secret, &Claims { room: room.into(), role, exp }).unwrap();
     let mut t = target(s.addr, "r", Role::View);
     t.role = None;
@@ -406,7 +408,7 @@ async fn idle_connections_time_out_in_virtual_time() {
 
 /// Upgrades with raw headers (what a browser sends), returning the HTTP status
 /// and the subprotocol the relay chose.
-async fn upgrade(addr: SocketAddr, path: &str, extra: &[(&str, &str)]) -> (u16, Option<String>) {
+async fn upgrade(addr: SocketAddr, path: &str, extra: &[(&'static str, &str)]) -> (u16, Option<String>) {
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
     let mut req = format!("ws://{addr}{path}").into_client_request().unwrap();
     for (k, v) in extra {
@@ -436,7 +438,10 @@ async fn origin_is_checked_and_a_token_may_come_as_a_subprotocol() {
     let path = "/ws/r?role=view";
     let own = format!("http://{}", s.addr);
     // The relay's own pages, an allowed origin, and native clients (no Origin) get in.
-    assert_eq!(upgrade(s.addr, path, &[("origin", &own), ("sec-websocket-protocol", &proto)]).await, (101, Some("salam".into())));
+    assert_eq!(
+        upgrade(s.addr, path, &[("origin", &own), ("sec-websocket-protocol", &proto)]).await,
+        (101, Some("salam".into()))
+    );
     let allowed = [("origin", "https://app.example"), ("sec-websocket-protocol", proto.as_str())];
     assert_eq!(upgrade(s.addr, path, &allowed).await.0, 101);
     assert_eq!(upgrade(s.addr, path, &[("sec-websocket-protocol", &proto)]).await.0, 101);

@@ -100,7 +100,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "rules": topo.rules.iter().map(|r| format!("{r:?}")).collect::<Vec<_>>(),
         "cases": posed,
     });
-    std::fs::write(&args.out, doc.to_string()).with_context(|| format!("{}: cannot write", args.out.display()))?;
+    std::fs::write(&args.out, doc.to_string())
+        .with_context(|| format!("{}: cannot write", args.out.display()))?;
     eprintln!("posed {} meshes -> {}", cases.len(), args.out.display());
     Ok(())
 }

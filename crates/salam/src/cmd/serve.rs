@@ -58,7 +58,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if secret.is_none() {
         tracing::warn!("no SALAM_SECRET: serving open (no tokens), loopback only");
     }
-    let relay = std::sync::Arc::new(server::Relay::new(server::Config { limits, secret, allowed_origins: args.allow_origin }));
+    let relay = std::sync::Arc::new(server::Relay::new(server::Config {
+        limits,
+        secret,
+        allowed_origins: args.allow_origin,
+    }));
     let mut rt = tokio::runtime::Builder::new_multi_thread();
     if let Some(n) = args.threads {
         rt.worker_threads(n.max(1));
