@@ -5,7 +5,7 @@
 // target/web-test).
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { spawn } from 'node:child_process';
+import { spawn, execFileSync } from 'node:child_process';
 import { existsSync, mkdirSync, readFileSync, writeFileSync, mkdtempSync } from 'node:fs';
 import { createServer } from 'node:http';
 import { tmpdir } from 'node:os';
@@ -32,23 +32,24 @@ if (why) {
 }
 
 const children = new Set();
-function run(args, onLine) {
-  const p = spawn(salamBin(), args, { stdio: ['ignore', 'pipe', 'pipe'] });
+function run(args, onLine, env = {}) {
+  const p = spawn(salamBin(), args, { stdio: ['ignore', 'pipe', 'pipe'], env: { ...process.env, SALAM_LOG: 'debug', ...env } });
   children.add(p);
   let err = '';
+  p.output = () => err;
   p.stderr.on('data', (d) => { err += d; });
-  p.stdout.on('data', (d) => onLine?.(String(d)));
+  p.stdout.on('data', (d) => { err += d; onLine?.(String(d)); });
   p.done = new Promise((res) => p.on('exit', (code) => { children.delete(p); res({ code, err }); }));
   return p;
 }
 
 /** Starts `salam serve` on `port` (0 = any); resolves with {proc, port}. */
-function serve(port = 0, extra = []) {
+function serve(port = 0, extra = [], env = {}) {
   return new Promise((resolve, reject) => {
     const p = run(['serve', '--addr', `127.0.0.1:${port}`, ...extra], (s) => {
       const m = s.match(/listening on http:\/\/127\.0\.0\.1:(\d+)/);
       if (m) resolve({ proc: p, port: Number(m[1]) });
-    });
+    }, env);
     p.done.then(({ code, err }) => reject(new Error(`salam serve exited ${code}: ${err}`)));
   });
 }
@@ -269,4 +270,26 @@ test('pages are served with CSP, types and validators', OPTS, async () => {
   await waitFor(() => page.evaluate(() => window.salam?.connected()), 10000, 'connect');
   assert.ok(!page.url().includes('secret-token'), 'the token left the address bar');
   await page.close();
+});
+
+test('a token travels only as a subprotocol: it works, and no URL or log holds it', OPTS, async () => {
+  const env = { SALAM_SECRET: 'browser-test-secret' };
+  const r = await serve(0, [], env);
+  const token = execFileSync(salamBin(), ['token', '--room', 'tok', '--role', 'view', '--ttl', '10m'], { env: { ...process.env, ...env }, encoding: 'utf8' }).trim();
+  const page = await browser.newPage();
+  const urls = [];
+  page.on('request', (q) => urls.push(q.url()));
+  page.on('websocket', (w) => urls.push(w.url()));
+  await page.goto(`http://127.0.0.1:${r.port}/room/tok#token=${token}`);
+  await waitFor(() => page.evaluate(() => window.salam?.connected()), 10000, 'a connection with the token');
+  assert.ok(!page.url().includes(token), 'the token left the address bar');
+  assert.ok(urls.length > 3 && urls.every((u) => !u.includes(token)), urls.join('\n'));
+  const bare = await browser.newPage();
+  await bare.goto(`http://127.0.0.1:${r.port}/room/tok`);
+  await sleep(1500);
+  assert.equal(await bare.evaluate(() => window.salam.connected()), false, 'no token, no connection');
+  await page.close();
+  await bare.close();
+  await stop(r.proc);
+  assert.ok(!r.proc.output().includes(token.split('.')[2]), 'the relay log holds the token');
 });
