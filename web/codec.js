@@ -4,7 +4,7 @@
 import { Reader } from './postcard.js';
 import { CHANNELS } from './channels.js';
 import { BitModel, RangeDecoder, SymbolModel, TooLarge } from './range.js';
-import { FORMAT_VERSION } from './envelope.js';
+import { FORMAT_VERSIONS } from './envelope.js';
 import { fapsToFcps } from './mapping.js';
 
 /** Payload bitstream version this decoder reads. */
@@ -95,9 +95,10 @@ export function fillDerived(f) {
 export class Decoder {
   /** @param header a parsed envelope header (envelope.js) */
   constructor(header) {
-    if (header.version !== FORMAT_VERSION) {
-      throw new CodecError('version', `stream format version ${header.version}, expected ${FORMAT_VERSION}`);
+    if (!FORMAT_VERSIONS.includes(header.version)) {
+      throw new CodecError('version', `stream format version ${header.version}, expected ${FORMAT_VERSIONS.join(' or ')}`);
     }
+    this.format = header.format ?? header.version;
     this.header = parseCodecHeader(header.codec);
     const ch = this.header.channels;
     this.n = ch.length;
@@ -109,6 +110,10 @@ export class Decoder {
     this.levels = new Int32Array(this.n);
     this.synced = false;
     this.nextSeq = 0;
+    // Format 2: frame number after the last frame decoded or held, the last frame (held through skips), resyncs.
+    this.nextFrame = 0;
+    this.last = null;
+    this.resyncs = 0;
   }
 
   /** Whether the next P packet can be decoded (false until an I packet). */
@@ -132,9 +137,46 @@ export class Decoder {
     }
   }
 
+  /**
+   * Format 2: the frames a keep-alive or end says were held, up to (not
+   * including) frame `next`; `seq` is the number of the next frame packet.
+   */
+  holdUntil(seq, next) {
+    if (!this.synced) return [];
+    if (seq !== this.nextSeq) {
+      this.synced = false;
+      throw new CodecError('gap', `packet number ${seq}, expected ${this.nextSeq} (a packet was lost)`);
+    }
+    return this.held(next);
+  }
+
+  // Copies of the last frame, renumbered, up to frame `next` (bounded like Rust's).
+  held(next) {
+    if (!this.last) return [];
+    const n = Math.min(Math.max(next - this.nextFrame, 0), 1 << 14);
+    const out = [];
+    for (let i = 0; i < n; i++) out.push({ ...this.last, index: (this.nextFrame + i) >>> 0 });
+    this.nextFrame = Math.max(this.nextFrame, next);
+    return out;
+  }
+
   decodeInner(p) {
     if (p.count === 0) throw new CodecError('empty', `packet ${p.seq}: frame count 0`);
-    if (!p.intra) {
+    let first = p.seq;
+    let out = [];
+    if (this.format === 2) {
+      const inOrder = this.synced && p.seq === this.nextSeq;
+      if (p.intra) {
+        first = p.start.index;
+        if (inOrder && first >= this.nextFrame) out = this.held(first);
+        if (this.synced && !inOrder) this.resyncs++;
+      } else {
+        if (!this.synced) throw new CodecError('nointra', `packet ${p.seq}: predicted packet without a preceding intra packet`);
+        if (!inOrder) throw new CodecError('gap', `packet number ${p.seq}, expected ${this.nextSeq} (a packet was lost)`);
+        first = (this.nextFrame + p.start.skip) >>> 0;
+        out = this.held(first);
+      }
+    } else if (!p.intra) {
       if (!this.synced) {
         throw new CodecError('nointra', `packet ${p.seq}: predicted packet without a preceding intra packet`);
       }
@@ -143,7 +185,6 @@ export class Decoder {
       }
     }
     const dec = new RangeDecoder(p.payload);
-    const out = [];
     for (let i = 0; i < p.count; i++) {
       const intra = p.intra && i === 0;
       if (intra) this.ctx = contexts(this.n);
@@ -168,12 +209,16 @@ export class Decoder {
       });
       this.acc = acc;
       fillDerived(f);
-      out.push({ index: (p.seq + i) >>> 0, faps: f, fcps: fapsToFcps(this.header.model, f), faceLost: lost });
+      out.push({ index: (first + i) >>> 0, faps: f, fcps: fapsToFcps(this.header.model, f), faceLost: lost });
     }
     if (dec.overran()) {
       throw new CodecError('corrupt', `packet ${p.seq}, frame ${p.count - 1}: corrupt payload (payload of ${p.payload.length} bytes ends too early)`);
     }
-    this.nextSeq = (p.seq + p.count) >>> 0;
+    if (this.format === 2) {
+      this.nextSeq = (p.seq + 1) % 32;
+      this.nextFrame = (first + p.count) >>> 0;
+      this.last = out[out.length - 1];
+    } else this.nextSeq = (p.seq + p.count) >>> 0;
     return out;
   }
 
@@ -194,19 +239,36 @@ export class Decoder {
   }
 }
 
-/** Decodes a whole packet list like `salam decode`: headers restart, End stops. */
+/**
+ * Decodes a whole packet list like `salam decode`: headers restart, End
+ * stops; in format 2 one frame per frame number (held frames included),
+ * and a packet missing in a file is an error.
+ */
 export function decodePackets(packets) {
   let dec = null;
   let header = null;
   const frames = [];
+  const need = () => {
+    if (!dec) throw new CodecError('noheader', 'frame packet before any stream header');
+    return dec;
+  };
   for (const p of packets) {
     if (p.type === 'header') {
       header = p;
       dec = new Decoder(p);
     } else if (p.type === 'frame') {
-      if (!dec) throw new CodecError('noheader', 'frame packet before any stream header');
-      frames.push(...dec.decode(p));
-    } else break;
+      const d = need();
+      const [expected, before] = [d.nextSeq, d.resyncs];
+      frames.push(...d.decode(p));
+      if (d.resyncs > before) throw new CodecError('gap', `packet number ${p.seq}, expected ${expected} (a packet is missing)`);
+    } else if (p.type === 'keepalive') {
+      frames.push(...need().holdUntil(p.seq, p.next));
+    } else if (p.type === 'keyframe') {
+      // the texture: no frames in it
+    } else {
+      if (p.format === 2) frames.push(...need().holdUntil(p.seq, p.frames));
+      break;
+    }
   }
   if (!header) throw new CodecError('noheader', 'frame packet before any stream header');
   return { header, frames };
