@@ -110,7 +110,8 @@ export class GlRenderer {
       return b;
     };
     this.posBuf = attr(0, this.pos, 2, gl.DYNAMIC_DRAW);
-    attr(1, uv, 2, gl.STATIC_DRAW);
+    this.neutralPos = this.order.flatMap((t) => t.map((v) => nm[v]));
+    this.uvBuf = attr(1, uv, 2, gl.STATIC_DRAW);
     attr(2, colour, 3, gl.STATIC_DRAW);
     attr(3, cavity, 1, gl.STATIC_DRAW);
     for (const p of Object.values(this.progs)) {
@@ -121,9 +122,20 @@ export class GlRenderer {
     this.tex = null;
   }
 
-  /** Uses a decoded keyframe (ImageBitmap) for texture mode. */
-  setKeyframe(bitmap) {
+  /**
+   * Uses a decoded keyframe (ImageBitmap) for texture mode, covering the
+   * frame rectangle `rect` = [x, y, w, h] (null: the whole frame).
+   */
+  setKeyframe(bitmap, rect = null) {
     const gl = this.gl;
+    const [x, y, w, h] = rect && rect[2] > 0 && rect[3] > 0 ? rect : [0, 0, this.model.width, this.model.height];
+    const uv = new Float32Array(this.neutralPos.length * 2);
+    this.neutralPos.forEach((p, i) => {
+      uv[i * 2] = (p[0] + 0.5 - x) / w;
+      uv[i * 2 + 1] = (p[1] + 0.5 - y) / h;
+    });
+    gl.bindBuffer(gl.ARRAY_BUFFER, this.uvBuf);
+    gl.bufferData(gl.ARRAY_BUFFER, uv, gl.STATIC_DRAW);
     this.tex = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D, this.tex);
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, bitmap);

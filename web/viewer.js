@@ -3,7 +3,7 @@
 // The token comes from the fragment (#token=…) and travels only as a
 // websocket subprotocol: never in a URL, never logged.
 
-import { parseRelayMessage } from './envelope.js';
+import { parseRelayMessage, KeyframeAssembler } from './envelope.js';
 import { Decoder, CodecError } from './codec.js';
 import { Tile } from './tile.js';
 
@@ -69,6 +69,7 @@ function onHeader(s, h) {
     return;
   }
   s.header = h;
+  s.keyframe = new KeyframeAssembler();
   s.ended = false;
   s.error = '';
   s.waitingIntra = true;
@@ -80,9 +81,8 @@ function onHeader(s, h) {
   $('empty').hidden = true;
 }
 
-function onFrame(s, p, bytes) {
+function onFrame(s, p) {
   const wall = Date.now();
-  s.bytes.push([performance.now(), bytes]);
   if (!s.decoder) return;
   if (s.waitingIntra && !p.intra) {
     requestKeyframe(s);
@@ -102,16 +102,40 @@ function onFrame(s, p, bytes) {
   s.decodeMs += performance.now() - t0;
   s.decoded += out.length;
   s.waitingIntra = false;
+  record(s, out, p);
+  s.latency.push([performance.now(), wall - frameTimeMs(s, p, out[out.length - 1].index, out.length - 1)]);
+}
+
+// Capture time of a frame: format 1 dates each packet, format 2 the stream (epoch + index/fps).
+function frameTimeMs(s, p, index, k) {
   const fps = s.header.fps > 0 ? s.header.fps : 25;
+  if (s.header.format === 2) return s.header.epochUs / 1000 + Math.round((index * 1e6) / fps) / 1000;
+  return p.timestampUs / 1000 + (k * 1000) / fps;
+}
+
+function record(s, out, p) {
+  if (!out.length) return;
+  const first = p ? out.length - p.count : 0; // format 2: held frames come before the packet's own
   out.forEach((f, k) => {
     s.fcps.set(f.index, f.fcps);
     if (s.fcps.size > KEEP_FRAMES) s.fcps.delete(s.fcps.keys().next().value);
     s.frames++;
-    const streamMs = p.timestampUs / 1000 + (k * 1000) / fps;
-    s.tile.push(f, streamMs);
+    s.tile.push(f, frameTimeMs(s, p, f.index, k - first));
   });
   s.faceLost = out[out.length - 1].faceLost;
-  s.latency.push([performance.now(), wall - p.timestampUs / 1000]);
+}
+
+// Format 2: a keep-alive or the end says the face held still up to a frame.
+function onHold(s, seq, next) {
+  if (!s.decoder || s.waitingIntra) return;
+  try {
+    record(s, s.decoder.holdUntil(seq, next), null);
+  } catch (e) {
+    if (!(e instanceof CodecError)) throw e;
+    s.resyncs++;
+    s.waitingIntra = true;
+    requestKeyframe(s);
+  }
 }
 
 function onBinary(buf) {
@@ -123,9 +147,15 @@ function onBinary(buf) {
   }
   const s = stream(msg.id);
   const p = msg.packet;
+  s.bytes.push([performance.now(), buf.byteLength - 4]);
   if (p.type === 'header') onHeader(s, p);
-  else if (p.type === 'frame') onFrame(s, p, buf.byteLength - 4);
-  else {
+  else if (p.type === 'frame') onFrame(s, p);
+  else if (p.type === 'keepalive') onHold(s, p.seq, p.next);
+  else if (p.type === 'keyframe') {
+    const img = s.keyframe?.add(p);
+    if (img) s.tile?.setKeyframe(img);
+  } else {
+    if (p.format === 2) onHold(s, p.seq, p.frames);
     s.ended = true;
     s.tile?.setState('stream ended');
   }

@@ -11,6 +11,7 @@ import { createServer } from 'node:http';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { readContainer } from '../envelope.js';
+import { Reader } from '../postcard.js';
 import { salam, salamBin, ROOT, tmp } from './salam.js';
 
 const CHROMIUM = '/usr/bin/chromium';
@@ -292,4 +293,41 @@ test('a token travels only as a subprotocol: it works, and no URL or log holds i
   await bare.close();
   await stop(r.proc);
   assert.ok(!r.proc.output().includes(token.split('.')[2]), 'the relay log holds the token');
+});
+
+test('the page plays envelope format 2 (the wire branch\'s vectors, relay messages routed in)', OPTS, async () => {
+  // The relay on this branch speaks format 1; until the wire branch lands,
+  // Playwright plays the relay's part: the welcome, then each packet with its stream id.
+  const dir = join(ROOT, 'web/test/fixtures/envelope2');
+  const page = await browser.newPage();
+  for (const name of ['still_skip_keepalive', 'short_lost_keyframe']) {
+    const bytes = new Uint8Array(readFileSync(join(dir, `${name}.salam`)));
+    const want2 = JSON.parse(readFileSync(join(dir, `${name}.json`), 'utf8')).frames;
+    const r = new Reader(bytes, 6);
+    const packets = [];
+    while (r.pos < bytes.length) {
+      const n = r.u32();
+      packets.push(bytes.subarray(r.pos, r.pos + n));
+      r.pos += n;
+    }
+    await page.routeWebSocket(/\/ws\//, (ws) => {
+      ws.send(JSON.stringify({ type: 'welcome', id: 1, room: 'v2', role: 'view', streams: [], participants: [], viewers: 1 }));
+      ws.send(JSON.stringify({ type: 'stream_started', id: 7, name: name, fps: 25, width: 640, height: 490 }));
+      for (const p of packets) ws.send(Buffer.concat([Buffer.from([0, 0, 0, 7]), Buffer.from(p)]));
+    });
+    await page.goto(`http://127.0.0.1:${relay.port}/room/v2`);
+    const [s] = await waitFor(async () => {
+      const x = await page.evaluate(() => window.salam.streams());
+      return x[0]?.ended ? x : null;
+    }, 10000, 'the format-2 stream to end');
+    assert.equal(s.frames, want2.length, `${name}: one frame per frame number, held ones included`);
+    const got = await page.evaluate((n) => Array.from({ length: n }, (_, f) => window.salam.fcps(7, f)), want2.length);
+    got.forEach((g, f) => {
+      for (let j = 1; j <= 29; j++) {
+        for (let c = 0; c < 2; c++) assert.ok(Math.abs(g[String(j)][c] - want2[f].fcps[j - 1][c]) <= 1e-3, `${name} frame ${f}`);
+      }
+    });
+    await page.unrouteAll();
+  }
+  await page.close();
 });
