@@ -6,6 +6,7 @@ import assert from 'node:assert/strict';
 import { readFileSync, readdirSync } from 'node:fs';
 import { fileURLToPath } from 'node:url';
 import { readContainer, parsePacket, KeyframeAssembler } from '../envelope.js';
+import { assertFrames } from './golden.js';
 import { decodePackets, Decoder, CodecError } from '../codec.js';
 import { DecodeError } from '../postcard.js';
 
@@ -31,18 +32,7 @@ for (const name of names) {
     const packets = load(name);
     assert.deepEqual(packets.map(fields), want.packets, 'envelope fields');
     const { frames } = decodePackets(packets);
-    assert.equal(frames.length, want.frames.length, 'frame count');
-    frames.forEach((f, i) => {
-      const w = want.frames[i];
-      assert.equal(f.index, w.index);
-      assert.equal(f.faceLost, w.face_lost, `frame ${i} face_lost`);
-      const faps = {};
-      for (let k = 1; k < 79; k++) if (f.faps[k] !== 0) faps[String(k)] = f.faps[k];
-      assert.deepEqual(faps, w.faps, `frame ${i} FAPs`);
-      f.fcps.forEach((p, j) => {
-        for (let c = 0; c < 2; c++) assert.ok(Math.abs(p[c] - w.fcps[j][c]) <= 1e-3, `frame ${i} FCP ${j + 1}`);
-      });
-    });
+    assertFrames(frames, want.frames);
   });
 }
 
