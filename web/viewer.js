@@ -52,6 +52,21 @@ function stream(id, name) {
   return s;
 }
 
+/** How long an ended stream's tile stays, with its message, before it goes. */
+const ENDED_TILE_MS = 20000;
+
+function ended(s) {
+  s.ended = true;
+  s.tile?.setState('stream ended');
+  clearTimeout(s.removal);
+  s.removal = setTimeout(() => {
+    if (!s.ended) return;
+    s.tile?.el.remove();
+    streams.delete(s.id);
+    if (![...streams.values()].some((x) => x.tile)) $('empty').hidden = false;
+  }, ENDED_TILE_MS);
+}
+
 function requestKeyframe(s) {
   const now = performance.now();
   if (ws && ws.readyState === 1 && now - s.lastKeyReq > KEYFRAME_REQUEST_MS) {
@@ -156,8 +171,7 @@ function onBinary(buf) {
     if (img) s.tile?.setKeyframe(img);
   } else {
     if (p.format === 2) onHold(s, p.seq, p.frames);
-    s.ended = true;
-    s.tile?.setState('stream ended');
+    ended(s);
   }
 }
 
@@ -172,10 +186,7 @@ function onText(text) {
     case 'welcome': {
       const live = new Set((m.streams || []).map((st) => st.id));
       for (const s of streams.values()) {
-        if (!live.has(s.id)) {
-          s.ended = true;
-          s.tile?.setState('stream ended');
-        }
+        if (!live.has(s.id)) ended(s);
       }
       for (const st of m.streams || []) stream(st.id, st.name);
       break;
@@ -185,10 +196,7 @@ function onText(text) {
       break;
     case 'stream_ended': {
       const s = streams.get(m.stream);
-      if (s) {
-        s.ended = true;
-        s.tile?.setState('stream ended');
-      }
+      if (s) ended(s);
       break;
     }
     case 'face_lost': {

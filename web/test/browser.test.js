@@ -95,8 +95,8 @@ before(async () => {
     headless: true,
     viewport: { width: 720, height: 640 },
     args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-      '--disable-background-networking', '--disable-component-update', '--disable-sync',
-      '--enable-unsafe-swiftshader', '--use-angle=swiftshader'],
+      '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+    // (headless Chromium gives WebGL2 through SwiftShader with these flags alone)
   });
   relay = await serve();
 });

@@ -1,8 +1,8 @@
 //! The issue's numbers on the shared clips, at default settings, on the
 //! references as input (synth: exact `fcp_gt.json`; real: dlib, through the
 //! fcp29 schema): coding error (decoded vs input FCPs over the 13 tracked
-//! points) mean ≤ 1 % and max ≤ 3 % of the inter-ocular distance on all 10
-//! clips, with both encoders. The file encoder (whole-clip look-ahead, what
+//! points) mean ≤ 1 % and max ≤ 3 % of the inter-ocular distance on every
+//! clip, with both encoders. The file encoder (whole-clip look-ahead, what
 //! `salam encode` runs) keeps the payload ≤ 1.0 kbit/s on every clip; the
 //! live encoder (frame by frame, what `salam send` runs) cannot tell jitter
 //! from motion and is held to 0.4 (synth) and 1.35 kbit/s (real), what it
@@ -70,5 +70,6 @@ fn default_settings_meet_the_bounds_on_every_clip() {
             seen += 1;
         }
     }
-    assert_eq!(seen, 10);
+    // The shared set grows (13 clips now); the 10 of the issue must be there.
+    assert!(seen >= 10, "{seen} clips");
 }
