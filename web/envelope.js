@@ -111,6 +111,17 @@ function parsePacketV2(bytes) {
   throw new DecodeError(0, `unknown packet type 0x${tag.toString(16).padStart(2, '0')}`);
 }
 
+/**
+ * A whole format-2 keyframe blob: varints x, y, w, h of the source-frame
+ * rectangle the image covers, then the JPEG.
+ */
+export function parseKeyframeImage(blob) {
+  const r = new Reader(blob);
+  const rect = [r.u32(), r.u32(), r.u32(), r.u32()];
+  if (rect[2] === 0 || rect[3] === 0) throw new DecodeError(0, `keyframe rectangle ${rect} is empty`);
+  return { rect, jpeg: blob.subarray(r.pos) };
+}
+
 /** Puts the pieces of a format-2 keyframe image together (one per stream header). */
 export class KeyframeAssembler {
   constructor() {

@@ -29,7 +29,12 @@ in vec2 v_uv; in vec2 v_pix; in vec3 v_colour; in float v_cavity;
 out vec4 o;
 `;
 const FS_TEXTURE = `${HEAD}uniform sampler2D u_tex;
-void main() { o = vec4(mix(texture(u_tex, v_uv).rgb, vec3(${CAVITY}.0 / 255.0), v_cavity), 1.0); }`;
+void main() {
+  // Outside the keyframe's rectangle there is no texture: the cartoon's colour.
+  vec2 in2 = step(vec2(0.0), v_uv) * step(v_uv, vec2(1.0));
+  vec3 c = mix(v_colour, texture(u_tex, v_uv).rgb, in2.x * in2.y);
+  o = vec4(mix(c, vec3(${CAVITY}.0 / 255.0), v_cavity), 1.0);
+}`;
 const FS_COLOUR = `${HEAD}void main() { o = vec4(v_colour, 1.0); }`;
 const FS_EYE = `${HEAD}uniform vec3 u_iris[2];
 void main() {

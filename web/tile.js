@@ -4,7 +4,6 @@
 
 import { FaceModel } from './model.js';
 import { GlRenderer, CanvasRenderer } from './render.js';
-import { Reader } from './postcard.js';
 
 const QUEUE = 64;
 const JITTER_MS = 30;
@@ -61,28 +60,16 @@ export class Tile {
       this.renderer = new CanvasRenderer(this.canvas, this.model);
       this.gl = false;
     }
-    if (header.keyframeJpeg) this.setKeyframe(header.keyframeJpeg);
+    if (header.keyframeJpeg) this.setKeyframe(header.keyframeJpeg, null);
     this.setState('');
   }
 
   /**
-   * The texture: a JPEG of the whole frame (format 1's header), or format 2's
-   * blob — a JPEG, or (the wire branch's newer layout) varints x, y, w, h of
-   * the frame rectangle it covers, then the JPEG.
+   * The texture: a JPEG covering the frame rectangle `rect` = [x, y, w, h]
+   * (format 2's keyframe blob), or the whole frame (null: format 1's header).
    */
-  setKeyframe(bytes) {
+  setKeyframe(jpeg, rect) {
     if (!this.gl) return;
-    let jpeg = bytes;
-    let rect = null;
-    if (!(bytes[0] === 0xff && bytes[1] === 0xd8)) {
-      try {
-        const r = new Reader(bytes);
-        rect = [r.u32(), r.u32(), r.u32(), r.u32()];
-        jpeg = bytes.subarray(r.pos);
-      } catch {
-        rect = null;
-      }
-    }
     const renderer = this.renderer;
     createImageBitmap(new Blob([jpeg], { type: 'image/jpeg' })).then(
       (b) => renderer.setKeyframe(b, rect),

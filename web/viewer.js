@@ -3,7 +3,7 @@
 // The token comes from the fragment (#token=…) and travels only as a
 // websocket subprotocol: never in a URL, never logged.
 
-import { parseRelayMessage, KeyframeAssembler } from './envelope.js';
+import { parseRelayMessage, parseKeyframeImage, KeyframeAssembler } from './envelope.js';
 import { Decoder, CodecError } from './codec.js';
 import { Tile } from './tile.js';
 
@@ -167,8 +167,15 @@ function onBinary(buf) {
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);
   else if (p.type === 'keyframe') {
-    const img = s.keyframe?.add(p);
-    if (img) s.tile?.setKeyframe(img);
+    const blob = s.keyframe?.add(p);
+    if (blob) {
+      try {
+        const { rect, jpeg } = parseKeyframeImage(blob);
+        s.tile?.setKeyframe(jpeg, rect);
+      } catch {
+        s.tile?.setState('bad keyframe: cartoon only');
+      }
+    }
   } else {
     if (p.format === 2) onHold(s, p.seq, p.frames);
     ended(s);

@@ -310,6 +310,17 @@ test('the page plays envelope format 2 (the wire branch\'s vectors, relay messag
       packets.push(bytes.subarray(r.pos, r.pos + n));
       r.pos += n;
     }
+    if (name === 'still_skip_keepalive') {
+      // A real texture, the way format 2 sends it: a rectangle, the JPEG, in pieces of ≤ 1 kB.
+      const jpeg = readFileSync(join(ROOT, 'data/sample/speech_salam/frames/000001.jpg'));
+      const blob = Buffer.concat([Buffer.from([0, 0, 0x80, 0x05, 0xea, 0x03]), jpeg]); // 0, 0, 640, 490
+      const pieces = [];
+      for (let off = 0; off < blob.length; off += 1024) {
+        const varint = (v) => { const b = []; do { b.push((v & 0x7f) | (v > 0x7f ? 0x80 : 0)); v >>>= 7; } while (v); return b; };
+        pieces.push(Buffer.concat([Buffer.from([0x11, ...varint(blob.length), ...varint(off)]), blob.subarray(off, off + 1024)]));
+      }
+      packets.splice(2, 0, ...pieces);
+    }
     await page.routeWebSocket(/\/ws\//, (ws) => {
       ws.send(JSON.stringify({ type: 'welcome', id: 1, room: 'v2', role: 'view', streams: [], participants: [], viewers: 1 }));
       ws.send(JSON.stringify({ type: 'stream_started', id: 7, name: name, fps: 25, width: 640, height: 490 }));
@@ -321,6 +332,10 @@ test('the page plays envelope format 2 (the wire branch\'s vectors, relay messag
       return x[0]?.ended ? x : null;
     }, 10000, 'the format-2 stream to end');
     assert.equal(s.frames, want2.length, `${name}: one frame per frame number, held ones included`);
+    if (name === 'still_skip_keepalive') {
+      await waitFor(async () => (await page.evaluate(() => window.salam.perf()))[0]?.textured, 5000, 'the texture');
+      await page.screenshot({ path: join(OUT, 'viewer-format2-texture.png') });
+    }
     const got = await page.evaluate((n) => Array.from({ length: n }, (_, f) => window.salam.fcps(7, f)), want2.length);
     got.forEach((g, f) => {
       for (let j = 1; j <= 29; j++) {

@@ -5,7 +5,7 @@ import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { readFileSync, readdirSync } from 'node:fs';
 import { fileURLToPath } from 'node:url';
-import { readContainer, parsePacket, KeyframeAssembler } from '../envelope.js';
+import { readContainer, parsePacket, parseKeyframeImage, KeyframeAssembler } from '../envelope.js';
 import { assertFrames } from './golden.js';
 import { decodePackets, Decoder, CodecError } from '../codec.js';
 import { DecodeError } from '../postcard.js';
@@ -36,12 +36,15 @@ for (const name of names) {
   });
 }
 
-test('format 2: the keyframe pieces make the image', () => {
+test('format 2: the keyframe pieces make the image: its rectangle, then the JPEG', () => {
   const a = new KeyframeAssembler();
-  let img = null;
-  for (const p of load('short_lost_keyframe')) if (p.type === 'keyframe') img = a.add(p) ?? img;
-  // The vector's "image" is bytes i % 251 (decoders only pass them on).
-  assert.ok(img && img.length === 1500 && img.every((b, i) => b === i % 251), 'the whole image, in order');
+  let blob = null;
+  for (const p of load('short_lost_keyframe')) if (p.type === 'keyframe') blob = a.add(p) ?? blob;
+  const { rect, jpeg } = parseKeyframeImage(blob);
+  assert.deepEqual(rect, [180, 90, 300, 360]);
+  // The vector's "JPEG" is bytes i % 251 (decoders only pass them on).
+  assert.ok(jpeg.length === 1500 && jpeg.every((b, i) => b === i % 251), 'the whole image, in order');
+  assert.throws(() => parseKeyframeImage(new Uint8Array([1, 2, 0, 4])), /empty/);
 });
 
 test('format 2: a lost packet is noticed and the next I packet resyncs', () => {
