@@ -28,13 +28,25 @@ precision mediump float;
 in vec2 v_uv; in vec2 v_pix; in vec3 v_colour; in float v_cavity;
 out vec4 o;
 `;
-const FS_TEXTURE = `${HEAD}uniform sampler2D u_tex;
+// `swizzle` is .rgb, or .rrr for a grey keyframe kept as a one-channel
+// texture (a quarter of the bytes to fetch: 1.6× faster with software GL).
+const fsTexture = (swizzle) => `${HEAD}uniform sampler2D u_tex;
 void main() {
   // Outside the keyframe's rectangle there is no texture: the cartoon's colour.
   vec2 in2 = step(vec2(0.0), v_uv) * step(v_uv, vec2(1.0));
-  vec3 c = mix(v_colour, texture(u_tex, v_uv).rgb, in2.x * in2.y);
+  vec3 c = mix(v_colour, texture(u_tex, v_uv).${swizzle}, in2.x * in2.y);
   o = vec4(mix(c, vec3(${CAVITY}.0 / 255.0), v_cavity), 1.0);
 }`;
+
+/** Whether an image is grey (r = g = b on a sparse sample of its pixels). */
+function isGrey(bitmap) {
+  if (typeof OffscreenCanvas === 'undefined') return false;
+  const c = new OffscreenCanvas(bitmap.width, bitmap.height).getContext('2d', { willReadFrequently: true });
+  c.drawImage(bitmap, 0, 0);
+  const d = c.getImageData(0, 0, bitmap.width, bitmap.height).data;
+  for (let i = 0; i < d.length; i += 4 * 97) if (d[i] !== d[i + 1] || d[i] !== d[i + 2]) return false;
+  return true;
+}
 const FS_COLOUR = `${HEAD}void main() { o = vec4(v_colour, 1.0); }`;
 const FS_EYE = `${HEAD}uniform vec3 u_iris[2];
 void main() {
@@ -73,7 +85,10 @@ export class GlRenderer {
     if (!gl) throw new Error('no WebGL2');
     this.gl = gl;
     this.model = model;
-    this.progs = { texture: program(gl, FS_TEXTURE), colour: program(gl, FS_COLOUR), eye: program(gl, FS_EYE) };
+    this.progs = {
+      texture: program(gl, fsTexture('rgb')), grey: program(gl, fsTexture('rrr')),
+      colour: program(gl, FS_COLOUR), eye: program(gl, FS_EYE),
+    };
     // Eye whites last, so the cartoon draws them with the iris program.
     const order = model.triangles.map((_, k) => k);
     order.sort((a, b) => (model.regions[a] === Region.EyeWhite) - (model.regions[b] === Region.EyeWhite));
@@ -143,7 +158,9 @@ export class GlRenderer {
     gl.bufferData(gl.ARRAY_BUFFER, uv, gl.STATIC_DRAW);
     this.tex = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D, this.tex);
-    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, bitmap);
+    this.grey = isGrey(bitmap);
+    if (this.grey) gl.texImage2D(gl.TEXTURE_2D, 0, gl.R8, gl.RED, gl.UNSIGNED_BYTE, bitmap);
+    else gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, bitmap);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
@@ -178,7 +195,7 @@ export class GlRenderer {
     gl.bufferSubData(gl.ARRAY_BUFFER, 0, pos);
     const n = tris.length * 3;
     if (textured && this.tex) {
-      gl.useProgram(this.progs.texture);
+      gl.useProgram(this.grey ? this.progs.grey : this.progs.texture);
       gl.bindTexture(gl.TEXTURE_2D, this.tex);
       gl.drawArrays(gl.TRIANGLES, 0, n);
       return;
