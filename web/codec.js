@@ -8,10 +8,10 @@ import { FORMAT_VERSIONS } from './envelope.js';
 import { fapsToFcps } from './mapping.js';
 
 /** Payload bitstream version this decoder reads. */
-export const BITSTREAM_VERSION = 2;
+const BITSTREAM_VERSION = 2;
 const MAX_STEP = 65535;
 /** FAP slots: index = FAP number (1..78). */
-export const FAP_SLOTS = 79;
+const FAP_SLOTS = 79;
 
 /** Why a stream cannot be decoded (header, corrupt payload, lost sync). */
 export class CodecError extends Error {
@@ -114,11 +114,6 @@ export class Decoder {
     this.nextFrame = 0;
     this.last = null;
     this.resyncs = 0;
-  }
-
-  /** Whether the next P packet can be decoded (false until an I packet). */
-  get isSynced() {
-    return this.synced;
   }
 
   /**
