@@ -267,6 +267,8 @@ function frame() {
     s.latencyMs = lat.length ? lat.reduce((a, x) => a + x[1], 0) / lat.length : NaN;
     s.packetsPerSec = b.length / 2;
     s.tile.draw(now, cartoon);
+    // The sender lost the face: the picture holds, dimmed, until it is back.
+    s.tile.el.classList.toggle('lost', !!s.faceLost);
     if (showStats) s.tile.showStats(statsText(s));
     else s.tile.showStats('');
   }
