@@ -7,8 +7,12 @@ import { BitModel, RangeDecoder, SymbolModel, TooLarge } from './range.js';
 import { FORMAT_VERSIONS } from './envelope.js';
 import { fapsToFcps } from './mapping.js';
 
-/** Payload bitstream version this decoder reads. */
-const BITSTREAM_VERSION = 2;
+/**
+ * Codec header versions this decoder reads: 2 (neutral FCPs as f32 pairs)
+ * and 3 (the wire branch's: in 1/8 px as zigzag varints); the payload
+ * bitstream is the same.
+ */
+const BITSTREAM_VERSIONS = [2, 3];
 const MAX_STEP = 65535;
 /** FAP slots: index = FAP number (1..78). */
 const FAP_SLOTS = 79;
@@ -31,7 +35,8 @@ export function parseCodecHeader(bytes) {
     const keyint = r.u32();
     const framesPerPacket = r.u8();
     const fcps = [];
-    for (let i = 0; i < 29; i++) fcps.push([r.f32(), r.f32()]);
+    const coord = bitstream === 3 ? () => r.i32() / 8 : () => r.f32();
+    for (let i = 0; i < 29; i++) fcps.push([coord(), coord()]);
     const frame = { origin: [r.f32(), r.f32()], axis: [r.f32(), r.f32()] };
     const fapu = { es0: r.f32(), ens0: r.f32(), mns0: r.f32(), mw0: r.f32(), irisd0: r.f32() };
     const noseDepth = r.f32();
@@ -50,7 +55,7 @@ function validate(h) {
   const bad = (s) => {
     throw new CodecError('header', `bad codec header: ${s}`);
   };
-  if (h.bitstream !== BITSTREAM_VERSION) bad(`bitstream version ${h.bitstream}, expected ${BITSTREAM_VERSION}`);
+  if (!BITSTREAM_VERSIONS.includes(h.bitstream)) bad(`bitstream version ${h.bitstream}, expected ${BITSTREAM_VERSIONS.join(' or ')}`);
   const m = h.model;
   const fapuOk = Object.values(m.fapu).every((v) => Number.isFinite(v) && v > 0);
   if (!fapuOk || !Number.isFinite(m.noseDepth) || m.noseDepth <= 0) bad('FAPU not finite and positive');

@@ -47,6 +47,12 @@ export class Reader {
     throw new DecodeError(at, `varint longer than ${maxBytes} bytes`);
   }
 
+  /** i32: zigzag, then a u32 varint. */
+  i32() {
+    const z = this.varint(32);
+    return z % 2 === 0 ? z / 2 : -(z + 1) / 2;
+  }
+
   u16() { return this.varint(16); }
   u32() { return this.varint(32); }
   u64() { return this.varint(64); }
