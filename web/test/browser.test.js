@@ -6,7 +6,7 @@
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn, execFileSync } from 'node:child_process';
-import { existsSync, mkdirSync, readFileSync, writeFileSync, mkdtempSync } from 'node:fs';
+import { existsSync, mkdirSync, readFileSync, writeFileSync, mkdtempSync, rmSync } from 'node:fs';
 import { createServer } from 'node:http';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
@@ -76,6 +76,8 @@ let clip = null;
 let want = null;
 let intra = [];
 let relay = null;
+let userDataDir = null;
+const scratch = [];
 
 before(async () => {
   if (why) return;
@@ -84,12 +86,14 @@ before(async () => {
   const src = existsSync(real) ? real : join(ROOT, 'data/sample/speech_salam');
   if (!existsSync(real) && process.env.CI) throw new Error('../shared/data/real/lp_d13 is missing');
   const d = tmp();
+  scratch.push(d);
   clip = join(d, 'clip.salam');
   salam('encode', src, '--out', clip, '--keyframe');
   salam('decode', clip, '--out', join(d, 'decoded.json'));
   want = JSON.parse(readFileSync(join(d, 'decoded.json'), 'utf8')).frames;
   intra = readContainer(new Uint8Array(readFileSync(clip))).filter((p) => p.type === 'frame' && p.intra).map((p) => p.seq);
-  const userDataDir = mkdtempSync(join(tmpdir(), 'salam-chromium-'));
+  userDataDir = mkdtempSync(join(tmpdir(), 'salam-chromium-'));
+  scratch.push(userDataDir);
   browser = await playwright.chromium.launchPersistentContext(userDataDir, {
     executablePath: CHROMIUM,
     headless: true,
@@ -104,6 +108,7 @@ before(async () => {
 after(async () => {
   await browser?.close();
   for (const p of children) await stop(p);
+  for (const d of scratch) rmSync(d, { recursive: true, force: true });
 });
 
 function send(port, room, extra = []) {

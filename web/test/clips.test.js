@@ -4,7 +4,7 @@
 // 0.01 px on sampled frames and adversarial FCP sets.
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { readFileSync } from 'node:fs';
+import { readFileSync, rmSync } from 'node:fs';
 import { join } from 'node:path';
 import { readContainer } from '../envelope.js';
 import { decodePackets } from '../codec.js';
@@ -66,5 +66,6 @@ for (const [name, dir] of list) {
       assert.ok(insane > 0, 'the adversarial sets reach the fold guard');
       t.diagnostic(`${mirrored ? 'mirrored' : 'independent'}: ${mesh.cases.length} meshes (${insane} need the fold guard), worst vertex difference ${meshWorst.toExponential(2)} px`);
     }
+    rmSync(d, { recursive: true, force: true });
   });
 }
