@@ -171,7 +171,7 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
 #[tokio::test]
 async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
     let limits = Limits { viewer_queue: 16, max_packets_per_sec: 1_000_000, ..Limits::default() };
-    let s = start(Config { limits, secret: None }).await;
+    let s = start(Config { limits, secret: None, allowed_origins: vec![] }).await;
     let mut stalled = connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut stalled).await;
     let mut fast = connect(&target(s.addr, "r", Role::View)).await.unwrap();
@@ -227,7 +227,9 @@ async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
 #[tokio::test]
 async fn tokens_are_checked() {
     let secret = b"test-secret".to_vec();
-    let s = start(Config { limits: Limits::default(), secret: Some(secret.clone()) }).await;
+    let s =
+        start(Config { limits: Limits::default(), secret: Some(secret.clone()), allowed_origins: vec![] })
+            .await;
     let tok = |room: &str, role, exp| mint(&secret, &Claims { room: room.into(), role, exp }).unwrap();
     let mut t = target(s.addr, "r", Role::View);
     t.role = None;
@@ -314,7 +316,7 @@ async fn limits_close_with_codes_and_reasons() {
         max_rooms: 2,
         ..Limits::default()
     };
-    let s = start(Config { limits, secret: None }).await;
+    let s = start(Config { limits, secret: None, allowed_origins: vec![] }).await;
     let mut big = connect(&target(s.addr, "a", Role::Publish)).await.unwrap();
     welcome(&mut big).await;
     let _ = big.send(Message::binary(frame(0, true, 4000).encode())).await;
@@ -391,4 +393,53 @@ async fn idle_connections_time_out_in_virtual_time() {
             _ => {}
         }
     }
+}
+
+/// Upgrades with raw headers (what a browser sends), returning the HTTP status
+/// and the subprotocol the relay chose.
+async fn upgrade(addr: SocketAddr, path: &str, extra: &[(&'static str, &str)]) -> (u16, Option<String>) {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let mut req = format!("ws://{addr}{path}").into_client_request().unwrap();
+    for (k, v) in extra {
+        req.headers_mut().insert(*k, v.parse().unwrap());
+    }
+    match tokio_tungstenite::connect_async(req).await {
+        Ok((_, resp)) => (
+            resp.status().as_u16(),
+            resp.headers().get("sec-websocket-protocol").map(|v| v.to_str().unwrap().to_string()),
+        ),
+        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => (resp.status().as_u16(), None),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[tokio::test]
+async fn origin_is_checked_and_a_token_may_come_as_a_subprotocol() {
+    let secret = b"origin-secret".to_vec();
+    let config = Config {
+        limits: Limits::default(),
+        secret: Some(secret.clone()),
+        allowed_origins: vec!["https://app.example".into()],
+    };
+    let s = start(config).await;
+    let tok = mint(&secret, &Claims { room: "r".into(), role: Role::View, exp: unix_now() + 60 }).unwrap();
+    let proto = format!("salam, token.{tok}");
+    let path = "/ws/r?role=view";
+    let own = format!("http://{}", s.addr);
+    // The relay's own pages, an allowed origin, and native clients (no Origin) get in.
+    assert_eq!(
+        upgrade(s.addr, path, &[("origin", &own), ("sec-websocket-protocol", &proto)]).await,
+        (101, Some("salam".into()))
+    );
+    let allowed = [("origin", "https://app.example"), ("sec-websocket-protocol", proto.as_str())];
+    assert_eq!(upgrade(s.addr, path, &allowed).await.0, 101);
+    assert_eq!(upgrade(s.addr, path, &[("sec-websocket-protocol", &proto)]).await.0, 101);
+    // A foreign page is refused before its token is even looked at.
+    let foreign = [("origin", "http://evil.example"), ("sec-websocket-protocol", proto.as_str())];
+    assert_eq!(upgrade(s.addr, path, &foreign).await.0, 403);
+    // Without the token subprotocol a secret relay still wants a token.
+    assert_eq!(upgrade(s.addr, path, &[("origin", &own), ("sec-websocket-protocol", "salam")]).await.0, 401);
+    // The pages themselves are served.
+    assert_eq!(s.relay.config.allowed_origins.len(), 1);
+    assert!(server::web::page_bytes() > 10_000);
 }
