@@ -8,29 +8,35 @@
 //! range coding with per-FAP contexts), [`crate::packet`] (envelope).
 //!
 //! An I-frame always starts a packet, and every model is reset there, so a
-//! decoder may join at any packet with `intra` set; a P packet without a
-//! preceding I (or after a gap in `seq`) is an error, not garbage.
+//! decoder may join at any I packet; a P packet without a preceding I (or
+//! after a jump in the packet number) is an error, not garbage.
+//!
+//! A P-frame that changes nothing (every level 0, face-lost as before) is
+//! not coded at all unless a packet is already open: the next packet's skip
+//! says how many such frames passed, and a keep-alive goes out when nothing
+//! did for [`KEEPALIVE_S`].
 
 use crate::bitstream::{Contexts, Costs, Layout, read_frame, write_frame};
 use crate::entropy::{RangeDecoder, RangeEncoder};
 use crate::faps::{CHANNELS, FapFrame, channel};
 use crate::mapping::{NeutralModel, Similarity};
-use crate::packet::{FORMAT_VERSION, FramePacket, Packet, StreamHeader};
+use crate::packet::{MAX_FRAMES, FramePacket, Packet, SEQ_MODULO, Start, StreamHeader};
 use crate::predict::{Limits, Predictor};
 use crate::quant::{MAX_STEP, step_for};
 use crate::schema::{FcpSet, NUM_FCP};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// Version of the payload bitstream inside a format-1 envelope.
+/// Version of the payload bitstream inside the envelope.
 pub const BITSTREAM_VERSION: u8 = 2;
 
-/// Packet flag bit 0: the face was lost in at least one frame of the packet.
-pub const FLAG_FACE_LOST: u8 = 1;
+/// With nothing to send, the encoder still emits a keep-alive this often
+/// (seconds of stream time), so a receiver can tell a still face from a dead link.
+pub const KEEPALIVE_S: f64 = 1.0;
 
 /// Encoder settings. `qscale`, `keyint`, `frames_per_packet` and
 /// `lost_below` apply to both encoders; `hold`, `smoothing` and
-/// `rate_budget` steer only the live one (the file encoder, [`encode_clip`]
+/// `rate_budget` steer only the live one (the file encoder, [`crate::clip::encode_clip`]
 /// with look-ahead, chooses levels by [`crate::lookahead`] instead).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
@@ -39,7 +45,8 @@ pub struct Params {
     pub qscale: u16,
     /// An I-frame at least every `keyint` frames (late joiners wait at most this long).
     pub keyint: u32,
-    /// Frames per packet (1 = lowest latency; more = less header overhead).
+    /// Frames per packet, at most [`MAX_FRAMES`] (1 = lowest latency; more =
+    /// fewer messages: `salam send --max-delay` sets it).
     pub frames_per_packet: u8,
     /// A frame is "face lost" when the mean confidence of the tracked points is below this.
     pub lost_below: f32,
@@ -100,11 +107,9 @@ pub struct CodecHeader {
 }
 
 impl CodecHeader {
-    /// Reads and checks the codec header inside a stream header.
+    /// Reads and checks the codec header inside a stream header (the
+    /// envelope version was checked when the header packet was decoded).
     pub fn from_stream(h: &StreamHeader) -> Result<CodecHeader, CodecError> {
-        if h.version != FORMAT_VERSION {
-            return Err(CodecError::Version { got: h.version });
-        }
         let header: CodecHeader =
             postcard::from_bytes(&h.codec).map_err(|e| CodecError::Header(e.to_string()))?;
         validate(&header)?;
@@ -115,45 +120,31 @@ impl CodecHeader {
 /// Why a stream cannot be decoded.
 #[derive(Debug, Error, PartialEq)]
 pub enum CodecError {
-    /// The envelope's format version is not ours.
-    #[error("stream format version {got}, expected {FORMAT_VERSION}")]
-    Version {
-        /// Version found.
-        got: u16,
-    },
     /// The header's codec bytes are malformed.
     #[error("bad codec header: {0}")]
     Header(String),
     /// A P packet arrived before any I packet (or after an error).
     #[error(
-        "packet {seq}: predicted packet without a preceding intra packet (wait for the next intra packet)"
+        "packet #{seq}: predicted packet without a preceding intra packet (wait for the next intra packet)"
     )]
     NoIntra {
-        /// The packet's seq.
-        seq: u32,
+        /// The packet's number (mod 32).
+        seq: u8,
     },
-    /// A packet is missing between the last one and this one.
+    /// A packet is missing between the last one and this one, or came out of order.
     #[error(
-        "packet {got}: expected frame {expected} next (a packet was lost; wait for the next intra packet)"
+        "packet #{got}: expected packet #{expected} (a packet was lost or reordered; wait for the next intra packet)"
     )]
     Gap {
-        /// Frame number expected.
-        expected: u32,
-        /// Frame number of this packet.
-        got: u32,
-    },
-    /// A packet with no frames.
-    #[error("packet {seq}: frame count 0")]
-    Empty {
-        /// The packet's seq.
-        seq: u32,
+        /// Packet number expected (mod 32).
+        expected: u8,
+        /// Packet number of this packet.
+        got: u8,
     },
     /// The payload decoded to values no encoder writes.
-    #[error("packet {seq}, frame {frame}: corrupt payload ({what})")]
+    #[error("frame {frame}: corrupt payload ({what})")]
     Corrupt {
-        /// The packet's seq.
-        seq: u32,
-        /// Frame within the packet.
+        /// Frame number.
         frame: u32,
         /// What was wrong.
         what: String,
@@ -166,7 +157,7 @@ pub enum CodecError {
 /// One decoded frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecodedFrame {
-    /// Frame number (0-based, from the packet's `seq`).
+    /// Frame number (0-based; dates the frame with the header's epoch and fps).
     pub index: u32,
     /// All 29 FCPs (image pixels) synthesised from the FAPs.
     pub fcps: FcpSet,
@@ -200,10 +191,8 @@ fn setup(channels: &[ChannelSpec]) -> Setup {
 }
 
 struct OpenPacket {
-    seq: u32,
-    timestamp_us: u64,
-    intra: bool,
-    flags: u8,
+    start: Start,
+    face_lost: bool,
     count: u8,
     enc: RangeEncoder,
 }
@@ -215,11 +204,15 @@ pub struct EncoderStats {
     pub frames: u64,
     /// Of which I-frames.
     pub intra_frames: u64,
-    /// Packets emitted.
+    /// Frames not coded (unchanged, or skipped by a jump in capture time).
+    pub skipped_frames: u64,
+    /// Frame packets emitted.
     pub packets: u64,
+    /// Keep-alive packets emitted.
+    pub keepalives: u64,
     /// Payload bytes emitted.
     pub payload_bytes: u64,
-    /// Envelope bytes emitted (postcard-encoded packets, payload included).
+    /// Encoded bytes of the frame and keep-alive packets (payload included).
     pub packet_bytes: u64,
     /// Estimated payload bits per coded channel (coding order) and on flags.
     pub costs: Costs,
@@ -246,8 +239,16 @@ pub struct Encoder {
     pred: Predictor,
     smooth: Vec<f64>,
     rc: RateControl,
+    epoch_us: u64,
+    /// Frame number of the next frame.
     frame: u32,
-    since_intra: u32,
+    /// Frame number after the last coded frame (None before the first).
+    coded_end: Option<u32>,
+    /// Frame number after the last frame any packet told the receiver about.
+    told_end: u32,
+    last_intra: u32,
+    seq: u8,
+    last_lost: bool,
     force_intra: bool,
     open: Option<OpenPacket>,
     last: FapFrame,
@@ -260,7 +261,7 @@ impl Encoder {
         let mut params = params;
         params.qscale = params.qscale.max(1);
         params.keyint = params.keyint.max(1);
-        params.frames_per_packet = params.frames_per_packet.max(1);
+        params.frames_per_packet = params.frames_per_packet.clamp(1, MAX_FRAMES);
         let model = NeutralModel::new(neutral);
         let channels: Vec<ChannelSpec> = CHANNELS
             .iter()
@@ -289,8 +290,13 @@ impl Encoder {
             pred: Predictor::new(n),
             smooth: vec![0.0; n],
             rc,
+            epoch_us: 0,
             frame: 0,
-            since_intra: 0,
+            coded_end: None,
+            told_end: 0,
+            last_intra: 0,
+            seq: 0,
+            last_lost: false,
             force_intra: false,
             open: None,
             last: FapFrame::default(),
@@ -298,21 +304,38 @@ impl Encoder {
         }
     }
 
+    /// Sets the capture time of frame 0 (µs since the Unix epoch): the
+    /// timestamps given to [`Encoder::push`] number the frames from it.
+    /// Files keep the default 0.
+    pub fn with_epoch(mut self, epoch_us: u64) -> Self {
+        self.epoch_us = epoch_us;
+        self
+    }
+
+    /// The settings in use (after clamping).
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
     /// The codec header (what the stream header's `codec` bytes hold).
     pub fn codec_header(&self) -> &CodecHeader {
         &self.header
     }
 
-    /// The stream header packet; `keyframe_jpeg` is an optional texture image.
-    pub fn header(&self, keyframe_jpeg: Option<Vec<u8>>) -> Packet {
+    /// The stream header packet.
+    pub fn header(&self) -> Packet {
         Packet::Header(StreamHeader {
-            version: FORMAT_VERSION,
             fps: self.fps,
             width: self.width,
             height: self.height,
+            epoch_us: self.epoch_us,
             codec: postcard::to_allocvec(&self.header).unwrap_or_default(),
-            keyframe_jpeg,
         })
+    }
+
+    /// Frame number the next pushed frame gets at the earliest.
+    pub fn next_frame(&self) -> u32 {
+        self.frame
     }
 
     /// Makes the next frame an I-frame (a viewer joined or fell behind).
@@ -330,7 +353,10 @@ impl Encoder {
         &self.stats
     }
 
-    /// Codes one frame; returns a packet when one is complete.
+    /// Codes one frame captured at `timestamp_us` (its frame number is the
+    /// time since the epoch in frames, at least the next number: a jump
+    /// means frames were dropped and the receiver holds through them);
+    /// returns a packet when one is complete, or a keep-alive when due.
     pub fn push(
         &mut self,
         fcps: &FcpSet,
@@ -357,8 +383,17 @@ impl Encoder {
         confidence: Option<&[f32; NUM_FCP]>,
         timestamp_us: u64,
     ) -> Option<Packet> {
-        let intra = self.frame == 0 || self.force_intra || self.since_intra >= self.params.keyint;
+        let index = self.index_at(timestamp_us);
         let mut out = None;
+        if index != self.frame && self.open.is_some() {
+            // Frames in a packet are consecutive: a jump closes it.
+            out = self.close();
+        }
+        self.frame = index;
+        let first = self.coded_end.is_none();
+        let intra = first
+            || self.force_intra
+            || index.wrapping_sub(self.last_intra) >= self.params.keyint;
         if intra && self.open.is_some() {
             out = self.close();
         }
@@ -367,17 +402,9 @@ impl Encoder {
             let m = t.iter().map(|&i| c[i]).sum::<f32>() / t.len().max(1) as f32;
             m.is_nan() || m < self.params.lost_below
         });
-        self.open.get_or_insert_with(|| OpenPacket {
-            seq: self.frame,
-            timestamp_us,
-            intra,
-            flags: 0,
-            count: 0,
-            enc: RangeEncoder::new(),
-        });
         if intra {
             self.ctx.reset();
-            self.since_intra = 0;
+            self.last_intra = index;
             self.force_intra = false;
             self.stats.intra_frames += 1;
         }
@@ -395,8 +422,33 @@ impl Encoder {
         }
         dec.fill_derived();
         self.last = dec;
+        self.frame = index.wrapping_add(1);
+        self.stats.frames += 1;
+        let unchanged = !intra && lost == self.last_lost && levels.iter().all(|&l| l == 0);
+        if unchanged && self.open.is_none() {
+            // Costs nothing: the next packet's skip (or a keep-alive) covers it.
+            self.stats.skipped_frames += 1;
+            if let Input::Points(fcps) = input {
+                let err = tracked_error(&self.header.model, fcps, &self.last);
+                self.rc.update(0.0, err);
+            }
+            if out.is_none() && f64::from(self.frame.wrapping_sub(self.told_end)) >= KEEPALIVE_S * f64::from(self.fps) {
+                out = Some(self.keepalive());
+            }
+            return out;
+        }
+        let start = if intra {
+            Start::Intra(index)
+        } else {
+            Start::After(index.wrapping_sub(self.coded_end.unwrap_or(index)))
+        };
+        let open = self.open.get_or_insert_with(|| OpenPacket {
+            start,
+            face_lost: false,
+            count: 0,
+            enc: RangeEncoder::new(),
+        });
         let before = self.stats.costs.total();
-        let Some(open) = self.open.as_mut() else { return out };
         write_frame(
             &mut open.enc,
             &mut self.ctx,
@@ -406,24 +458,39 @@ impl Encoder {
             lost,
             Some(&mut self.stats.costs),
         );
-        if lost {
-            open.flags |= FLAG_FACE_LOST;
-        }
+        open.face_lost |= lost;
+        open.count += 1;
+        let full = open.count >= self.params.frames_per_packet;
+        self.last_lost = lost;
+        self.coded_end = Some(self.frame);
         let bits = self.stats.costs.total() - before;
         if let Input::Points(fcps) = input {
             // Only the live encoder's hold band listens to the rate control.
             let err = tracked_error(&self.header.model, fcps, &self.last);
             self.rc.update(bits, err);
         }
-        open.count += 1;
-        self.frame = self.frame.wrapping_add(1);
-        self.since_intra = self.since_intra.saturating_add(1);
-        self.stats.frames += 1;
-        if open.count >= self.params.frames_per_packet || open.count == u8::MAX {
+        if full {
             debug_assert!(out.is_none(), "a packet closed twice in one push");
             out = out.or_else(|| self.close());
         }
         out
+    }
+
+    /// The frame number of a frame captured at `timestamp_us`: never less
+    /// than the next number, more when frames were dropped.
+    fn index_at(&self, timestamp_us: u64) -> u32 {
+        let fps = if self.fps.is_finite() && self.fps > 0.0 { f64::from(self.fps) } else { 25.0 };
+        let by_time = (timestamp_us.saturating_sub(self.epoch_us) as f64 * fps / 1e6).round();
+        let by_time = if by_time < f64::from(u32::MAX) { by_time as u32 } else { u32::MAX };
+        by_time.max(self.frame)
+    }
+
+    fn keepalive(&mut self) -> Packet {
+        self.told_end = self.frame;
+        let p = Packet::KeepAlive { seq: self.seq, next: self.frame };
+        self.stats.keepalives += 1;
+        self.stats.packet_bytes += p.encode().len() as u64;
+        p
     }
 
     /// The levels for one frame (the predictor is not touched; the
@@ -494,58 +561,31 @@ impl Encoder {
         self.stats.packets += 1;
         self.stats.payload_bytes += payload.len() as u64;
         let p = Packet::Frame(FramePacket {
-            seq: o.seq,
-            timestamp_us: o.timestamp_us,
-            intra: o.intra,
-            flags: o.flags,
+            seq: self.seq,
+            start: o.start,
+            face_lost: o.face_lost,
             count: o.count,
             payload,
         });
+        self.seq = (self.seq + 1) % SEQ_MODULO;
+        self.told_end = self.coded_end.unwrap_or(self.told_end);
         self.stats.packet_bytes += p.encode().len() as u64;
         Some(p)
     }
 
-    /// Emits the partly filled packet, if any (call at the end of a stream).
+    /// Emits the partly filled packet, if any (a `--max-delay` timer, or
+    /// the end of a stream).
     pub fn flush(&mut self) -> Option<Packet> {
         self.close()
     }
-}
 
-/// Codes a whole clip (header, frame packets, `End`) with timestamps at
-/// `fps`. `lookahead` picks the file encoder ([`crate::lookahead`]: every
-/// level chosen over the whole clip, mean error [`crate::lookahead::target_error`])
-/// over the live, frame-by-frame one that `salam send` runs; the bitstream
-/// is the same.
-pub fn encode_clip(
-    params: &Params,
-    frames: &[FcpSet],
-    confidence: Option<&[[f32; NUM_FCP]]>,
-    fps: f64,
-    size: (u16, u16),
-    keyframe: Option<Vec<u8>>,
-    lookahead: bool,
-) -> (Vec<Packet>, EncoderStats) {
-    let Some(first) = frames.first() else {
-        return (vec![Packet::End], EncoderStats::default());
-    };
-    let mut enc = Encoder::new(params.clone(), first, fps as f32, size.0, size.1);
-    let planned = lookahead.then(|| {
-        let target = crate::lookahead::target_error(enc.params.qscale);
-        let lp = crate::lookahead::LookaheadParams::default();
-        crate::lookahead::plan_for_error(enc.codec_header(), frames, enc.params.keyint, target, &lp).0
-    });
-    let mut packets = vec![enc.header(keyframe)];
-    for (i, f) in frames.iter().enumerate() {
-        let ts = (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
-        let c = confidence.and_then(|c| c.get(i));
-        packets.extend(match planned.as_ref().and_then(|p| p.get(i)) {
-            Some(levels) => enc.push_planned(levels, c, ts),
-            None => enc.push(f, c, ts),
-        });
+    /// Ends the stream: the partly filled packet, if any, then `End` with
+    /// the frame count.
+    pub fn finish(&mut self) -> Vec<Packet> {
+        let mut out: Vec<Packet> = self.close().into_iter().collect();
+        out.push(Packet::End { seq: self.seq, frames: self.frame });
+        out
     }
-    packets.extend(enc.flush());
-    packets.push(Packet::End);
-    (packets, enc.stats().clone())
 }
 
 /// The default [`Params::rate_budget`], bit/s of payload: above it, and
@@ -626,8 +666,11 @@ pub struct Decoder {
     ctx: Contexts,
     pred: Predictor,
     synced: bool,
-    next_seq: u32,
+    next_seq: u8,
+    /// Frame number after the last frame decoded or held.
+    next_frame: u32,
     levels: Vec<i32>,
+    last: Option<DecodedFrame>,
 }
 
 impl Decoder {
@@ -643,7 +686,9 @@ impl Decoder {
             pred: Predictor::new(n),
             synced: false,
             next_seq: 0,
+            next_frame: 0,
             levels: vec![0; n],
+            last: None,
         })
     }
 
@@ -652,33 +697,74 @@ impl Decoder {
         &self.header
     }
 
-    /// Decodes one frame packet.
+    /// Whether the decoder follows the stream (an I packet decoded and no
+    /// packet missing since): P packets decode only then.
+    pub fn is_synced(&self) -> bool {
+        self.synced
+    }
+
+    /// Decodes one frame packet: the frames its skip says were held (copies
+    /// of the last frame, renumbered), then its own.
     pub fn decode(&mut self, p: &FramePacket) -> Result<Vec<DecodedFrame>, CodecError> {
         let r = self.decode_inner(p);
         self.synced = r.is_ok();
         r
     }
 
+    /// The held frames up to (not including) frame `next`, as a keep-alive
+    /// or the end of the stream tells them (`seq`: the number of the next
+    /// frame packet). None when not synced; an error, and out of sync, when
+    /// a packet went missing before it.
+    pub fn hold_until(&mut self, seq: u8, next: u32) -> Result<Vec<DecodedFrame>, CodecError> {
+        if !self.synced {
+            return Ok(Vec::new());
+        }
+        if seq != self.next_seq {
+            self.synced = false;
+            return Err(CodecError::Gap { expected: self.next_seq, got: seq });
+        }
+        Ok(self.held(next))
+    }
+
+    fn held(&mut self, next: u32) -> Vec<DecodedFrame> {
+        let Some(last) = &self.last else { return Vec::new() };
+        // A malformed skip must not allocate without bound: a few minutes at most.
+        const MAX_HELD: u32 = 1 << 14;
+        let n = next.saturating_sub(self.next_frame).min(MAX_HELD);
+        let out = (0..n)
+            .map(|i| DecodedFrame { index: self.next_frame.wrapping_add(i), ..last.clone() })
+            .collect();
+        self.next_frame = self.next_frame.max(next);
+        out
+    }
+
     fn decode_inner(&mut self, p: &FramePacket) -> Result<Vec<DecodedFrame>, CodecError> {
-        if p.count == 0 {
-            return Err(CodecError::Empty { seq: p.seq });
-        }
-        if !p.intra {
-            if !self.synced {
-                return Err(CodecError::NoIntra { seq: p.seq });
+        let in_order = self.synced && p.seq == self.next_seq;
+        let (first, mut out) = match p.start {
+            Start::Intra(index) => {
+                // Hold through the gap only when no packet went missing.
+                let held = if in_order && index >= self.next_frame { self.held(index) } else { Vec::new() };
+                (index, held)
             }
-            if p.seq != self.next_seq {
-                return Err(CodecError::Gap { expected: self.next_seq, got: p.seq });
+            Start::After(skip) => {
+                if !self.synced {
+                    return Err(CodecError::NoIntra { seq: p.seq });
+                }
+                if !in_order {
+                    return Err(CodecError::Gap { expected: self.next_seq, got: p.seq });
+                }
+                let first = self.next_frame.wrapping_add(skip);
+                (first, self.held(first))
             }
-        }
+        };
         let mut dec = RangeDecoder::new(&p.payload);
-        let mut out = Vec::with_capacity(usize::from(p.count));
         for i in 0..p.count {
-            let intra = p.intra && i == 0;
+            let intra = p.is_intra() && i == 0;
             if intra {
                 self.ctx.reset();
             }
-            let corrupt = |what: String| CodecError::Corrupt { seq: p.seq, frame: u32::from(i), what };
+            let index = first.wrapping_add(u32::from(i));
+            let corrupt = |what: String| CodecError::Corrupt { frame: index, what };
             let lost = read_frame(&mut dec, &mut self.ctx, &self.s.layout, &mut self.levels, intra)
                 .map_err(|_| corrupt("symbol too large".into()))?;
             let mut f = FapFrame::default();
@@ -693,7 +779,7 @@ impl Decoder {
             }
             f.fill_derived();
             out.push(DecodedFrame {
-                index: p.seq.wrapping_add(u32::from(i)),
+                index,
                 fcps: self.header.model.faps_to_fcps(&f),
                 faps: f,
                 face_lost: lost,
@@ -701,12 +787,13 @@ impl Decoder {
         }
         if dec.overran() {
             return Err(CodecError::Corrupt {
-                seq: p.seq,
-                frame: u32::from(p.count) - 1,
+                frame: first.wrapping_add(u32::from(p.count) - 1),
                 what: format!("payload of {} bytes ends too early", p.payload.len()),
             });
         }
-        self.next_seq = p.seq.wrapping_add(u32::from(p.count));
+        self.next_seq = (p.seq + 1) % SEQ_MODULO;
+        self.next_frame = first.wrapping_add(u32::from(p.count));
+        self.last = out.last().cloned();
         Ok(out)
     }
 }
@@ -744,7 +831,9 @@ fn validate(h: &CodecHeader) -> Result<(), CodecError> {
 }
 
 /// Decodes a whole packet list (a `.salam` file): the first header starts the
-/// stream, later headers restart it, `End` stops it.
+/// stream, later headers restart it, `End` stops it. Frames no packet coded
+/// (unchanged) come out as held copies, so there is one decoded frame per
+/// frame number.
 pub fn decode_packets(packets: &[Packet]) -> Result<(StreamHeader, Vec<DecodedFrame>), CodecError> {
     let mut dec: Option<(StreamHeader, Decoder)> = None;
     let mut frames = Vec::new();
@@ -752,7 +841,14 @@ pub fn decode_packets(packets: &[Packet]) -> Result<(StreamHeader, Vec<DecodedFr
         match p {
             Packet::Header(h) => dec = Some((h.clone(), Decoder::new(h)?)),
             Packet::Frame(f) => frames.extend(dec.as_mut().ok_or(CodecError::NoHeader)?.1.decode(f)?),
-            Packet::End => break,
+            Packet::KeepAlive { seq, next } => {
+                frames.extend(dec.as_mut().ok_or(CodecError::NoHeader)?.1.hold_until(*seq, *next)?);
+            }
+            Packet::Keyframe(_) => {}
+            Packet::End { seq, frames: n } => {
+                frames.extend(dec.as_mut().ok_or(CodecError::NoHeader)?.1.hold_until(*seq, *n)?);
+                break;
+            }
         }
     }
     dec.map(|(h, _)| (h, frames)).ok_or(CodecError::NoHeader)
@@ -789,14 +885,13 @@ mod tests {
 
     fn encode(frames: &[FcpSet], params: Params) -> (Vec<Packet>, Vec<FapFrame>) {
         let mut enc = Encoder::new(params, &frames[0], 25.0, 640, 490);
-        let mut out = vec![enc.header(None)];
+        let mut out = vec![enc.header()];
         let mut faps = vec![];
         for (i, f) in frames.iter().enumerate() {
             out.extend(enc.push(f, None, i as u64 * 40_000));
             faps.push(*enc.last_decoded());
         }
-        out.extend(enc.flush());
-        out.push(Packet::End);
+        out.extend(enc.finish());
         (out, faps)
     }
 
@@ -830,24 +925,40 @@ mod tests {
         let frames = sample();
         let (pk, _) = encode(&frames, Params { keyint: 20, frames_per_packet: 3, ..Params::default() });
         let (_, full) = decode_packets(&pk).unwrap();
+        assert_eq!(full.len(), frames.len());
         let Packet::Header(h) = &pk[0] else { panic!() };
         let mut starts = 0;
         for (j, p) in pk.iter().enumerate() {
-            let Packet::Frame(f) = p else { continue };
-            if !f.intra {
-                continue;
-            }
+            let Packet::Frame(FramePacket { start: Start::Intra(index), .. }) = p else { continue };
             starts += 1;
             let mut d = Decoder::new(h).unwrap();
-            let mut got = vec![];
-            for q in &pk[j..] {
-                if let Packet::Frame(f) = q {
-                    got.extend(d.decode(f).unwrap());
-                }
-            }
-            assert_eq!(&got[..], &full[f.seq as usize..]);
+            let got = decode_packets_with(&mut d, &pk[j..]);
+            assert_eq!(&got[..], &full[*index as usize..]);
         }
         assert!(starts >= 4);
+    }
+
+    fn decode_packets_with(d: &mut Decoder, pk: &[Packet]) -> Vec<DecodedFrame> {
+        let mut got = vec![];
+        for q in pk {
+            match q {
+                Packet::Frame(f) => got.extend(d.decode(f).unwrap()),
+                Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
+                    got.extend(d.hold_until(*seq, *next).unwrap())
+                }
+                _ => {}
+            }
+        }
+        got
+    }
+
+    fn frame_packets(pk: &[Packet]) -> Vec<&FramePacket> {
+        pk.iter()
+            .filter_map(|p| match p {
+                Packet::Frame(f) => Some(f),
+                _ => None,
+            })
+            .collect()
     }
 
     #[test]
@@ -855,15 +966,75 @@ mod tests {
         let frames = sample();
         let (pk, _) = encode(&frames, Params::default());
         let Packet::Header(h) = &pk[0] else { panic!() };
-        let Packet::Frame(p) = &pk[3] else { panic!() };
+        let fp = frame_packets(&pk);
+        let (i, p1, p2) = (fp[0], fp[1], fp[2]);
         let mut d = Decoder::new(h).unwrap();
-        assert_eq!(d.decode(p), Err(CodecError::NoIntra { seq: p.seq }));
-        let Packet::Frame(i) = &pk[1] else { panic!() };
+        assert_eq!(d.decode(p2), Err(CodecError::NoIntra { seq: p2.seq }));
         d.decode(i).unwrap();
-        assert_eq!(d.decode(p), Err(CodecError::Gap { expected: 1, got: p.seq }));
+        assert_eq!(d.decode(p2), Err(CodecError::Gap { expected: 1, got: 2 }));
         // After an error the decoder waits for the next intra packet.
-        let Packet::Frame(p1) = &pk[2] else { panic!() };
         assert!(matches!(d.decode(p1), Err(CodecError::NoIntra { .. })));
+        // Reordering is a gap too.
+        let mut d = Decoder::new(h).unwrap();
+        d.decode(i).unwrap();
+        d.decode(p1).unwrap();
+        d.decode(p2).unwrap();
+        assert_eq!(d.decode(p1), Err(CodecError::Gap { expected: 3, got: 1 }));
+    }
+
+    #[test]
+    fn unchanged_frames_cost_no_packet_and_decode_held() {
+        let frames = sample();
+        // Five still frames after frame 10 (the face holds), then the clip goes on.
+        let mut clip: Vec<FcpSet> = frames[..11].to_vec();
+        clip.extend(std::iter::repeat_n(frames[10], 5));
+        clip.extend_from_slice(&frames[11..40]);
+        let (pk, faps) = encode(&clip, Params::default());
+        let fp = frame_packets(&pk);
+        assert!(fp.len() < clip.len(), "{} packets for {} frames", fp.len(), clip.len());
+        assert!(fp.iter().any(|f| matches!(f.start, Start::After(s) if s >= 5)));
+        let (_, dec) = decode_packets(&pk).unwrap();
+        assert_eq!(dec.len(), clip.len());
+        for (i, (d, want)) in dec.iter().zip(&faps).enumerate() {
+            assert_eq!(d.index as usize, i);
+            assert_eq!(&d.faps, want, "frame {i}");
+        }
+    }
+
+    #[test]
+    fn keepalive_at_least_once_a_second_when_nothing_changes() {
+        let frames = sample();
+        let mut enc = Encoder::new(Params { keyint: 1000, ..Params::default() }, &frames[0], 25.0, 1, 1);
+        let mut pk = vec![enc.header()];
+        for t in 0..200u64 {
+            pk.extend(enc.push(&frames[0], None, t * 40_000));
+        }
+        pk.extend(enc.finish());
+        // One I packet, a keep-alive every 25 frames, the end.
+        let kinds: Vec<u32> = pk
+            .iter()
+            .filter_map(|p| match p {
+                Packet::KeepAlive { next, .. } => Some(*next),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(kinds, (1..8).map(|k| 1 + 25 * k).collect::<Vec<_>>());
+        assert_eq!(frame_packets(&pk).len(), 1);
+        assert_eq!(decode_packets(&pk).unwrap().1.len(), 200);
+    }
+
+    #[test]
+    fn a_jump_in_capture_time_skips_frames() {
+        let frames = sample();
+        let mut enc = Encoder::new(Params::default(), &frames[0], 25.0, 1, 1).with_epoch(1_000_000);
+        let mut pk = vec![enc.header()];
+        for (k, t) in [0u64, 1, 2, 30, 31].into_iter().enumerate() {
+            pk.extend(enc.push(&frames[k * 7], None, 1_000_000 + t * 40_000));
+        }
+        pk.extend(enc.finish());
+        let (_, dec) = decode_packets(&pk).unwrap();
+        assert_eq!(dec.len(), 32);
+        assert_eq!(dec[29].faps, dec[2].faps, "held through the dropped frames");
     }
 
     #[test]
@@ -872,47 +1043,40 @@ mod tests {
         let mut enc =
             Encoder::new(Params { frames_per_packet: 4, ..Params::default() }, &frames[0], 25.0, 1, 1);
         let mut pk = vec![];
-        for (i, f) in frames.iter().take(10).enumerate() {
+        for (i, f) in frames.iter().skip(20).take(10).enumerate() {
             if i == 6 {
                 enc.request_intra();
             }
-            pk.extend(enc.push(f, None, 0));
+            pk.extend(enc.push(f, None, i as u64 * 40_000));
         }
         pk.extend(enc.flush());
-        let shape: Vec<(u32, bool, u8)> = pk
-            .iter()
-            .filter_map(|p| match p {
-                Packet::Frame(f) => Some((f.seq, f.intra, f.count)),
-                _ => None,
-            })
-            .collect();
-        assert_eq!(shape, vec![(0, true, 4), (4, false, 2), (6, true, 4)]);
+        let shape: Vec<(u8, Start, u8)> = frame_packets(&pk).iter().map(|f| (f.seq, f.start, f.count)).collect();
+        assert_eq!(shape[0], (0, Start::Intra(0), 4));
+        assert_eq!(shape.last(), Some(&(shape.len() as u8 - 1, Start::Intra(6), 4)));
     }
 
     #[test]
     fn face_lost_is_carried() {
         let frames = sample();
         let mut enc = Encoder::new(Params::default(), &frames[0], 25.0, 1, 1);
-        let h = enc.header(None);
+        let h = enc.header();
         let lost = [0.0f32; NUM_FCP];
         let ok = [1.0f32; NUM_FCP];
         let mut pk = vec![h];
         pk.extend(enc.push(&frames[0], Some(&ok), 0));
-        pk.extend(enc.push(&frames[1], Some(&lost), 0));
+        // Losing the face is a change even where no FAP moves.
+        pk.extend(enc.push(&frames[0], Some(&lost), 40_000));
         let (_, d) = decode_packets(&pk).unwrap();
         assert_eq!(d.iter().map(|f| f.face_lost).collect::<Vec<_>>(), vec![false, true]);
-        let Packet::Frame(f) = &pk[2] else { panic!() };
-        assert_eq!(f.flags & FLAG_FACE_LOST, FLAG_FACE_LOST);
+        let fp = frame_packets(&pk);
+        assert!(!fp[0].face_lost && fp[1].face_lost);
     }
 
     #[test]
     fn header_checks() {
         let frames = sample();
         let enc = Encoder::new(Params::default(), &frames[0], 25.0, 1, 1);
-        let Packet::Header(mut h) = enc.header(None) else { panic!() };
-        h.version = 9;
-        assert_eq!(Decoder::new(&h).err(), Some(CodecError::Version { got: 9 }));
-        h.version = FORMAT_VERSION;
+        let Packet::Header(mut h) = enc.header() else { panic!() };
         h.codec.truncate(10);
         assert!(matches!(Decoder::new(&h), Err(CodecError::Header(_))));
         let mut ch = enc.codec_header().clone();

@@ -1,6 +1,6 @@
 //! The `.salam` file: `"SALAM"`, one version byte, then packets, each as a
 //! LEB128 length (postcard's varint, at most 5 bytes) followed by that many
-//! bytes of a postcard-encoded [`Packet`]. Errors name the byte offset and
+//! bytes of one [`Packet`] (envelope format 2). Errors name the byte offset and
 //! what was expected there.
 
 use crate::packet::Packet;
@@ -9,7 +9,7 @@ use thiserror::Error;
 /// First five bytes of every `.salam` file.
 pub const MAGIC: &[u8; 5] = b"SALAM";
 /// The container version this crate writes and reads.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Largest packet accepted (a keyframe JPEG fits; garbage lengths do not).
 pub const MAX_PACKET: usize = 16 << 20;
 
@@ -79,6 +79,10 @@ impl<'a> Reader<'a> {
         }
         match bytes.get(MAGIC.len()) {
             None => Err(err(MAGIC.len(), "file ends before the version byte")),
+            Some(&1) => Err(err(
+                MAGIC.len(),
+                format!("container version 1 (envelope format 1, an older salam), expected {VERSION}: re-encode"),
+            )),
             Some(&v) if v != VERSION => {
                 Err(err(MAGIC.len(), format!("container version {v}, expected {VERSION}")))
             }
@@ -141,27 +145,20 @@ impl Iterator for Reader<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::packet::{FramePacket, StreamHeader};
+    use crate::packet::{FramePacket, Start, StreamHeader};
 
     fn packets() -> Vec<Packet> {
         vec![
-            Packet::Header(StreamHeader {
-                version: 1,
-                fps: 25.0,
-                width: 640,
-                height: 490,
-                codec: vec![1, 2, 3],
-                keyframe_jpeg: Some(vec![7; 300]),
-            }),
+            Packet::Header(StreamHeader { fps: 25.0, width: 640, height: 490, epoch_us: 5, codec: vec![1, 2, 3] }),
+            Packet::Keyframe(crate::packet::KeyframeChunk { total: 300, offset: 0, data: vec![7; 300] }),
             Packet::Frame(FramePacket {
                 seq: 0,
-                timestamp_us: 5,
-                intra: true,
-                flags: 0,
+                start: Start::Intra(0),
+                face_lost: false,
                 count: 1,
                 payload: vec![9; 20],
             }),
-            Packet::End,
+            Packet::End { seq: 1, frames: 1 },
         ]
     }
 
@@ -195,8 +192,10 @@ mod tests {
     #[test]
     fn wrong_magic_and_version() {
         let mut b = write(&packets());
-        b[5] = 2;
-        assert_eq!(read(&b).unwrap_err().to_string(), "byte 5: container version 2, expected 1");
+        b[5] = 3;
+        assert_eq!(read(&b).unwrap_err().to_string(), "byte 5: container version 3, expected 2");
+        b[5] = 1;
+        assert!(read(&b).unwrap_err().to_string().contains("re-encode"));
         b[0] = b'X';
         assert_eq!(read(&b).unwrap_err().offset, 0);
         let mut huge = write(&[]);

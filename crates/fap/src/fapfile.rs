@@ -225,10 +225,11 @@ mod tests {
     fn export_of_a_decoded_stream_parses_back_to_the_same_values() {
         let frames = crate::sample();
         let mut enc = crate::codec::Encoder::new(crate::codec::Params::default(), &frames[0], 25.0, 0, 0);
-        let mut pk = vec![enc.header(None)];
+        let mut pk = vec![enc.header()];
         for (i, f) in frames.iter().enumerate() {
-            pk.extend(enc.push(f, None, i as u64));
+            pk.extend(enc.push(f, None, i as u64 * 40_000));
         }
+        pk.extend(enc.finish());
         let (_, dec) = crate::codec::decode_packets(&pk).unwrap();
         let file = from_decoded(&dec, "speech salam", 25.0);
         let text = write(&file);

@@ -12,7 +12,8 @@
 //! * [`faps`] — the FAP channel table and the decoded [`faps::FapFrame`].
 //! * [`quant`], [`predict`], [`entropy`], [`bitstream`], [`codec`] — the codec stages.
 //! * [`lookahead`] — the file encoder's whole-clip level choice (same bitstream).
-//! * [`packet`], [`container`] — the postcard envelope and the `.salam` file.
+//! * [`clip`] — a whole clip through either encoder (above both).
+//! * [`packet`], [`container`] — the envelope (format 2) and the `.salam` file.
 //! * [`fapfile`] — the MPEG-4 ASCII `.fap` format.
 //!
 //! Coding a call, end to end (the format is in `proto/SPEC.md`):
@@ -23,19 +24,24 @@
 //! // Any 29 points will do for the example; normally frame 1 of the tracks.
 //! let neutral: fap::FcpSet = std::array::from_fn(|i| [100.0 + 7.0 * i as f32, 80.0 + 3.0 * (i % 7) as f32]);
 //! let mut enc = Encoder::new(Params::default(), &neutral, 25.0, 640, 480);
-//! let Packet::Header(h) = enc.header(None) else { unreachable!() };
+//! let Packet::Header(h) = enc.header() else { unreachable!() };
 //! let mut dec = Decoder::new(&h).unwrap();
+//! let mut shown = 0;
 //! for t in 0..10u64 {
+//!     // A still face: only frame 0 (an I-frame) is coded; the rest cost nothing.
 //!     if let Some(Packet::Frame(p)) = enc.push(&neutral, None, t * 40_000) {
-//!         let frames = dec.decode(&p).unwrap();
-//!         assert_eq!(frames[0].index as u64, t);
+//!         shown += dec.decode(&p).unwrap().len();
 //!     }
 //! }
-//! let file = fap::container::write(&[enc.header(None)]); // a `.salam` file
+//! assert_eq!(shown, 1);
+//! let Packet::End { seq, frames } = enc.finish()[0] else { unreachable!() };
+//! assert_eq!(dec.hold_until(seq, frames).unwrap().len(), 9); // held frames
+//! let file = fap::container::write(&[enc.header()]); // a `.salam` file
 //! assert_eq!(&file[..5], b"SALAM");
 //! ```
 
 pub mod bitstream;
+pub mod clip;
 pub mod codec;
 pub mod container;
 pub mod entropy;

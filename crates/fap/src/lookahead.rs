@@ -368,7 +368,8 @@ pub fn plan_for_error(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::codec::{Params, coding_error, decode_packets, encode_clip};
+    use crate::clip::encode_clip;
+    use crate::codec::{Params, coding_error, decode_packets};
     use crate::faps::channel;
     use crate::mapping::derive_untracked;
     use crate::schema::fcp;

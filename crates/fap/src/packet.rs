@@ -1,77 +1,464 @@
-//! The packet envelope: what travels in a `.salam` file and in each websocket
-//! binary message. Encoded with `postcard` (see `proto/SPEC.md`).
+//! The packet envelope, format 2: what travels in a `.salam` file and in each
+//! websocket binary message (layout in `proto/SPEC.md` §4).
 //!
-//! The relay only looks at the envelope (stream header or frame packet, intra
-//! flag, sequence number); the payload bitstream is the codec's business.
+//! A frame packet costs two bytes besides its payload: one for kind, intra,
+//! face-lost and a 5-bit packet number (loss and reordering show as a jump),
+//! one for the frame count and the frames skipped since the previous packet.
+//! Times are implied by the header's epoch and fps; only I packets carry the
+//! absolute frame number, which is where a decoder (re)starts.
+//!
+//! The relay only looks at the envelope (header, intra and face-lost bits);
+//! the payload bitstream is the codec's business.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// The envelope format version this crate writes and reads.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u8 = 2;
+
+/// Most frames one packet can hold (4 bits of count).
+pub const MAX_FRAMES: u8 = 16;
+
+/// Packet numbers count modulo this (5 bits).
+pub const SEQ_MODULO: u8 = 32;
+
+/// Largest keyframe image accepted (a JPEG crop is a few kB; garbage lengths are not).
+pub const MAX_KEYFRAME: u32 = 1 << 20;
+
+const FRAME_BIT: u8 = 0x80;
+const INTRA_BIT: u8 = 0x40;
+const LOST_BIT: u8 = 0x20;
+const TAG_HEADER: u8 = 0x10;
+const TAG_KEYFRAME: u8 = 0x11;
+/// Keep-alive and end carry the next frame packet's number in the low 5 bits.
+const TAG_KEEPALIVE: u8 = 0x40;
+const TAG_END: u8 = 0x60;
+/// Skip nibble value meaning "a varint with the rest follows".
+const SKIP_ESCAPE: u32 = 15;
 
 /// Why bytes are not a packet.
-#[derive(Debug, Error)]
+#[derive(Debug, Error, PartialEq, Eq)]
 pub enum PacketError {
-    /// postcard could not decode the envelope.
-    #[error("bad packet envelope: {0}")]
-    Envelope(#[from] postcard::Error),
+    /// Zero bytes.
+    #[error("empty packet")]
+    Empty,
+    /// A format-1 (postcard enum) packet: written by an older salam.
+    #[error("envelope format 1 packet (first byte {0:#04x}); this reader needs format {FORMAT_VERSION}: re-encode")]
+    Version1(u8),
+    /// A stream header of a format this crate does not know.
+    #[error("stream header of envelope format {got}, this reader needs format {FORMAT_VERSION}")]
+    Version {
+        /// Version found.
+        got: u8,
+    },
+    /// The first byte names no packet type.
+    #[error("unknown packet type {0:#04x}")]
+    UnknownType(u8),
+    /// The packet ends inside a field.
+    #[error("packet ends inside {0}")]
+    Truncated(&'static str),
+    /// A field holds a value the format does not allow.
+    #[error("bad packet: {0}")]
+    Invalid(String),
+    /// The header body is not valid postcard.
+    #[error("bad stream header: {0}")]
+    Header(String),
 }
 
 /// Stream-level facts a decoder needs before the first frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StreamHeader {
-    /// Envelope/bitstream format version.
-    pub version: u16,
-    /// Frames per second of the source.
+    /// Frames per second: frame `i` was captured at `epoch_us + i·1e6/fps`.
     pub fps: f32,
-    /// Frame width and height in pixels of the source.
+    /// Frame width and height in pixels of the source (0 = unknown).
     pub width: u16,
     /// See `width`.
     pub height: u16,
+    /// Capture time of frame 0, µs since the Unix epoch (files: 0); with
+    /// `fps` it dates every frame, so frame packets carry no time.
+    pub epoch_us: u64,
     /// Codec-specific header bytes (FAPU, neutral geometry, parameters).
     pub codec: Vec<u8>,
-    /// Optional JPEG keyframe image for texture rendering.
-    pub keyframe_jpeg: Option<Vec<u8>>,
 }
 
-/// One or more coded frames.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+impl StreamHeader {
+    /// Capture time of frame `index`, µs since the Unix epoch.
+    pub fn time_us(&self, index: u32) -> u64 {
+        let fps = if self.fps.is_finite() && self.fps > 0.0 { f64::from(self.fps) } else { 25.0 };
+        self.epoch_us.saturating_add((f64::from(index) * 1e6 / fps).round() as u64)
+    }
+}
+
+/// Where a frame packet's first frame sits in the stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// An I packet: its first frame is an I-frame with this frame number
+    /// (a decoder may start or resync here).
+    Intra(u32),
+    /// A P packet: this many frames after the previous packet's last were
+    /// not coded (unchanged, or dropped by the sender as stale): a decoder
+    /// holds the face through them.
+    After(u32),
+}
+
+/// One or more coded frames (consecutive frame numbers).
+#[derive(Debug, Clone, PartialEq)]
 pub struct FramePacket {
-    /// Frame number (0-based) of the first frame in this packet.
-    pub seq: u32,
-    /// Capture time of the first frame, microseconds since the Unix epoch.
-    pub timestamp_us: u64,
-    /// The first frame is an I-frame: a decoder can start here.
-    pub intra: bool,
-    /// Bit 0: the face was lost (receiver should hold/fade).
-    pub flags: u8,
-    /// Number of frames coded in `payload`.
+    /// Packet number modulo [`SEQ_MODULO`]: each frame packet is the previous plus one.
+    pub seq: u8,
+    /// I packet with its frame number, or P packet with its skip.
+    pub start: Start,
+    /// The face was lost in at least one frame of the packet (the relay
+    /// announces changes without decoding the payload).
+    pub face_lost: bool,
+    /// Frames coded in `payload`, 1..=[`MAX_FRAMES`].
     pub count: u8,
     /// Entropy-coded FAP payload.
     pub payload: Vec<u8>,
 }
 
+impl FramePacket {
+    /// The first frame is an I-frame.
+    pub fn is_intra(&self) -> bool {
+        matches!(self.start, Start::Intra(_))
+    }
+}
+
+/// One piece of the keyframe image (a JPEG of the face region). It travels
+/// apart from the header so the cartoon can start at once; a big image may
+/// come in several pieces.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyframeChunk {
+    /// Size of the whole image in bytes.
+    pub total: u32,
+    /// Where `data` goes in it.
+    pub offset: u32,
+    /// The bytes.
+    pub data: Vec<u8>,
+}
+
 /// Everything that travels as a packet.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Packet {
     /// Starts (or restarts) a stream.
     Header(StreamHeader),
     /// Coded frames.
     Frame(FramePacket),
-    /// The publisher ended the stream.
-    End,
+    /// Part of the texture image of the stream the last header started.
+    Keyframe(KeyframeChunk),
+    /// Nothing changed up to (not including) frame `next`: the stream is alive.
+    KeepAlive {
+        /// The number the next frame packet will have (mod 32): a receiver
+        /// that missed a packet learns it here, not at the next packet.
+        seq: u8,
+        /// The next frame number.
+        next: u32,
+    },
+    /// The publisher ended the stream after `frames` frames.
+    End {
+        /// The number the next frame packet would have had (mod 32).
+        seq: u8,
+        /// Frame count of the stream (the number after the last frame).
+        frames: u32,
+    },
+}
+
+fn put_varint(out: &mut Vec<u8>, mut v: u32) {
+    loop {
+        let b = (v & 0x7F) as u8;
+        v >>= 7;
+        if v == 0 {
+            out.push(b);
+            return;
+        }
+        out.push(b | 0x80);
+    }
+}
+
+/// Reads a u32 LEB128 varint at `*pos` (at most 5 bytes, value within u32).
+fn get_varint(bytes: &[u8], pos: &mut usize, what: &'static str) -> Result<u32, PacketError> {
+    let mut v: u32 = 0;
+    for i in 0..5 {
+        let b = *bytes.get(*pos).ok_or(PacketError::Truncated(what))?;
+        *pos += 1;
+        if i == 4 && b > 0x0F {
+            return Err(PacketError::Invalid(format!("{what} varint exceeds 32 bits")));
+        }
+        v |= u32::from(b & 0x7F) << (7 * i);
+        if b & 0x80 == 0 {
+            return Ok(v);
+        }
+    }
+    Err(PacketError::Invalid(format!("{what} varint exceeds 32 bits")))
+}
+
+fn no_trailing(bytes: &[u8], pos: usize, what: &str) -> Result<(), PacketError> {
+    if pos == bytes.len() {
+        Ok(())
+    } else {
+        Err(PacketError::Invalid(format!("{} bytes after the {what}", bytes.len() - pos)))
+    }
 }
 
 impl Packet {
-    /// Encodes with postcard.
+    /// Encodes (format 2). Out-of-range fields are clamped: a count outside
+    /// 1..=16 or a packet number ≥ 32 is the caller's bug, not a wire error.
     pub fn encode(&self) -> Vec<u8> {
-        // Serialising owned plain data into a Vec cannot fail.
-        postcard::to_allocvec(self).unwrap_or_default()
+        let mut out = Vec::new();
+        match self {
+            Packet::Header(h) => {
+                out.extend([TAG_HEADER, FORMAT_VERSION]);
+                // Serialising owned plain data into a Vec cannot fail.
+                out.extend(postcard::to_allocvec(h).unwrap_or_default());
+            }
+            Packet::Frame(f) => {
+                debug_assert!((1..=MAX_FRAMES).contains(&f.count) && f.seq < SEQ_MODULO);
+                let mut b0 = FRAME_BIT | (f.seq % SEQ_MODULO);
+                if f.is_intra() {
+                    b0 |= INTRA_BIT;
+                }
+                if f.face_lost {
+                    b0 |= LOST_BIT;
+                }
+                let c = (f.count.clamp(1, MAX_FRAMES) - 1) << 4;
+                match f.start {
+                    Start::Intra(index) => {
+                        out.extend([b0, c]);
+                        put_varint(&mut out, index);
+                    }
+                    Start::After(skip) if skip < SKIP_ESCAPE => out.extend([b0, c | skip as u8]),
+                    Start::After(skip) => {
+                        out.extend([b0, c | SKIP_ESCAPE as u8]);
+                        put_varint(&mut out, skip - SKIP_ESCAPE);
+                    }
+                }
+                out.extend_from_slice(&f.payload);
+            }
+            Packet::Keyframe(k) => {
+                out.push(TAG_KEYFRAME);
+                put_varint(&mut out, k.total);
+                put_varint(&mut out, k.offset);
+                out.extend_from_slice(&k.data);
+            }
+            Packet::KeepAlive { seq, next } => {
+                out.push(TAG_KEEPALIVE | (seq % SEQ_MODULO));
+                put_varint(&mut out, *next);
+            }
+            Packet::End { seq, frames } => {
+                out.push(TAG_END | (seq % SEQ_MODULO));
+                put_varint(&mut out, *frames);
+            }
+        }
+        out
     }
 
     /// Decodes; never panics, whatever the bytes.
     pub fn decode(bytes: &[u8]) -> Result<Self, PacketError> {
-        Ok(postcard::from_bytes(bytes)?)
+        let &b0 = bytes.first().ok_or(PacketError::Empty)?;
+        let mut pos = 1;
+        if b0 & FRAME_BIT != 0 {
+            let &b1 = bytes.get(1).ok_or(PacketError::Truncated("the frame count byte"))?;
+            pos = 2;
+            let count = (b1 >> 4) + 1;
+            let nibble = u32::from(b1 & 0x0F);
+            let start = if b0 & INTRA_BIT != 0 {
+                if nibble != 0 {
+                    return Err(PacketError::Invalid(format!("I packet with skip nibble {nibble}")));
+                }
+                Start::Intra(get_varint(bytes, &mut pos, "the frame number")?)
+            } else if nibble == SKIP_ESCAPE {
+                let rest = get_varint(bytes, &mut pos, "the skip")?;
+                Start::After(
+                    rest.checked_add(SKIP_ESCAPE)
+                        .ok_or_else(|| PacketError::Invalid("skip exceeds 32 bits".into()))?,
+                )
+            } else {
+                Start::After(nibble)
+            };
+            return Ok(Packet::Frame(FramePacket {
+                seq: b0 & (SEQ_MODULO - 1),
+                start,
+                face_lost: b0 & LOST_BIT != 0,
+                count,
+                payload: bytes[pos..].to_vec(),
+            }));
+        }
+        match b0 {
+            0x00..=0x02 => Err(PacketError::Version1(b0)),
+            TAG_HEADER => {
+                let &v = bytes.get(1).ok_or(PacketError::Truncated("the header version"))?;
+                if v != FORMAT_VERSION {
+                    return Err(PacketError::Version { got: v });
+                }
+                let (h, rest) = postcard::take_from_bytes::<StreamHeader>(&bytes[2..])
+                    .map_err(|e| PacketError::Header(e.to_string()))?;
+                no_trailing(rest, 0, "stream header")?;
+                Ok(Packet::Header(h))
+            }
+            0x60..=0x7F => {
+                let frames = get_varint(bytes, &mut pos, "the frame count")?;
+                no_trailing(bytes, pos, "end packet")?;
+                Ok(Packet::End { seq: b0 & (SEQ_MODULO - 1), frames })
+            }
+            0x40..=0x5F => {
+                let next = get_varint(bytes, &mut pos, "the frame number")?;
+                no_trailing(bytes, pos, "keep-alive")?;
+                Ok(Packet::KeepAlive { seq: b0 & (SEQ_MODULO - 1), next })
+            }
+            TAG_KEYFRAME => {
+                let total = get_varint(bytes, &mut pos, "the keyframe size")?;
+                let offset = get_varint(bytes, &mut pos, "the keyframe offset")?;
+                let data = bytes[pos..].to_vec();
+                let end = u64::from(offset) + data.len() as u64;
+                if total > MAX_KEYFRAME || end > u64::from(total) {
+                    return Err(PacketError::Invalid(format!(
+                        "keyframe piece {offset}..{end} of a {total}-byte image (limit {MAX_KEYFRAME})"
+                    )));
+                }
+                Ok(Packet::Keyframe(KeyframeChunk { total, offset, data }))
+            }
+            _ => Err(PacketError::UnknownType(b0)),
+        }
+    }
+}
+
+/// Splits a keyframe image into packets of at most `piece` data bytes
+/// (one packet when it fits).
+pub fn keyframe_packets(image: &[u8], piece: usize) -> Vec<Packet> {
+    let total = u32::try_from(image.len()).unwrap_or(u32::MAX);
+    image
+        .chunks(piece.max(1))
+        .enumerate()
+        .map(|(i, c)| {
+            Packet::Keyframe(KeyframeChunk {
+                total,
+                offset: u32::try_from(i * piece.max(1)).unwrap_or(u32::MAX),
+                data: c.to_vec(),
+            })
+        })
+        .collect()
+}
+
+/// Reassembles a keyframe image from its pieces, in any order; a new
+/// image (another size) or a new header starts over.
+#[derive(Debug, Clone, Default)]
+pub struct KeyframeAssembler {
+    buf: Vec<u8>,
+    have: Vec<bool>,
+    missing: usize,
+}
+
+impl KeyframeAssembler {
+    /// Forgets any partial image (a new stream header arrived).
+    pub fn reset(&mut self) {
+        *self = KeyframeAssembler::default();
+    }
+
+    /// Adds a piece; returns the whole image once its last byte has arrived.
+    pub fn add(&mut self, k: &KeyframeChunk) -> Option<Vec<u8>> {
+        let total = k.total as usize;
+        if self.buf.len() != total || (self.missing == 0 && !self.have.is_empty()) {
+            self.buf = vec![0; total];
+            self.have = vec![false; total];
+            self.missing = total;
+        }
+        let off = k.offset as usize;
+        // Packet::decode guarantees the piece lies inside the image.
+        let end = (off + k.data.len()).min(total);
+        for i in off..end {
+            if !std::mem::replace(&mut self.have[i], true) {
+                self.missing -= 1;
+            }
+        }
+        self.buf[off..end].copy_from_slice(&k.data[..end - off]);
+        (self.missing == 0 && total > 0).then(|| self.buf.clone())
+    }
+}
+
+/// The keyframe image of the last stream in `packets` (a `.salam` file), if whole.
+pub fn keyframe(packets: &[Packet]) -> Option<Vec<u8>> {
+    let mut asm = KeyframeAssembler::default();
+    let mut image = None;
+    for p in packets {
+        match p {
+            Packet::Header(_) => {
+                asm.reset();
+                image = None;
+            }
+            Packet::Keyframe(k) => image = asm.add(k).or(image),
+            _ => {}
+        }
+    }
+    image
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(seq: u8, start: Start, count: u8) -> Packet {
+        Packet::Frame(FramePacket { seq, start, face_lost: seq % 2 == 1, count, payload: vec![0xA5; 3] })
+    }
+
+    #[test]
+    fn round_trips_and_frame_overhead_is_two_bytes() {
+        let header = Packet::Header(StreamHeader {
+            fps: 25.0,
+            width: 640,
+            height: 490,
+            epoch_us: 1_700_000_000_000_000,
+            codec: vec![1, 2, 3],
+        });
+        let all = [
+            header,
+            frame(0, Start::Intra(0), 1),
+            frame(1, Start::After(0), 16),
+            frame(2, Start::After(14), 3),
+            frame(3, Start::After(15), 1),
+            frame(31, Start::After(u32::MAX), 2),
+            frame(5, Start::Intra(u32::MAX), 5),
+            Packet::KeepAlive { seq: 7, next: 300 },
+            Packet::End { seq: 31, frames: 301 },
+            Packet::Keyframe(KeyframeChunk { total: 10, offset: 4, data: vec![1; 6] }),
+        ];
+        for p in &all {
+            assert_eq!(&Packet::decode(&p.encode()).unwrap(), p, "{p:?}");
+        }
+        assert_eq!(frame(1, Start::After(3), 2).encode().len(), 2 + 3);
+        assert_eq!(frame(1, Start::After(15), 2).encode().len(), 3 + 3);
+    }
+
+    #[test]
+    fn bad_packets_name_the_problem() {
+        let e = |b: &[u8]| Packet::decode(b).unwrap_err();
+        assert_eq!(e(&[]), PacketError::Empty);
+        assert_eq!(e(&[0x01, 0, 0]), PacketError::Version1(1));
+        assert_eq!(e(&[0x10, 3]), PacketError::Version { got: 3 });
+        assert_eq!(e(&[0x3F]), PacketError::UnknownType(0x3F));
+        assert_eq!(e(&[0x80]), PacketError::Truncated("the frame count byte"));
+        assert!(matches!(e(&[0xC0, 0x01, 0]), PacketError::Invalid(_)), "I packet with a skip");
+        assert!(matches!(e(&[0xC0, 0x00, 0xFF, 0xFF, 0xFF, 0xFF, 0x1F]), PacketError::Invalid(_)));
+        assert!(matches!(e(&[0x61, 0x05, 0x00]), PacketError::Invalid(_)), "trailing bytes");
+        assert!(matches!(e(&[0x11, 4, 2, 1, 1, 1]), PacketError::Invalid(_)), "piece past the end");
+        assert!(e(&[0x01]).to_string().contains("re-encode"));
+    }
+
+    #[test]
+    fn keyframe_reassembles_in_any_order() {
+        let image: Vec<u8> = (0..1000u32).map(|i| (i * 7) as u8).collect();
+        let mut pieces = keyframe_packets(&image, 300);
+        assert_eq!(pieces.len(), 4);
+        pieces.reverse();
+        let mut asm = KeyframeAssembler::default();
+        let got: Vec<Option<Vec<u8>>> = pieces
+            .iter()
+            .map(|p| match p {
+                Packet::Keyframe(k) => asm.add(k),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(got[..3], [None, None, None]);
+        assert_eq!(got[3].as_deref(), Some(&image[..]));
+        assert_eq!(keyframe(&pieces).as_deref(), Some(&image[..]));
     }
 }
