@@ -32,11 +32,11 @@ fn bench(c: &mut Criterion) {
                     640,
                     490,
                 );
-                let Packet::Header(h) = enc.header(None) else { unreachable!() };
+                let Packet::Header(h) = enc.header() else { unreachable!() };
                 let mut dec = Decoder::new(&h).expect("own header");
                 let mut n = 0;
                 for (i, f) in frames.iter().enumerate() {
-                    if let Some(Packet::Frame(p)) = enc.push(f, None, i as u64) {
+                    if let Some(Packet::Frame(p)) = enc.push(f, None, i as u64 * 40_000) {
                         n += dec.decode(&p).expect("own packet").len();
                     }
                 }
@@ -52,7 +52,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("lookahead-encode+decode/1fpp", |b| {
         b.iter(|| {
             let (pk, _) =
-                fap::codec::encode_clip(&Params::default(), &frames, None, 25.0, (640, 490), None, true);
+                fap::clip::encode_clip(&Params::default(), &frames, None, 25.0, (640, 490), None, true);
             black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
         })
     });

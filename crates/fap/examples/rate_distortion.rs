@@ -7,7 +7,8 @@
 //! Columns: payload kbit/s at the clip's fps, coding error (decoded vs input
 //! FCPs, % IOD) over the 13 tracked points (mean, max) and over all 29.
 
-use fap::codec::{Params, coding_error, decode_packets, encode_clip};
+use fap::clip::encode_clip;
+use fap::codec::{Params, coding_error, decode_packets};
 use fap::schema::{FcpSet, Schema};
 use std::path::{Path, PathBuf};
 

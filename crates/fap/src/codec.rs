@@ -440,7 +440,8 @@ impl Encoder {
         let start = if intra {
             Start::Intra(index)
         } else {
-            Start::After(index.wrapping_sub(self.coded_end.unwrap_or(index)))
+            // Counted from the last frame the receiver heard of (a packet's or a keep-alive's).
+            Start::After(index.wrapping_sub(self.told_end))
         };
         let open = self.open.get_or_insert_with(|| OpenPacket {
             start,
@@ -671,6 +672,7 @@ pub struct Decoder {
     next_frame: u32,
     levels: Vec<i32>,
     last: Option<DecodedFrame>,
+    resyncs: u64,
 }
 
 impl Decoder {
@@ -689,6 +691,7 @@ impl Decoder {
             next_frame: 0,
             levels: vec![0; n],
             last: None,
+            resyncs: 0,
         })
     }
 
@@ -701,6 +704,12 @@ impl Decoder {
     /// packet missing since): P packets decode only then.
     pub fn is_synced(&self) -> bool {
         self.synced
+    }
+
+    /// How often an I packet found packets missing before it (it decodes
+    /// anyway: that is where a receiver resyncs).
+    pub fn resyncs(&self) -> u64 {
+        self.resyncs
     }
 
     /// Decodes one frame packet: the frames its skip says were held (copies
@@ -744,6 +753,9 @@ impl Decoder {
             Start::Intra(index) => {
                 // Hold through the gap only when no packet went missing.
                 let held = if in_order && index >= self.next_frame { self.held(index) } else { Vec::new() };
+                if self.synced && !in_order {
+                    self.resyncs += 1;
+                }
                 (index, held)
             }
             Start::After(skip) => {
@@ -840,7 +852,15 @@ pub fn decode_packets(packets: &[Packet]) -> Result<(StreamHeader, Vec<DecodedFr
     for p in packets {
         match p {
             Packet::Header(h) => dec = Some((h.clone(), Decoder::new(h)?)),
-            Packet::Frame(f) => frames.extend(dec.as_mut().ok_or(CodecError::NoHeader)?.1.decode(f)?),
+            Packet::Frame(f) => {
+                let d = &mut dec.as_mut().ok_or(CodecError::NoHeader)?.1;
+                let (expected, before) = (d.next_seq, d.resyncs);
+                frames.extend(d.decode(f)?);
+                if d.resyncs > before {
+                    // Fine for a live receiver; in a file, frames are missing.
+                    return Err(CodecError::Gap { expected, got: f.seq });
+                }
+            }
             Packet::KeepAlive { seq, next } => {
                 frames.extend(dec.as_mut().ok_or(CodecError::NoHeader)?.1.hold_until(*seq, *next)?);
             }

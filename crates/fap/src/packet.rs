@@ -95,9 +95,10 @@ pub enum Start {
     /// An I packet: its first frame is an I-frame with this frame number
     /// (a decoder may start or resync here).
     Intra(u32),
-    /// A P packet: this many frames after the previous packet's last were
-    /// not coded (unchanged, or dropped by the sender as stale): a decoder
-    /// holds the face through them.
+    /// A P packet: this many frames after the last one the previous packet
+    /// covered (its last frame, or a keep-alive's `next`) were not coded
+    /// (unchanged, or dropped by the sender as stale): a decoder holds the
+    /// face through them.
     After(u32),
 }
 

@@ -9,7 +9,8 @@
 //! meets today.
 //! Needs `../shared/data`; skipped with a message if absent, failed under CI.
 
-use fap::codec::{Params, coding_error, decode_packets, encode_clip};
+use fap::clip::encode_clip;
+use fap::codec::{Params, coding_error, decode_packets};
 use fap::schema::{FcpSet, Schema};
 use std::path::{Path, PathBuf};
 fn shared() -> Option<PathBuf> {

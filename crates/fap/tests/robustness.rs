@@ -3,8 +3,8 @@
 //! (container, envelope, codec header, payload). The cargo-fuzz target in
 //! `fuzz/` runs the same function for longer.
 
-use fap::codec::{Encoder, Params, decode_packets};
-use fap::packet::Packet;
+use fap::codec::{CodecHeader, DecodedFrame, Decoder, Encoder, Params, decode_packets};
+use fap::packet::{Packet, Start};
 use proptest::prelude::*;
 
 mod common;
@@ -19,12 +19,12 @@ fn valid_stream(k: u8) -> Vec<u8> {
         640,
         490,
     );
-    let mut pk = vec![enc.header(Some(vec![0xFF, 0xD8, 0xFF, 0xD9]))];
+    let mut pk = vec![enc.header()];
+    pk.extend(fap::packet::keyframe_packets(&[0xFF, 0xD8, 0xFF, 0xD9], 1024));
     for (i, f) in frames.iter().enumerate() {
         pk.extend(enc.push(f, None, i as u64 * 40_000));
     }
-    pk.extend(enc.flush());
-    pk.push(Packet::End);
+    pk.extend(enc.finish());
     fap::container::write(&pk)
 }
 
@@ -45,7 +45,7 @@ proptest! {
     #[test]
     fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..2048)) {
         exercise(&bytes);
-        let mut with_magic = b"SALAM\x01".to_vec();
+        let mut with_magic = b"SALAM\x02".to_vec();
         with_magic.extend(&bytes);
         exercise(&with_magic);
     }
@@ -63,12 +63,26 @@ proptest! {
     }
 }
 
+/// Every decoded value is one an encoder could have written: FAPs within
+/// their channel's range (in steps), FCPs finite, frame numbers 0, 1, 2, ….
+fn legal(header: &CodecHeader, frames: &[DecodedFrame]) -> bool {
+    frames.iter().enumerate().all(|(i, d)| {
+        d.index as usize == i
+            && d.fcps.iter().flatten().all(|v| v.is_finite())
+            && header.channels.iter().all(|c| {
+                let ch = fap::faps::channel(c.fap).unwrap();
+                d.faps.get(c.fap).unsigned_abs() <= u32::from(ch.irange) * c.step
+            })
+    })
+}
+
 #[test]
-fn every_flipped_payload_byte_is_decoded_or_reported() {
+fn every_flipped_payload_byte_decodes_to_legal_frames_or_is_reported() {
     let b = valid_stream(2);
     let packets = fap::container::read(&b).unwrap();
-    let (_, good) = decode_packets(&packets).unwrap();
-    let mut reported = 0;
+    let (h, good) = decode_packets(&packets).unwrap();
+    let header = CodecHeader::from_stream(&h).unwrap();
+    let (mut reported, mut total) = (0, 0);
     for (j, p) in packets.iter().enumerate() {
         let Packet::Frame(f) = p else { continue };
         for i in 0..f.payload.len() {
@@ -76,38 +90,110 @@ fn every_flipped_payload_byte_is_decoded_or_reported() {
             if let Packet::Frame(g) = &mut q[j] {
                 g.payload[i] ^= 0x5A;
             }
+            total += 1;
             match decode_packets(&q) {
-                Ok((_, frames)) => assert_eq!(frames.len(), good.len()),
-                Err(_) => reported += 1,
+                Ok((_, frames)) => {
+                    assert_eq!(frames.len(), good.len(), "packet {j} byte {i}");
+                    assert!(legal(&header, &frames), "packet {j} byte {i}: decoded to illegal values");
+                }
+                Err(e) => {
+                    assert!(e.to_string().contains("corrupt payload"), "packet {j} byte {i}: {e}");
+                    reported += 1;
+                }
             }
         }
     }
-    // The range checks catch a fair share of corruptions (not all: a flip
-    // may decode to other legal values, which no checksum-free coder avoids).
-    assert!(reported > 0);
+    // Without a checksum a flip may decode to other legal values; the range
+    // and length checks still catch most (measured: 96 of 118).
+    eprintln!("{reported} of {total} flips reported");
+    assert!(total > 100 && reported * 2 >= total, "{reported} of {total}");
 }
 
 #[test]
-fn truncated_and_wrong_version_files_name_the_offset() {
+fn every_lost_packet_is_reported_and_the_decoder_resyncs_at_the_next_intra() {
+    let packets = fap::container::read(&valid_stream(1)).unwrap();
+    let (h, good) = decode_packets(&packets).unwrap();
+    let mut checked = 0;
+    for (j, p) in packets.iter().enumerate() {
+        if !matches!(p, Packet::Frame(_) | Packet::KeepAlive { .. }) {
+            continue;
+        }
+        let mut q = packets.clone();
+        q.remove(j);
+        assert!(decode_packets(&q).is_err(), "packet {j} ({p:?}) went missing unnoticed");
+        // A receiver skips what it cannot decode; from the next I packet on
+        // it shows exactly the full decode.
+        let mut d = Decoder::new(&h).unwrap();
+        let mut shown: Vec<DecodedFrame> = vec![];
+        let mut errors = 0;
+        for p in &q {
+            let r = match p {
+                Packet::Frame(f) => d.decode(f),
+                Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => d.hold_until(*seq, *next),
+                _ => Ok(vec![]),
+            };
+            match r {
+                Ok(frames) => shown.extend(frames),
+                Err(_) => errors += 1,
+            }
+        }
+        assert!(errors > 0 || d.resyncs() > 0, "packet {j} lost: the receiver did not notice");
+        let resync = q[j..].iter().find_map(|p| match p {
+            Packet::Frame(f) => match f.start {
+                Start::Intra(i) => Some(i as usize),
+                Start::After(_) => None,
+            },
+            _ => None,
+        });
+        if let Some(r) = resync {
+            let after: Vec<&DecodedFrame> = shown.iter().filter(|f| f.index as usize >= r).collect();
+            assert_eq!(after.len(), good.len() - r, "packet {j} lost");
+            for f in after {
+                assert_eq!(f, &good[f.index as usize]);
+            }
+        }
+        // Nothing shown is wrong: every frame a receiver showed is the full decode's.
+        for f in &shown {
+            assert_eq!(f, &good[f.index as usize], "packet {j} lost: frame {} shown wrong", f.index);
+        }
+        checked += 1;
+    }
+    assert!(checked > 20);
+}
+
+#[test]
+fn every_cut_of_a_file_is_an_error_naming_its_offset_unless_on_a_packet_boundary() {
     let b = valid_stream(1);
-    for cut in [0, 3, 5, 6, 7, 20, b.len() / 2, b.len() - 1] {
-        if let Err(e) = fap::container::read(&b[..cut]) {
-            let s = e.to_string();
-            assert!(s.starts_with("byte ") && !s.contains('\n'), "{s}");
-        } else {
-            // Cuts on a packet boundary are valid files with fewer packets.
-            assert!(cut == 6 || cut == 0 || fap::container::read(&b[..cut]).is_ok());
+    let mut boundaries = vec![6];
+    let mut r = fap::container::Reader::new(&b).unwrap();
+    while r.next().is_some() {
+        boundaries.push(r.offset());
+    }
+    for cut in 0..b.len() {
+        match fap::container::read(&b[..cut]) {
+            Ok(p) => assert!(boundaries.contains(&cut), "cut {cut}: read {} packets", p.len()),
+            Err(e) => {
+                assert!(!boundaries.contains(&cut), "cut {cut} on a boundary: {e}");
+                let s = e.to_string();
+                assert!(s.starts_with("byte ") && !s.contains('\n') && e.offset <= cut, "cut {cut}: {s}");
+            }
         }
     }
-    assert!(fap::container::read(&b[..0]).is_err());
+}
+
+#[test]
+fn wrong_versions_are_named() {
+    let b = valid_stream(1);
     let mut v = b.clone();
     v[5] = 7;
-    assert_eq!(fap::container::read(&v).unwrap_err().to_string(), "byte 5: container version 7, expected 1");
-    // Wrong envelope version inside a valid container.
-    let mut packets = fap::container::read(&b).unwrap();
-    if let Packet::Header(h) = &mut packets[0] {
-        h.version = 2;
-    }
-    let e = decode_packets(&packets).unwrap_err().to_string();
-    assert_eq!(e, "stream format version 2, expected 1");
+    assert_eq!(fap::container::read(&v).unwrap_err().to_string(), "byte 5: container version 7, expected 2");
+    v[5] = 1;
+    assert!(fap::container::read(&v).unwrap_err().to_string().contains("envelope format 1"));
+    // A format-3 header inside a valid container: the header packet is at byte 6 + its length prefix.
+    let mut v = b.clone();
+    let at = 6 + 2;
+    assert_eq!(v[at], 0x10);
+    v[at + 1] = 3;
+    let e = fap::container::read(&v).unwrap_err().to_string();
+    assert!(e.contains("envelope format 3, this reader needs format 2"), "{e}");
 }

@@ -3,7 +3,7 @@
 use fap::codec::{Decoder, Encoder, Params, decode_packets};
 use fap::faps::{CHANNELS, FapFrame, Group};
 use fap::mapping::NeutralModel;
-use fap::packet::Packet;
+use fap::packet::{Packet, Start};
 use fap::schema::FcpSet;
 use proptest::prelude::*;
 
@@ -26,7 +26,7 @@ proptest! {
         let params = Params { qscale: q, frames_per_packet: k, keyint: 17, hold: 0.5, smoothing: 1.0, rate_budget: 0.0, ..Params::default() };
         let mut enc = Encoder::new(params, &n0, 25.0, 640, 490);
         let steps: Vec<(u8, u32)> = enc.codec_header().channels.iter().map(|c| (c.fap, c.step)).collect();
-        let mut pk = vec![enc.header(None)];
+        let mut pk = vec![enc.header()];
         let mut rng = seed | 1;
         let mut next = move || { rng ^= rng << 13; rng ^= rng >> 7; rng ^= rng << 17; rng };
         let mut cur = FapFrame::default();
@@ -43,7 +43,7 @@ proptest! {
             let fcps = model.faps_to_fcps(&cur);
             pk.extend(enc.push(&fcps, None, i * 40_000));
         }
-        pk.extend(enc.flush());
+        pk.extend(enc.finish());
         let (_, dec) = decode_packets(&pk).unwrap();
         prop_assert_eq!(dec.len(), truth.len());
         for (d, t) in dec.iter().zip(&truth) {
@@ -80,7 +80,7 @@ proptest! {
             cur
         }).collect();
         let params = Params { qscale: q, keyint, frames_per_packet: k, ..Params::default() };
-        let (pk, _) = fap::codec::encode_clip(&params, &frames, None, 25.0, (640, 490), None, true);
+        let (pk, _) = fap::clip::encode_clip(&params, &frames, None, 25.0, (640, 490), None, true);
         let (h, dec) = decode_packets(&pk).unwrap();
         prop_assert_eq!(dec.len(), frames.len());
         let header = fap::codec::CodecHeader::from_stream(&h).unwrap();
@@ -88,12 +88,27 @@ proptest! {
         let (plan, _) = fap::lookahead::plan_for_error(&header, &frames, keyint, target, &fap::lookahead::LookaheadParams::default());
         let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
         prop_assert_eq!(&fap::lookahead::reconstruct(&header, &plan), &dec);
-        let (live, _) = fap::codec::encode_clip(&params, &frames, None, 25.0, (640, 490), None, false);
+        let (live, _) = fap::clip::encode_clip(&params, &frames, None, 25.0, (640, 490), None, false);
         let live: Vec<FcpSet> = decode_packets(&live).unwrap().1.iter().map(|d| d.fcps).collect();
         let err = fap::codec::coding_error(&frames, &dec)[0];
         let live_err = fap::codec::coding_error(&frames, &live)[0];
         prop_assert!(err <= target.max(live_err) + 1e-9, "error {} vs budget {} (live {})", err, target, live_err);
     }
+}
+
+/// Decodes `pk` from its start with `d`, holding through keep-alives and the end.
+fn decode_from(d: &mut Decoder, pk: &[Packet]) -> Vec<fap::codec::DecodedFrame> {
+    let mut out = vec![];
+    for p in pk {
+        match p {
+            Packet::Frame(f) => out.extend(d.decode(f).unwrap()),
+            Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
+                out.extend(d.hold_until(*seq, *next).unwrap())
+            }
+            _ => {}
+        }
+    }
+    out
 }
 
 #[test]
@@ -112,36 +127,22 @@ fn decoding_from_any_intra_packet_equals_the_full_decode() {
             if i == 40 {
                 enc.request_intra();
             }
-            pk.extend(enc.push(f, None, i as u64));
+            pk.extend(enc.push(f, None, i as u64 * 40_000));
         }
-        pk.extend(enc.flush());
-        let Packet::Header(h) = enc.header(None) else { unreachable!() };
-        let mut full = Decoder::new(&h).unwrap();
-        let all: Vec<_> = pk
-            .iter()
-            .flat_map(|p| match p {
-                Packet::Frame(f) => full.decode(f).unwrap(),
-                _ => vec![],
-            })
-            .collect();
+        pk.extend(enc.finish());
+        let Packet::Header(h) = enc.header() else { unreachable!() };
+        let all = decode_from(&mut Decoder::new(&h).unwrap(), &pk);
         assert_eq!(all.len(), frames.len());
         let mut starts = 0;
         for (j, p) in pk.iter().enumerate() {
             let Packet::Frame(f) = p else { continue };
             let mut d = Decoder::new(&h).unwrap();
-            if !f.intra {
-                assert!(d.decode(f).is_err(), "P packet {} decoded without a reference", f.seq);
+            let Start::Intra(index) = f.start else {
+                assert!(d.decode(f).is_err(), "P packet #{} decoded without a reference", f.seq);
                 continue;
-            }
+            };
             starts += 1;
-            let got: Vec<_> = pk[j..]
-                .iter()
-                .flat_map(|p| match p {
-                    Packet::Frame(f) => d.decode(f).unwrap(),
-                    _ => vec![],
-                })
-                .collect();
-            assert_eq!(&got[..], &all[f.seq as usize..]);
+            assert_eq!(&decode_from(&mut d, &pk[j..])[..], &all[index as usize..]);
         }
         assert!(starts >= 7, "{starts}");
     }

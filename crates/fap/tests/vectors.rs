@@ -7,11 +7,14 @@
 
 use fap::codec::{DecodedFrame, Encoder, Params, decode_packets};
 use fap::faps::FAP_SLOTS;
-use fap::packet::Packet;
+use fap::packet::{Packet, Start};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
-const NAMES: [&str; 3] = ["sample_default", "sample_q16_k5_intra", "short_lost_keyframe"];
+const NAMES: [&str; 4] = ["sample_default", "sample_q16_k5_intra", "short_lost_keyframe", "still_skip_keepalive"];
+
+/// Epoch of the vectors' streams (µs since the Unix epoch).
+const EPOCH: u64 = 1_700_000_000_000_000;
 
 fn dir() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../proto/vectors"))
@@ -21,7 +24,8 @@ mod common;
 use common::sample;
 
 fn make(name: &str) -> Vec<Packet> {
-    let frames = sample();
+    let sample = sample();
+    let mut frames = sample.clone();
     let (params, n, key, lost, intra_at) = match name {
         "sample_default" => (Params::default(), frames.len(), None, None, None),
         "sample_q16_k5_intra" => (
@@ -31,26 +35,62 @@ fn make(name: &str) -> Vec<Packet> {
             None,
             Some(47),
         ),
-        _ => (
+        "short_lost_keyframe" => (
             Params { frames_per_packet: 3, ..Params::default() },
             20,
-            Some(vec![0xFF, 0xD8, 0xFF, 0xD9]),
+            // A keyframe "image" in two pieces (any bytes: decoders only pass them on).
+            Some((0..1500u32).map(|i| (i % 251) as u8).collect::<Vec<u8>>()),
             Some(9usize),
             None,
         ),
+        _ => {
+            // A face that holds still for 45 frames (1.8 s): skipped frames, a
+            // keep-alive, a skip past the 4-bit field, then motion again.
+            frames = sample[..30].to_vec();
+            frames.extend(std::iter::repeat_n(sample[29], 45));
+            frames.extend_from_slice(&sample[30..60]);
+            (Params { keyint: 100, ..Params::default() }, frames.len(), None, None, None)
+        }
     };
-    let mut enc = Encoder::new(params, &frames[0], 25.0, 640, 490);
-    let mut pk = vec![enc.header(key)];
+    let mut enc = Encoder::new(params, &frames[0], 25.0, 640, 490).with_epoch(EPOCH);
+    let mut pk = vec![enc.header()];
+    if let Some(k) = key {
+        pk.extend(fap::packet::keyframe_packets(&k, 1024));
+    }
     for (i, f) in frames.iter().take(n).enumerate() {
         if intra_at == Some(i) {
             enc.request_intra();
         }
         let conf = if lost == Some(i) { [0.0; 29] } else { [1.0; 29] };
-        pk.extend(enc.push(f, Some(&conf), 1_700_000_000_000_000 + i as u64 * 40_000));
+        pk.extend(enc.push(f, Some(&conf), EPOCH + i as u64 * 40_000));
     }
-    pk.extend(enc.flush());
-    pk.push(Packet::End);
+    pk.extend(enc.finish());
     pk
+}
+
+/// The envelope of every packet, as a decoder should read it.
+fn packets_json(pk: &[Packet]) -> Value {
+    let v: Vec<Value> = pk
+        .iter()
+        .map(|p| match p {
+            Packet::Header(h) => json!({"type": "header", "fps": h.fps, "width": h.width, "height": h.height,
+                "epoch_us": h.epoch_us, "codec_len": h.codec.len()}),
+            Packet::Frame(f) => {
+                let (intra, at) = match f.start {
+                    Start::Intra(i) => (true, json!({"index": i})),
+                    Start::After(s) => (false, json!({"skip": s})),
+                };
+                json!({"type": "frame", "seq": f.seq, "intra": intra, "start": at, "face_lost": f.face_lost,
+                    "count": f.count, "payload_len": f.payload.len()})
+            }
+            Packet::Keyframe(k) => {
+                json!({"type": "keyframe", "total": k.total, "offset": k.offset, "len": k.data.len()})
+            }
+            Packet::KeepAlive { seq, next } => json!({"type": "keepalive", "seq": seq, "next": next}),
+            Packet::End { seq, frames } => json!({"type": "end", "seq": seq, "frames": frames}),
+        })
+        .collect();
+    Value::Array(v)
 }
 
 fn to_json(frames: &[DecodedFrame]) -> Value {
@@ -66,7 +106,7 @@ fn to_json(frames: &[DecodedFrame]) -> Value {
             json!({"index": d.index, "face_lost": d.face_lost, "faps": faps, "fcps": fcps})
         })
         .collect();
-    json!({"note": "decoded values of the .salam file of the same name; FAPs not listed are 0", "frames": fr})
+    json!({"note": "decoded values of the .salam file of the same name (one per frame number, held frames included); FAPs not listed are 0", "frames": fr})
 }
 
 #[test]
@@ -80,8 +120,13 @@ fn golden_vectors_decode_to_the_stored_values() {
             std::fs::write(d.join(format!("{name}.salam")), fap::container::write(&pk)).unwrap();
             // One frame per line: small, and diffs show which frame changed.
             let v = to_json(&frames);
-            let lines: Vec<String> = v["frames"].as_array().unwrap().iter().map(|f| f.to_string()).collect();
-            let text = format!("{{\"note\":{},\"frames\":[\n{}\n]}}\n", v["note"], lines.join(",\n"));
+            let line = |a: &Value| a.as_array().unwrap().iter().map(|f| f.to_string()).collect::<Vec<_>>().join(",\n");
+            let text = format!(
+                "{{\"note\":{},\"packets\":[\n{}\n],\"frames\":[\n{}\n]}}\n",
+                v["note"],
+                line(&packets_json(&pk)),
+                line(&v["frames"])
+            );
             std::fs::write(d.join(format!("{name}.json")), text).unwrap();
         }
     }
@@ -89,7 +134,9 @@ fn golden_vectors_decode_to_the_stored_values() {
         let bytes = std::fs::read(d.join(format!("{name}.salam"))).unwrap();
         let want: Value =
             serde_json::from_str(&std::fs::read_to_string(d.join(format!("{name}.json"))).unwrap()).unwrap();
-        let (_, frames) = decode_packets(&fap::container::read(&bytes).unwrap()).unwrap();
+        let pk = fap::container::read(&bytes).unwrap();
+        assert_eq!(packets_json(&pk), want["packets"], "{name}: envelopes");
+        let (_, frames) = decode_packets(&pk).unwrap();
         let got = to_json(&frames);
         let (g, w) = (got["frames"].as_array().unwrap(), want["frames"].as_array().unwrap());
         assert_eq!(g.len(), w.len(), "{name}: frame count");
@@ -107,20 +154,41 @@ fn golden_vectors_decode_to_the_stored_values() {
     }
 }
 
+fn read(name: &str) -> Vec<Packet> {
+    fap::container::read(&std::fs::read(dir().join(format!("{name}.salam"))).unwrap()).unwrap()
+}
+
 #[test]
 fn vectors_cover_what_they_claim() {
-    let pk = fap::container::read(&std::fs::read(dir().join("short_lost_keyframe.salam")).unwrap()).unwrap();
-    let Packet::Header(h) = &pk[0] else { panic!("first packet is the header") };
-    assert!(h.keyframe_jpeg.is_some());
+    let pk = read("short_lost_keyframe");
+    assert_eq!(fap::packet::keyframe(&pk).map(|k| k.len()), Some(1500));
+    assert_eq!(pk.iter().filter(|p| matches!(p, Packet::Keyframe(_))).count(), 2);
     let (_, frames) = decode_packets(&pk).unwrap();
     assert!(frames[9].face_lost && !frames[8].face_lost);
-    let pk = fap::container::read(&std::fs::read(dir().join("sample_q16_k5_intra.salam")).unwrap()).unwrap();
-    let intra: Vec<u32> = pk
+    let intra: Vec<u32> = read("sample_q16_k5_intra")
         .iter()
         .filter_map(|p| match p {
-            Packet::Frame(f) if f.intra => Some(f.seq),
+            Packet::Frame(f) => match f.start {
+                Start::Intra(i) => Some(i),
+                Start::After(_) => None,
+            },
             _ => None,
         })
         .collect();
     assert_eq!(intra, vec![0, 30, 47, 77]);
+    let pk = read("still_skip_keepalive");
+    assert!(pk.iter().any(|p| matches!(p, Packet::KeepAlive { .. })));
+    assert!(pk.iter().any(|p| matches!(p, Packet::Frame(f) if matches!(f.start, Start::After(s) if s >= 15))));
+    assert_eq!(decode_packets(&pk).unwrap().1.len(), 105);
+    // The envelope costs at most 2 bytes per frame packet in every vector but the I packets.
+    for name in NAMES {
+        for p in read(name) {
+            if let Packet::Frame(f) = &p
+                && let Start::After(s) = f.start
+                && s < 15
+            {
+                assert_eq!(p.encode().len(), f.payload.len() + 2);
+            }
+        }
+    }
 }
