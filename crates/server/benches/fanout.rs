@@ -2,7 +2,7 @@
 //! (queueing only, no sockets), and the late-join replay.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use fap::packet::{FramePacket, Packet};
+use fap::packet::{FramePacket, Packet, Start};
 use server::control::ParticipantInfo;
 use server::metrics::Metrics;
 use server::room::{MemberHandle, Room};
@@ -11,14 +11,8 @@ use std::time::Instant;
 use tokio::sync::mpsc;
 
 fn frame(seq: u32) -> Packet {
-    Packet::Frame(FramePacket {
-        seq,
-        timestamp_us: 0,
-        intra: seq.is_multiple_of(50),
-        flags: 0,
-        count: 1,
-        payload: vec![7; 16],
-    })
+    let start = if seq.is_multiple_of(50) { Start::Intra(seq) } else { Start::After(0) };
+    Packet::Frame(FramePacket { seq: (seq % 32) as u8, start, face_lost: false, count: 1, payload: vec![7; 16] })
 }
 
 fn bench(c: &mut Criterion) {

@@ -5,7 +5,7 @@
 use crate::client::{ClientError, Target, WsStream, connect};
 use crate::control::split_packet;
 use crate::token::Role;
-use fap::packet::{FramePacket, Packet, StreamHeader};
+use fap::packet::{FramePacket, Packet, Start, StreamHeader};
 use futures_util::{SinkExt, StreamExt};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
@@ -206,15 +206,16 @@ where
         let Some((sid, raw)) = split_packet(&b) else { continue };
         match Packet::decode(raw) {
             Ok(Packet::Frame(f)) => {
-                shared.record(now_us().saturating_sub(f.timestamp_us));
+                let Some((n, sent_us)) = stamp_of(&f.payload) else { continue };
+                shared.record(now_us().saturating_sub(sent_us));
                 if let Some(&e) = next.get(&sid)
-                    && f.seq > e
+                    && n > e
                 {
-                    shared.gaps.fetch_add(u64::from(f.seq - e), Relaxed);
+                    shared.gaps.fetch_add(u64::from(n - e), Relaxed);
                 }
-                next.insert(sid, f.seq + 1);
+                next.insert(sid, n + 1);
             }
-            Ok(Packet::End) => {
+            Ok(Packet::End { .. }) => {
                 ended += 1;
                 if ended >= streams {
                     break;
@@ -258,14 +259,29 @@ async fn open_many(targets: Vec<Target>, concurrency: usize, failures: &AtomicU6
 /// The stream header the load generators publish: a relay only forwards
 /// it, so its codec bytes are filler.
 pub fn header() -> Packet {
-    Packet::Header(StreamHeader {
-        version: 1,
-        fps: 30.0,
-        width: 640,
-        height: 480,
-        codec: vec![0; 64],
-        keyframe_jpeg: None,
-    })
+    Packet::Header(StreamHeader { fps: 30.0, width: 640, height: 480, epoch_us: now_us(), codec: vec![0; 64] })
+}
+
+/// Bytes of a load-generator payload that carry its number and send time.
+const STAMP: usize = 12;
+
+/// A load-generator frame packet: the relay never decodes payloads, so the
+/// payload carries the packet's running number (u32) and send time (µs,
+/// u64), little endian, then filler up to `payload` bytes.
+pub fn stamped_frame(n: u32, keyint: u32, payload: usize) -> Packet {
+    let mut p = Vec::with_capacity(payload.max(STAMP));
+    p.extend(n.to_le_bytes());
+    p.extend(now_us().to_le_bytes());
+    p.resize(payload.max(STAMP), 0x5a);
+    let start = if n.is_multiple_of(keyint.max(1)) { Start::Intra(n) } else { Start::After(0) };
+    Packet::Frame(FramePacket { seq: (n % 32) as u8, start, face_lost: false, count: 1, payload: p })
+}
+
+/// The number and send time [`stamped_frame`] put in a payload.
+fn stamp_of(payload: &[u8]) -> Option<(u32, u64)> {
+    let n = u32::from_le_bytes(payload.get(..4)?.try_into().ok()?);
+    let t = u64::from_le_bytes(payload.get(4..STAMP)?.try_into().ok()?);
+    Some((n, t))
 }
 
 /// Runs the bench against the relay at `addr` (HOST:PORT) whose process is `pid`.
@@ -359,21 +375,14 @@ pub async fn run(
                 if t >= end {
                     break;
                 }
-                let p = Packet::Frame(FramePacket {
-                    seq,
-                    timestamp_us: now_us(),
-                    intra: seq.is_multiple_of(keyint),
-                    flags: 0,
-                    count: 1,
-                    payload: vec![0x5a; payload],
-                });
+                let p = stamped_frame(seq, keyint, payload);
                 if tx.send(Message::binary(p.encode())).await.is_err() {
                     return;
                 }
                 sent.fetch_add(1, Relaxed);
                 seq += 1;
             }
-            let _ = tx.send(Message::binary(Packet::End.encode())).await;
+            let _ = tx.send(Message::binary(Packet::End { seq: (seq % 32) as u8, frames: seq }.encode())).await;
             // Keep the connection until the bench ends so the peer's End still reaches our reader.
             std::future::pending::<()>().await;
         });

@@ -92,6 +92,9 @@ struct Member {
 struct Stream {
     info: StreamInfo,
     header: Option<Bytes>,
+    /// Keyframe image pieces since the header, replayed right after it.
+    keyframe: Vec<Bytes>,
+    keyframe_bytes: usize,
     /// Packets since (and including) the last I-frame, replayed to late joiners.
     gop: Vec<Bytes>,
     gop_bytes: usize,
@@ -239,6 +242,13 @@ impl Room {
             let Some(header) = s.header.clone() else { continue };
             let mut ok = member.handle.media.try_send(Media::packet(&header, now)).is_ok();
             let mut lag = Lag { need_header: !ok };
+            for k in &s.keyframe {
+                if !ok {
+                    break;
+                }
+                ok = member.handle.media.try_send(Media::packet(k, now)).is_ok();
+                lag.need_header = !ok;
+            }
             if ok && s.gop_valid {
                 for p in &s.gop {
                     ok = member.handle.media.try_send(Media::packet(p, now)).is_ok();
@@ -320,6 +330,8 @@ impl Room {
                 let s = inner.streams.entry(from).or_insert_with(|| Stream {
                     info: info.clone(),
                     header: None,
+                    keyframe: Vec::new(),
+                    keyframe_bytes: 0,
                     gop: Vec::new(),
                     gop_bytes: 0,
                     gop_valid: true,
@@ -330,6 +342,8 @@ impl Room {
                 });
                 s.info = info.clone();
                 s.header = Some(data.clone());
+                s.keyframe.clear();
+                s.keyframe_bytes = 0;
                 s.gop.clear();
                 s.gop_bytes = 0;
                 s.gop_valid = true;
@@ -351,13 +365,37 @@ impl Room {
                     }
                 }
             }
-            Packet::Frame(f) => {
+            Packet::Keyframe(_) => {
                 let Some(s) = inner.streams.get_mut(&from).filter(|s| s.header.is_some()) else {
                     return Err(PublishError::FrameBeforeHeader);
                 };
                 s.packets += 1;
                 s.bytes += raw.len() as u64;
-                let lost = f.flags & 1 != 0;
+                // Bounded replay state: a publisher resending its image forever starts over.
+                if s.keyframe_bytes + data.len() > 2 * fap::packet::MAX_KEYFRAME as usize {
+                    s.keyframe.clear();
+                    s.keyframe_bytes = 0;
+                }
+                s.keyframe_bytes += data.len();
+                s.keyframe.push(data.clone());
+                for (id, v) in inner.members.iter() {
+                    // Lagging viewers get the pieces with the header when they resync.
+                    if *id != from && !v.lag.contains_key(&from) {
+                        deliver(v, &data, now, m);
+                    }
+                }
+            }
+            Packet::Frame(_) | Packet::KeepAlive { .. } => {
+                let Some(s) = inner.streams.get_mut(&from).filter(|s| s.header.is_some()) else {
+                    return Err(PublishError::FrameBeforeHeader);
+                };
+                s.packets += 1;
+                s.bytes += raw.len() as u64;
+                // Keep-alives travel like P packets: a late joiner's frame numbering needs them.
+                let (intra, lost) = match packet {
+                    Packet::Frame(f) => (f.is_intra(), f.face_lost),
+                    _ => (false, s.face_lost),
+                };
                 if lost != s.face_lost {
                     s.face_lost = lost;
                     let c: Arc<str> = ServerMsg::FaceLost { stream: from, lost }.to_json().into();
@@ -368,7 +406,7 @@ impl Room {
                     }
                 }
                 let mut want_keyframe = false;
-                if f.intra {
+                if intra {
                     s.gop.clear();
                     s.gop.push(data.clone());
                     s.gop_bytes = data.len();
@@ -398,16 +436,19 @@ impl Room {
                                 want_keyframe = true;
                             }
                         }
-                        Some(_) if !f.intra => {
+                        Some(_) if !intra => {
                             m.drops.fetch_add(1, Relaxed);
                         }
                         Some(lag) => {
-                            let need = 1 + usize::from(lag.need_header);
+                            let need = 1 + if lag.need_header { 1 + s.keyframe.len() } else { 0 };
                             if v.handle.media.capacity() >= need {
                                 if lag.need_header
                                     && let Some(h) = &s.header
                                 {
                                     deliver(v, h, now, m);
+                                    for k in &s.keyframe {
+                                        deliver(v, k, now, m);
+                                    }
                                 }
                                 deliver(v, &data, now, m);
                                 v.lag.remove(&from);
@@ -423,7 +464,7 @@ impl Room {
                     request_keyframe(s, &p.handle, now, m);
                 }
             }
-            Packet::End => {
+            Packet::End { .. } => {
                 if inner.streams.remove(&from).is_none() {
                     return Ok(());
                 }
@@ -501,7 +542,7 @@ fn request_keyframe(s: &mut Stream, publisher: &MemberHandle, now: Instant, m: &
 mod tests {
     use super::*;
     use crate::control::split_packet;
-    use fap::packet::{FramePacket, StreamHeader};
+    use fap::packet::{FramePacket, Start, StreamHeader};
 
     fn member(
         id: ConnId,
@@ -514,22 +555,14 @@ mod tests {
     }
 
     fn header() -> Packet {
-        Packet::Header(StreamHeader {
-            version: 1,
-            fps: 25.0,
-            width: 64,
-            height: 48,
-            codec: vec![1, 2],
-            keyframe_jpeg: None,
-        })
+        Packet::Header(StreamHeader { fps: 25.0, width: 64, height: 48, epoch_us: 0, codec: vec![1, 2] })
     }
 
     fn frame(seq: u32, intra: bool) -> Packet {
         Packet::Frame(FramePacket {
-            seq,
-            timestamp_us: 0,
-            intra,
-            flags: 0,
+            seq: (seq % 32) as u8,
+            start: if intra { Start::Intra(seq) } else { Start::After(0) },
+            face_lost: false,
             count: 1,
             payload: vec![seq as u8],
         })
@@ -541,7 +574,7 @@ mod tests {
             let Payload::Packet(data) = x.payload else { continue };
             let (_, raw) = split_packet(&data).unwrap();
             out.push(match Packet::decode(raw).unwrap() {
-                Packet::Frame(f) => Some(f.seq),
+                Packet::Frame(f) => Some(u32::from(f.seq)),
                 _ => None,
             });
         }
@@ -566,6 +599,45 @@ mod tests {
         assert_eq!(seqs(&mut vm), vec![None, Some(6)]);
         publish(&r, 1, &frame(7, false), &l, &m);
         assert_eq!(seqs(&mut vm), vec![Some(7)]);
+    }
+
+    fn kinds(rx: &mut mpsc::Receiver<Media>) -> Vec<String> {
+        let mut out = Vec::new();
+        while let Ok(x) = rx.try_recv() {
+            let Payload::Packet(data) = x.payload else { continue };
+            let (_, raw) = split_packet(&data).unwrap();
+            out.push(match Packet::decode(raw).unwrap() {
+                Packet::Header(_) => "H".into(),
+                Packet::Keyframe(k) => format!("K{}", k.offset),
+                Packet::Frame(f) => format!("F{}", f.seq),
+                Packet::KeepAlive { next, .. } => format!("A{next}"),
+                Packet::End { .. } => "E".into(),
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn late_joiner_gets_the_keyframe_pieces_after_the_header_and_keepalives_in_order() {
+        let (r, l, m) = (Room::new("r"), Limits::default(), Metrics::default());
+        let (pi, ph, _pm, _pc) = member(1, Role::Publish, 8);
+        r.join(pi, ph, Instant::now(), &m);
+        publish(&r, 1, &header(), &l, &m);
+        publish(&r, 1, &frame(0, true), &l, &m);
+        for p in fap::packet::keyframe_packets(&[7; 2500], 1024) {
+            publish(&r, 1, &p, &l, &m);
+        }
+        publish(&r, 1, &frame(1, false), &l, &m);
+        publish(&r, 1, &Packet::KeepAlive { seq: 2, next: 40 }, &l, &m);
+        publish(&r, 1, &frame(2, false), &l, &m);
+        let (vi, vh, mut vm, _vc) = member(2, Role::View, 16);
+        r.join(vi, vh, Instant::now(), &m);
+        assert_eq!(kinds(&mut vm), ["H", "K0", "K1024", "K2048", "F0", "F1", "A40", "F2"]);
+        // A new header forgets the old image.
+        publish(&r, 1, &header(), &l, &m);
+        let (vi, vh, mut vm, _vc) = member(3, Role::View, 16);
+        r.join(vi, vh, Instant::now(), &m);
+        assert_eq!(kinds(&mut vm), ["H"]);
     }
 
     #[test]

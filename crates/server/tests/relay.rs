@@ -1,6 +1,8 @@
 //! End-to-end relay tests over real loopback sockets (127.0.0.1:0 only).
 
-use fap::packet::{FramePacket, Packet, StreamHeader};
+use fap::packet::{FramePacket, Packet, Start, StreamHeader};
+
+const END: Packet = Packet::End { seq: 0, frames: 0 };
 use futures_util::{SinkExt, StreamExt};
 use server::client::{ClientError, Event, Target, WsStream, classify, connect};
 use server::control::{ClientMsg, ServerMsg};
@@ -36,22 +38,14 @@ fn target(addr: SocketAddr, room: &str, role: Role) -> Target {
 }
 
 fn header() -> Packet {
-    Packet::Header(StreamHeader {
-        version: 1,
-        fps: 30.0,
-        width: 320,
-        height: 240,
-        codec: vec![9; 40],
-        keyframe_jpeg: None,
-    })
+    Packet::Header(StreamHeader { fps: 30.0, width: 320, height: 240, epoch_us: 1_000_000, codec: vec![9; 40] })
 }
 
 fn frame(seq: u32, intra: bool, payload: usize) -> Packet {
     Packet::Frame(FramePacket {
-        seq,
-        timestamp_us: 1_000_000 + u64::from(seq),
-        intra,
-        flags: 0,
+        seq: (seq % 32) as u8,
+        start: if intra { Start::Intra(seq) } else { Start::After(0) },
+        face_lost: false,
         count: 1,
         payload: (0..payload).map(|i| (i as u32 ^ seq) as u8).collect(),
     })
@@ -86,7 +80,7 @@ async fn collect_until_end(ws: &mut WsStream) -> Vec<Vec<u8>> {
     let mut out = Vec::new();
     loop {
         match next(ws).await {
-            Event::Packet { packet: Packet::End, raw, .. } => {
+            Event::Packet { packet: Packet::End { .. }, raw, .. } => {
                 out.push(raw);
                 return out;
             }
@@ -121,7 +115,7 @@ async fn two_viewers_get_bit_identical_packets() {
     let pid = welcome(&mut p).await;
     let mut sent = vec![header()];
     sent.extend((0..60).map(|i| frame(i, i.is_multiple_of(15), 30)));
-    sent.push(Packet::End);
+    sent.push(END);
     for pk in &sent {
         send(&mut p, pk).await;
     }
@@ -164,8 +158,8 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
     for i in 20..25 {
         match next(&mut late).await {
             Event::Packet { packet: Packet::Frame(f), .. } => {
-                assert_eq!(f.seq, i);
-                assert_eq!(f.intra, i == 20, "replay starts at the last I-frame");
+                assert_eq!(u32::from(f.seq), i);
+                assert_eq!(f.is_intra(), i == 20, "replay starts at the last I-frame");
             }
             e => panic!("{e:?}"),
         }
@@ -173,7 +167,7 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
     for i in 25..32 {
         send(&mut p, &frame(i, i.is_multiple_of(10), 20)).await;
     }
-    send(&mut p, &Packet::End).await;
+    send(&mut p, &END).await;
     let a = collect_until_end(&mut early).await;
     let b = collect_until_end(&mut late).await;
     assert_eq!(a, b, "after the replay both viewers see the same packets");
@@ -197,7 +191,7 @@ async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
         let mut got = Vec::new();
         loop {
             match next(&mut fast).await {
-                Event::Packet { packet: Packet::End, raw, .. } => {
+                Event::Packet { packet: Packet::End { .. }, raw, .. } => {
                     got.push(raw);
                     break;
                 }
@@ -224,7 +218,7 @@ async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
             }
         }
     }
-    send(&mut p, &Packet::End).await;
+    send(&mut p, &END).await;
     let (got, _fast) = reader.await.unwrap();
     assert_eq!(got.len() as u32, n + 2, "the reading viewer lost nothing");
     assert!(max_queued <= 16, "queue bounded: saw {max_queued}");
@@ -304,7 +298,7 @@ async fn malformed_packet_closes_only_its_sender() {
     // The rest of the room carries on.
     send(&mut good, &header()).await;
     send(&mut good, &frame(0, true, 4)).await;
-    send(&mut good, &Packet::End).await;
+    send(&mut good, &END).await;
     assert_eq!(collect_until_end(&mut v).await.len(), 3);
     good.send(server::client::control_message(&ClientMsg::List)).await.unwrap();
     loop {
