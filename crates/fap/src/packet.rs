@@ -323,6 +323,42 @@ impl Packet {
     }
 }
 
+/// The keyframe image a stream's pieces add up to: a JPEG of a rectangle
+/// of the source frame (the face region), scaled to it by the receiver.
+/// Bytes: varint x, y, width, height (source px), then the JPEG.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KeyframeImage {
+    /// Left, top, width and height of the source-frame rectangle the JPEG covers.
+    pub rect: [u32; 4],
+    /// The JPEG (any size: the receiver scales it to `rect`).
+    pub jpeg: Vec<u8>,
+}
+
+impl KeyframeImage {
+    /// The bytes that travel in the pieces.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.jpeg.len() + 12);
+        for v in self.rect {
+            put_varint(&mut out, v);
+        }
+        out.extend_from_slice(&self.jpeg);
+        out
+    }
+
+    /// Reads what [`KeyframeImage::encode`] wrote; the rectangle must not be empty.
+    pub fn decode(bytes: &[u8]) -> Result<Self, PacketError> {
+        let mut pos = 0;
+        let mut rect = [0u32; 4];
+        for v in rect.iter_mut() {
+            *v = get_varint(bytes, &mut pos, "the keyframe rectangle")?;
+        }
+        if rect[2] == 0 || rect[3] == 0 {
+            return Err(PacketError::Invalid(format!("keyframe rectangle {rect:?} is empty")));
+        }
+        Ok(KeyframeImage { rect, jpeg: bytes[pos..].to_vec() })
+    }
+}
+
 /// Splits a keyframe image into packets of at most `piece` data bytes
 /// (one packet when it fits).
 pub fn keyframe_packets(image: &[u8], piece: usize) -> Vec<Packet> {
@@ -461,5 +497,14 @@ mod tests {
         assert_eq!(got[..3], [None, None, None]);
         assert_eq!(got[3].as_deref(), Some(&image[..]));
         assert_eq!(keyframe(&pieces).as_deref(), Some(&image[..]));
+    }
+
+    #[test]
+    fn keyframe_image_round_trips_and_rejects_an_empty_rectangle() {
+        let k = KeyframeImage { rect: [100, 80, 300, 360], jpeg: vec![0xFF, 0xD8, 0xFF, 0xD9] };
+        assert_eq!(KeyframeImage::decode(&k.encode()).unwrap(), k);
+        let empty = KeyframeImage { rect: [1, 1, 0, 5], ..k };
+        assert!(KeyframeImage::decode(&empty.encode()).is_err());
+        assert!(KeyframeImage::decode(&[0x80]).is_err());
     }
 }

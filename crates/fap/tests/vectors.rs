@@ -38,8 +38,15 @@ fn make(name: &str) -> Vec<Packet> {
         "short_lost_keyframe" => (
             Params { frames_per_packet: 3, ..Params::default() },
             20,
-            // A keyframe "image" in two pieces (any bytes: decoders only pass them on).
-            Some((0..1500u32).map(|i| (i % 251) as u8).collect::<Vec<u8>>()),
+            // A keyframe blob in two pieces: a rectangle, then "JPEG" bytes
+            // (any bytes here: decoders only pass them on).
+            Some(
+                fap::packet::KeyframeImage {
+                    rect: [180, 90, 300, 360],
+                    jpeg: (0..1500u32).map(|i| (i % 251) as u8).collect(),
+                }
+                .encode(),
+            ),
             Some(9usize),
             None,
         ),
@@ -161,7 +168,9 @@ fn read(name: &str) -> Vec<Packet> {
 #[test]
 fn vectors_cover_what_they_claim() {
     let pk = read("short_lost_keyframe");
-    assert_eq!(fap::packet::keyframe(&pk).map(|k| k.len()), Some(1500));
+    let blob = fap::packet::keyframe(&pk).unwrap();
+    let image = fap::packet::KeyframeImage::decode(&blob).unwrap();
+    assert_eq!((image.rect, image.jpeg.len()), ([180, 90, 300, 360], 1500));
     assert_eq!(pk.iter().filter(|p| matches!(p, Packet::Keyframe(_))).count(), 2);
     let (_, frames) = decode_packets(&pk).unwrap();
     assert!(frames[9].face_lost && !frames[8].face_lost);

@@ -1,16 +1,17 @@
 //! A ready-made receiver for a stream: builds the model from the stream
-//! header (the exact neutral FCPs of the codec header, the JPEG keyframe if
-//! any) and turns each decoded frame's FCPs into a picture. This is what a
-//! viewer (`salam view --out`, the demo) needs, in one call per frame.
+//! header (the exact neutral FCPs of the codec header) and turns each
+//! decoded frame's FCPs into a picture: the cartoon from the first frame,
+//! the texture once the keyframe image has arrived. This is what a viewer
+//! (`salam view --out`, the demo) needs, in one call per frame.
 
 use crate::model::{FaceModel, Mode, ModelError};
 use crate::render::{self, RenderOptions, Texture};
 use fap::FcpSet;
-use fap::packet::StreamHeader;
+use fap::packet::{KeyframeImage, StreamHeader};
 use image::RgbImage;
 use thiserror::Error;
 
-/// Why a stream header cannot drive a player.
+/// Why a stream header or keyframe cannot drive a player.
 #[derive(Debug, Error)]
 pub enum PlayerError {
     /// The codec header inside the stream header is invalid.
@@ -19,8 +20,11 @@ pub enum PlayerError {
     /// The neutral FCPs do not make a model.
     #[error("stream header: {0}")]
     Model(#[from] ModelError),
+    /// The keyframe blob is malformed.
+    #[error("keyframe: {0}")]
+    Blob(#[from] fap::packet::PacketError),
     /// The keyframe is not a decodable image.
-    #[error("stream header keyframe: {0}")]
+    #[error("keyframe: {0}")]
     Keyframe(#[from] image::ImageError),
 }
 
@@ -33,22 +37,47 @@ pub struct Player {
     pub options: RenderOptions,
 }
 
+/// The frame-size texture a keyframe gives: its JPEG scaled into its
+/// rectangle of a `width` × `height` frame (black outside, where the model
+/// never samples: the rectangle holds the face).
+pub fn keyframe_texture(blob: &[u8], width: u32, height: u32) -> Result<Texture, PlayerError> {
+    Ok(Texture::from_image(&keyframe_canvas(blob, width, height)?))
+}
+
+/// The image behind [`keyframe_texture`] (a frame of `width` × `height`, or
+/// just large enough for the rectangle when those are 0).
+pub fn keyframe_canvas(blob: &[u8], width: u32, height: u32) -> Result<image::DynamicImage, PlayerError> {
+    let k = KeyframeImage::decode(blob)?;
+    let img = image::load_from_memory(&k.jpeg)?;
+    let [x, y, w, h] = k.rect;
+    let (width, height) = if width == 0 || height == 0 { (x + w, y + h) } else { (width, height) };
+    let scaled = if (img.width(), img.height()) == (w, h) {
+        img
+    } else {
+        img.resize_exact(w, h, image::imageops::FilterType::Triangle)
+    };
+    let mut canvas = image::DynamicImage::new(width, height, scaled.color());
+    image::imageops::overlay(&mut canvas, &scaled, i64::from(x), i64::from(y));
+    Ok(canvas)
+}
+
 impl Player {
-    /// Builds the model from `header`: texture mode when the header carries
-    /// a keyframe, the cartoon otherwise.
+    /// Builds the model from `header` (the cartoon until
+    /// [`Player::set_keyframe`]).
     pub fn from_header(header: &StreamHeader, mode: Mode) -> Result<Self, PlayerError> {
         let dec = fap::codec::Decoder::new(header)?;
         let neutral = dec.codec_header().model.fcps;
-        let texture = match &header.keyframe_jpeg {
-            Some(j) => Some(Texture::from_image(&image::load_from_memory(j)?)),
-            None => None,
-        };
-        let (w, h) = match &texture {
-            Some(t) if header.width == 0 || header.height == 0 => (t.width(), t.height()),
-            _ => (u32::from(header.width), u32::from(header.height)),
-        };
-        let model = FaceModel::from_neutral(&neutral, w, h, mode)?;
-        Ok(Player { model, texture, options: RenderOptions::default() })
+        let model = FaceModel::from_neutral(&neutral, u32::from(header.width), u32::from(header.height), mode)?;
+        Ok(Player { model, texture: None, options: RenderOptions::default() })
+    }
+
+    /// Switches to texture mode with a whole keyframe blob (what
+    /// [`fap::packet::KeyframeAssembler`] returns); on error the player
+    /// stays as it was.
+    pub fn set_keyframe(&mut self, blob: &[u8]) -> Result<(), PlayerError> {
+        let (w, h) = self.size();
+        self.texture = Some(keyframe_texture(blob, w, h)?);
+        Ok(())
     }
 
     /// A player for a known first frame (tracks files, tests).
@@ -98,31 +127,33 @@ mod tests {
     use super::*;
 
     #[test]
-    fn plays_an_encoded_stream_with_and_without_keyframe() {
+    fn plays_an_encoded_stream_cartoon_first_then_textured() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam");
         let t =
             fap::Tracks::from_json(&std::fs::read_to_string(format!("{dir}/fcp_gt.json")).unwrap()).unwrap();
         let jpeg = std::fs::read(format!("{dir}/frames/000001.jpg")).unwrap();
         let mut enc = fap::codec::Encoder::new(fap::codec::Params::default(), &t.frames[0], 25.0, 640, 490);
-        let fap::packet::Packet::Header(with_key) = enc.header(Some(jpeg)) else { panic!("not a header") };
-        let mut packets = vec![fap::packet::Packet::Header(with_key.clone())];
+        let fap::packet::Packet::Header(header) = enc.header() else { panic!("not a header") };
+        let mut packets = vec![fap::packet::Packet::Header(header.clone())];
         for (k, f) in t.frames.iter().enumerate().take(10) {
             packets.extend(enc.push(f, None, k as u64 * 40_000));
         }
-        packets.extend(enc.flush());
+        packets.extend(enc.finish());
         let (_, frames) = fap::codec::decode_packets(&packets).unwrap();
-        let p = Player::from_header(&with_key, Mode::Independent).unwrap();
-        assert!(p.is_textured());
+        let mut p = Player::from_header(&header, Mode::Independent).unwrap();
+        assert!(!p.is_textured());
         assert_eq!(p.size(), (640, 490));
-        let img = p.render(&frames[5].fcps, Some((320, 245)));
-        assert_eq!(img.dimensions(), (320, 245));
-        let mut no_key = with_key.clone();
-        no_key.keyframe_jpeg = None;
-        let c = Player::from_header(&no_key, Mode::Mirrored).unwrap();
-        assert!(!c.is_textured());
-        assert_eq!(c.render(&frames[5].fcps, None).dimensions(), (640, 490));
-        let mut bad = with_key;
-        bad.keyframe_jpeg = Some(vec![1, 2, 3]);
-        assert!(matches!(Player::from_header(&bad, Mode::Independent), Err(PlayerError::Keyframe(_))));
+        let cartoon = p.render(&frames[5].fcps, Some((320, 245)));
+        assert_eq!(cartoon.dimensions(), (320, 245));
+        // The whole frame as the "crop": texture mode, same size.
+        let blob = KeyframeImage { rect: [0, 0, 640, 490], jpeg }.encode();
+        p.set_keyframe(&blob).unwrap();
+        assert!(p.is_textured());
+        let textured = p.render(&frames[5].fcps, Some((320, 245)));
+        assert_ne!(textured, cartoon);
+        let bad = KeyframeImage { rect: [0, 0, 10, 10], jpeg: vec![1, 2, 3] }.encode();
+        assert!(matches!(p.set_keyframe(&bad), Err(PlayerError::Keyframe(_))));
+        assert!(matches!(p.set_keyframe(&[0x80]), Err(PlayerError::Blob(_))));
+        assert!(p.is_textured(), "a bad keyframe leaves the player as it was");
     }
 }

@@ -144,7 +144,7 @@ fn encode_stream(seq: &Seq) -> Result<Stream> {
         .context("keyframe JPEG")?;
     // The live encoder: these ratios were measured with it (conservative
     // beside the file encoder's look-ahead).
-    let (packets, stats) = fap::codec::encode_clip(
+    let (packets, stats) = fap::clip::encode_clip(
         &fap::codec::Params::default(),
         &seq.gt,
         None,

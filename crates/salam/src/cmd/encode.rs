@@ -165,7 +165,7 @@ fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec
     let mut out = Vec::new();
     let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
     img.to_rgb8().write_with_encoder(enc).context("keyframe: JPEG encoding failed")?;
-    Ok(out)
+    Ok(fap::packet::KeyframeImage { rect: [0, 0, img.width(), img.height()], jpeg: out }.encode())
 }
 
 /// Runs `salam encode`.
@@ -191,7 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("encoding {} frames", input.frames.len()));
     let (packets, stats) =
-        fap::codec::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, !args.live);
+        fap::clip::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, !args.live);
     let file = fap::container::write(&packets);
     std::fs::write(&args.out, &file).with_context(|| format!("{}: cannot write", args.out.display()))?;
     // Decode what we wrote: the error is what a receiver will see.
@@ -214,7 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ks.dedup();
     for k in ks {
         let p = Params { frames_per_packet: k, ..params.clone() };
-        let (_, s) = fap::codec::encode_clip(&p, &input.frames, conf, input.fps, size, None, !args.live);
+        let (_, s) = fap::clip::encode_clip(&p, &input.frames, conf, input.fps, size, None, !args.live);
         let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * s.packets) as f64;
         wire.push(
             json!({"frames_per_packet": k, "packets": s.packets, "envelope_kbps": kbps(s.packet_bytes as f64),

@@ -110,10 +110,10 @@ fn load_stream(path: &Path, bytes: &[u8]) -> Result<Animation> {
     if decoded.is_empty() {
         bail!("{}: the stream has no frames", path.display());
     }
-    let keyframe = match &header.keyframe_jpeg {
-        Some(j) => Some(
-            image::load_from_memory(j)
-                .with_context(|| format!("{}: the header's keyframe is not an image", path.display()))?,
+    let keyframe = match fap::packet::keyframe(&packets) {
+        Some(blob) => Some(
+            receiver::player::keyframe_canvas(&blob, u32::from(header.width), u32::from(header.height))
+                .with_context(|| format!("{}: the stream's keyframe", path.display()))?,
         ),
         None => None,
     };

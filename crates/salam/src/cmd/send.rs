@@ -42,8 +42,8 @@ pub struct Args {
     retries: u32,
 }
 
-/// Microseconds since the Unix epoch: packets carry wall-clock capture time so
-/// viewers can measure capture → decode latency.
+/// Microseconds since the Unix epoch: the stream header's epoch is wall-clock
+/// capture time so viewers can measure capture → decode latency.
 pub fn now_us() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -53,7 +53,7 @@ pub fn now_us() -> u64 {
 
 /// Where packets come from.
 enum Source {
-    /// Recorded packets; timestamps are restamped at send time.
+    /// Recorded packets; the header's epoch is restamped at send time.
     Replay(Vec<Packet>),
     /// A sequence tracked and encoded on a worker thread.
     Live,
@@ -127,11 +127,28 @@ fn replay(
     };
     let start = Instant::now();
     let mut n = 0u64;
-    for p in packets {
-        if let Packet::Frame(f) = &p {
-            n += 1;
-            let due = if realtime { f64::from(f.seq) / fps } else { n as f64 / max_rate };
-            pace(start, due);
+    // Frame numbers (what realtime pacing follows) as a decoder counts them.
+    let mut next_frame = 0u32;
+    for mut p in packets {
+        match &mut p {
+            Packet::Header(h) => {
+                // Frames are dated from the epoch: make it now, so viewers measure real latency.
+                h.epoch_us = now_us();
+                next_frame = 0;
+            }
+            Packet::Frame(f) => {
+                n += 1;
+                let first = match f.start {
+                    fap::packet::Start::Intra(i) => i,
+                    fap::packet::Start::After(skip) => next_frame.saturating_add(skip),
+                };
+                next_frame = first.saturating_add(u32::from(f.count));
+                let last = next_frame.saturating_sub(1);
+                let due = if realtime { f64::from(last) / fps } else { n as f64 / max_rate };
+                pace(start, due);
+            }
+            Packet::KeepAlive { next, .. } => next_frame = *next,
+            _ => {}
         }
         if tx.blocking_send(p).is_err() {
             return Ok(());
@@ -162,37 +179,41 @@ fn live(
     let fps = fps.or(src.fps()).unwrap_or(25.0);
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
     let mut tracker = sender::Tracker::new(sender::Method::default(), &first, &init);
-    let mut enc = fap::codec::Encoder::new(fap::codec::Params::default(), &init, fps as f32, w, h);
-    if tx.blocking_send(enc.header(None)).is_err() {
+    let start = Instant::now();
+    let epoch = now_us();
+    let mut enc =
+        fap::codec::Encoder::new(fap::codec::Params::default(), &init, fps as f32, w, h).with_epoch(epoch);
+    if tx.blocking_send(enc.header()).is_err() {
         return Ok(());
     }
-    let start = Instant::now();
-    let mut frame = |fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP]| -> bool {
+    // Capture time: when realtime, when the frame was due (a camera's clock);
+    // otherwise frames are numbered one after another.
+    let mut frame = |fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP], captured: u64| -> bool {
         if keyframe.swap(false, Ordering::Relaxed) {
             enc.request_intra();
         }
-        let out = enc.push(fcps, Some(conf), now_us());
+        let out = enc.push(fcps, Some(conf), captured);
         out.is_none_or(|p| tx.blocking_send(p).is_ok())
     };
-    if !frame(&init, &[1.0; fap::NUM_FCP]) {
+    if !frame(&init, &[1.0; fap::NUM_FCP], epoch) {
         return Ok(());
     }
     for (i, f) in src.enumerate() {
         let k = i + 1;
         pace(start, if realtime { k as f64 / fps } else { 0.0 });
+        let captured = if realtime { now_us() } else { 0 };
         let f = f?;
         let (p, c) = tracker.track(&f);
-        if !frame(&p, &c) {
+        if !frame(&p, &c, captured) {
             return Ok(());
         }
         if !realtime {
             pace(start, k as f64 / max_rate.max(fps));
         }
     }
-    if let Some(p) = enc.flush() {
+    for p in enc.finish() {
         let _ = tx.blocking_send(p);
     }
-    let _ = tx.blocking_send(Packet::End);
     Ok(())
 }
 
@@ -282,33 +303,29 @@ pub async fn publish(
             }
         };
         let Some(p) = item else { continue };
-        let Some(mut p) = p else { break };
-        match &mut p {
+        let Some(p) = p else { break };
+        match &p {
             Packet::Header(_) => {
                 header = Some(p.encode());
                 need_intra = false;
             }
             Packet::Frame(f) => {
-                if need_intra && !f.intra {
+                if need_intra && !f.is_intra() {
                     st.skipped += 1;
                     continue;
                 }
                 need_intra = false;
             }
-            Packet::End => {}
-        }
-        if let (Packet::Frame(f), Some(_)) = (&mut p, &header) {
-            // Replayed recordings carry old capture times; a live encoder's are fresh anyway.
-            if now_us().saturating_sub(f.timestamp_us) > 10_000_000 {
-                f.timestamp_us = now_us();
-            }
+            // Useless to a receiver until the I-frame.
+            Packet::KeepAlive { .. } if need_intra => continue,
+            _ => {}
         }
         let bytes = p.encode();
-        let is_end = matches!(p, Packet::End);
+        let is_end = matches!(p, Packet::End { .. });
         while let Err(e) = ws.send(Message::binary(bytes.clone())).await {
             tracing::warn!("send failed: {e}; reconnecting");
             ws = reconnect(&t, retries, &header, &mut st, &keyframe, &mut need_intra).await?;
-            if matches!(p, Packet::Frame(ref f) if !f.intra) {
+            if matches!(p, Packet::Frame(ref f) if !f.is_intra()) {
                 st.skipped += 1;
                 break;
             }

@@ -39,7 +39,6 @@ struct Followed {
     decoder: Option<Decoder>,
     frames: Vec<FcpSet>,
     lost: Vec<bool>,
-    next_seq: Option<u32>,
     waiting_intra: bool,
     ended: bool,
     dirty: bool,
@@ -69,7 +68,6 @@ impl Followed {
             decoder: None,
             frames: Vec::new(),
             lost: Vec::new(),
-            next_seq: None,
             waiting_intra: false,
             ended: false,
             dirty: false,
@@ -121,50 +119,57 @@ impl Followed {
                     }
                 };
                 self.header = Some(h);
-                self.next_seq = None;
                 self.waiting_intra = false;
                 self.ended = false;
                 false
             }
             Packet::Frame(f) => {
-                let Some(dec) = self.decoder.as_mut() else { return false };
-                if self.next_seq.is_some_and(|n| n != f.seq) && !f.intra && !self.waiting_intra {
-                    // Packets were lost (the relay dropped them for us): wait for an I-frame.
-                    self.waiting_intra = true;
+                if self.waiting_intra && !f.is_intra() {
+                    // Already asked: P packets cannot decode until the I-frame.
+                    return false;
                 }
-                if self.waiting_intra {
-                    if !f.intra {
-                        return false;
-                    }
-                    self.waiting_intra = false;
+                let (seq, intra) = (f.seq, f.is_intra());
+                let r = self.decoder.as_mut().map(|d| d.decode(&f));
+                if intra && self.waiting_intra {
                     self.resyncs += 1;
                 }
-                match dec.decode(&f) {
-                    Ok(frames) => {
-                        let lat = super::send::now_us().saturating_sub(f.timestamp_us) as f64 / 1000.0;
-                        self.win_latency_ms.push(lat);
-                        for d in frames {
-                            self.frames.push(d.fcps);
-                            self.lost.push(d.face_lost);
-                        }
-                        self.next_seq = Some(f.seq.wrapping_add(u32::from(f.count.max(1))));
-                        self.dirty = true;
-                        false
-                    }
-                    Err(e) => {
-                        tracing::warn!(
-                            "stream {}: packet {}: {e}; asking for an I-frame",
-                            self.info.id,
-                            f.seq
-                        );
-                        self.waiting_intra = true;
-                        true
-                    }
-                }
+                self.decoded(r, seq)
             }
-            Packet::End => {
+            Packet::KeepAlive { seq, next } => {
+                let r = self.decoder.as_mut().map(|d| d.hold_until(seq, next));
+                self.decoded(r, seq)
+            }
+            Packet::Keyframe(_) => false,
+            Packet::End { .. } => {
                 self.ended = true;
                 false
+            }
+        }
+    }
+
+    /// Takes what the decoder made of a packet; true when the publisher
+    /// should be asked for an I-frame.
+    fn decoded(&mut self, r: Option<Result<Vec<fap::codec::DecodedFrame>, fap::codec::CodecError>>, seq: u8) -> bool {
+        match r {
+            None => false,
+            Some(Ok(frames)) => {
+                self.waiting_intra = false;
+                if let (Some(h), Some(last)) = (&self.header, frames.last()) {
+                    let lat = super::send::now_us().saturating_sub(h.time_us(last.index)) as f64 / 1000.0;
+                    self.win_latency_ms.push(lat);
+                }
+                for d in frames {
+                    self.frames.push(d.fcps);
+                    self.lost.push(d.face_lost);
+                }
+                self.dirty = true;
+                false
+            }
+            Some(Err(e)) => {
+                // Packets were lost (the relay dropped them for us): wait for an I-frame.
+                tracing::warn!("stream {}: packet #{seq}: {e}; asking for an I-frame", self.info.id);
+                self.waiting_intra = true;
+                true
             }
         }
     }
