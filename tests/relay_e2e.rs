@@ -147,10 +147,15 @@ fn send_serve_view_matches_salam_decode_and_late_joiner_converges() {
             .spawn()
             .unwrap(),
     );
-    // Join late: once the second I-frame (frame 50; header + 55 frames) has gone by.
+    // Join late: once the second I-frame (frame 50) and 5 packets more have gone by.
+    let packets = fap::container::read(&std::fs::read(&clip).unwrap()).unwrap();
+    let second_intra = packets
+        .iter()
+        .position(|p| matches!(p, fap::packet::Packet::Frame(f) if f.start == fap::packet::Start::Intra(50)))
+        .expect("an I-frame at frame 50");
     let t0 = Instant::now();
-    while stream_packets(&addr, "call") < 56 {
-        assert!(t0.elapsed() < Duration::from_secs(30), "the stream never got past frame 55");
+    while stream_packets(&addr, "call") < second_intra as u64 + 6 {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the stream never got past frame 50");
         std::thread::sleep(Duration::from_millis(20));
     }
     let mut late = view(&addr, "call", &dir.join("late"), &[]);

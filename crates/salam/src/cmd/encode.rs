@@ -367,7 +367,7 @@ mod tests {
         assert_eq!(f.frames.len(), 90);
         // A corrupted file is one line naming the offset.
         let mut bytes = std::fs::read(&out).unwrap();
-        bytes.truncate(bytes.len() - 3);
+        bytes.truncate(bytes.len() - 2); // inside the 3-byte End packet
         std::fs::write(&out, &bytes).unwrap();
         let err = format!("{:#}", super::super::decode::load(&out).unwrap_err());
         assert!(err.contains("byte ") && !err.contains('\n'), "{err}");

@@ -140,9 +140,11 @@ impl Followed {
                 self.decoded(r, seq)
             }
             Packet::Keyframe(_) => false,
-            Packet::End { .. } => {
+            Packet::End { seq, frames } => {
+                // The frames since the last packet held still to the end.
+                let r = self.decoder.as_mut().map(|d| d.hold_until(seq, frames));
                 self.ended = true;
-                false
+                self.decoded(r, seq)
             }
         }
     }
