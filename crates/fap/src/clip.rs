@@ -50,4 +50,3 @@ pub fn encode_clip(
     packets.extend(enc.finish());
     (packets, enc.stats().clone())
 }
-

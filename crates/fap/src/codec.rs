@@ -20,7 +20,7 @@ use crate::bitstream::{Contexts, Costs, Layout, read_frame, write_frame};
 use crate::entropy::{RangeDecoder, RangeEncoder};
 use crate::faps::{CHANNELS, FapFrame, channel};
 use crate::mapping::{NeutralModel, Similarity};
-use crate::packet::{MAX_FRAMES, FramePacket, Packet, SEQ_MODULO, Start, StreamHeader};
+use crate::packet::{FramePacket, MAX_FRAMES, Packet, SEQ_MODULO, Start, StreamHeader};
 use crate::predict::{Limits, Predictor};
 use crate::quant::{MAX_STEP, step_for};
 use crate::schema::{FcpSet, NUM_FCP};
@@ -391,9 +391,7 @@ impl Encoder {
         }
         self.frame = index;
         let first = self.coded_end.is_none();
-        let intra = first
-            || self.force_intra
-            || index.wrapping_sub(self.last_intra) >= self.params.keyint;
+        let intra = first || self.force_intra || index.wrapping_sub(self.last_intra) >= self.params.keyint;
         if intra && self.open.is_some() {
             out = self.close();
         }
@@ -432,7 +430,9 @@ impl Encoder {
                 let err = tracked_error(&self.header.model, fcps, &self.last);
                 self.rc.update(0.0, err);
             }
-            if out.is_none() && f64::from(self.frame.wrapping_sub(self.told_end)) >= KEEPALIVE_S * f64::from(self.fps) {
+            if out.is_none()
+                && f64::from(self.frame.wrapping_sub(self.told_end)) >= KEEPALIVE_S * f64::from(self.fps)
+            {
                 out = Some(self.keepalive());
             }
             return out;
@@ -740,9 +740,8 @@ impl Decoder {
         // A malformed skip must not allocate without bound: a few minutes at most.
         const MAX_HELD: u32 = 1 << 14;
         let n = next.saturating_sub(self.next_frame).min(MAX_HELD);
-        let out = (0..n)
-            .map(|i| DecodedFrame { index: self.next_frame.wrapping_add(i), ..last.clone() })
-            .collect();
+        let out =
+            (0..n).map(|i| DecodedFrame { index: self.next_frame.wrapping_add(i), ..last.clone() }).collect();
         self.next_frame = self.next_frame.max(next);
         out
     }
@@ -1070,7 +1069,8 @@ mod tests {
             pk.extend(enc.push(f, None, i as u64 * 40_000));
         }
         pk.extend(enc.flush());
-        let shape: Vec<(u8, Start, u8)> = frame_packets(&pk).iter().map(|f| (f.seq, f.start, f.count)).collect();
+        let shape: Vec<(u8, Start, u8)> =
+            frame_packets(&pk).iter().map(|f| (f.seq, f.start, f.count)).collect();
         assert_eq!(shape[0], (0, Start::Intra(0), 4));
         assert_eq!(shape.last(), Some(&(shape.len() as u8 - 1, Start::Intra(6), 4)));
     }

@@ -81,7 +81,9 @@ impl<'a> Reader<'a> {
             None => Err(err(MAGIC.len(), "file ends before the version byte")),
             Some(&1) => Err(err(
                 MAGIC.len(),
-                format!("container version 1 (envelope format 1, an older salam), expected {VERSION}: re-encode"),
+                format!(
+                    "container version 1 (envelope format 1, an older salam), expected {VERSION}: re-encode"
+                ),
             )),
             Some(&v) if v != VERSION => {
                 Err(err(MAGIC.len(), format!("container version {v}, expected {VERSION}")))
@@ -149,7 +151,13 @@ mod tests {
 
     fn packets() -> Vec<Packet> {
         vec![
-            Packet::Header(StreamHeader { fps: 25.0, width: 640, height: 490, epoch_us: 5, codec: vec![1, 2, 3] }),
+            Packet::Header(StreamHeader {
+                fps: 25.0,
+                width: 640,
+                height: 490,
+                epoch_us: 5,
+                codec: vec![1, 2, 3],
+            }),
             Packet::Keyframe(crate::packet::KeyframeChunk { total: 300, offset: 0, data: vec![7; 300] }),
             Packet::Frame(FramePacket {
                 seq: 0,

@@ -43,7 +43,9 @@ pub enum PacketError {
     #[error("empty packet")]
     Empty,
     /// A format-1 (postcard enum) packet: written by an older salam.
-    #[error("envelope format 1 packet (first byte {0:#04x}); this reader needs format {FORMAT_VERSION}: re-encode")]
+    #[error(
+        "envelope format 1 packet (first byte {0:#04x}); this reader needs format {FORMAT_VERSION}: re-encode"
+    )]
     Version1(u8),
     /// A stream header of a format this crate does not know.
     #[error("stream header of envelope format {got}, this reader needs format {FORMAT_VERSION}")]

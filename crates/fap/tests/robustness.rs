@@ -129,7 +129,9 @@ fn every_lost_packet_is_reported_and_the_decoder_resyncs_at_the_next_intra() {
         for p in &q {
             let r = match p {
                 Packet::Frame(f) => d.decode(f),
-                Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => d.hold_until(*seq, *next),
+                Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
+                    d.hold_until(*seq, *next)
+                }
                 _ => Ok(vec![]),
             };
             match r {

@@ -11,7 +11,8 @@ use fap::packet::{Packet, Start};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
-const NAMES: [&str; 4] = ["sample_default", "sample_q16_k5_intra", "short_lost_keyframe", "still_skip_keepalive"];
+const NAMES: [&str; 4] =
+    ["sample_default", "sample_q16_k5_intra", "short_lost_keyframe", "still_skip_keepalive"];
 
 /// Epoch of the vectors' streams (µs since the Unix epoch).
 const EPOCH: u64 = 1_700_000_000_000_000;
@@ -127,7 +128,9 @@ fn golden_vectors_decode_to_the_stored_values() {
             std::fs::write(d.join(format!("{name}.salam")), fap::container::write(&pk)).unwrap();
             // One frame per line: small, and diffs show which frame changed.
             let v = to_json(&frames);
-            let line = |a: &Value| a.as_array().unwrap().iter().map(|f| f.to_string()).collect::<Vec<_>>().join(",\n");
+            let line = |a: &Value| {
+                a.as_array().unwrap().iter().map(|f| f.to_string()).collect::<Vec<_>>().join(",\n")
+            };
             let text = format!(
                 "{{\"note\":{},\"packets\":[\n{}\n],\"frames\":[\n{}\n]}}\n",
                 v["note"],
@@ -187,7 +190,9 @@ fn vectors_cover_what_they_claim() {
     assert_eq!(intra, vec![0, 30, 47, 77]);
     let pk = read("still_skip_keepalive");
     assert!(pk.iter().any(|p| matches!(p, Packet::KeepAlive { .. })));
-    assert!(pk.iter().any(|p| matches!(p, Packet::Frame(f) if matches!(f.start, Start::After(s) if s >= 15))));
+    assert!(
+        pk.iter().any(|p| matches!(p, Packet::Frame(f) if matches!(f.start, Start::After(s) if s >= 15)))
+    );
     assert_eq!(decode_packets(&pk).unwrap().1.len(), 105);
     // The envelope costs at most 2 bytes per frame packet in every vector but the I packets.
     for name in NAMES {

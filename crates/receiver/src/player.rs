@@ -67,7 +67,8 @@ impl Player {
     pub fn from_header(header: &StreamHeader, mode: Mode) -> Result<Self, PlayerError> {
         let dec = fap::codec::Decoder::new(header)?;
         let neutral = dec.codec_header().model.fcps;
-        let model = FaceModel::from_neutral(&neutral, u32::from(header.width), u32::from(header.height), mode)?;
+        let model =
+            FaceModel::from_neutral(&neutral, u32::from(header.width), u32::from(header.height), mode)?;
         Ok(Player { model, texture: None, options: RenderOptions::default() })
     }
 

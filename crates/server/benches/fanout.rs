@@ -12,7 +12,13 @@ use tokio::sync::mpsc;
 
 fn frame(seq: u32) -> Packet {
     let start = if seq.is_multiple_of(50) { Start::Intra(seq) } else { Start::After(0) };
-    Packet::Frame(FramePacket { seq: (seq % 32) as u8, start, face_lost: false, count: 1, payload: vec![7; 16] })
+    Packet::Frame(FramePacket {
+        seq: (seq % 32) as u8,
+        start,
+        face_lost: false,
+        count: 1,
+        payload: vec![7; 16],
+    })
 }
 
 fn bench(c: &mut Criterion) {

@@ -259,7 +259,13 @@ async fn open_many(targets: Vec<Target>, concurrency: usize, failures: &AtomicU6
 /// The stream header the load generators publish: a relay only forwards
 /// it, so its codec bytes are filler.
 pub fn header() -> Packet {
-    Packet::Header(StreamHeader { fps: 30.0, width: 640, height: 480, epoch_us: now_us(), codec: vec![0; 64] })
+    Packet::Header(StreamHeader {
+        fps: 30.0,
+        width: 640,
+        height: 480,
+        epoch_us: now_us(),
+        codec: vec![0; 64],
+    })
 }
 
 /// Bytes of a load-generator payload that carry its number and send time.
@@ -382,7 +388,8 @@ pub async fn run(
                 sent.fetch_add(1, Relaxed);
                 seq += 1;
             }
-            let _ = tx.send(Message::binary(Packet::End { seq: (seq % 32) as u8, frames: seq }.encode())).await;
+            let _ =
+                tx.send(Message::binary(Packet::End { seq: (seq % 32) as u8, frames: seq }.encode())).await;
             // Keep the connection until the bench ends so the peer's End still reaches our reader.
             std::future::pending::<()>().await;
         });

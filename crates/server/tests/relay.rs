@@ -38,7 +38,13 @@ fn target(addr: SocketAddr, room: &str, role: Role) -> Target {
 }
 
 fn header() -> Packet {
-    Packet::Header(StreamHeader { fps: 30.0, width: 320, height: 240, epoch_us: 1_000_000, codec: vec![9; 40] })
+    Packet::Header(StreamHeader {
+        fps: 30.0,
+        width: 320,
+        height: 240,
+        epoch_us: 1_000_000,
+        codec: vec![9; 40],
+    })
 }
 
 fn frame(seq: u32, intra: bool, payload: usize) -> Packet {

@@ -151,7 +151,11 @@ impl Followed {
 
     /// Takes what the decoder made of a packet; true when the publisher
     /// should be asked for an I-frame.
-    fn decoded(&mut self, r: Option<Result<Vec<fap::codec::DecodedFrame>, fap::codec::CodecError>>, seq: u8) -> bool {
+    fn decoded(
+        &mut self,
+        r: Option<Result<Vec<fap::codec::DecodedFrame>, fap::codec::CodecError>>,
+        seq: u8,
+    ) -> bool {
         match r {
             None => false,
             Some(Ok(frames)) => {
