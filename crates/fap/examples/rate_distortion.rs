@@ -7,7 +7,7 @@
 //! Columns: payload kbit/s at the clip's fps, coding error (decoded vs input
 //! FCPs, % IOD) over the 13 tracked points (mean, max) and over all 29.
 
-use fap::clip::encode_clip;
+use fap::clip::{Planner, encode_clip};
 use fap::codec::{Params, coding_error, decode_packets};
 use fap::schema::{FcpSet, Schema};
 use std::path::{Path, PathBuf};
@@ -34,7 +34,7 @@ fn load(dir: &Path) -> Option<(Vec<FcpSet>, f64)> {
 
 /// (payload kbit/s, tracked mean, tracked max, all mean, all max).
 pub fn measure(frames: &[FcpSet], fps: f64, params: Params, lookahead: bool) -> [f64; 5] {
-    let (pk, st) = encode_clip(&params, frames, None, fps, (0, 0), None, lookahead);
+    let (pk, st) = encode_clip(&params, frames, None, fps, (0, 0), None, if lookahead { Planner::File } else { Planner::LIVE });
     let (_, dec) = decode_packets(&pk).expect("own stream decodes");
     let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
     let [tmean, tmax, amean, amax] = coding_error(frames, &dec);

@@ -1,22 +1,98 @@
-//! Coding a whole clip at once: the level above both encoders. The live
-//! encoder ([`crate::codec::Encoder`]) decides frame by frame; the file
-//! encoder plans every level over the clip first ([`crate::lookahead`]) and
-//! feeds the plan through the same [`crate::codec::Encoder`], so the
-//! bitstream is the same and neither module needs the other.
+//! Coding a stream with a chosen planner: the level above both encoders.
+//! [`crate::codec::Encoder`] writes the bitstream and can decide each frame
+//! itself (the hold band); [`crate::lookahead`] plans levels over the whole
+//! clip (the file encoder) or over a few frames of look-ahead (the live
+//! one), and feeds them through the same encoder — the bitstream is the
+//! same, and neither module needs the other.
 
 use crate::codec::{Encoder, EncoderStats, Params};
+use crate::lookahead::FixedLag;
 use crate::packet::{Packet, keyframe_packets};
 use crate::schema::{FcpSet, NUM_FCP};
+use std::collections::VecDeque;
 
 /// Keyframe images go into packets of at most this many bytes: small
 /// enough that frame packets interleave with them on a slow link.
 pub const KEYFRAME_PIECE: usize = 1024;
 
-/// Codes a whole clip (header, keyframe pieces, frame packets, `End`) with timestamps at
-/// `fps`. `lookahead` picks the file encoder ([`crate::lookahead`]: every
-/// level chosen over the whole clip, mean error [`crate::lookahead::target_error`])
-/// over the live, frame-by-frame one that `salam send` runs; the bitstream
-/// is the same.
+/// The live encoder's default look-ahead in frames (`--latency-frames`),
+/// from the measured table in the README (Coding → live look-ahead).
+pub const DEFAULT_LATENCY_FRAMES: usize = 2;
+
+/// The mean tracked-point error (% IOD) the live look-ahead aims at: a
+/// little under the 1 % bound, as its λ control only follows the error.
+pub const LIVE_TARGET_ERROR: f64 = 0.85;
+
+/// Who decides the levels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Planner {
+    /// The file encoder: every level planned over the whole clip, λ searched
+    /// for [`crate::lookahead::target_error`].
+    File,
+    /// Live, frame by frame, no look-ahead: [`Encoder::push`]'s hold band.
+    Hold,
+    /// Live with this many frames of look-ahead ([`FixedLag`]).
+    Lag(usize),
+}
+
+impl Planner {
+    /// What `salam send` runs by default.
+    pub const LIVE: Planner = Planner::Lag(DEFAULT_LATENCY_FRAMES);
+}
+
+/// A live encoder: frames in, packets out, with the planner's look-ahead
+/// in between (what `salam send` and `salam encode --live` run).
+pub struct Live {
+    enc: Encoder,
+    lag: Option<FixedLag>,
+    /// Confidence and capture time of the frames the planner still holds.
+    waiting: VecDeque<(Option<[f32; NUM_FCP]>, u64)>,
+}
+
+impl Live {
+    /// Wraps `enc`; `latency_frames` None is the hold band, Some(N) the
+    /// fixed-lag planner with N frames of look-ahead.
+    pub fn new(enc: Encoder, latency_frames: Option<usize>) -> Self {
+        let lag = latency_frames.map(|n| {
+            let keyint = enc.params().keyint;
+            FixedLag::new(enc.codec_header(), keyint, n, LIVE_TARGET_ERROR * f64::from(enc.params().qscale) / 32.0)
+        });
+        Live { enc, lag, waiting: VecDeque::new() }
+    }
+
+    /// The encoder inside (header, stats, intra requests).
+    pub fn encoder(&mut self) -> &mut Encoder {
+        &mut self.enc
+    }
+
+    /// Codes one frame captured at `timestamp_us`; returns what is ready.
+    pub fn push(&mut self, fcps: &FcpSet, confidence: Option<&[f32; NUM_FCP]>, timestamp_us: u64) -> Vec<Packet> {
+        let Some(lag) = self.lag.as_mut() else {
+            return self.enc.push(fcps, confidence, timestamp_us).into_iter().collect();
+        };
+        self.waiting.push_back((confidence.copied(), timestamp_us));
+        match lag.push(fcps) {
+            Some(levels) => self.emit(&levels),
+            None => Vec::new(),
+        }
+    }
+
+    fn emit(&mut self, levels: &[i32]) -> Vec<Packet> {
+        let Some((c, ts)) = self.waiting.pop_front() else { return Vec::new() };
+        self.enc.push_planned(levels, c.as_ref(), ts).into_iter().collect()
+    }
+
+    /// Ends the stream: the frames still in the look-ahead, then `End`.
+    pub fn finish(&mut self) -> Vec<Packet> {
+        let rest = self.lag.as_mut().map(FixedLag::flush).unwrap_or_default();
+        let mut out: Vec<Packet> = rest.iter().flat_map(|l| self.emit(l)).collect();
+        out.extend(self.enc.finish());
+        out
+    }
+}
+
+/// Codes a whole clip (header, keyframe pieces, frame packets, `End`) with
+/// timestamps at `fps`, levels decided by `planner`.
 pub fn encode_clip(
     params: &Params,
     frames: &[FcpSet],
@@ -24,29 +100,37 @@ pub fn encode_clip(
     fps: f64,
     size: (u16, u16),
     keyframe: Option<Vec<u8>>,
-    lookahead: bool,
+    planner: Planner,
 ) -> (Vec<Packet>, EncoderStats) {
     let Some(first) = frames.first() else {
         return (vec![Packet::End { seq: 0, frames: 0 }], EncoderStats::default());
     };
-    let mut enc = Encoder::new(params.clone(), first, fps as f32, size.0, size.1);
-    let planned = lookahead.then(|| {
-        let target = crate::lookahead::target_error(enc.params().qscale);
-        let lp = crate::lookahead::LookaheadParams::default();
-        crate::lookahead::plan_for_error(enc.codec_header(), frames, enc.params().keyint, target, &lp).0
-    });
+    let enc = Encoder::new(params.clone(), first, fps as f32, size.0, size.1);
     let mut packets = vec![enc.header()];
     if let Some(k) = keyframe {
         packets.extend(keyframe_packets(&k, KEYFRAME_PIECE));
     }
+    let ts = |i: usize| (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
+    let conf = |i: usize| confidence.and_then(|c| c.get(i));
+    let mut live = match planner {
+        Planner::File => {
+            let mut enc = enc;
+            let target = crate::lookahead::target_error(enc.params().qscale);
+            let lp = crate::lookahead::LookaheadParams::default();
+            let (planned, _) =
+                crate::lookahead::plan_for_error(enc.codec_header(), frames, enc.params().keyint, target, &lp);
+            for (i, levels) in planned.iter().enumerate() {
+                packets.extend(enc.push_planned(levels, conf(i), ts(i)));
+            }
+            packets.extend(enc.finish());
+            return (packets, enc.stats().clone());
+        }
+        Planner::Hold => Live::new(enc, None),
+        Planner::Lag(n) => Live::new(enc, Some(n)),
+    };
     for (i, f) in frames.iter().enumerate() {
-        let ts = (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
-        let c = confidence.and_then(|c| c.get(i));
-        packets.extend(match planned.as_ref().and_then(|p| p.get(i)) {
-            Some(levels) => enc.push_planned(levels, c, ts),
-            None => enc.push(f, c, ts),
-        });
+        packets.extend(live.push(f, conf(i), ts(i)));
     }
-    packets.extend(enc.finish());
-    (packets, enc.stats().clone())
+    packets.extend(live.finish());
+    (packets, live.encoder().stats().clone())
 }

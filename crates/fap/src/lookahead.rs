@@ -89,10 +89,20 @@ fn i_bits(l: i32) -> f64 {
     2.0 + 2.0 * f64::from(31 - m.leading_zeros())
 }
 
+/// Where a window of frames sits in the stream: what the fixed-lag live
+/// planner knows that a whole clip does not need.
+#[derive(Debug, Clone, Copy, Default)]
+struct Origin {
+    /// Frame number of the window's first frame (I-frames fall where it is a multiple of keyint).
+    offset: usize,
+}
+
 /// One channel's best level path for inputs `x` (channel units): a
 /// Viterbi search over the `2·window + 1` levels nearest each frame's input.
 /// `others[t]`, when given, says whether another channel of the group
 /// changes at frame `t` (see [`LookaheadParams::group_flag_bits`]).
+/// `prev`, when given, is the level of the frame before `x[0]` (already
+/// sent): the first frame then pays for its change from it.
 #[allow(clippy::too_many_arguments)]
 fn path(
     x: &[f64],
@@ -104,6 +114,8 @@ fn path(
     keyint: u32,
     p: &LookaheadParams,
     others: Option<&[bool]>,
+    prev: Option<i32>,
+    origin: Origin,
 ) -> Vec<i32> {
     let gflag = p.group_flag_bits;
     const BIG: f64 = 1e9;
@@ -123,7 +135,12 @@ fn path(
             cand[t * width + j] = l;
             let e = (u - f64::from(l)).abs();
             let local = weight * e + if e > max_err { BIG } else { 0.0 };
-            if t == 0 || t % keyint == 0 {
+            let intra = (origin.offset + t) % keyint == 0;
+            if let (0, Some(pl), false) = (t, prev, intra) {
+                let d = l - pl;
+                next[j] = local + if d.abs() > prange { BIG } else { p.lambda * p_bits(d) };
+                back[j] = 0;
+            } else if t == 0 || intra {
                 let (bj, bc) = argmin(&cost, t == 0);
                 next[j] = bc + local + p.lambda * i_bits(l);
                 back[t * width + j] = bj;
@@ -176,6 +193,9 @@ struct Clip<'a> {
     header: &'a CodecHeader,
     frames: &'a [FcpSet],
     keyint: u32,
+    origin: Origin,
+    /// The levels of the frame before `frames[0]`, when already sent.
+    prev: Option<&'a [i32]>,
     /// (step, irange, prange, group) per channel, coding order.
     spec: Vec<(f64, i32, i32, Group)>,
     head_idx: [Option<usize>; 4],
@@ -201,7 +221,16 @@ impl<'a> Clip<'a> {
         let pos = |f: u8| chans.iter().position(|c| c.fap == f);
         let model = &header.model;
         let hf = frames.iter().map(|f| model.head(f).to_faps(&model.fapu)).collect();
-        Clip { header, frames, keyint, spec, head_idx: [pos(50), pos(71), pos(69), pos(70)], hf }
+        Clip {
+            header,
+            frames,
+            keyint,
+            origin: Origin::default(),
+            prev: None,
+            spec,
+            head_idx: [pos(50), pos(71), pos(69), pos(70)],
+            hf,
+        }
     }
 
     fn plan(&self, p: &LookaheadParams) -> Vec<Vec<i32>> {
@@ -215,7 +244,10 @@ impl<'a> Clip<'a> {
         let run = |k: usize, x: &[f64], levels: &mut Vec<Vec<i32>>, others: Option<&[bool]>| {
             let (step, ir, pr, _) = self.spec[k];
             let (w, me) = weight(k);
-            for (t, l) in path(x, step, ir, pr, w, me, self.keyint, p, others).into_iter().enumerate() {
+            let prev = self.prev.and_then(|v| v.get(k).copied());
+            for (t, l) in
+                path(x, step, ir, pr, w, me, self.keyint, p, others, prev, self.origin).into_iter().enumerate()
+            {
                 levels[t][k] = l;
             }
         };
@@ -365,10 +397,93 @@ pub fn plan_for_error(
     best
 }
 
+/// The live encoder's look-ahead: [`plan`] over a sliding window of the
+/// current frame and the `lag` frames after it, from the levels already
+/// sent. A frame's levels are final once `lag` more frames have arrived, so
+/// the call pays `lag` frames of latency for telling jitter from motion.
+/// No clip-wide λ search is possible; λ follows the running mean error
+/// toward `target` instead.
+#[derive(Debug, Clone)]
+pub struct FixedLag {
+    header: CodecHeader,
+    keyint: u32,
+    lag: usize,
+    target: f64,
+    params: LookaheadParams,
+    window: std::collections::VecDeque<FcpSet>,
+    prev: Option<Vec<i32>>,
+    /// Frame number of `window[0]`.
+    next: usize,
+    err: f64,
+}
+
+/// How fast [`FixedLag`]'s running error follows the frames (per frame).
+const ERR_RATE: f64 = 1.0 / 25.0;
+
+impl FixedLag {
+    /// A planner for the stream `header` describes (I-frames every `keyint`
+    /// frames from frame 0), deciding each frame `lag` frames late, holding
+    /// the mean tracked-point error near `target` (% IOD).
+    pub fn new(header: &CodecHeader, keyint: u32, lag: usize, target: f64) -> Self {
+        FixedLag {
+            header: header.clone(),
+            keyint: keyint.max(1),
+            lag,
+            target,
+            params: LookaheadParams { lambda: LAMBDA_TYPICAL, ..LookaheadParams::default() },
+            window: std::collections::VecDeque::with_capacity(lag + 1),
+            prev: None,
+            next: 0,
+            err: target,
+        }
+    }
+
+    /// The look-ahead in frames.
+    pub fn lag(&self) -> usize {
+        self.lag
+    }
+
+    /// Adds the next frame; returns the accumulated levels of the frame
+    /// `lag` frames back once they are decided.
+    pub fn push(&mut self, frame: &FcpSet) -> Option<Vec<i32>> {
+        self.window.push_back(*frame);
+        (self.window.len() > self.lag).then(|| self.decide())
+    }
+
+    /// Decides the frames still waiting (the end of a stream).
+    pub fn flush(&mut self) -> Vec<Vec<i32>> {
+        let mut out = Vec::with_capacity(self.window.len());
+        while !self.window.is_empty() {
+            out.push(self.decide());
+        }
+        out
+    }
+
+    fn decide(&mut self) -> Vec<i32> {
+        let frames: Vec<FcpSet> = self.window.iter().copied().collect();
+        let mut clip = Clip::new(&self.header, &frames, self.keyint);
+        clip.origin = Origin { offset: self.next };
+        clip.prev = self.prev.as_deref();
+        let levels = clip.plan(&self.params).swap_remove(0);
+        let Some(first) = self.window.pop_front() else { return levels };
+        let e = crate::codec::coding_error(&[first], &reconstruct(&self.header, std::slice::from_ref(&levels)))[0];
+        if e.is_finite() {
+            self.err += ERR_RATE * (e - self.err);
+        }
+        // Spend the error budget where the face is busy: more λ (fewer
+        // changes) while under it, less when over.
+        let f = if self.err > self.target { 0.93 } else { 1.03 };
+        self.params.lambda = (self.params.lambda * f).clamp(LAMBDA_RANGE.0, LAMBDA_RANGE.1);
+        self.next += 1;
+        self.prev = Some(levels.clone());
+        levels
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::clip::encode_clip;
+    use crate::clip::{Planner, encode_clip};
     use crate::codec::{Params, coding_error, decode_packets};
     use crate::faps::channel;
     use crate::mapping::derive_untracked;
@@ -407,7 +522,7 @@ mod tests {
     fn planned_error_is_what_the_decoder_shows_and_within_the_budget() {
         let frames = clip();
         let params = Params::default();
-        let (pk, _) = encode_clip(&params, &frames, None, 25.0, (0, 0), None, true);
+        let (pk, _) = encode_clip(&params, &frames, None, 25.0, (0, 0), None, Planner::File);
         let (h, dec) = decode_packets(&pk).unwrap();
         let header = crate::codec::CodecHeader::from_stream(&h).unwrap();
         let planned = plan_for_error(
@@ -430,7 +545,7 @@ mod tests {
     fn plans_stay_inside_the_channel_ranges() {
         let frames = clip();
         let params = Params::default();
-        let (pk, _) = encode_clip(&params, &frames, None, 25.0, (0, 0), None, false);
+        let (pk, _) = encode_clip(&params, &frames, None, 25.0, (0, 0), None, Planner::Hold);
         let Some(crate::packet::Packet::Header(h)) = pk.first() else { panic!("no header") };
         let header = crate::codec::CodecHeader::from_stream(h).unwrap();
         for lambda in [0.01, 0.3, 3.0] {
@@ -452,7 +567,7 @@ mod tests {
         let frames = clip();
         let params = Params::default();
         let run = |la: bool| {
-            let (pk, st) = encode_clip(&params, &frames, None, 25.0, (0, 0), None, la);
+            let (pk, st) = encode_clip(&params, &frames, None, 25.0, (0, 0), None, if la { Planner::File } else { Planner::Hold });
             let dec: Vec<FcpSet> = decode_packets(&pk).unwrap().1.iter().map(|d| d.fcps).collect();
             (st.payload_bytes, coding_error(&frames, &dec)[0])
         };

@@ -80,7 +80,7 @@ proptest! {
             cur
         }).collect();
         let params = Params { qscale: q, keyint, frames_per_packet: k, ..Params::default() };
-        let (pk, _) = fap::clip::encode_clip(&params, &frames, None, 25.0, (640, 490), None, true);
+        let (pk, _) = fap::clip::encode_clip(&params, &frames, None, 25.0, (640, 490), None, fap::clip::Planner::File);
         let (h, dec) = decode_packets(&pk).unwrap();
         prop_assert_eq!(dec.len(), frames.len());
         let header = fap::codec::CodecHeader::from_stream(&h).unwrap();
@@ -88,7 +88,7 @@ proptest! {
         let (plan, _) = fap::lookahead::plan_for_error(&header, &frames, keyint, target, &fap::lookahead::LookaheadParams::default());
         let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
         prop_assert_eq!(&fap::lookahead::reconstruct(&header, &plan), &dec);
-        let (live, _) = fap::clip::encode_clip(&params, &frames, None, 25.0, (640, 490), None, false);
+        let (live, _) = fap::clip::encode_clip(&params, &frames, None, 25.0, (640, 490), None, fap::clip::Planner::Hold);
         let live: Vec<FcpSet> = decode_packets(&live).unwrap().1.iter().map(|d| d.fcps).collect();
         let err = fap::codec::coding_error(&frames, &dec)[0];
         let live_err = fap::codec::coding_error(&frames, &live)[0];

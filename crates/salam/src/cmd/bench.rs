@@ -16,6 +16,8 @@ enum What {
     Relay(super::bench_relay::Args),
     /// Texture-mode fidelity (PSNR/SSIM) of rendered frames, and the H.264 bitrate needed to match it.
     Fidelity(super::bench_fidelity::Args),
+    /// Payload, envelope, file and wire kbit/s per clip: file and live encoders, look-ahead and --max-delay tables.
+    Wire(super::bench_wire::Args),
 }
 
 /// Runs `salam bench`.
@@ -23,5 +25,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Relay(a) => super::bench_relay::run(a),
         What::Fidelity(a) => super::bench_fidelity::run(a),
+        What::Wire(a) => super::bench_wire::run(a),
     }
 }

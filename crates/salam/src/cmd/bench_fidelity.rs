@@ -150,8 +150,8 @@ fn encode_stream(seq: &Seq) -> Result<Stream> {
         None,
         seq.fps,
         (w as u16, h as u16),
-        Some(jpeg.clone()),
-        false,
+        Some(fap::packet::KeyframeImage { rect: [0, 0, w, h], jpeg: jpeg.clone() }.encode()),
+        fap::clip::Planner::Hold,
     );
     let header_bytes = packets.first().map_or(0, |p| p.encode().len()) as u64;
     let neutral = seq.gt[0];

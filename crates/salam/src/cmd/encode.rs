@@ -2,15 +2,19 @@
 //! `.salam` stream; reports the rate, the coding error and bits per FAP.
 
 use anyhow::{Context, bail};
+use fap::clip::Planner;
 use fap::codec::{Params, coding_error, decode_packets};
 use fap::packet::Packet;
 use fap::schema::{FcpSet, Schema, iod};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
-/// websocket (2–4 B) + TCP (20 B) + IPv4 (20 B) + Ethernet-ish framing
-/// overhead assumed per packet when reporting wire rates.
-pub const WIRE_OVERHEAD_BYTES: u64 = 54;
+/// Bytes each websocket message costs on the wire besides the packet, when
+/// reporting wire rates: websocket frame header 6 (client → relay: 2 + the
+/// 4-byte mask; relay → viewer 2, plus the relay's 4-byte stream id) + TCP
+/// 20 + IPv4 20 + Ethernet 14 (without preamble, FCS or gap) — one segment
+/// per message, ACKs not counted (they travel the other way).
+pub const WIRE_OVERHEAD_BYTES: u64 = 60;
 
 /// Code tracked FCPs into a .salam stream of MPEG-4 FAPs.
 ///
@@ -45,21 +49,31 @@ pub struct Args {
     /// Print one JSON object instead of the human report.
     #[arg(long)]
     json: bool,
-    /// Code as a live call does (`salam send`): track and encode frame by
-    /// frame, with no look-ahead. By default a file is tracked whole
-    /// (zero-phase smoothing) and every level is chosen over the whole
-    /// clip; the bitstream is the same.
+    /// Code as a live call does (`salam send`): track frame by frame and
+    /// encode with a few frames of look-ahead (--latency-frames). By default
+    /// a file is tracked whole (zero-phase smoothing) and every level is
+    /// chosen over the whole clip; the bitstream is the same.
     #[arg(long)]
     live: bool,
+    /// With --live: frames of look-ahead (each adds one frame of latency).
+    #[arg(long, default_value_t = fap::clip::DEFAULT_LATENCY_FRAMES, requires = "live")]
+    latency_frames: usize,
 }
 
-struct Input {
-    frames: Vec<FcpSet>,
-    confidence: Option<Vec<[f32; 29]>>,
-    fps: f64,
-    width: u16,
-    height: u16,
-    seq_dir: Option<PathBuf>,
+/// Frames to code, with what the header needs.
+pub struct Input {
+    /// The FCPs of every frame.
+    pub frames: Vec<FcpSet>,
+    /// Per-frame confidences (face-lost frames), if the file has them.
+    pub confidence: Option<Vec<[f32; 29]>>,
+    /// Frame rate.
+    pub fps: f64,
+    /// Source frame size (0 = unknown).
+    pub width: u16,
+    /// See `width`.
+    pub height: u16,
+    /// The sequence folder next to the file, if any (for the keyframe).
+    pub seq_dir: Option<PathBuf>,
 }
 
 fn meta(dir: &Path) -> Option<Value> {
@@ -72,7 +86,9 @@ fn dims(meta: &Option<Value>) -> (u16, u16) {
     (g("width").min(u64::from(u16::MAX)) as u16, g("height").min(u64::from(u16::MAX)) as u16)
 }
 
-fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
+/// Reads a tracks file (fcp29) or a landmarks_ref.json (ibug68), with the
+/// frame rate and size from the file or the folder's meta.json.
+pub fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
     let v: Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -188,10 +204,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let size = (input.width, input.height);
     let conf = input.confidence.as_deref();
+    let planner = if args.live { Planner::Lag(args.latency_frames) } else { Planner::File };
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("encoding {} frames", input.frames.len()));
     let (packets, stats) =
-        fap::clip::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, !args.live);
+        fap::clip::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, planner);
     let file = fap::container::write(&packets);
     std::fs::write(&args.out, &file).with_context(|| format!("{}: cannot write", args.out.display()))?;
     // Decode what we wrote: the error is what a receiver will see.
@@ -214,8 +231,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ks.dedup();
     for k in ks {
         let p = Params { frames_per_packet: k, ..params.clone() };
-        let (_, s) = fap::clip::encode_clip(&p, &input.frames, conf, input.fps, size, None, !args.live);
-        let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * s.packets) as f64;
+        let (_, s) = fap::clip::encode_clip(&p, &input.frames, conf, input.fps, size, None, planner);
+        let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * (s.packets + s.keepalives)) as f64;
         wire.push(
             json!({"frames_per_packet": k, "packets": s.packets, "envelope_kbps": kbps(s.packet_bytes as f64),
             "wire_kbps": kbps(bytes), "payload_kbps": kbps(s.payload_bytes as f64)}),

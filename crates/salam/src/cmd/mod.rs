@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_fidelity;
 pub mod bench_relay;
+pub mod bench_wire;
 pub mod decode;
 pub mod demo;
 pub mod encode;

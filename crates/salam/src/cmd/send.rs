@@ -40,6 +40,19 @@ pub struct Args {
     /// Give up after this many failed connection attempts in a row.
     #[arg(long, default_value_t = 8)]
     retries: u32,
+    /// Live input: frames of look-ahead for the encoder (each adds one frame of latency).
+    #[arg(long, default_value_t = fap::clip::DEFAULT_LATENCY_FRAMES)]
+    latency_frames: usize,
+    /// Live input: batch frames into one message for up to this many ms (0 = a message per changed frame).
+    #[arg(long, default_value_t = 0.0)]
+    max_delay: f64,
+}
+
+/// Frames per packet for a batching delay: the first frame of a packet
+/// waits for the frames of the next `max_delay_ms`.
+pub fn frames_per_packet(max_delay_ms: f64, fps: f64) -> u8 {
+    let n = (max_delay_ms.max(0.0) * fps / 1000.0 + 1e-9).floor() + 1.0;
+    n.clamp(1.0, f64::from(fap::packet::MAX_FRAMES)) as u8
 }
 
 /// Microseconds since the Unix epoch: the stream header's epoch is wall-clock
@@ -66,6 +79,7 @@ fn is_salam(p: &Path) -> bool {
 /// Runs `salam send`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.max_rate > 0.0 && args.max_rate.is_finite(), "--max-rate must be positive");
+    anyhow::ensure!(args.max_delay >= 0.0 && args.max_delay.is_finite(), "--max-delay must be ≥ 0 ms");
     let source = if is_salam(&args.input) {
         let bytes =
             std::fs::read(&args.input).with_context(|| format!("{}: cannot read", args.input.display()))?;
@@ -82,16 +96,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let keyframe = Arc::new(AtomicBool::new(false));
     let (tx, rx) = mpsc::channel::<Packet>(64);
     let kf = keyframe.clone();
+    let retries = args.retries;
     let producer = std::thread::spawn(move || -> anyhow::Result<()> {
         match source {
             Source::Replay(packets) => replay(packets, &tx, args.realtime, args.max_rate),
-            Source::Live => {
-                live(&args.input, args.init.as_deref(), args.fps, &tx, &kf, args.realtime, args.max_rate)
-            }
+            Source::Live => live(&args, &tx, &kf),
         }
     });
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
-    let sent = rt.block_on(publish(target, rx, keyframe, args.retries));
+    let sent = rt.block_on(publish(target, rx, keyframe, retries));
     // The producer stops on its own once the receiver is gone.
     let produced = producer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))?;
     let stats = sent?;
@@ -157,15 +170,8 @@ fn replay(
     Ok(())
 }
 
-fn live(
-    seq: &Path,
-    init: Option<&Path>,
-    fps: Option<f64>,
-    tx: &mpsc::Sender<Packet>,
-    keyframe: &AtomicBool,
-    realtime: bool,
-    max_rate: f64,
-) -> anyhow::Result<()> {
+fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow::Result<()> {
+    let (seq, init, realtime, max_rate) = (&args.input, args.init.as_deref(), args.realtime, args.max_rate);
     let mut src = sender::input::FrameSource::open(seq)?;
     let init_path = match init {
         Some(p) => p.to_path_buf(),
@@ -176,24 +182,27 @@ fn live(
     };
     let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
     let init = sender::init::load_init(&init_path, first.width, first.height)?;
-    let fps = fps.or(src.fps()).unwrap_or(25.0);
+    let fps = args.fps.or(src.fps()).unwrap_or(25.0);
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
     let mut tracker = sender::Tracker::new(sender::Method::default(), &first, &init);
     let start = Instant::now();
     let epoch = now_us();
-    let mut enc =
-        fap::codec::Encoder::new(fap::codec::Params::default(), &init, fps as f32, w, h).with_epoch(epoch);
+    let params = fap::codec::Params {
+        frames_per_packet: frames_per_packet(args.max_delay, fps),
+        ..fap::codec::Params::default()
+    };
+    let enc = fap::codec::Encoder::new(params, &init, fps as f32, w, h).with_epoch(epoch);
     if tx.blocking_send(enc.header()).is_err() {
         return Ok(());
     }
+    let mut enc = fap::clip::Live::new(enc, Some(args.latency_frames));
     // Capture time: when realtime, when the frame was due (a camera's clock);
     // otherwise frames are numbered one after another.
     let mut frame = |fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP], captured: u64| -> bool {
         if keyframe.swap(false, Ordering::Relaxed) {
-            enc.request_intra();
+            enc.encoder().request_intra();
         }
-        let out = enc.push(fcps, Some(conf), captured);
-        out.is_none_or(|p| tx.blocking_send(p).is_ok())
+        enc.push(fcps, Some(conf), captured).into_iter().all(|p| tx.blocking_send(p).is_ok())
     };
     if !frame(&init, &[1.0; fap::NUM_FCP], epoch) {
         return Ok(());

@@ -1,0 +1,160 @@
+//! `salam bench wire`: what a call costs on the link, per clip — payload,
+//! envelope, whole `.salam` file and wire kbit/s (websocket + TCP/IPv4 +
+//! Ethernet headers, [`super::encode::WIRE_OVERHEAD_BYTES`] per message),
+//! for the file encoder and the live one at each look-ahead, and the wire
+//! rate of the live encoder at each `--max-delay`. Input: each clip's
+//! reference points (synth: `fcp_gt.json`, real: `landmarks_ref.json`), so
+//! the numbers are the coder's, not the tracker's.
+
+use anyhow::{Context, bail};
+use fap::clip::{Planner, encode_clip};
+use fap::codec::{Params, coding_error, decode_packets};
+use fap::schema::FcpSet;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `salam bench wire`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Clip folders, or folders of clip folders (each with fcp_gt.json or landmarks_ref.json).
+    #[arg(required = true)]
+    clips: Vec<PathBuf>,
+    /// Look-ahead values (frames) of the live encoder to measure.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2,3,5,10")]
+    latency_frames: Vec<usize>,
+    /// Batching delays (ms) to measure the live wire rate at.
+    #[arg(long, value_delimiter = ',', default_value = "0,100,200")]
+    max_delay: Vec<f64>,
+    /// Print one JSON object instead of the tables.
+    #[arg(long)]
+    json: bool,
+}
+
+fn clip_dirs(roots: &[PathBuf]) -> Vec<PathBuf> {
+    let is_clip = |p: &Path| p.join("fcp_gt.json").is_file() || p.join("landmarks_ref.json").is_file();
+    let mut out = vec![];
+    for r in roots {
+        if is_clip(r) {
+            out.push(r.clone());
+            continue;
+        }
+        let mut sub: Vec<PathBuf> = std::fs::read_dir(r)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.is_dir())
+            .collect();
+        sub.sort();
+        out.extend(clip_dirs(&sub).into_iter().filter(|p| is_clip(p)));
+    }
+    out
+}
+
+/// One encoder run on one clip: rates (kbit/s) and coding error (% IOD).
+struct Run {
+    payload: f64,
+    envelope: f64,
+    file: f64,
+    wire: f64,
+    mean: f64,
+    max: f64,
+}
+
+fn run_one(input: &super::encode::Input, planner: Planner, params: &Params) -> anyhow::Result<Run> {
+    let size = (input.width, input.height);
+    let conf = input.confidence.as_deref();
+    let (pk, st) = encode_clip(params, &input.frames, conf, input.fps, size, None, planner);
+    let (_, dec) = decode_packets(&pk).context("decoding our own stream")?;
+    let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
+    if dec.len() != input.frames.len() {
+        bail!("decoded {} frames of {}", dec.len(), input.frames.len());
+    }
+    let [mean, max, _, _] = coding_error(&input.frames, &dec);
+    let kbps = |b: f64| b * 8.0 / (input.frames.len() as f64 / input.fps) / 1000.0;
+    let messages = st.packets + st.keepalives;
+    Ok(Run {
+        payload: kbps(st.payload_bytes as f64),
+        envelope: kbps((st.packet_bytes - st.payload_bytes) as f64),
+        file: kbps(fap::container::write(&pk).len() as f64),
+        wire: kbps((st.packet_bytes + super::encode::WIRE_OVERHEAD_BYTES * messages) as f64),
+        mean,
+        max,
+    })
+}
+
+fn row(r: &Run) -> Value {
+    json!({"payload_kbps": r.payload, "envelope_kbps": r.envelope, "file_kbps": r.file, "wire_kbps": r.wire,
+        "error_mean_pct_iod": r.mean, "error_max_pct_iod": r.max})
+}
+
+/// Runs `salam bench wire`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let dirs = clip_dirs(&a.clips);
+    if dirs.is_empty() {
+        bail!("no clip folders (with fcp_gt.json or landmarks_ref.json) under {:?}", a.clips);
+    }
+    let mut clips = vec![];
+    for d in &dirs {
+        let file = ["fcp_gt.json", "landmarks_ref.json"].map(|f| d.join(f)).into_iter().find(|p| p.is_file());
+        let Some(file) = file else { continue };
+        let input = super::encode::load_json(&file, None)?;
+        let name = d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let p = Params::default();
+        let file_enc = run_one(&input, Planner::File, &p).with_context(|| name.clone())?;
+        let hold = run_one(&input, Planner::Hold, &p).with_context(|| name.clone())?;
+        let mut lags = vec![];
+        for &n in &a.latency_frames {
+            lags.push((n, run_one(&input, Planner::Lag(n), &p).with_context(|| name.clone())?));
+        }
+        let mut delays = vec![];
+        for &ms in &a.max_delay {
+            let fpp = super::send::frames_per_packet(ms, input.fps);
+            let q = Params { frames_per_packet: fpp, ..Params::default() };
+            delays.push((ms, run_one(&input, Planner::LIVE, &q).with_context(|| name.clone())?));
+        }
+        clips.push((name, input.fps, input.frames.len(), file_enc, hold, lags, delays));
+    }
+    if a.json {
+        let v: Vec<Value> = clips
+            .iter()
+            .map(|(name, fps, n, f, h, lags, delays)| {
+                json!({"clip": name, "fps": fps, "frames": n, "file": row(f), "live_hold": row(h),
+                "live": lags.iter().map(|(k, r)| json!({"latency_frames": k, "run": row(r)})).collect::<Vec<_>>(),
+                "max_delay": delays.iter().map(|(ms, r)| json!({"max_delay_ms": ms, "run": row(r)})).collect::<Vec<_>>()})
+            })
+            .collect();
+        println!("{}", json!({"wire_overhead_bytes": super::encode::WIRE_OVERHEAD_BYTES, "clips": v}));
+        return Ok(());
+    }
+    println!("File encoder and live encoders, 1 frame per message (kbit/s; error % IOD mean/max on the tracked points):");
+    println!("| clip | file: payload / envelope / whole file / wire | err | live hold: payload / wire | err |");
+    println!("|---|---|---|---|---|");
+    for (name, _, _, f, h, _, _) in &clips {
+        println!(
+            "| {name} | {:.3} / {:.3} / {:.3} / {:.2} | {:.2} / {:.2} | {:.3} / {:.2} | {:.2} / {:.2} |",
+            f.payload, f.envelope, f.file, f.wire, f.mean, f.max, h.payload, h.wire, h.mean, h.max
+        );
+    }
+    println!("\nLive look-ahead (--latency-frames N): payload kbit/s, error mean/max % IOD");
+    let head: Vec<String> = a.latency_frames.iter().map(|n| format!("N={n}")).collect();
+    println!("| clip | {} |", head.join(" | "));
+    println!("|---|{}", "---|".repeat(head.len()));
+    for (name, _, _, _, _, lags, _) in &clips {
+        let cells: Vec<String> =
+            lags.iter().map(|(_, r)| format!("{:.3} ({:.2}/{:.2})", r.payload, r.mean, r.max)).collect();
+        println!("| {name} | {} |", cells.join(" | "));
+    }
+    println!(
+        "\nLive wire rate by --max-delay (default look-ahead; +{} B per message): wire kbit/s (envelope kbit/s)",
+        super::encode::WIRE_OVERHEAD_BYTES
+    );
+    let head: Vec<String> = a.max_delay.iter().map(|ms| format!("{ms} ms")).collect();
+    println!("| clip | {} |", head.join(" | "));
+    println!("|---|{}", "---|".repeat(head.len()));
+    for (name, _, _, _, _, _, delays) in &clips {
+        let cells: Vec<String> = delays.iter().map(|(_, r)| format!("{:.2} ({:.3})", r.wire, r.envelope)).collect();
+        println!("| {name} | {} |", cells.join(" | "));
+    }
+    Ok(())
+}
