@@ -51,8 +51,15 @@ fn bench(c: &mut Criterion) {
     // the same decode.
     g.bench_function("lookahead-encode+decode/1fpp", |b| {
         b.iter(|| {
-            let (pk, _) =
-                fap::clip::encode_clip(&Params::default(), &frames, None, 25.0, (640, 490), None, fap::clip::Planner::File);
+            let (pk, _) = fap::clip::encode_clip(
+                &Params::default(),
+                &frames,
+                None,
+                25.0,
+                (640, 490),
+                None,
+                fap::clip::Planner::File,
+            );
             black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
         })
     });

@@ -34,7 +34,15 @@ fn load(dir: &Path) -> Option<(Vec<FcpSet>, f64)> {
 
 /// (payload kbit/s, tracked mean, tracked max, all mean, all max).
 pub fn measure(frames: &[FcpSet], fps: f64, params: Params, lookahead: bool) -> [f64; 5] {
-    let (pk, st) = encode_clip(&params, frames, None, fps, (0, 0), None, if lookahead { Planner::File } else { Planner::LIVE });
+    let (pk, st) = encode_clip(
+        &params,
+        frames,
+        None,
+        fps,
+        (0, 0),
+        None,
+        if lookahead { Planner::File } else { Planner::live(fps) },
+    );
     let (_, dec) = decode_packets(&pk).expect("own stream decodes");
     let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
     let [tmean, tmax, amean, amax] = coding_error(frames, &dec);

@@ -15,13 +15,22 @@ use std::collections::VecDeque;
 /// enough that frame packets interleave with them on a slow link.
 pub const KEYFRAME_PIECE: usize = 1024;
 
-/// The live encoder's default look-ahead in frames (`--latency-frames`),
-/// from the measured table in the README (Coding → live look-ahead).
-pub const DEFAULT_LATENCY_FRAMES: usize = 2;
+/// The live encoder's default look-ahead, as latency (`--latency-frames`
+/// defaults to the frames in it: 3 at 30 fps, 2 at 25). From the measured
+/// table in the README (Coding → live look-ahead): the first N at which
+/// every clip's payload is ≤ 1.0 kbit/s, and no more than 100 ms.
+pub const DEFAULT_LATENCY_MS: f64 = 100.0;
 
-/// The mean tracked-point error (% IOD) the live look-ahead aims at: a
-/// little under the 1 % bound, as its λ control only follows the error.
-pub const LIVE_TARGET_ERROR: f64 = 0.85;
+/// The default look-ahead in frames at `fps`.
+pub fn default_latency_frames(fps: f64) -> usize {
+    let fps = if fps.is_finite() && fps > 0.0 { fps } else { 25.0 };
+    (DEFAULT_LATENCY_MS * fps / 1000.0 + 1e-9).floor() as usize
+}
+
+/// The mean tracked-point error (% IOD) the live look-ahead aims at,
+/// at the default qscale: just under the 1 % bound (measured: clips land
+/// 0.01–0.02 below it, as the λ control follows the running error).
+pub const LIVE_TARGET_ERROR: f64 = 0.98;
 
 /// Who decides the levels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,8 +45,10 @@ pub enum Planner {
 }
 
 impl Planner {
-    /// What `salam send` runs by default.
-    pub const LIVE: Planner = Planner::Lag(DEFAULT_LATENCY_FRAMES);
+    /// What `salam send` runs by default at `fps`.
+    pub fn live(fps: f64) -> Planner {
+        Planner::Lag(default_latency_frames(fps))
+    }
 }
 
 /// A live encoder: frames in, packets out, with the planner's look-ahead
@@ -55,7 +66,12 @@ impl Live {
     pub fn new(enc: Encoder, latency_frames: Option<usize>) -> Self {
         let lag = latency_frames.map(|n| {
             let keyint = enc.params().keyint;
-            FixedLag::new(enc.codec_header(), keyint, n, LIVE_TARGET_ERROR * f64::from(enc.params().qscale) / 32.0)
+            FixedLag::new(
+                enc.codec_header(),
+                keyint,
+                n,
+                LIVE_TARGET_ERROR * f64::from(enc.params().qscale) / 32.0,
+            )
         });
         Live { enc, lag, waiting: VecDeque::new() }
     }
@@ -66,7 +82,12 @@ impl Live {
     }
 
     /// Codes one frame captured at `timestamp_us`; returns what is ready.
-    pub fn push(&mut self, fcps: &FcpSet, confidence: Option<&[f32; NUM_FCP]>, timestamp_us: u64) -> Vec<Packet> {
+    pub fn push(
+        &mut self,
+        fcps: &FcpSet,
+        confidence: Option<&[f32; NUM_FCP]>,
+        timestamp_us: u64,
+    ) -> Vec<Packet> {
         let Some(lag) = self.lag.as_mut() else {
             return self.enc.push(fcps, confidence, timestamp_us).into_iter().collect();
         };
@@ -117,8 +138,13 @@ pub fn encode_clip(
             let mut enc = enc;
             let target = crate::lookahead::target_error(enc.params().qscale);
             let lp = crate::lookahead::LookaheadParams::default();
-            let (planned, _) =
-                crate::lookahead::plan_for_error(enc.codec_header(), frames, enc.params().keyint, target, &lp);
+            let (planned, _) = crate::lookahead::plan_for_error(
+                enc.codec_header(),
+                frames,
+                enc.params().keyint,
+                target,
+                &lp,
+            );
             for (i, levels) in planned.iter().enumerate() {
                 packets.extend(enc.push_planned(levels, conf(i), ts(i)));
             }

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Version of the payload bitstream inside the envelope.
-pub const BITSTREAM_VERSION: u8 = 2;
+pub const BITSTREAM_VERSION: u8 = 3;
 
 /// With nothing to send, the encoder still emits a keep-alive this often
 /// (seconds of stream time), so a receiver can tell a still face from a dead link.
@@ -262,7 +262,7 @@ impl Encoder {
         params.qscale = params.qscale.max(1);
         params.keyint = params.keyint.max(1);
         params.frames_per_packet = params.frames_per_packet.clamp(1, MAX_FRAMES);
-        let model = NeutralModel::new(neutral);
+        let model = NeutralModel::for_stream(neutral);
         let channels: Vec<ChannelSpec> = CHANNELS
             .iter()
             .map(|c| ChannelSpec { fap: c.fap, step: step_for(c, params.qscale, &model) })

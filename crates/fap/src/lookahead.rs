@@ -245,8 +245,9 @@ impl<'a> Clip<'a> {
             let (step, ir, pr, _) = self.spec[k];
             let (w, me) = weight(k);
             let prev = self.prev.and_then(|v| v.get(k).copied());
-            for (t, l) in
-                path(x, step, ir, pr, w, me, self.keyint, p, others, prev, self.origin).into_iter().enumerate()
+            for (t, l) in path(x, step, ir, pr, w, me, self.keyint, p, others, prev, self.origin)
+                .into_iter()
+                .enumerate()
             {
                 levels[t][k] = l;
             }
@@ -466,7 +467,9 @@ impl FixedLag {
         clip.prev = self.prev.as_deref();
         let levels = clip.plan(&self.params).swap_remove(0);
         let Some(first) = self.window.pop_front() else { return levels };
-        let e = crate::codec::coding_error(&[first], &reconstruct(&self.header, std::slice::from_ref(&levels)))[0];
+        let e =
+            crate::codec::coding_error(&[first], &reconstruct(&self.header, std::slice::from_ref(&levels)))
+                [0];
         if e.is_finite() {
             self.err += ERR_RATE * (e - self.err);
         }
@@ -567,7 +570,15 @@ mod tests {
         let frames = clip();
         let params = Params::default();
         let run = |la: bool| {
-            let (pk, st) = encode_clip(&params, &frames, None, 25.0, (0, 0), None, if la { Planner::File } else { Planner::Hold });
+            let (pk, st) = encode_clip(
+                &params,
+                &frames,
+                None,
+                25.0,
+                (0, 0),
+                None,
+                if la { Planner::File } else { Planner::Hold },
+            );
             let dec: Vec<FcpSet> = decode_packets(&pk).unwrap().1.iter().map(|d| d.fcps).collect();
             (st.payload_bytes, coding_error(&frames, &dec)[0])
         };

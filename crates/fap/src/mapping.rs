@@ -177,7 +177,11 @@ pub fn derive_untracked(neutral: &FcpSet, canon: &mut FcpSet) {
 /// Everything both ends know about the neutral face.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NeutralModel {
-    /// The neutral FCPs (frame 1), image pixels.
+    /// The neutral FCPs (frame 1), image pixels. Serialised in
+    /// [`NEUTRAL_UNIT`]s (zigzag varints: 2 bytes per coordinate instead of
+    /// 4); the codec only sends models made by [`NeutralModel::for_stream`],
+    /// whose points lie on that grid, so the round trip is exact.
+    #[serde(with = "fixed_fcps")]
     pub fcps: FcpSet,
     /// The face frame measured on them.
     pub frame: FaceFrame,
@@ -188,7 +192,32 @@ pub struct NeutralModel {
     pub nose_depth: f32,
 }
 
+/// The grid of the neutral FCPs a stream header carries, px.
+pub const NEUTRAL_UNIT: f32 = 0.125;
+
+/// Neutral FCPs as i32 multiples of [`NEUTRAL_UNIT`] (postcard: zigzag varints).
+mod fixed_fcps {
+    use super::{FcpSet, NEUTRAL_UNIT, NUM_FCP};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(f: &FcpSet, s: S) -> Result<S::Ok, S::Error> {
+        let q: [[i32; 2]; NUM_FCP] = f.map(|p| p.map(|v| (v / NEUTRAL_UNIT).round() as i32));
+        q.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<FcpSet, D::Error> {
+        let q = <[[i32; 2]; NUM_FCP]>::deserialize(d)?;
+        Ok(q.map(|p| p.map(|v| v as f32 * NEUTRAL_UNIT)))
+    }
+}
+
 impl NeutralModel {
+    /// The model a stream header carries: measured on the neutral FCPs
+    /// rounded to [`NEUTRAL_UNIT`], so the header reproduces it exactly.
+    pub fn for_stream(neutral: &FcpSet) -> NeutralModel {
+        NeutralModel::new(&neutral.map(|p| p.map(|v| (v / NEUTRAL_UNIT).round() * NEUTRAL_UNIT)))
+    }
+
     /// Measures the model on the neutral (first-frame) FCPs.
     pub fn new(neutral: &FcpSet) -> NeutralModel {
         let frame = FaceFrame::measure(neutral);

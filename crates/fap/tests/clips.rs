@@ -1,15 +1,17 @@
-//! The numbers on the shared clips, at default settings, on the
-//! references as input (synth: exact `fcp_gt.json`; real: dlib, through the
-//! fcp29 schema): coding error (decoded vs input FCPs over the 13 tracked
-//! points) mean ≤ 1 % and max ≤ 3 % of the inter-ocular distance on all 10
-//! clips, with both encoders. The file encoder (whole-clip look-ahead, what
-//! `salam encode` runs) keeps the payload ≤ 1.0 kbit/s on every clip; the
-//! live encoder (frame by frame, what `salam send` runs) cannot tell jitter
-//! from motion and is held to 0.4 (synth) and 1.35 kbit/s (real), what it
-//! meets today.
+//! The numbers on the shared clips and the bundled sample, at
+//! default settings, on the references as input (synth: exact
+//! `fcp_gt.json`; real: dlib, through the fcp29 schema), measured on what
+//! the decoder makes of the bytes:
+//! * the live encoder (`salam send`: default look-ahead, no clip-wide
+//!   search, so nothing here holds by construction): payload ≤ 1.0 kbit/s,
+//!   coding error (13 tracked points) mean ≤ 1 % and max ≤ 3 % of the IOD;
+//! * the file encoder (`salam encode`): the whole `.salam` file without
+//!   keyframe ≤ 1.2 kbit/s, max error ≤ 3 % (its mean is what its λ search
+//!   aims at, 0.95 %, so only the decoder-side equality is checked, in
+//!   `fap::lookahead`'s tests).
 //! Needs `../shared/data`; skipped with a message if absent, failed under CI.
 
-use fap::clip::encode_clip;
+use fap::clip::{Planner, encode_clip};
 use fap::codec::{Params, coding_error, decode_packets};
 use fap::schema::{FcpSet, Schema};
 use std::path::{Path, PathBuf};
@@ -40,36 +42,55 @@ fn load(dir: &Path) -> (Vec<FcpSet>, f64) {
     (out, fps)
 }
 
+fn clips() -> Vec<PathBuf> {
+    let Some(data) = shared() else { return vec![] };
+    let mut dirs: Vec<PathBuf> = ["synth", "real"]
+        .iter()
+        .flat_map(|set| std::fs::read_dir(data.join(set)).unwrap().map(|e| e.unwrap().path()))
+        .filter(|p| p.join("meta.json").exists())
+        .collect();
+    dirs.sort();
+    assert!(dirs.len() >= 10, "{} clips", dirs.len());
+    dirs.push(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam")));
+    dirs
+}
+
+fn kbps(bytes: usize, frames: usize, fps: f64) -> f64 {
+    bytes as f64 * 8.0 / (frames as f64 / fps) / 1000.0
+}
+
 #[test]
-fn default_settings_meet_the_bounds_on_every_clip() {
-    let Some(data) = shared() else { return };
-    let mut seen = 0;
-    for set in ["synth", "real"] {
-        let mut dirs: Vec<PathBuf> = std::fs::read_dir(data.join(set))
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.join("meta.json").exists())
-            .collect();
-        dirs.sort();
-        for d in dirs {
-            let (frames, fps) = load(&d);
-            for lookahead in [true, false] {
-                let (pk, st) = encode_clip(&Params::default(), &frames, None, fps, (0, 0), None, lookahead);
-                let kbps = st.payload_bytes as f64 * 8.0 / (frames.len() as f64 / fps) / 1000.0;
-                let dec: Vec<FcpSet> = decode_packets(&pk).unwrap().1.iter().map(|d| d.fcps).collect();
-                let [mean, max, _, _] = coding_error(&frames, &dec);
-                let name = format!("{} ({})", d.display(), if lookahead { "file" } else { "live" });
-                eprintln!("{name}: {kbps:.3} kbit/s, error mean {mean:.3} max {max:.3} % IOD");
-                assert!(mean <= 1.0 && max <= 3.0, "{name}: error mean {mean} max {max}");
-                let cap = match (lookahead, set) {
-                    (true, _) => 1.0,
-                    (false, "synth") => 0.4,
-                    (false, _) => 1.35,
-                };
-                assert!(kbps <= cap, "{name}: {kbps} kbit/s");
-            }
-            seen += 1;
-        }
+fn live_encoder_meets_the_targets_on_every_clip() {
+    for d in clips() {
+        let (frames, fps) = load(&d);
+        let (pk, st) = encode_clip(&Params::default(), &frames, None, fps, (0, 0), None, Planner::live(fps));
+        let rate = kbps(st.payload_bytes as usize, frames.len(), fps);
+        let dec: Vec<FcpSet> = decode_packets(&pk).unwrap().1.iter().map(|d| d.fcps).collect();
+        assert_eq!(dec.len(), frames.len());
+        let [mean, max, _, _] = coding_error(&frames, &dec);
+        eprintln!("{} (live): {rate:.3} kbit/s, error mean {mean:.3} max {max:.3} % IOD", d.display());
+        assert!(rate <= 1.0, "{}: {rate} kbit/s", d.display());
+        assert!(mean <= 1.0 && max <= 3.0, "{}: error mean {mean} max {max}", d.display());
     }
-    assert_eq!(seen, 10);
+}
+
+#[test]
+fn file_encoder_whole_file_fits_and_no_frame_strays() {
+    for d in clips() {
+        let (frames, fps) = load(&d);
+        let params = Params { frames_per_packet: fap::packet::MAX_FRAMES, ..Params::default() };
+        let (pk, _) = encode_clip(&params, &frames, None, fps, (0, 0), None, Planner::File);
+        let file = fap::container::write(&pk);
+        let rate = kbps(file.len(), frames.len(), fps);
+        let back = fap::container::read(&file).unwrap();
+        let dec: Vec<FcpSet> = decode_packets(&back).unwrap().1.iter().map(|d| d.fcps).collect();
+        assert_eq!(dec.len(), frames.len());
+        let [mean, max, _, _] = coding_error(&frames, &dec);
+        eprintln!(
+            "{} (file): whole file {rate:.3} kbit/s, error mean {mean:.3} max {max:.3} % IOD",
+            d.display()
+        );
+        assert!(rate <= 1.2, "{}: whole file {rate} kbit/s", d.display());
+        assert!(max <= 3.0, "{}: error max {max}", d.display());
+    }
 }

@@ -22,7 +22,7 @@ proptest! {
     #[test]
     fn random_fap_sequences_decode_within_half_a_step(seed in any::<u64>(), q in 4u16..64, k in 1u8..6) {
         let n0 = neutral();
-        let model = NeutralModel::new(&n0);
+        let model = NeutralModel::for_stream(&n0); // the model the header carries
         let params = Params { qscale: q, frames_per_packet: k, keyint: 17, hold: 0.5, smoothing: 1.0, rate_budget: 0.0, ..Params::default() };
         let mut enc = Encoder::new(params, &n0, 25.0, 640, 490);
         let steps: Vec<(u8, u32)> = enc.codec_header().channels.iter().map(|c| (c.fap, c.step)).collect();

@@ -52,10 +52,10 @@ fn make(name: &str) -> Vec<Packet> {
             None,
         ),
         _ => {
-            // A face that holds still for 45 frames (1.8 s): skipped frames, a
+            // A face that holds still for 60 frames (2.4 s): skipped frames, a
             // keep-alive, a skip past the 4-bit field, then motion again.
             frames = sample[..30].to_vec();
-            frames.extend(std::iter::repeat_n(sample[29], 45));
+            frames.extend(std::iter::repeat_n(sample[29], 60));
             frames.extend_from_slice(&sample[30..60]);
             (Params { keyint: 100, ..Params::default() }, frames.len(), None, None, None)
         }
@@ -193,7 +193,7 @@ fn vectors_cover_what_they_claim() {
     assert!(
         pk.iter().any(|p| matches!(p, Packet::Frame(f) if matches!(f.start, Start::After(s) if s >= 15)))
     );
-    assert_eq!(decode_packets(&pk).unwrap().1.len(), 105);
+    assert_eq!(decode_packets(&pk).unwrap().1.len(), 120);
     // The envelope costs at most 2 bytes per frame packet in every vector but the I packets.
     for name in NAMES {
         for p in read(name) {

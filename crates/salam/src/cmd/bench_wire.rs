@@ -2,7 +2,7 @@
 //! envelope, whole `.salam` file and wire kbit/s (websocket + TCP/IPv4 +
 //! Ethernet headers, [`super::encode::WIRE_OVERHEAD_BYTES`] per message),
 //! for the file encoder and the live one at each look-ahead, and the wire
-//! rate of the live encoder at each `--max-delay`. Input: each clip's
+//! rate of the live encoder (default look-ahead) at each `--max-delay`. Input: each clip's
 //! reference points (synth: `fcp_gt.json`, real: `landmarks_ref.json`), so
 //! the numbers are the coder's, not the tracker's.
 
@@ -99,9 +99,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let file = ["fcp_gt.json", "landmarks_ref.json"].map(|f| d.join(f)).into_iter().find(|p| p.is_file());
         let Some(file) = file else { continue };
         let input = super::encode::load_json(&file, None)?;
-        let name = d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let name =
+            d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned());
         let p = Params::default();
-        let file_enc = run_one(&input, Planner::File, &p).with_context(|| name.clone())?;
+        // A file is not latency-bound: as many frames per packet as the envelope allows.
+        let whole = Params { frames_per_packet: fap::packet::MAX_FRAMES, ..Params::default() };
+        let file_enc = run_one(&input, Planner::File, &whole).with_context(|| name.clone())?;
         let hold = run_one(&input, Planner::Hold, &p).with_context(|| name.clone())?;
         let mut lags = vec![];
         for &n in &a.latency_frames {
@@ -111,7 +114,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         for &ms in &a.max_delay {
             let fpp = super::send::frames_per_packet(ms, input.fps);
             let q = Params { frames_per_packet: fpp, ..Params::default() };
-            delays.push((ms, run_one(&input, Planner::LIVE, &q).with_context(|| name.clone())?));
+            delays.push((ms, run_one(&input, Planner::live(input.fps), &q).with_context(|| name.clone())?));
         }
         clips.push((name, input.fps, input.frames.len(), file_enc, hold, lags, delays));
     }
@@ -127,8 +130,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("{}", json!({"wire_overhead_bytes": super::encode::WIRE_OVERHEAD_BYTES, "clips": v}));
         return Ok(());
     }
-    println!("File encoder and live encoders, 1 frame per message (kbit/s; error % IOD mean/max on the tracked points):");
-    println!("| clip | file: payload / envelope / whole file / wire | err | live hold: payload / wire | err |");
+    println!(
+        "File encoder (16 frames per packet) and live hold-band encoder (1 frame per message); kbit/s, error % IOD mean/max on the tracked points:"
+    );
+    println!(
+        "| clip | file: payload / envelope / whole file / wire | err | live hold: payload / wire | err |"
+    );
     println!("|---|---|---|---|---|");
     for (name, _, _, f, h, _, _) in &clips {
         println!(
@@ -153,7 +160,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     println!("| clip | {} |", head.join(" | "));
     println!("|---|{}", "---|".repeat(head.len()));
     for (name, _, _, _, _, _, delays) in &clips {
-        let cells: Vec<String> = delays.iter().map(|(_, r)| format!("{:.2} ({:.3})", r.wire, r.envelope)).collect();
+        let cells: Vec<String> =
+            delays.iter().map(|(_, r)| format!("{:.2} ({:.3})", r.wire, r.envelope)).collect();
         println!("| {name} | {} |", cells.join(" | "));
     }
     Ok(())

@@ -55,9 +55,10 @@ pub struct Args {
     /// chosen over the whole clip; the bitstream is the same.
     #[arg(long)]
     live: bool,
-    /// With --live: frames of look-ahead (each adds one frame of latency).
-    #[arg(long, default_value_t = fap::clip::DEFAULT_LATENCY_FRAMES, requires = "live")]
-    latency_frames: usize,
+    /// With --live: frames of look-ahead, each adding a frame of latency
+    /// (default: as many as fit in 100 ms — 3 at 30 fps, 2 at 25).
+    #[arg(long, requires = "live")]
+    latency_frames: Option<usize>,
 }
 
 /// Frames to code, with what the header needs.
@@ -204,7 +205,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let size = (input.width, input.height);
     let conf = input.confidence.as_deref();
-    let planner = if args.live { Planner::Lag(args.latency_frames) } else { Planner::File };
+    let planner = match (args.live, args.latency_frames) {
+        (false, _) => Planner::File,
+        (true, Some(n)) => Planner::Lag(n),
+        (true, None) => Planner::live(input.fps),
+    };
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("encoding {} frames", input.frames.len()));
     let (packets, stats) =

@@ -7,8 +7,8 @@
 //! It uses the same library calls as `track`, `encode` and `decode`, so what
 //! it reports is what users get. Writes `report.json` and `report.html`.
 
-use fap::clip::Planner;
 use anyhow::{Context, Result, bail};
+use fap::clip::Planner;
 use fap::codec::Params;
 use fap::{FcpSet, Tracks};
 use sender::{Method, TrackOptions};
@@ -89,8 +89,15 @@ fn eval_one(seq: &Path, paper: bool) -> Result<serde_json::Value> {
     let secs = tracks.frames.len() as f64 / tracks.fps;
     let code = |t: &Tracks, live: bool| -> Result<serde_json::Value> {
         let t0 = Instant::now();
-        let (packets, stats) =
-            fap::clip::encode_clip(&Params::default(), &t.frames, None, t.fps, (w, h), None, if live { Planner::LIVE } else { Planner::File });
+        let (packets, stats) = fap::clip::encode_clip(
+            &Params::default(),
+            &t.frames,
+            None,
+            t.fps,
+            (w, h),
+            None,
+            if live { Planner::live(t.fps) } else { Planner::File },
+        );
         let file = fap::container::write(&packets);
         let (_, decoded) = fap::codec::decode_packets(&packets).context("decoding our own stream")?;
         let codec_fps = t.frames.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9);

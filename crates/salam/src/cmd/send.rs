@@ -40,9 +40,10 @@ pub struct Args {
     /// Give up after this many failed connection attempts in a row.
     #[arg(long, default_value_t = 8)]
     retries: u32,
-    /// Live input: frames of look-ahead for the encoder (each adds one frame of latency).
-    #[arg(long, default_value_t = fap::clip::DEFAULT_LATENCY_FRAMES)]
-    latency_frames: usize,
+    /// Live input: frames of look-ahead for the encoder, each adding a frame
+    /// of latency (default: as many as fit in 100 ms — 3 at 30 fps, 2 at 25).
+    #[arg(long)]
+    latency_frames: Option<usize>,
     /// Live input: batch frames into one message for up to this many ms (0 = a message per changed frame).
     #[arg(long, default_value_t = 0.0)]
     max_delay: f64,
@@ -195,7 +196,8 @@ fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow
     if tx.blocking_send(enc.header()).is_err() {
         return Ok(());
     }
-    let mut enc = fap::clip::Live::new(enc, Some(args.latency_frames));
+    let lag = args.latency_frames.unwrap_or_else(|| fap::clip::default_latency_frames(fps));
+    let mut enc = fap::clip::Live::new(enc, Some(lag));
     // Capture time: when realtime, when the frame was due (a camera's clock);
     // otherwise frames are numbered one after another.
     let mut frame = |fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP], captured: u64| -> bool {
