@@ -359,6 +359,7 @@ mod tests {
             fps: None,
             json: true,
             live: false,
+            latency_frames: None,
         })
         .unwrap();
         let decoded = dir.join("d.json");
