@@ -63,6 +63,22 @@ fn bench(c: &mut Criterion) {
             black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
         })
     });
+    // The live encoder `salam send` runs: 3 frames of look-ahead (the
+    // default at 30 fps), then the same decode.
+    g.bench_function("live-lag3-encode+decode/1fpp", |b| {
+        b.iter(|| {
+            let (pk, _) = fap::clip::encode_clip(
+                &Params::default(),
+                &frames,
+                None,
+                25.0,
+                (640, 490),
+                None,
+                fap::clip::Planner::Lag(3),
+            );
+            black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
+        })
+    });
     g.finish();
 }
 
