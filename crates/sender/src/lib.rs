@@ -11,6 +11,7 @@
 
 pub mod eval;
 pub mod init;
+pub mod keyframe;
 pub mod input;
 pub mod ncc;
 pub mod smooth;

@@ -132,16 +132,15 @@ struct Stream {
     packet_bytes: u64,
     /// Payload bytes only.
     payload_bytes: u64,
-    /// The header packet with its JPEG keyframe.
+    /// The header and keyframe packets.
     header_bytes: u64,
 }
 
 fn encode_stream(seq: &Seq) -> Result<Stream> {
     let (w, h) = seq.frames[0].dimensions();
-    let mut jpeg = Vec::new();
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 85)
-        .encode_image(&seq.frames[0])
-        .context("keyframe JPEG")?;
+    // What `salam encode --keyframe` sends: the face region within the budget.
+    let first = DynamicImage::ImageLuma8(seq.frames[0].clone());
+    let blob = sender::keyframe::face_keyframe(&first, &seq.gt[0], sender::keyframe::KEYFRAME_BUDGET)?.encode();
     // The live encoder: these ratios were measured with it (conservative
     // beside the file encoder's look-ahead).
     let (packets, stats) = fap::clip::encode_clip(
@@ -150,16 +149,21 @@ fn encode_stream(seq: &Seq) -> Result<Stream> {
         None,
         seq.fps,
         (w as u16, h as u16),
-        Some(fap::packet::KeyframeImage { rect: [0, 0, w, h], jpeg: jpeg.clone() }.encode()),
+        Some(blob.clone()),
         fap::clip::Planner::Hold,
     );
-    let header_bytes = packets.first().map_or(0, |p| p.encode().len()) as u64;
+    let header_bytes = packets
+        .iter()
+        .filter(|p| matches!(p, fap::packet::Packet::Header(_) | fap::packet::Packet::Keyframe(_)))
+        .map(|p| p.encode().len() as u64)
+        .sum();
     let neutral = seq.gt[0];
     let (_, frames) = fap::codec::decode_packets(&packets).context("decoding our own stream")?;
     if frames.len() != seq.gt.len() {
         bail!("{}: decoded {} frames of {}", seq.name, frames.len(), seq.gt.len());
     }
-    let keyframe = image::load_from_memory(&jpeg).context("keyframe JPEG")?;
+    // The texture the receiver builds from it.
+    let keyframe = receiver::player::keyframe_canvas(&blob, w, h).context("keyframe")?;
     Ok(Stream {
         decoded: frames.into_iter().map(|f| f.fcps).collect(),
         neutral,

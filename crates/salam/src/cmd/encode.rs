@@ -40,7 +40,7 @@ pub struct Args {
     /// Frames per packet (1 = lowest latency).
     #[arg(long, default_value_t = Params::default().frames_per_packet)]
     frames_per_packet: u8,
-    /// Embed a JPEG keyframe in the header: frame 1 of the sequence, or IMAGE.
+    /// Send a keyframe for texture mode: the face region of frame 1 of the sequence (or of IMAGE), ≤ 8 kB of JPEG.
     #[arg(long, num_args = 0..=1, value_name = "IMAGE")]
     keyframe: Option<Option<PathBuf>>,
     /// Frame rate (default: y4m header / meta.json / the tracks file / 25).
@@ -165,7 +165,9 @@ fn track(seq: &Path, fps: Option<f64>, live: bool) -> anyhow::Result<Input> {
     })
 }
 
-fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec<u8>> {
+/// The keyframe blob: the face region of the neutral frame (IMAGE, or frame
+/// 1 of the sequence) as a JPEG within the budget.
+fn keyframe_blob(image: Option<&Path>, seq: Option<&Path>, neutral: &FcpSet) -> anyhow::Result<Vec<u8>> {
     let img = match (image, seq) {
         (Some(p), _) => image::open(p).with_context(|| format!("{}: cannot read image", p.display()))?,
         (None, Some(seq)) => {
@@ -179,10 +181,7 @@ fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec
         }
         (None, None) => bail!("--keyframe without IMAGE needs a sequence (or tracks next to frames/)"),
     };
-    let mut out = Vec::new();
-    let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
-    img.to_rgb8().write_with_encoder(enc).context("keyframe: JPEG encoding failed")?;
-    Ok(fap::packet::KeyframeImage { rect: [0, 0, img.width(), img.height()], jpeg: out }.encode())
+    Ok(sender::keyframe::face_keyframe(&img, neutral, sender::keyframe::KEYFRAME_BUDGET)?.encode())
 }
 
 /// Runs `salam encode`.
@@ -194,7 +193,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if is_seq { track(&args.input, args.fps, args.live)? } else { load_json(&args.input, args.fps)? };
     let keyframe = match &args.keyframe {
         None => None,
-        Some(img) => Some(keyframe_jpeg(img.as_deref(), input.seq_dir.as_deref())?),
+        Some(img) => Some(keyframe_blob(img.as_deref(), input.seq_dir.as_deref(), &input.frames[0])?),
     };
     let key_bytes = keyframe.as_ref().map_or(0, Vec::len);
     let params = Params {
