@@ -127,10 +127,42 @@ pub fn encode_clip(
         return (vec![Packet::End { seq: 0, frames: 0 }], EncoderStats::default());
     };
     let enc = Encoder::new(params.clone(), first, fps as f32, size.0, size.1);
-    let mut packets = vec![enc.header()];
-    if let Some(k) = keyframe {
-        packets.extend(keyframe_packets(&k, KEYFRAME_PIECE));
+    let header = enc.header();
+    let (packets, stats) = encode_frames(enc, frames, confidence, fps, planner);
+    (interleave_keyframe(header, packets, keyframe), stats)
+}
+
+/// The stream in sending order: the header, then the frame packets with one
+/// keyframe piece after each (from the first I packet on), so the cartoon
+/// starts at once and a slow link never carries the whole image in one go.
+fn interleave_keyframe(header: Packet, packets: Vec<Packet>, keyframe: Option<Vec<u8>>) -> Vec<Packet> {
+    let mut pieces: VecDeque<Packet> =
+        keyframe.map(|k| keyframe_packets(&k, KEYFRAME_PIECE)).unwrap_or_default().into();
+    let mut out = Vec::with_capacity(packets.len() + pieces.len() + 1);
+    out.push(header);
+    for p in packets {
+        if matches!(p, Packet::End { .. }) {
+            out.extend(pieces.drain(..));
+        }
+        let frame = matches!(p, Packet::Frame(_));
+        out.push(p);
+        if frame {
+            out.extend(pieces.pop_front());
+        }
     }
+    out.extend(pieces);
+    out
+}
+
+/// The frame, keep-alive and end packets of a clip.
+fn encode_frames(
+    enc: Encoder,
+    frames: &[FcpSet],
+    confidence: Option<&[[f32; NUM_FCP]]>,
+    fps: f64,
+    planner: Planner,
+) -> (Vec<Packet>, EncoderStats) {
+    let mut packets = vec![];
     let ts = |i: usize| (i as f64 * 1e6 / fps.max(1e-3)).round() as u64;
     let conf = |i: usize| confidence.and_then(|c| c.get(i));
     let mut live = match planner {
@@ -159,4 +191,37 @@ pub fn encode_clip(
     }
     packets.extend(live.finish());
     (packets, live.encoder().stats().clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_keyframe_follows_the_first_i_packet_one_piece_per_frame_packet() {
+        let frames = crate::sample();
+        let image: Vec<u8> = (0..3000u32).map(|i| i as u8).collect();
+        let (pk, _) = encode_clip(
+            &Params::default(),
+            &frames,
+            None,
+            25.0,
+            (640, 490),
+            Some(image.clone()),
+            Planner::Hold,
+        );
+        let kinds: Vec<char> = pk
+            .iter()
+            .take(6)
+            .map(|p| match p {
+                Packet::Header(_) => 'H',
+                Packet::Frame(_) => 'F',
+                Packet::Keyframe(_) => 'K',
+                _ => '?',
+            })
+            .collect();
+        assert_eq!(kinds, ['H', 'F', 'K', 'F', 'K', 'F']);
+        assert_eq!(crate::packet::keyframe(&pk), Some(image));
+        assert_eq!(crate::codec::decode_packets(&pk).unwrap().1.len(), frames.len());
+    }
 }

@@ -50,7 +50,11 @@ pub fn face_rect(neutral: &FcpSet, width: u32, height: u32) -> [u32; 4] {
 /// The face crop of `frame` (the neutral frame) as a JPEG of at most
 /// `budget` bytes: the best quality at full resolution that fits, else
 /// the same at smaller scales (the receiver scales it back to the rect).
-pub fn face_keyframe(frame: &DynamicImage, neutral: &FcpSet, budget: usize) -> Result<KeyframeImage, KeyframeError> {
+pub fn face_keyframe(
+    frame: &DynamicImage,
+    neutral: &FcpSet,
+    budget: usize,
+) -> Result<KeyframeImage, KeyframeError> {
     let (w, h) = (frame.width(), frame.height());
     let rect = face_rect(neutral, w, h);
     if rect[2] == 0 || rect[3] == 0 {
@@ -86,7 +90,8 @@ mod tests {
     #[test]
     fn the_sample_face_fits_the_budget_and_covers_the_points() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam");
-        let t = fap::Tracks::from_json(&std::fs::read_to_string(format!("{dir}/fcp_gt.json")).unwrap()).unwrap();
+        let t =
+            fap::Tracks::from_json(&std::fs::read_to_string(format!("{dir}/fcp_gt.json")).unwrap()).unwrap();
         let img = image::open(format!("{dir}/frames/000001.jpg")).unwrap();
         let k = face_keyframe(&img, &t.frames[0], KEYFRAME_BUDGET).unwrap();
         assert!(k.jpeg.len() <= KEYFRAME_BUDGET, "{} bytes", k.jpeg.len());

@@ -11,8 +11,8 @@
 
 pub mod eval;
 pub mod init;
-pub mod keyframe;
 pub mod input;
+pub mod keyframe;
 pub mod ncc;
 pub mod smooth;
 pub mod tracker;

@@ -140,7 +140,8 @@ fn encode_stream(seq: &Seq) -> Result<Stream> {
     let (w, h) = seq.frames[0].dimensions();
     // What `salam encode --keyframe` sends: the face region within the budget.
     let first = DynamicImage::ImageLuma8(seq.frames[0].clone());
-    let blob = sender::keyframe::face_keyframe(&first, &seq.gt[0], sender::keyframe::KEYFRAME_BUDGET)?.encode();
+    let blob =
+        sender::keyframe::face_keyframe(&first, &seq.gt[0], sender::keyframe::KEYFRAME_BUDGET)?.encode();
     // The live encoder: these ratios were measured with it (conservative
     // beside the file encoder's look-ahead).
     let (packets, stats) = fap::clip::encode_clip(
