@@ -135,7 +135,7 @@ fn path(
             cand[t * width + j] = l;
             let e = (u - f64::from(l)).abs();
             let local = weight * e + if e > max_err { BIG } else { 0.0 };
-            let intra = (origin.offset + t) % keyint == 0;
+            let intra = (origin.offset + t).is_multiple_of(keyint);
             if let (0, Some(pl), false) = (t, prev, intra) {
                 let d = l - pl;
                 next[j] = local + if d.abs() > prange { BIG } else { p.lambda * p_bits(d) };

@@ -9,6 +9,7 @@
 //!   keyframe ≤ 1.2 kbit/s, max error ≤ 3 % (its mean is what its λ search
 //!   aims at, 0.95 %, so only the decoder-side equality is checked, in
 //!   `fap::lookahead`'s tests).
+//!
 //! Needs `../shared/data`; skipped with a message if absent, failed under CI.
 
 use fap::clip::{Planner, encode_clip};
