@@ -1,0 +1,189 @@
+//! A call over a slow, late link stays live: `salam send` (live tracking of
+//! the bundled sample, looped to 10.8 s) publishes through an impairing TCP
+//! proxy run by this test — 150 ms each way, 16 kbit/s, one 2 s stall —
+//! to a real `salam serve`; `salam view --stats` reads the relay directly
+//! and prints the end-to-end latency (capture → decode) every second.
+//! Before the stall and within 3 s after it, the 99th percentile must be
+//! under 300 ms, and no packet may fail to decode.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const SALAM: &str = env!("CARGO_BIN_EXE_salam");
+const DELAY: Duration = Duration::from_millis(150);
+const RATE_BYTES_PER_S: f64 = 16_000.0 / 8.0;
+/// The stall, from the proxy's first connection.
+const STALL: (f64, f64) = (4.0, 6.0);
+
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Copies `from` to `to` as a slow link would: every chunk leaves DELAY
+/// after it arrived, no faster than the rate, nothing during the stall.
+fn pump(mut from: TcpStream, mut to: TcpStream, t0: Arc<Mutex<Option<Instant>>>) {
+    let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>)>();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = from.read(&mut buf) {
+            if n == 0 || tx.send((Instant::now(), buf[..n].to_vec())).is_err() {
+                break;
+            }
+        }
+    });
+    std::thread::spawn(move || {
+        while let Ok((at, chunk)) = rx.recv() {
+            let due = at + DELAY;
+            if let Some(d) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+            let start = t0.lock().unwrap().unwrap_or_else(Instant::now);
+            let now = start.elapsed().as_secs_f64();
+            if now >= STALL.0 && now < STALL.1 {
+                std::thread::sleep(Duration::from_secs_f64(STALL.1 - now));
+            }
+            if to.write_all(&chunk).is_err() {
+                break;
+            }
+            std::thread::sleep(Duration::from_secs_f64(chunk.len() as f64 / RATE_BYTES_PER_S));
+        }
+        let _ = to.shutdown(std::net::Shutdown::Write);
+    });
+}
+
+/// Listens on a free port and forwards every connection to `upstream` through [`pump`], both ways.
+fn impairing_proxy(upstream: String, t0: Arc<Mutex<Option<Instant>>>) -> String {
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = l.local_addr().unwrap().to_string();
+    std::thread::spawn(move || {
+        for c in l.incoming().flatten() {
+            let Ok(up) = TcpStream::connect(&upstream) else { continue };
+            let _ = c.set_nodelay(true);
+            let _ = up.set_nodelay(true);
+            t0.lock().unwrap().get_or_insert_with(Instant::now);
+            pump(c.try_clone().unwrap(), up.try_clone().unwrap(), t0.clone());
+            pump(up, c, t0.clone());
+        }
+    });
+    addr
+}
+
+/// The sample sequence three times over (symlinked frames), 270 frames.
+fn looped_sample(dir: &Path) -> PathBuf {
+    let src = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
+    let seq = dir.join("looped");
+    std::fs::create_dir_all(seq.join("frames")).unwrap();
+    for k in 0..270 {
+        let from = src.join("frames").join(format!("{:06}.jpg", k % 90 + 1));
+        std::os::unix::fs::symlink(from, seq.join("frames").join(format!("{:06}.jpg", k + 1))).unwrap();
+    }
+    for f in ["fcp_init.json", "meta.json"] {
+        std::fs::copy(src.join(f), seq.join(f)).unwrap();
+    }
+    seq
+}
+
+#[test]
+fn a_stalled_slow_link_recovers_to_live_latency() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bad_link");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let seq = looped_sample(&dir);
+    let mut serve = Command::new(SALAM);
+    serve.args(["serve", "--addr", "127.0.0.1:0"]).stdout(Stdio::piped()).stderr(Stdio::null());
+    let mut server = Proc(serve.env_remove("SALAM_SECRET").spawn().unwrap());
+    let mut line = String::new();
+    BufReader::new(server.0.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let relay = line.trim().strip_prefix("listening on http://").unwrap().to_string();
+    let t0 = Arc::new(Mutex::new(None));
+    let proxy = impairing_proxy(relay.clone(), t0.clone());
+    let view_start = Instant::now();
+    let mut viewer = Proc(
+        Command::new(SALAM)
+            .args([
+                "view",
+                "--server",
+                &format!("ws://{relay}"),
+                "--room",
+                "bad",
+                "--stats",
+                "--duration",
+                "30",
+            ])
+            .arg("--out")
+            .arg(dir.join("view"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let mut sender = Proc(
+        Command::new(SALAM)
+            .args([
+                "send",
+                seq.to_str().unwrap(),
+                "--server",
+                &format!("ws://{proxy}"),
+                "--room",
+                "bad",
+                "--realtime",
+            ])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let st = sender.0.wait().unwrap();
+    let mut err = String::new();
+    sender.0.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    assert!(st.success(), "salam send: {err}");
+    std::thread::sleep(Duration::from_secs(2));
+    let _ = Command::new("kill").args(["-INT", &viewer.0.id().to_string()]).status();
+    let _ = viewer.0.wait();
+    let mut out = String::new();
+    viewer.0.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    let mut verr = String::new();
+    viewer.0.stderr.take().unwrap().read_to_string(&mut verr).unwrap();
+    let start = t0.lock().unwrap().expect("the sender connected through the proxy");
+    // The viewer prints seconds since it started; the stall is timed from the proxy's first connection.
+    let offset = start.duration_since(view_start).as_secs_f64();
+    let (stall_start, stall_end) = (STALL.0 + offset, STALL.1 + offset);
+    let mut trace = vec![];
+    for l in out.lines() {
+        let t: Option<f64> =
+            l.strip_prefix('[').and_then(|r| r.split(" s]").next()).and_then(|v| v.trim().parse().ok());
+        let p99: Option<f64> =
+            l.split("p99 ").nth(1).and_then(|r| r.split(" ms").next()).and_then(|v| v.parse().ok());
+        if let (Some(t), Some(p)) = (t, p99) {
+            trace.push((t, p));
+        }
+    }
+    eprintln!("stall at {stall_start:.1}–{stall_end:.1} s of the viewer's clock; latency p99 per second:");
+    for (t, p) in &trace {
+        eprintln!("  {t:5.1} s  {p:8.1} ms");
+    }
+    eprintln!("{err}{verr}");
+    // Nothing decoded wrong: no packet failed, no resync, every frame of the stream shown.
+    assert!(!verr.contains("asking for an I-frame"), "a packet failed to decode: {verr}");
+    assert!(verr.contains("271 frames, 0 resyncs"), "{verr}");
+    // Live again within 3 s of the stall's end, and staying so.
+    let after: Vec<&(f64, f64)> = trace.iter().filter(|(t, p)| *t > stall_end + 1.0 && !p.is_nan()).collect();
+    let back = after.iter().position(|(_, p)| *p < 300.0).map(|i| after[i].0);
+    assert!(back.is_some_and(|t| t <= stall_end + 3.0 + 1.0), "not back under 300 ms within 3 s: {trace:?}");
+    let back = back.unwrap_or(f64::MAX);
+    assert!(
+        after.iter().filter(|(t, _)| *t >= back).all(|(_, p)| *p < 300.0),
+        "latency rose again after recovering: {trace:?}"
+    );
+    // The stall itself shows (the test would pass vacuously otherwise).
+    assert!(trace.iter().any(|(t, p)| *t > stall_end && *p > 1500.0), "no stall seen: {trace:?}");
+    let _ = Write::flush(&mut std::io::stderr());
+}
