@@ -4,6 +4,7 @@
 //! (whole-clip look-ahead) with the same decode.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use fap::clip::Planner;
 use fap::codec::{Decoder, Encoder, Params};
 use fap::packet::Packet;
 use std::hint::black_box;
@@ -47,38 +48,27 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
-    // The file encoder: whole-clip look-ahead (λ search included), then
-    // the same decode.
-    g.bench_function("lookahead-encode+decode/1fpp", |b| {
-        b.iter(|| {
-            let (pk, _) = fap::clip::encode_clip(
-                &Params::default(),
-                &frames,
-                None,
-                25.0,
-                (640, 490),
-                None,
-                fap::clip::Planner::File,
-            );
-            black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
-        })
-    });
-    // The live encoder `salam send` runs: 3 frames of look-ahead (the
-    // default at 30 fps), then the same decode.
-    g.bench_function("live-lag3-encode+decode/1fpp", |b| {
-        b.iter(|| {
-            let (pk, _) = fap::clip::encode_clip(
-                &Params::default(),
-                &frames,
-                None,
-                25.0,
-                (640, 490),
-                None,
-                fap::clip::Planner::Lag(3),
-            );
-            black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
-        })
-    });
+    // The file encoder (whole-clip look-ahead, λ search included) and the
+    // live encoder `salam send` runs (3 frames of look-ahead, the default
+    // at 30 fps), each with the same decode.
+    for (name, planner) in
+        [("lookahead-encode+decode/1fpp", Planner::File), ("live-lag3-encode+decode/1fpp", Planner::Lag(3))]
+    {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let (pk, _) = fap::clip::encode_clip(
+                    &Params::default(),
+                    &frames,
+                    None,
+                    25.0,
+                    (640, 490),
+                    None,
+                    planner,
+                );
+                black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
+            })
+        });
+    }
     g.finish();
 }
 

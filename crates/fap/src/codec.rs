@@ -735,6 +735,19 @@ impl Decoder {
         Ok(self.held(next))
     }
 
+    /// Whatever a stream packet holds for the picture: a frame packet's
+    /// frames, the held frames of a keep-alive or the end; nothing for a
+    /// header or keyframe piece (a header needs a new decoder).
+    pub fn feed(&mut self, p: &Packet) -> Result<Vec<DecodedFrame>, CodecError> {
+        match p {
+            Packet::Frame(f) => self.decode(f),
+            Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
+                self.hold_until(*seq, *next)
+            }
+            Packet::Header(_) | Packet::Keyframe(_) => Ok(Vec::new()),
+        }
+    }
+
     fn held(&mut self, next: u32) -> Vec<DecodedFrame> {
         let Some(last) = &self.last else { return Vec::new() };
         // A malformed skip must not allocate without bound: a few minutes at most.
@@ -849,25 +862,21 @@ pub fn decode_packets(packets: &[Packet]) -> Result<(StreamHeader, Vec<DecodedFr
     let mut dec: Option<(StreamHeader, Decoder)> = None;
     let mut frames = Vec::new();
     for p in packets {
-        match p {
-            Packet::Header(h) => dec = Some((h.clone(), Decoder::new(h)?)),
-            Packet::Frame(f) => {
-                let d = &mut dec.as_mut().ok_or(CodecError::NoHeader)?.1;
-                let (expected, before) = (d.next_seq, d.resyncs);
-                frames.extend(d.decode(f)?);
-                if d.resyncs > before {
-                    // Fine for a live receiver; in a file, frames are missing.
-                    return Err(CodecError::Gap { expected, got: f.seq });
-                }
-            }
-            Packet::KeepAlive { seq, next } => {
-                frames.extend(dec.as_mut().ok_or(CodecError::NoHeader)?.1.hold_until(*seq, *next)?);
-            }
-            Packet::Keyframe(_) => {}
-            Packet::End { seq, frames: n } => {
-                frames.extend(dec.as_mut().ok_or(CodecError::NoHeader)?.1.hold_until(*seq, *n)?);
-                break;
-            }
+        if let Packet::Header(h) = p {
+            dec = Some((h.clone(), Decoder::new(h)?));
+            continue;
+        }
+        let d = &mut dec.as_mut().ok_or(CodecError::NoHeader)?.1;
+        let (expected, before) = (d.next_seq, d.resyncs);
+        frames.extend(d.feed(p)?);
+        if let Packet::Frame(f) = p
+            && d.resyncs > before
+        {
+            // Fine for a live receiver; in a file, frames are missing.
+            return Err(CodecError::Gap { expected, got: f.seq });
+        }
+        if matches!(p, Packet::End { .. }) {
+            break;
         }
     }
     dec.map(|(h, _)| (h, frames)).ok_or(CodecError::NoHeader)
@@ -958,17 +967,7 @@ mod tests {
     }
 
     fn decode_packets_with(d: &mut Decoder, pk: &[Packet]) -> Vec<DecodedFrame> {
-        let mut got = vec![];
-        for q in pk {
-            match q {
-                Packet::Frame(f) => got.extend(d.decode(f).unwrap()),
-                Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
-                    got.extend(d.hold_until(*seq, *next).unwrap())
-                }
-                _ => {}
-            }
-        }
-        got
+        pk.iter().flat_map(|q| d.feed(q).unwrap()).collect()
     }
 
     fn frame_packets(pk: &[Packet]) -> Vec<&FramePacket> {

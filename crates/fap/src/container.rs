@@ -41,16 +41,8 @@ pub fn write(packets: &[Packet]) -> Vec<u8> {
 /// Appends one length-prefixed packet (for streaming writers).
 pub fn append(out: &mut Vec<u8>, p: &Packet) {
     let bytes = p.encode();
-    let mut n = bytes.len() as u64;
-    loop {
-        let b = (n & 0x7F) as u8;
-        n >>= 7;
-        if n == 0 {
-            out.push(b);
-            break;
-        }
-        out.push(b | 0x80);
-    }
+    // Packets are far below 4 GiB (the encoder's keyframe limit is 1 MiB).
+    crate::packet::put_varint(out, u32::try_from(bytes.len()).unwrap_or(u32::MAX));
     out.extend_from_slice(&bytes);
 }
 

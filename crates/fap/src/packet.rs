@@ -166,7 +166,8 @@ pub enum Packet {
     },
 }
 
-fn put_varint(out: &mut Vec<u8>, mut v: u32) {
+/// Appends `v` as a LEB128 varint (postcard's).
+pub(crate) fn put_varint(out: &mut Vec<u8>, mut v: u32) {
     loop {
         let b = (v & 0x7F) as u8;
         v >>= 7;

@@ -98,17 +98,7 @@ proptest! {
 
 /// Decodes `pk` from its start with `d`, holding through keep-alives and the end.
 fn decode_from(d: &mut Decoder, pk: &[Packet]) -> Vec<fap::codec::DecodedFrame> {
-    let mut out = vec![];
-    for p in pk {
-        match p {
-            Packet::Frame(f) => out.extend(d.decode(f).unwrap()),
-            Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
-                out.extend(d.hold_until(*seq, *next).unwrap())
-            }
-            _ => {}
-        }
-    }
-    out
+    pk.iter().flat_map(|p| d.feed(p).unwrap()).collect()
 }
 
 #[test]
