@@ -37,9 +37,11 @@ pub struct Args {
     /// An I-frame at least every N frames (late joiners wait at most N frames).
     #[arg(long, default_value_t = Params::default().keyint)]
     keyint: u32,
-    /// Frames per packet (1 = lowest latency).
-    #[arg(long, default_value_t = Params::default().frames_per_packet)]
-    frames_per_packet: u8,
+    /// Frames per packet, 1–16 (default: 16 for a file, which no one
+    /// watches live, 1 with --live; `salam send` replays a file's packets
+    /// as they are, so use 1 for a low-latency replay).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=16))]
+    frames_per_packet: Option<u8>,
     /// Send a keyframe for texture mode: the face region of frame 1 of the sequence (or of IMAGE), ≤ 8 kB of JPEG.
     #[arg(long, num_args = 0..=1, value_name = "IMAGE")]
     keyframe: Option<Option<PathBuf>>,
@@ -199,7 +201,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let params = Params {
         qscale: args.qscale,
         keyint: args.keyint,
-        frames_per_packet: args.frames_per_packet,
+        frames_per_packet: args.frames_per_packet.unwrap_or(if args.live {
+            1
+        } else {
+            fap::packet::MAX_FRAMES
+        }),
         ..Params::default()
     };
     let size = (input.width, input.height);
@@ -353,7 +359,7 @@ mod tests {
             out: out.clone(),
             qscale: Params::default().qscale,
             keyint: 30,
-            frames_per_packet: 3,
+            frames_per_packet: Some(3),
             keyframe: None,
             fps: None,
             json: true,
