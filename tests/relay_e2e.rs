@@ -122,7 +122,8 @@ fn sample_clip(dir: &Path) -> (PathBuf, serde_json::Value) {
     let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
     let clip = dir.join("clip.salam");
     let reference = dir.join("ref.json");
-    salam(&["encode", sample, "--out", clip.to_str().unwrap()]);
+    // One frame per packet: replayed as a live call would send it.
+    salam(&["encode", sample, "--frames-per-packet", "1", "--out", clip.to_str().unwrap()]);
     salam(&["decode", clip.to_str().unwrap(), "--out", reference.to_str().unwrap()]);
     let want: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
