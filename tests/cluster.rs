@@ -3,7 +3,10 @@
 //! clients. Skips (with the reason) when `nats-server` is not installed, and
 //! fails instead when `CI` is set: `.ci/run` installs it.
 
-use fap::packet::{FramePacket, Packet};
+use fap::packet::{FramePacket, Packet, Start};
+
+/// The end-of-stream packet (envelope 2 carries the next packet number; the relay does not read it).
+const END: Packet = Packet::End { seq: 0, frames: 0 };
 use futures_util::{SinkExt, StreamExt};
 use server::bench::http_get;
 use server::client::{Event, Target, WsStream, connect, next_event};
@@ -135,7 +138,7 @@ async fn collect_until_end(ws: &mut WsStream) -> Vec<Vec<u8>> {
     let mut out = Vec::new();
     loop {
         match next(ws).await {
-            Event::Packet { packet: Packet::End, raw, .. } => {
+            Event::Packet { packet: Packet::End { .. }, raw, .. } => {
                 out.push(raw);
                 return out;
             }
@@ -148,10 +151,13 @@ async fn collect_until_end(ws: &mut WsStream) -> Vec<Vec<u8>> {
 
 /// The sample stream's header and frames, ending with End.
 fn sample_packets() -> Vec<Packet> {
-    let mut p: Vec<Packet> =
-        fap::container::read(SAMPLE).unwrap().into_iter().filter(|p| *p != Packet::End).collect();
+    let mut p: Vec<Packet> = fap::container::read(SAMPLE)
+        .unwrap()
+        .into_iter()
+        .filter(|p| !matches!(p, Packet::End { .. }))
+        .collect();
     p.truncate(150);
-    p.push(Packet::End);
+    p.push(END);
     p
 }
 
@@ -159,15 +165,23 @@ async fn send(ws: &mut WsStream, p: &Packet) {
     ws.send(Message::binary(p.encode())).await.unwrap();
 }
 
-fn frame(seq: u32, intra: bool) -> Packet {
+/// Frame `n` of a test stream; the payload carries `n` itself (the
+/// envelope's packet number is only 5 bits), see [`number`].
+fn frame(n: u32, intra: bool) -> Packet {
+    let mut payload = n.to_le_bytes().to_vec();
+    payload.resize(12, n as u8);
     Packet::Frame(FramePacket {
-        seq,
-        timestamp_us: u64::from(seq) * 20_000,
-        intra,
-        flags: 0,
+        seq: (n % 32) as u8,
+        start: if intra { Start::Intra(n) } else { Start::After(0) },
+        face_lost: false,
         count: 1,
-        payload: vec![seq as u8; 12],
+        payload,
     })
+}
+
+/// The running number [`frame`] put in a frame packet's payload.
+fn number(f: &FramePacket) -> u32 {
+    f.payload.get(..4).and_then(|b| b.try_into().ok()).map(u32::from_le_bytes).unwrap_or(u32::MAX)
 }
 
 /// A publisher sending the sample header, then a frame every 20 ms (an I-frame
@@ -198,7 +212,7 @@ async fn frames_for(ws: &mut WsStream, limit: Duration) -> Vec<Option<u32>> {
     while let Some(e) = next_within(ws, deadline.saturating_duration_since(tokio::time::Instant::now())).await
     {
         match e {
-            Event::Packet { packet: Packet::Frame(f), .. } => out.push(Some(f.seq)),
+            Event::Packet { packet: Packet::Frame(f), .. } => out.push(Some(number(&f))),
             Event::Control(ServerMsg::StreamEnded { .. }) => out.push(None),
             Event::Closed { code, reason } => panic!("closed: {code:?} {reason}"),
             _ => {}
@@ -248,10 +262,10 @@ async fn late_join_across_nodes_replays_from_the_last_intra() {
     // The first packet B hears of the stream makes it fetch the state from A.
     send(&mut p, &frame(12, false)).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
-    send(&mut p, &Packet::End).await;
+    send(&mut p, &END).await;
     let mut want = vec![header.encode()];
     want.extend((7..13).map(|i| frame(i, i == 7).encode()));
-    want.push(Packet::End.encode());
+    want.push(END.encode());
     assert_eq!(collect_until_end(&mut va).await, want, "late joiner on the publisher's node");
     assert_eq!(collect_until_end(&mut vb).await, want, "late joiner on the other node: same packets");
     assert_eq!(metric(&b, "salam_nats_syncs_total").await, 1.0);
@@ -333,9 +347,9 @@ async fn nats_restarted_mid_call_local_calls_carry_on_and_rooms_rejoin() {
             Event::Packet { packet: Packet::Header(_), .. } => got.clear(),
             Event::Packet { packet: Packet::Frame(f), .. } => {
                 if got.is_empty() {
-                    assert!(f.intra, "first frame after rejoin is not an I-frame");
+                    assert!(matches!(f.start, Start::Intra(_)), "first frame after rejoin is not an I-frame");
                 }
-                got.push(f.seq);
+                got.push(number(&f));
             }
             Event::Closed { code, reason } => panic!("viewer on B closed: {code:?} {reason}"),
             _ => {}

@@ -4,6 +4,7 @@
 //! (whole-clip look-ahead) with the same decode.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use fap::clip::Planner;
 use fap::codec::{Decoder, Encoder, Params};
 use fap::packet::Packet;
 use std::hint::black_box;
@@ -32,11 +33,11 @@ fn bench(c: &mut Criterion) {
                     640,
                     490,
                 );
-                let Packet::Header(h) = enc.header(None) else { unreachable!() };
+                let Packet::Header(h) = enc.header() else { unreachable!() };
                 let mut dec = Decoder::new(&h).expect("own header");
                 let mut n = 0;
                 for (i, f) in frames.iter().enumerate() {
-                    if let Some(Packet::Frame(p)) = enc.push(f, None, i as u64) {
+                    if let Some(Packet::Frame(p)) = enc.push(f, None, i as u64 * 40_000) {
                         n += dec.decode(&p).expect("own packet").len();
                     }
                 }
@@ -47,15 +48,27 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
-    // The file encoder: whole-clip look-ahead (λ search included), then
-    // the same decode.
-    g.bench_function("lookahead-encode+decode/1fpp", |b| {
-        b.iter(|| {
-            let (pk, _) =
-                fap::codec::encode_clip(&Params::default(), &frames, None, 25.0, (640, 490), None, true);
-            black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
-        })
-    });
+    // The file encoder (whole-clip look-ahead, λ search included) and the
+    // live encoder `salam send` runs (3 frames of look-ahead, the default
+    // at 30 fps), each with the same decode.
+    for (name, planner) in
+        [("lookahead-encode+decode/1fpp", Planner::File), ("live-lag3-encode+decode/1fpp", Planner::Lag(3))]
+    {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let (pk, _) = fap::clip::encode_clip(
+                    &Params::default(),
+                    &frames,
+                    None,
+                    25.0,
+                    (640, 490),
+                    None,
+                    planner,
+                );
+                black_box(fap::codec::decode_packets(&pk).expect("own stream").1.len())
+            })
+        });
+    }
     g.finish();
 }
 

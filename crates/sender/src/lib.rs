@@ -12,6 +12,7 @@
 pub mod eval;
 pub mod init;
 pub mod input;
+pub mod keyframe;
 pub mod ncc;
 pub mod pose;
 pub mod scale;

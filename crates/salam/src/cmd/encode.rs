@@ -2,15 +2,19 @@
 //! `.salam` stream; reports the rate, the coding error and bits per FAP.
 
 use anyhow::{Context, bail};
+use fap::clip::Planner;
 use fap::codec::{Params, coding_error, decode_packets};
 use fap::packet::Packet;
 use fap::schema::{FcpSet, Schema, iod};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
-/// websocket (2–4 B) + TCP (20 B) + IPv4 (20 B) + Ethernet-ish framing
-/// overhead assumed per packet when reporting wire rates.
-pub const WIRE_OVERHEAD_BYTES: u64 = 54;
+/// Bytes each websocket message costs on the wire besides the packet, when
+/// reporting wire rates: websocket frame header 6 (client → relay: 2 + the
+/// 4-byte mask; relay → viewer 2, plus the relay's 4-byte stream id) + TCP
+/// 20 + IPv4 20 + Ethernet 14 (without preamble, FCS or gap) — one segment
+/// per message, ACKs not counted (they travel the other way).
+pub const WIRE_OVERHEAD_BYTES: u64 = 60;
 
 /// Code tracked FCPs into a .salam stream of MPEG-4 FAPs.
 ///
@@ -33,10 +37,12 @@ pub struct Args {
     /// An I-frame at least every N frames (late joiners wait at most N frames).
     #[arg(long, default_value_t = Params::default().keyint)]
     keyint: u32,
-    /// Frames per packet (1 = lowest latency).
-    #[arg(long, default_value_t = Params::default().frames_per_packet)]
-    frames_per_packet: u8,
-    /// Embed a JPEG keyframe in the header: frame 1 of the sequence, or IMAGE.
+    /// Frames per packet, 1–16 (default: 16 for a file, which no one
+    /// watches live, 1 with --live; `salam send` replays a file's packets
+    /// as they are, so use 1 for a low-latency replay).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=16))]
+    frames_per_packet: Option<u8>,
+    /// Send a keyframe for texture mode: the face region of frame 1 of the sequence (or of IMAGE), ≤ 8 kB of JPEG.
     #[arg(long, num_args = 0..=1, value_name = "IMAGE")]
     keyframe: Option<Option<PathBuf>>,
     /// Frame rate (default: y4m header / meta.json / the tracks file / 25).
@@ -45,21 +51,32 @@ pub struct Args {
     /// Print one JSON object instead of the human report.
     #[arg(long)]
     json: bool,
-    /// Code as a live call does (`salam send`): track and encode frame by
-    /// frame, with no look-ahead. By default a file is tracked whole
-    /// (zero-phase smoothing) and every level is chosen over the whole
-    /// clip; the bitstream is the same.
+    /// Code as a live call does (`salam send`): track frame by frame and
+    /// encode with a few frames of look-ahead (--latency-frames). By default
+    /// a file is tracked whole (zero-phase smoothing) and every level is
+    /// chosen over the whole clip; the bitstream is the same.
     #[arg(long)]
     live: bool,
+    /// With --live: frames of look-ahead, each adding a frame of latency
+    /// (default: as many as fit in 100 ms — 3 at 30 fps, 2 at 25).
+    #[arg(long, requires = "live")]
+    latency_frames: Option<usize>,
 }
 
-struct Input {
-    frames: Vec<FcpSet>,
-    confidence: Option<Vec<[f32; 29]>>,
-    fps: f64,
-    width: u16,
-    height: u16,
-    seq_dir: Option<PathBuf>,
+/// Frames to code, with what the header needs.
+pub struct Input {
+    /// The FCPs of every frame.
+    pub frames: Vec<FcpSet>,
+    /// Per-frame confidences (face-lost frames), if the file has them.
+    pub confidence: Option<Vec<[f32; 29]>>,
+    /// Frame rate.
+    pub fps: f64,
+    /// Source frame size (0 = unknown).
+    pub width: u16,
+    /// See `width`.
+    pub height: u16,
+    /// The sequence folder next to the file, if any (for the keyframe).
+    pub seq_dir: Option<PathBuf>,
 }
 
 fn meta(dir: &Path) -> Option<Value> {
@@ -72,7 +89,9 @@ fn dims(meta: &Option<Value>) -> (u16, u16) {
     (g("width").min(u64::from(u16::MAX)) as u16, g("height").min(u64::from(u16::MAX)) as u16)
 }
 
-fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
+/// Reads a tracks file (fcp29) or a landmarks_ref.json (ibug68), with the
+/// frame rate and size from the file or the folder's meta.json.
+pub fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
     let v: Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -148,7 +167,9 @@ fn track(seq: &Path, fps: Option<f64>, live: bool) -> anyhow::Result<Input> {
     })
 }
 
-fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec<u8>> {
+/// The keyframe blob: the face region of the neutral frame (IMAGE, or frame
+/// 1 of the sequence) as a JPEG within the budget.
+fn keyframe_blob(image: Option<&Path>, seq: Option<&Path>, neutral: &FcpSet) -> anyhow::Result<Vec<u8>> {
     let img = match (image, seq) {
         (Some(p), _) => image::open(p).with_context(|| format!("{}: cannot read image", p.display()))?,
         (None, Some(seq)) => {
@@ -162,10 +183,7 @@ fn keyframe_jpeg(image: Option<&Path>, seq: Option<&Path>) -> anyhow::Result<Vec
         }
         (None, None) => bail!("--keyframe without IMAGE needs a sequence (or tracks next to frames/)"),
     };
-    let mut out = Vec::new();
-    let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
-    img.to_rgb8().write_with_encoder(enc).context("keyframe: JPEG encoding failed")?;
-    Ok(out)
+    Ok(sender::keyframe::face_keyframe(&img, neutral, sender::keyframe::KEYFRAME_BUDGET)?.encode())
 }
 
 /// Runs `salam encode`.
@@ -177,21 +195,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if is_seq { track(&args.input, args.fps, args.live)? } else { load_json(&args.input, args.fps)? };
     let keyframe = match &args.keyframe {
         None => None,
-        Some(img) => Some(keyframe_jpeg(img.as_deref(), input.seq_dir.as_deref())?),
+        Some(img) => Some(keyframe_blob(img.as_deref(), input.seq_dir.as_deref(), &input.frames[0])?),
     };
     let key_bytes = keyframe.as_ref().map_or(0, Vec::len);
     let params = Params {
         qscale: args.qscale,
         keyint: args.keyint,
-        frames_per_packet: args.frames_per_packet,
+        frames_per_packet: args.frames_per_packet.unwrap_or(if args.live {
+            1
+        } else {
+            fap::packet::MAX_FRAMES
+        }),
         ..Params::default()
     };
     let size = (input.width, input.height);
     let conf = input.confidence.as_deref();
+    let planner = match (args.live, args.latency_frames) {
+        (false, _) => Planner::File,
+        (true, Some(n)) => Planner::Lag(n),
+        (true, None) => Planner::live(input.fps),
+    };
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("encoding {} frames", input.frames.len()));
     let (packets, stats) =
-        fap::codec::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, !args.live);
+        fap::clip::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, planner);
     let file = fap::container::write(&packets);
     std::fs::write(&args.out, &file).with_context(|| format!("{}: cannot write", args.out.display()))?;
     // Decode what we wrote: the error is what a receiver will see.
@@ -214,8 +241,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ks.dedup();
     for k in ks {
         let p = Params { frames_per_packet: k, ..params.clone() };
-        let (_, s) = fap::codec::encode_clip(&p, &input.frames, conf, input.fps, size, None, !args.live);
-        let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * s.packets) as f64;
+        let (_, s) = fap::clip::encode_clip(&p, &input.frames, conf, input.fps, size, None, planner);
+        let bytes = (s.packet_bytes + WIRE_OVERHEAD_BYTES * (s.packets + s.keepalives)) as f64;
         wire.push(
             json!({"frames_per_packet": k, "packets": s.packets, "envelope_kbps": kbps(s.packet_bytes as f64),
             "wire_kbps": kbps(bytes), "payload_kbps": kbps(s.payload_bytes as f64)}),
@@ -332,11 +359,12 @@ mod tests {
             out: out.clone(),
             qscale: Params::default().qscale,
             keyint: 30,
-            frames_per_packet: 3,
+            frames_per_packet: Some(3),
             keyframe: None,
             fps: None,
             json: true,
             live: false,
+            latency_frames: None,
         })
         .unwrap();
         let decoded = dir.join("d.json");
@@ -367,7 +395,7 @@ mod tests {
         assert_eq!(f.frames.len(), 90);
         // A corrupted file is one line naming the offset.
         let mut bytes = std::fs::read(&out).unwrap();
-        bytes.truncate(bytes.len() - 3);
+        bytes.truncate(bytes.len() - 2); // inside the 3-byte End packet
         std::fs::write(&out, &bytes).unwrap();
         let err = format!("{:#}", super::super::decode::load(&out).unwrap_err());
         assert!(err.contains("byte ") && !err.contains('\n'), "{err}");
