@@ -91,7 +91,10 @@ before(async () => {
   salam('encode', src, '--out', clip, '--keyframe');
   salam('decode', clip, '--out', join(d, 'decoded.json'));
   want = JSON.parse(readFileSync(join(d, 'decoded.json'), 'utf8')).frames;
-  intra = readContainer(new Uint8Array(readFileSync(clip))).filter((p) => p.type === 'frame' && p.intra).map((p) => p.seq);
+  // Frame numbers of the I-frames (format 2: an I packet names its first frame).
+  intra = readContainer(new Uint8Array(readFileSync(clip)))
+    .filter((p) => p.type === 'frame' && p.intra)
+    .map((p) => (p.format === 2 ? p.start.index : p.seq));
   userDataDir = mkdtempSync(join(tmpdir(), 'salam-chromium-'));
   scratch.push(userDataDir);
   browser = await playwright.chromium.launchPersistentContext(userDataDir, {
@@ -303,7 +306,7 @@ test('a token travels only as a subprotocol: it works, and no URL or log holds i
 test('the page plays envelope format 2 (the wire branch\'s vectors, relay messages routed in)', OPTS, async () => {
   // The relay on this branch speaks format 1; until the wire branch lands,
   // Playwright plays the relay's part: the welcome, then each packet with its stream id.
-  const dir = join(ROOT, 'web/test/fixtures/envelope2');
+  const dir = join(ROOT, 'proto/vectors');
   const page = await browser.newPage();
   for (const name of ['still_skip_keepalive', 'short_lost_keyframe']) {
     const bytes = new Uint8Array(readFileSync(join(dir, `${name}.salam`)));

@@ -1,4 +1,4 @@
-// Envelope format 2 (the wire branch's golden vectors, test/fixtures/envelope2):
+// Envelope format 2 (the golden vectors in proto/vectors):
 // every packet's envelope fields as listed in the JSON, and one decoded frame
 // per frame number (held frames included): FAPs exact, FCPs within 1e-3 px.
 import { test } from 'node:test';
@@ -10,7 +10,7 @@ import { assertFrames } from './golden.js';
 import { decodePackets, Decoder, CodecError } from '../codec.js';
 import { DecodeError } from '../postcard.js';
 
-const dir = fileURLToPath(new URL('./fixtures/envelope2/', import.meta.url));
+const dir = fileURLToPath(new URL('../../proto/vectors/', import.meta.url));
 const names = readdirSync(dir).filter((f) => f.endsWith('.salam')).map((f) => f.slice(0, -6));
 const load = (name) => readContainer(new Uint8Array(readFileSync(`${dir}${name}.salam`)));
 

@@ -6,7 +6,7 @@ import assert from 'node:assert/strict';
 import { readFileSync } from 'node:fs';
 import { fileURLToPath } from 'node:url';
 import { readContainer, parsePacket, parseRelayMessage } from '../envelope.js';
-import { decodePackets, Decoder, CodecError } from '../codec.js';
+import { decodePackets, CodecError } from '../codec.js';
 import { DecodeError } from '../postcard.js';
 
 const path = (n) => fileURLToPath(new URL(`../../proto/vectors/${n}`, import.meta.url));
@@ -32,27 +32,8 @@ test('container errors name the byte offset', () => {
   assert.throws(() => readContainer(good.subarray(0, good.length - 1)), /truncated packet/);
 });
 
-test('the vectors cover what they claim', () => {
-  const pk = readContainer(bytes('short_lost_keyframe.salam'));
-  assert.deepEqual(Array.from(pk[0].keyframeJpeg), [0xff, 0xd8, 0xff, 0xd9]);
-  const { frames } = decodePackets(pk);
-  assert.ok(frames[9].faceLost && !frames[8].faceLost);
-  const intra = readContainer(bytes('sample_q16_k5_intra.salam'))
-    .filter((p) => p.type === 'frame' && p.intra)
-    .map((p) => p.seq);
-  assert.deepEqual(intra, [0, 30, 47, 77]);
-});
-
-test('a lost packet stops decoding until the next I-frame', () => {
-  const pk = readContainer(bytes('sample_q16_k5_intra.salam'));
-  const dec = new Decoder(pk[0]);
-  const frames = pk.filter((p) => p.type === 'frame');
-  dec.decode(frames[0]);
-  assert.throws(() => dec.decode(frames[2]), (e) => e instanceof CodecError && e.kind === 'gap');
-  assert.throws(() => dec.decode(frames[3]), (e) => e.kind === 'nointra');
-  const i30 = frames.findIndex((p) => p.seq === 30);
-  assert.equal(dec.decode(frames[i30])[0].index, 30);
-});
+// What each format-2 vector covers (keyframe pieces, face lost, lost
+// packets and resync) is asserted in envelope2.test.js.
 
 test('random corruption never throws anything but a decode error', () => {
   const rnd = seeded(7);
