@@ -211,14 +211,19 @@ test('the page recovers after the relay restarts', OPTS, async () => {
   const total = async () => (await page.evaluate(() => window.salam.streams())).reduce((a, s) => a + s.frames, 0);
   await waitFor(async () => (await total()) > 30, 20000, 'frames before the restart');
   await stop(r.proc);
+  // The page's recovery is under test, not the sender's (relay_e2e covers
+  // that): a fresh sender after the restart, so the clip cannot run out
+  // while the old one backs off (up to 5 s) and waits for an I-frame.
+  await stop(sender);
   await waitFor(async () => !(await page.evaluate(() => window.salam.connected())), 5000, 'the page to notice');
   assert.match(await page.textContent('#message'), /reconnecting/);
   await page.screenshot({ path: join(OUT, 'viewer-relay-down.png') });
   const before = await total();
   const r2 = await serve(r.port);
   await waitFor(async () => page.evaluate(() => window.salam.connected()), 15000, 'the page to reconnect');
+  const sender2 = send(r2.port, 'restart');
   await waitFor(async () => (await total()) > before + 25, 20000, 'frames after the restart');
-  await stop(sender);
+  await stop(sender2);
   // The frames decoded since the restart (the newest stream) are the clip's own.
   const s = (await page.evaluate(() => window.salam.streams())).at(-1);
   const have = await page.evaluate((id) => {
