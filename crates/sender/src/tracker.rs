@@ -270,7 +270,13 @@ pub struct Tracker {
     inner: Inner,
     scratch: Scratch,
     /// Set when the face is tracked in scaled frames ([`Params::face_iod`]).
-    scaled: Option<(Resampler, Frame)>,
+    scaled: Option<Scaled>,
+}
+
+/// The scaled frames a large face is tracked in.
+struct Scaled {
+    resampler: Resampler,
+    small: Frame,
     /// The scaled frame's rectangle to compute next, `[x0, x1, y0, y1]`.
     roi: [usize; 4],
 }
@@ -383,7 +389,8 @@ impl Tracker {
             let init = init.map(|q| r.to_small(q));
             let inner = Inner::Default(Box::new(DefaultState::new(&small, &init, p, mouth)));
             let roi = face_roi(&init, &small);
-            return Tracker { inner, scratch: Scratch::default(), scaled: Some((r, small)), roi };
+            let scaled = Some(Scaled { resampler: r, small, roi });
+            return Tracker { inner, scratch: Scratch::default(), scaled };
         }
         let inner = match method {
             Method::Paper => {
@@ -396,23 +403,24 @@ impl Tracker {
             }
             Method::Default => Inner::Default(Box::new(DefaultState::new(first, init, p, mouth))),
         };
-        Tracker { inner, scratch: Scratch::default(), scaled: None, roi: [0; 4] }
+        Tracker { inner, scratch: Scratch::default(), scaled: None }
     }
 
     /// Tracks one new frame; returns all 29 points and their confidence.
     pub fn track(&mut self, frame: &Frame) -> (FcpSet, Confidence) {
-        if let Some((r, small)) = &mut self.scaled {
-            r.resize_roi(frame, small, self.roi);
-            let (p, c) = match &mut self.inner {
-                Inner::Paper(s) => s.track(small, &mut self.scratch),
-                Inner::Default(s) => s.track(small, &mut self.scratch),
-            };
-            self.roi = face_roi(&p, small);
-            return (p.map(|q| r.to_full(q)), c);
-        }
-        match &mut self.inner {
-            Inner::Paper(s) => s.track(frame, &mut self.scratch),
-            Inner::Default(s) => s.track(frame, &mut self.scratch),
+        let Some(sc) = &mut self.scaled else { return self.inner.track(frame, &mut self.scratch) };
+        sc.resampler.resize_roi(frame, &mut sc.small, sc.roi);
+        let (p, c) = self.inner.track(&sc.small, &mut self.scratch);
+        sc.roi = face_roi(&p, &sc.small);
+        (p.map(|q| sc.resampler.to_full(q)), c)
+    }
+}
+
+impl Inner {
+    fn track(&mut self, frame: &Frame, sc: &mut Scratch) -> (FcpSet, Confidence) {
+        match self {
+            Inner::Paper(s) => s.track(frame, sc),
+            Inner::Default(s) => s.track(frame, sc),
         }
     }
 }
