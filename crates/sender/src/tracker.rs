@@ -182,6 +182,22 @@ pub struct Params {
     /// went up, not down, lands on the iris); the tuning split's halves
     /// disagree (A: 3.262 → 3.252, B: 2.620 → 2.624).
     pub lid_profile: bool,
+    /// Up to this many key templates per point learned while tracking
+    /// (0 = frame 1's only). A shut eye, a pressed or rounded mouth changes
+    /// a point's look within a few frames until the frame-1 template no
+    /// longer matches (lp_d18's mouth corner: ZNCC 0.93 → 0.42 over three
+    /// frames, then 0.2–0.4 for a second while the tracker holds it at
+    /// neutral). The looks in between, which frame 1's template still
+    /// finds, are kept; when it finds nothing (below [`Params::fallback`])
+    /// the kept looks are searched instead of giving up. Drift-corrected as
+    /// in Matthews, Ishikawa & Baker (PAMI 2004): a key template is only
+    /// taken where frame 1's template put the point, never where another
+    /// key template did, so no chain of updates can walk off the feature,
+    /// and frame 1's template is used whenever it matches.
+    pub bank: usize,
+    /// A point whose frame-1 template match scores below this (but above
+    /// [`Params::fallback`]) has its look kept as a key template.
+    pub bank_capture: f32,
 }
 
 /// The mouth points of the shape model, in its order.
@@ -232,6 +248,8 @@ impl Default for Params {
             face_iod: 0.0,
             mouth_model: false,
             lid_profile: false,
+            bank: 4,
+            bank_capture: 0.9,
         }
     }
 }
@@ -333,6 +351,11 @@ struct DefaultState {
     local: Vec<Affine>,
     anchors: Vec<Anchor>,
     templates: Vec<Template>,
+    /// Key templates learned per tracked point ([`Params::bank`]), with the
+    /// frame each last won, for least-recently-used replacement.
+    bank: Vec<Vec<(Template, u64)>>,
+    /// Frames tracked so far.
+    frame_no: u64,
     /// Canonical (frame-1) positions of the tracked points, in TRACKED order.
     u: Vec<[f32; 2]>,
     /// The reported canonical x of each tracked point ([`Params::edge_x_smooth`]).
@@ -564,6 +587,8 @@ impl DefaultState {
             local: vec![Affine::IDENTITY; TRACKED.len()],
             anchors,
             templates,
+            bank: vec![Vec::new(); TRACKED.len()],
+            frame_no: 0,
             u: TRACKED.iter().map(|&id| init[fcp(id)]).collect(),
             out_x: TRACKED.iter().map(|&id| init[fcp(id)][0]).collect(),
             sigma,
@@ -707,6 +732,7 @@ impl DefaultState {
         c: [f32; 2],
         neutral: [f32; 2],
         (min_y, max_y): (f32, f32),
+        t: &Template,
         sc: &mut Scratch,
     ) -> ([f32; 2], f32, f32) {
         let ext = reach(&self.p, TRACKED[k]);
@@ -729,7 +755,7 @@ impl DefaultState {
             c[1] = hi - half;
             ry = half as usize;
         }
-        let (nx, ny) = search_rect(frame, &self.local[k], c, rx, ry, &self.templates[k], sc);
+        let (nx, ny) = search_rect(frame, &self.local[k], c, rx, ry, t, sc);
         let (rx, ry) = (rx as isize, ry as isize);
         let prev = self.u[k];
         let sg = self.sigma[k];
@@ -800,6 +826,21 @@ impl DefaultState {
             best.0 = [best.0[0] + o[0], best.0[1] + o[1]];
         }
         best
+    }
+
+    /// Keeps point `k`'s look at its accepted position this frame as a key
+    /// template ([`Params::bank`]), replacing the one unused longest when full.
+    fn capture(&mut self, frame: &Frame, k: usize) {
+        let t = Template::cut(frame, &self.local[k], self.u[k], true);
+        if !t.textured {
+            return;
+        }
+        let bank = &mut self.bank[k];
+        if bank.len() < self.p.bank {
+            bank.push((t, self.frame_no));
+        } else if let Some(old) = bank.iter_mut().min_by_key(|e| e.1) {
+            *old = (t, self.frame_no);
+        }
     }
 
     /// The darkest canonical row (mean over a few pixels across) between
@@ -878,6 +919,7 @@ impl DefaultState {
 
     fn track(&mut self, frame: &Frame, sc: &mut Scratch) -> (FcpSet, Confidence) {
         self.warm_cache(frame);
+        self.frame_no += 1;
         let head_conf = self.update_head(frame, sc);
         for (l, id) in self.local.iter_mut().zip(TRACKED) {
             *l = self.head.local(self.depth[fcp(id)]);
@@ -907,13 +949,31 @@ impl DefaultState {
                 7 | 25 => (f32::NEG_INFINITY, neutral[1] + self.lid_down),
                 _ => (f32::NEG_INFINITY, f32::INFINITY),
             };
-            let mut m = self.match_point(frame, k, c, neutral, (min_y, max_y), sc);
             let sg = self.sigma[k];
             let far = ((self.u[k][0] - neutral[0]) / sg[0]).hypot((self.u[k][1] - neutral[1]) / sg[1]);
-            if far > self.p.reacquire {
-                let m2 = self.match_point(frame, k, neutral, neutral, (min_y, max_y), sc);
-                if m2.2 > m.2 {
-                    m = m2;
+            let rows = (min_y, max_y);
+            // The best match of one template: around the last position, and
+            // around neutral too when the point is far from it.
+            let look = |t: &Template, sc: &mut Scratch| {
+                let m = self.match_point(frame, k, c, neutral, rows, t, sc);
+                if far > self.p.reacquire {
+                    let m2 = self.match_point(frame, k, neutral, neutral, rows, t, sc);
+                    if m2.2 > m.2 {
+                        return m2;
+                    }
+                }
+                m
+            };
+            let mut m = look(&self.templates[k], sc);
+            // Which key template won: None for frame 1's. The kept looks
+            // are a fallback: searched only where frame 1's template fails.
+            let mut won = None;
+            if self.p.bank > 0 && !(m.1 >= self.p.fallback) {
+                for (j, (t, _)) in self.bank[k].iter().enumerate() {
+                    let mb = look(t, sc);
+                    if mb.2 > m.2 {
+                        (m, won) = (mb, Some(j));
+                    }
                 }
             }
             if m.1 < self.p.fallback || !m.1.is_finite() {
@@ -936,12 +996,19 @@ impl DefaultState {
                 conf[fcp(id)] = 0.5 * m.1.max(0.0);
                 continue;
             }
-            let (q, s) = refine(frame, &self.local[k], m.0, &self.templates[k], self.p.point_steps, true, sc);
+            let t = won.map_or(&self.templates[k], |j| &self.bank[k][j].0);
+            let (q, s) = refine(frame, &self.local[k], m.0, t, self.p.point_steps, true, sc);
             // A refinement that runs away from the integer peak is not trusted.
             self.u[k] = if (q[0] - m.0[0]).abs() <= 1.0 && (q[1] - m.0[1]).abs() <= 1.0 { q } else { m.0 };
             self.u[k][1] = self.u[k][1].clamp(min_y.min(max_y), max_y);
             conf[fcp(id)] = s.clamp(0.0, 1.0);
             self.score_avg[k] += 0.1 * (m.1 - self.score_avg[k]);
+            if let Some(j) = won {
+                self.bank[k][j].1 = self.frame_no;
+            }
+            if self.p.bank > 0 && won.is_none() && s < self.p.bank_capture {
+                self.capture(frame, k);
+            }
         }
         self.constrain_mouth(&mut conf);
         let mut canon = self.init;
