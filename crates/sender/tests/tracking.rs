@@ -147,3 +147,19 @@ fn paper_mode_matches_hand_checked_integer_result() {
     let (p, _) = t.track(&mark((22, 18)));
     assert_eq!(p[fcp(1)], [22.0, 18.0]);
 }
+
+#[test]
+fn key_templates_change_nothing_while_frame_one_templates_match() {
+    // The bank is a fallback: a face whose looks stay those of frame 1
+    // (here the sample frame shifted about) is tracked bit for bit as
+    // without it.
+    let (f, init) = sample();
+    let frames: Vec<Frame> =
+        [(1.5, -0.5), (3.0, 1.0), (-2.0, 2.5), (0.0, 0.0)].iter().map(|&(x, y)| shifted(&f, x, y)).collect();
+    let run = |bank: usize| {
+        let p = sender::Params { bank, ..sender::Params::default() };
+        let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+        frames.iter().map(|g| t.track(g).0).collect::<Vec<_>>()
+    };
+    assert_eq!(run(0), run(4));
+}
