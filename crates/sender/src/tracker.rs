@@ -198,6 +198,16 @@ pub struct Params {
     /// A point whose frame-1 template match scores below this (but above
     /// [`Params::fallback`]) has its look kept as a key template.
     pub bank_capture: f32,
+    /// With [`Params::depth`], carry the mouth (and the jaw that follows
+    /// it) by the planar similarity of the same anchors instead of the 3-D
+    /// pose: the anchors all sit between the brows and the nose, and the
+    /// pose's small pitch errors grow with depth and distance below them.
+    pub flat_mouth: bool,
+}
+
+/// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
+fn is_lower(id: usize) -> bool {
+    matches!(id, 1..=5 | 12..=20 | 23)
 }
 
 /// The mouth points of the shape model, in its order.
@@ -250,6 +260,7 @@ impl Default for Params {
             lid_profile: false,
             bank: 4,
             bank_capture: 0.9,
+            flat_mouth: false,
         }
     }
 }
@@ -379,6 +390,9 @@ struct DefaultState {
     dst: Vec<[f32; 2]>,
     w0: Vec<f32>,
     w: Vec<f32>,
+    /// The planar head of this frame's fine fit ([`Params::flat_mouth`]).
+    flat: Option<Affine>,
+    flat_w: Vec<f32>,
     quarter: Frame,
 }
 
@@ -606,6 +620,8 @@ impl DefaultState {
             dst: Vec::with_capacity(k),
             w0: Vec::with_capacity(k),
             w: Vec::with_capacity(k),
+            flat: None,
+            flat_w: Vec::with_capacity(k),
             quarter,
         }
     }
@@ -718,6 +734,11 @@ impl DefaultState {
             return None;
         }
         self.head = self.fit_head(self.p.head_cut)?;
+        self.flat = (self.p.flat_mouth && self.p.depth > 0.0)
+            .then(|| {
+                Affine::fit_robust(&self.src, &self.dst, &self.w0, self.p.head_cut, false, &mut self.flat_w)
+            })
+            .flatten();
         let kept: f32 = self.w.iter().zip(&self.w0).map(|(w, w0)| if *w0 > 0.0 { w / w0 } else { 0.0 }).sum();
         Some((kept / self.anchors.len().max(1) as f32).clamp(0.0, 1.0))
     }
@@ -922,7 +943,10 @@ impl DefaultState {
         self.frame_no += 1;
         let head_conf = self.update_head(frame, sc);
         for (l, id) in self.local.iter_mut().zip(TRACKED) {
-            *l = self.head.local(self.depth[fcp(id)]);
+            *l = match self.flat {
+                Some(m) if is_lower(id) => m,
+                _ => self.head.local(self.depth[fcp(id)]),
+            };
         }
         let mut conf = [head_conf; NUM_FCP];
         let lips0 = self.u[0][1] + self.u[1][1];
@@ -1020,7 +1044,10 @@ impl DefaultState {
         }
         // The one rule for untracked points, shared with the decoder's synthesis.
         fap::mapping::derive_untracked(&self.init, &mut canon);
-        let image = std::array::from_fn(|i| self.head.apply(canon[i], self.depth[i]));
+        let image = std::array::from_fn(|i| match self.flat {
+            Some(m) if is_lower(i + 1) => m.apply(canon[i]),
+            _ => self.head.apply(canon[i], self.depth[i]),
+        });
         (image, conf)
     }
 }

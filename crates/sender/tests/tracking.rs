@@ -163,3 +163,23 @@ fn key_templates_change_nothing_while_frame_one_templates_match() {
     };
     assert_eq!(run(0), run(4));
 }
+
+#[test]
+fn rigid_pose_with_a_planar_mouth_recovers_a_shift() {
+    // Params::flat_mouth carries the mouth by the similarity and the rest
+    // by the 3-D pose: on a pure shift both must agree with it.
+    let (f, init) = sample();
+    let p = sender::Params { depth: 1.0, flat_mouth: true, ..sender::Params::default() };
+    let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+    let (q, _) = t.track(&shifted(&f, 2.0, -1.0));
+    let e = max_error(&q, &init, [2.0, -1.0]);
+    assert!(e < 0.05, "max error {e} px");
+    // Untracked mouth and jaw points follow the same map.
+    for id in [4, 5, 16] {
+        let (g, i) = (q[fcp(id)], init[fcp(id)]);
+        assert!(
+            (g[0] - i[0] - 2.0).abs() < 0.05 && (g[1] - i[1] + 1.0).abs() < 0.05,
+            "FCP {id}: {g:?} from {i:?}"
+        );
+    }
+}
