@@ -203,6 +203,14 @@ pub struct Params {
     /// pose: the anchors all sit between the brows and the nose, and the
     /// pose's small pitch errors grow with depth and distance below them.
     pub flat_mouth: bool,
+    /// Spread (fraction of IOD; 0 = off) of the lower lip above where it
+    /// sits when the mouth is closed — the upper lip's place now plus both
+    /// lips' frame-1 thickness — penalised like the displacement prior. A
+    /// lower lip above that is the lower teeth's edge or the lip's inner
+    /// edge (lp_d10 frames 144–201: 16 px above, locked there for 50
+    /// frames); frame 1's place is not the closed place when the clip
+    /// starts with the mouth open (st_aoc).
+    pub lower_up: f32,
 }
 
 /// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
@@ -261,6 +269,7 @@ impl Default for Params {
             bank: 4,
             bank_capture: 0.9,
             flat_mouth: false,
+            lower_up: 0.08,
         }
     }
 }
@@ -792,6 +801,15 @@ impl DefaultState {
             _ => 0.0,
         };
         let sg_in = self.corner_in;
+        // Where the lower lip sits with the mouth closed ([`Params::lower_up`]).
+        let (closed, sg_up) = if TRACKED[k] == 2 && self.p.lower_up > 0.0 {
+            (
+                self.u[0][1] + self.lip_gap / self.p.lip_gap.max(1e-3),
+                self.p.lower_up * iod(&self.init).max(10.0),
+            )
+        } else {
+            (f32::NEG_INFINITY, 1.0)
+        };
         let pos =
             |idx: usize| [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
         let cost_at = |idx: usize, s: f32| {
@@ -801,8 +819,9 @@ impl DefaultState {
             }
             let ex = (p[0] - neutral[0]) / if (p[0] - neutral[0]) * inward > 0.0 { sg_in } else { sg[0] };
             let ey = (p[1] - neutral[1]) / sg[1];
+            let eu = ((closed - p[1]) / sg_up).max(0.0);
             let (mx, my) = ((p[0] - prev[0]) / sg[0], (p[1] - prev[1]) / sg[1]);
-            s - prior * (ex * ex + ey * ey) - self.p.motion * (mx * mx + my * my)
+            s - prior * (ex * ex + ey * ey + eu * eu) - self.p.motion * (mx * mx + my * my)
         };
         let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
         let mut at = 0;
