@@ -753,14 +753,13 @@ impl DefaultState {
     }
 
     /// Best prior-weighted match around canonical `c` with the prior centred
-    /// on `neutral`, within canonical rows `min_y..=max_y`; returns
+    /// on `neutral`, within canonical rows `min_y..=max_y`, of template `t`; returns
     /// (position, raw score, cost).
     fn match_point(
         &self,
         frame: &Frame,
         k: usize,
-        c: [f32; 2],
-        neutral: [f32; 2],
+        (c, neutral): ([f32; 2], [f32; 2]),
         (min_y, max_y): (f32, f32),
         t: &Template,
         sc: &mut Scratch,
@@ -998,9 +997,9 @@ impl DefaultState {
             // The best match of one template: around the last position, and
             // around neutral too when the point is far from it.
             let look = |t: &Template, sc: &mut Scratch| {
-                let m = self.match_point(frame, k, c, neutral, rows, t, sc);
+                let m = self.match_point(frame, k, (c, neutral), rows, t, sc);
                 if far > self.p.reacquire {
-                    let m2 = self.match_point(frame, k, neutral, neutral, rows, t, sc);
+                    let m2 = self.match_point(frame, k, (neutral, neutral), rows, t, sc);
                     if m2.2 > m.2 {
                         return m2;
                     }
@@ -1011,7 +1010,7 @@ impl DefaultState {
             // Which key template won: None for frame 1's. The kept looks
             // are a fallback: searched only where frame 1's template fails.
             let mut won = None;
-            if self.p.bank > 0 && !(m.1 >= self.p.fallback) {
+            if self.p.bank > 0 && (m.1 < self.p.fallback || m.1.is_nan()) {
                 for (j, (t, _)) in self.bank[k].iter().enumerate() {
                     let mb = look(t, sc);
                     if mb.2 > m.2 {
