@@ -3,6 +3,7 @@
 //! errors as one line with a non-zero exit.
 
 mod cmd;
+mod eval;
 
 use clap::{Parser, Subcommand};
 

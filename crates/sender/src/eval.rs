@@ -129,6 +129,9 @@ pub struct Score {
     pub frames: usize,
     /// Mean NME per region (mouth, eye, brow, nose), for finding what broke.
     pub regions: Vec<(Region, f32)>,
+    /// NME of each frame (entry k = frame k+1; `None` for frame 1 and
+    /// frames without a reference): the curve over time `salam eval` plots.
+    pub per_frame: Vec<Option<f32>>,
 }
 
 /// Scores `tracks` (entry k = frame k+1) against `reference`, leaving out
@@ -141,7 +144,8 @@ pub fn score(tracks: &[FcpSet], reference: &Reference) -> Score {
     let mut reg_sum = [0f64; 4];
     let mut reg_n = [0usize; 4];
     let (mut sum, mut n, mut fails, mut last) = (0f64, 0usize, 0usize, 0f32);
-    for (t, r) in tracks.iter().zip(reference.iter()).skip(1) {
+    let mut per_frame = vec![None; tracks.len().min(reference.len())];
+    for (ix, (t, r)) in tracks.iter().zip(reference.iter()).enumerate().skip(1) {
         let Some(r) = r else { continue };
         let d = iod(r).max(1e-3);
         let mut fsum = 0f64;
@@ -157,6 +161,7 @@ pub fn score(tracks: &[FcpSet], reference: &Reference) -> Score {
         }
         let k = idx.len().max(1) as f64;
         last = (fsum / k) as f32;
+        per_frame[ix] = Some(last);
         sum += fsum / k;
         n += 1;
         fails += usize::from(fail);
@@ -172,6 +177,7 @@ pub fn score(tracks: &[FcpSet], reference: &Reference) -> Score {
             .zip(reg_sum.iter().zip(&reg_n))
             .map(|(&g, (&s, &k))| (g, (s / k.max(1) as f64) as f32))
             .collect(),
+        per_frame,
     }
 }
 

@@ -43,6 +43,9 @@ pub struct TrackOptions {
     /// The mouth's shape model; `None` for the built-in one
     /// ([`shape::MouthModel::builtin`]; [`Params::mouth_model`] turns it off).
     pub mouth_model: Option<shape::MouthModel>,
+    /// Track at most this many frames (`salam eval --frames`: quick runs
+    /// over long clips); `None` for all.
+    pub max_frames: Option<usize>,
 }
 
 /// Why tracking a sequence failed.
@@ -92,7 +95,7 @@ pub fn track_sequence(
     let mut frames = vec![init];
     let mut confidence = vec![[1.0; fap::NUM_FCP]];
     progress(1, total);
-    for f in src {
+    for f in src.take(opts.max_frames.map_or(usize::MAX, |n| n.saturating_sub(1))) {
         let f = f?;
         let (p, c) = tracker.track(&f);
         frames.push(p);

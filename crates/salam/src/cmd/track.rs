@@ -83,6 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         params,
         live: args.live,
         mouth_model,
+        max_frames: None,
     };
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
