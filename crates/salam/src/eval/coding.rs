@@ -107,9 +107,27 @@ pub fn stream_bytes(packets: &[Packet]) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fap::packet::FramePacket;
+
+    fn frame(start: Start, count: u8, bytes: usize) -> Packet {
+        Packet::Frame(FramePacket { seq: 0, start, face_lost: false, count, payload: vec![0; bytes] })
+    }
 
     #[test]
     fn bits_per_frame_follows_skips_and_keepalives() {
+        let packets = [
+            frame(Start::Intra(0), 1, 3),
+            // Frames 1 and 2 unchanged; 3 and 4 share 4 bytes.
+            frame(Start::After(2), 2, 4),
+            // Nothing until frame 10.
+            Packet::KeepAlive { seq: 2, next: 10 },
+            frame(Start::After(1), 1, 1),
+        ];
+        assert_eq!(bits_per_frame(&packets, 12), vec![24, 0, 0, 16, 16, 0, 0, 0, 0, 0, 0, 8]);
+    }
+
+    #[test]
+    fn measures_the_sample_and_decodes_every_frame() {
         let t = fap::Tracks::from_json(
             &std::fs::read_to_string(concat!(
                 env!("CARGO_MANIFEST_DIR"),
@@ -120,12 +138,11 @@ mod tests {
         .unwrap();
         let clip = Clip { frames: &t.frames, confidence: None, fps: t.fps, size: (640, 490) };
         let c = code(&clip, &file_params(&Params::default()), Planner::File, None).unwrap();
-        let bits = &c.rates.bits_per_frame;
-        assert_eq!(bits.len(), t.frames.len());
-        // Every payload bit lands on some frame (up to the even split's rounding).
-        let total: u64 = bits.iter().map(|&b| u64::from(b)).sum();
+        assert_eq!(c.decoded.len(), t.frames.len());
+        let bits: u64 = c.rates.bits_per_frame.iter().map(|&b| u64::from(b)).sum();
+        // Every payload bit lands on a frame, up to the even split's rounding.
         let payload = c.stats.payload_bytes * 8;
-        assert!(total <= payload && total + 16 * c.stats.packets >= payload, "{total} vs {payload}");
-        assert!(bits[0] > 0, "the I-frame is coded");
+        assert!(bits <= payload && bits + 16 * c.stats.packets >= payload, "{bits} vs {payload}");
+        assert!(c.rates.file_kbps > c.rates.payload_kbps && c.rates.wire_kbps > c.rates.payload_kbps);
     }
 }

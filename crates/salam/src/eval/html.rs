@@ -28,7 +28,8 @@ pub fn ratio_cell(m: Option<&H264Match>) -> String {
             "above_range" => "> ",
             _ => "",
         };
-        format!("{mark}{:.0}×", m.ratio)
+        let digits = if m.ratio < 10.0 { 1 } else { 0 };
+        format!("{mark}{:.digits$}×", m.ratio)
     })
 }
 

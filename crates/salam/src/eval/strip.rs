@@ -60,7 +60,7 @@ pub fn strip(
     out
 }
 
-/// The face box of `points` with a margin of half the box, clamped to the frame.
+/// The face box of `points` with a margin of a quarter of the box, clamped to the frame.
 pub fn face_crop(points: &fap::FcpSet, (w, h): (u32, u32)) -> [u32; 4] {
     let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
     for p in points.iter().filter(|p| p[0].is_finite() && p[1].is_finite()) {
@@ -69,7 +69,7 @@ pub fn face_crop(points: &fap::FcpSet, (w, h): (u32, u32)) -> [u32; 4] {
     if x0 > x1 {
         return [0, 0, w, h];
     }
-    let m = 0.5 * (x1 - x0).max(y1 - y0);
+    let m = 0.25 * (x1 - x0).max(y1 - y0);
     let clamp = |v: f32, hi: u32| v.clamp(0.0, hi as f32) as u32;
     let (l, t) = (clamp(x0 - m, w), clamp(y0 - m, h));
     let (r, b) = (clamp(x1 + m, w), clamp(y1 + m, h));
