@@ -18,6 +18,10 @@ pub struct Args {
     /// Sequence to use instead of the bundled sample.
     #[arg(long)]
     pub seq: Option<PathBuf>,
+    /// Then keep a relay up on a free loopback port, replay the call into
+    /// room `demo` in a loop and print the browser viewer's URL; Ctrl-C stops.
+    #[arg(long)]
+    pub serve: bool,
 }
 
 /// The bundled sample: `data/sample/speech_salam` under the working directory
@@ -131,10 +135,16 @@ pub fn run(args: Args) -> Result<()> {
     for (k, v) in &rows {
         println!("  {k:<18} {v}");
     }
+    if args.serve {
+        // What a call sends (the live encoder: a packet per changed frame, so
+        // the keyframe's pieces, riding behind them, arrive early), with the keyframe.
+        crate::run_command(["encode", &s, "--live", "--keyframe", "--out", &o("live.salam")])?;
+        return serve_forever(&out.join("live.salam"));
+    }
     Ok(())
 }
 
-/// Kills the relay child process on every exit path.
+/// Kills a child process (the relay, a sender) on every exit path.
 struct Relay(std::process::Child);
 
 impl Drop for Relay {
@@ -144,15 +154,22 @@ impl Drop for Relay {
     }
 }
 
-/// Runs a real relay (`salam serve` as a child process on an ephemeral
-/// loopback port), a viewer and a sender through it; returns the viewer's
-/// `decoded.json`.
-fn relay_call(clip: &Path, view_dir: &Path) -> Result<PathBuf> {
-    use std::io::BufRead as _;
+/// `salam` itself as a child process, in its own process group on Unix:
+/// a terminal's Ctrl-C then reaches only the demo, which stops its
+/// children in order.
+fn salam_child(args: &[&str]) -> Result<std::process::Command> {
     let exe = std::env::current_exe().context("cannot find the salam executable")?;
-    let mut child = std::process::Command::new(exe)
-        .args(["serve", "--addr", "127.0.0.1:0"])
-        .env_remove("SALAM_SECRET")
+    let mut cmd = std::process::Command::new(exe);
+    cmd.args(args).env_remove("SALAM_SECRET");
+    #[cfg(unix)]
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    Ok(cmd)
+}
+
+/// Starts `salam serve` on an ephemeral loopback port; returns it and its `HOST:PORT`.
+fn start_relay() -> Result<(Relay, String)> {
+    use std::io::BufRead as _;
+    let mut child = salam_child(&["serve", "--addr", "127.0.0.1:0"])?
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -163,6 +180,68 @@ fn relay_call(clip: &Path, view_dir: &Path) -> Result<PathBuf> {
     std::io::BufReader::new(stdout).read_line(&mut line).context("salam serve: no address")?;
     let addr =
         line.trim().strip_prefix("listening on http://").context("salam serve: unexpected first line")?;
+    Ok((relay, addr.to_string()))
+}
+
+/// `demo --serve`: a relay with the browser viewer and `clip` replayed
+/// into room `demo` at its frame rate in a loop (`salam send --loop`: one
+/// stream, restarting at its header), until Ctrl-C or SIGTERM; then the
+/// sender and the relay are stopped and it returns.
+fn serve_forever(clip: &Path) -> Result<()> {
+    use std::io::Write as _;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    // The handlers are installed before the URL is printed: whoever reads it may signal at once.
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        rt.block_on(async {
+            let signal = super::serve::shutdown_signal();
+            futures_util::pin_mut!(signal);
+            // The first poll installs the handlers.
+            if futures_util::poll!(&mut signal).is_pending() {
+                let _ = ready_tx.send(());
+                signal.await;
+            }
+        });
+        flag.store(true, Ordering::SeqCst);
+    });
+    let _ = ready_rx.recv();
+    let (mut relay, addr) = start_relay()?;
+    let server = format!("ws://{addr}");
+    let clip = path_arg(clip);
+    println!("demo: viewer at http://{addr}/room/demo (the call replays in a loop; Ctrl-C stops)");
+    std::io::stdout().flush()?;
+    let mut sender = Relay(
+        salam_child(&["send", &clip, "--server", &server, "--room", "demo", "--realtime", "--loop"])?
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .context("cannot start salam send")?,
+    );
+    while !stop.load(Ordering::SeqCst) {
+        if let Some(status) = relay.0.try_wait()? {
+            anyhow::bail!("the relay exited ({status})");
+        }
+        if let Some(status) = sender.0.try_wait()? {
+            anyhow::bail!("salam send --loop exited ({status})");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // Sender first (so the relay sees it leave), then the relay.
+    drop(sender);
+    drop(relay);
+    eprintln!("demo: stopped the sender and the relay");
+    Ok(())
+}
+
+/// Runs a real relay (`salam serve` as a child process on an ephemeral
+/// loopback port), a viewer and a sender through it; returns the viewer's
+/// `decoded.json`.
+fn relay_call(clip: &Path, view_dir: &Path) -> Result<PathBuf> {
+    let (relay, addr) = start_relay()?;
+    let addr = addr.as_str();
     let server = format!("ws://{addr}");
     let _ = std::fs::remove_dir_all(view_dir);
     let viewer = {

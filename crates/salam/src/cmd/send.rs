@@ -47,6 +47,10 @@ pub struct Args {
     /// Live input: batch frames into one message for up to this many ms (0 = a message per changed frame).
     #[arg(long, default_value_t = 0.0)]
     max_delay: f64,
+    /// Replay: start over after the last packet, until stopped (the stream
+    /// restarts at its header each time; `salam demo --serve` runs this).
+    #[arg(long = "loop")]
+    repeat: bool,
 }
 
 /// Frames per packet for a batching delay: the first frame of a packet
@@ -100,7 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let retries = args.retries;
     let producer = std::thread::spawn(move || -> anyhow::Result<()> {
         match source {
-            Source::Replay(packets) => replay(packets, &tx, args.realtime, args.max_rate),
+            Source::Replay(packets) => replay(packets, &tx, args.realtime, args.max_rate, args.repeat),
             Source::Live => live(&args, &tx, &kf),
         }
     });
@@ -134,16 +138,32 @@ fn replay(
     tx: &mpsc::Sender<Packet>,
     realtime: bool,
     max_rate: f64,
+    repeat: bool,
 ) -> anyhow::Result<()> {
     let fps = match packets.first() {
         Some(Packet::Header(h)) if h.fps > 0.0 => f64::from(h.fps),
         _ => 25.0,
     };
-    let start = Instant::now();
+    let mut start = Instant::now();
     let mut n = 0u64;
     // Frame numbers (what realtime pacing follows) as a decoder counts them.
     let mut next_frame = 0u32;
-    for mut p in packets {
+    let mut pass = packets.clone().into_iter();
+    loop {
+        let Some(mut p) = pass.next() else {
+            if !repeat {
+                break;
+            }
+            // The next pass is paced from its own start, one frame after this one's last.
+            if realtime {
+                pace(start, f64::from(next_frame) / fps);
+            }
+            (start, n, pass) = (Instant::now(), 0, packets.clone().into_iter());
+            continue;
+        };
+        if repeat && matches!(p, Packet::End { .. }) {
+            continue;
+        }
         match &mut p {
             Packet::Header(h) => {
                 // Frames are dated from the epoch: make it now, so viewers measure real latency.

@@ -1,0 +1,95 @@
+// `salam demo --serve` in real Chromium (Debian's, driven by playwright-core):
+// the demo runs, prints the viewer's URL, keeps the relay up and replays the
+// sample in a loop; the page must show it playing in texture mode
+// (screenshot), the one stream must go on past the clip's end, and SIGINT must stop the demo, its
+// sender and its relay (exit 0, the port closed). Screenshot:
+// $SALAM_WEB_OUT/demo-serve.png (default target/web-test).
+import { test } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn } from 'node:child_process';
+import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { connect } from 'node:net';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+import { salamBin, ROOT, tmp } from './salam.js';
+
+const CHROMIUM = '/usr/bin/chromium';
+let playwright = null;
+try {
+  playwright = await import('playwright-core');
+} catch {
+  playwright = null;
+}
+const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? 'no /usr/bin/chromium (apt-get install chromium)'
+  : !playwright ? 'no playwright-core (npm ci in web/)' : '';
+const OUT = process.env.SALAM_WEB_OUT || join(ROOT, 'target/web-test');
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function waitFor(fn, ms, what) {
+  const t0 = Date.now();
+  for (;;) {
+    const v = await fn();
+    if (v) return v;
+    if (Date.now() - t0 > ms) throw new Error(`timed out after ${ms} ms waiting for ${what}`);
+    await sleep(100);
+  }
+}
+
+const portOpen = (port) => new Promise((res) => {
+  const s = connect(port, '127.0.0.1');
+  s.on('connect', () => { s.destroy(); res(true); });
+  s.on('error', () => res(false));
+});
+
+if (why && process.env.CI) test('demo --serve prerequisites', () => assert.fail(why));
+
+test('salam demo --serve plays in the browser and stops on SIGINT', why ? { skip: why } : {}, async () => {
+  mkdirSync(OUT, { recursive: true });
+  const out = tmp();
+  const userDataDir = mkdtempSync(join(tmpdir(), 'salam-chromium-'));
+  // From the repository root, where the bundled sample is.
+  const demo = spawn(salamBin(), ['demo', '--serve', '--out', out], { cwd: ROOT, stdio: ['ignore', 'pipe', 'pipe'] });
+  let log = '';
+  demo.stdout.on('data', (d) => { log += d; });
+  demo.stderr.on('data', (d) => { log += d; });
+  const exited = new Promise((res) => demo.on('exit', (code, signal) => res({ code, signal })));
+  let browser = null;
+  try {
+    const url = await waitFor(() => log.match(/viewer at (http:\/\/127\.0\.0\.1:(\d+)\/room\/demo)/), 240000, `the viewer URL (log: ${log})`);
+    const port = Number(url[2]);
+    browser = await playwright.chromium.launchPersistentContext(userDataDir, {
+      executablePath: CHROMIUM,
+      headless: true,
+      viewport: { width: 720, height: 640 },
+      args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+        '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+    });
+    const page = await browser.newPage();
+    const logs = [];
+    page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
+    await page.goto(url[1]);
+    const streams = () => page.evaluate(() => window.salam?.streams() ?? []);
+    // Mid-clip (the sample is 90 frames at 25 fps) and in texture mode
+    // (the keyframe's pieces ride behind the frame packets).
+    const first = await waitFor(async () => {
+      const perf = await page.evaluate(() => window.salam.perf());
+      return (await streams()).find((s) => s.frames >= 40 && perf.some((p) => p.id === s.id && p.textured && p.renders > 10));
+    }, 30000, 'a textured replay');
+    await page.screenshot({ path: join(OUT, 'demo-serve.png') });
+    // The loop: the same stream goes on past the clip's 90 frames (a new header each pass).
+    await waitFor(async () => (await streams()).some((s) => s.id === first.id && s.frames > 100 && !s.ended), 20000, 'the second pass');
+    assert.equal((await streams()).length, 1, 'one stream in the room');
+    assert.ok(!logs.length, logs.join('\n'));
+    await page.close();
+    demo.kill('SIGINT');
+    const { code, signal } = await Promise.race([exited, sleep(10000).then(() => ({ code: 'timeout' }))]);
+    assert.equal(code, 0, `salam demo --serve after SIGINT: ${code} ${signal}\n${log}`);
+    assert.match(log, /stopped the sender and the relay/);
+    assert.equal(await portOpen(port), false, 'the relay is down');
+  } finally {
+    await browser?.close();
+    if (demo.exitCode === null) demo.kill('SIGKILL');
+    rmSync(out, { recursive: true, force: true });
+    rmSync(userDataDir, { recursive: true, force: true });
+  }
+});
