@@ -93,7 +93,8 @@ fn a_broken_sequence_is_reported_and_the_rest_measured() {
     let last = stderr.lines().last().unwrap_or("");
     assert!(last.starts_with("salam: 1 of 4 sequences failed: broken"), "{stderr}");
 
-    let report: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let seqs = report["sequences"].as_array().unwrap();
     let names: Vec<&str> = seqs.iter().map(|s| s["name"].as_str().unwrap()).collect();
     assert_eq!(names, ["no_reference", "broken", "good", "unreliable_brows"]);
@@ -146,7 +147,8 @@ fn a_broken_sequence_is_reported_and_the_rest_measured() {
     assert!(!html.contains("src=\"strips/"), "self-contained");
 
     // Every key written is documented.
-    let doc = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../proto/REPORT.md")).unwrap();
+    let doc =
+        fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../proto/REPORT.md")).unwrap();
     let documented: Vec<&str> = doc
         .lines()
         .filter_map(|l| l.strip_prefix("| `"))

@@ -1,15 +1,16 @@
 //! `salam bench wire`: what a call costs on the link, per clip — payload,
 //! envelope, whole `.salam` file and wire kbit/s (websocket + TCP/IPv4 +
-//! Ethernet headers, [`super::encode::WIRE_OVERHEAD_BYTES`] per message),
+//! Ethernet headers, [`WIRE_OVERHEAD_BYTES`] per message),
 //! for the file encoder and the live one at each look-ahead, and the wire
 //! rate of the live encoder (default look-ahead) at each `--max-delay`. Input: each clip's
 //! reference points (synth: `fcp_gt.json`, real: `landmarks_ref.json`), so
 //! the numbers are the coder's, not the tracker's.
 
+use crate::eval::coding::{Clip, WIRE_OVERHEAD_BYTES, code};
+use crate::eval::report::Rates;
 use anyhow::{Context, bail};
-use fap::clip::{Planner, encode_clip};
-use fap::codec::{Params, coding_error, decode_packets};
-use fap::schema::FcpSet;
+use fap::clip::Planner;
+use fap::codec::Params;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
@@ -51,41 +52,21 @@ fn clip_dirs(roots: &[PathBuf]) -> Vec<PathBuf> {
     out
 }
 
-/// One encoder run on one clip: rates (kbit/s) and coding error (% IOD).
-struct Run {
-    payload: f64,
-    envelope: f64,
-    file: f64,
-    wire: f64,
-    mean: f64,
-    max: f64,
+/// One encoder run on one clip: rates (kbit/s) and coding error (% IOD),
+/// measured as `salam eval` measures them.
+fn run_one(input: &super::encode::Input, planner: Planner, params: &Params) -> anyhow::Result<Rates> {
+    let clip = Clip {
+        frames: &input.frames,
+        confidence: input.confidence.as_deref(),
+        fps: input.fps,
+        size: (input.width, input.height),
+    };
+    Ok(code(&clip, params, planner, None)?.rates)
 }
 
-fn run_one(input: &super::encode::Input, planner: Planner, params: &Params) -> anyhow::Result<Run> {
-    let size = (input.width, input.height);
-    let conf = input.confidence.as_deref();
-    let (pk, st) = encode_clip(params, &input.frames, conf, input.fps, size, None, planner);
-    let (_, dec) = decode_packets(&pk).context("decoding our own stream")?;
-    let dec: Vec<FcpSet> = dec.iter().map(|d| d.fcps).collect();
-    if dec.len() != input.frames.len() {
-        bail!("decoded {} frames of {}", dec.len(), input.frames.len());
-    }
-    let [mean, max, _, _] = coding_error(&input.frames, &dec);
-    let kbps = |b: f64| b * 8.0 / (input.frames.len() as f64 / input.fps) / 1000.0;
-    let messages = st.packets + st.keepalives;
-    Ok(Run {
-        payload: kbps(st.payload_bytes as f64),
-        envelope: kbps((st.packet_bytes - st.payload_bytes) as f64),
-        file: kbps(fap::container::write(&pk).len() as f64),
-        wire: kbps((st.packet_bytes + super::encode::WIRE_OVERHEAD_BYTES * messages) as f64),
-        mean,
-        max,
-    })
-}
-
-fn row(r: &Run) -> Value {
-    json!({"payload_kbps": r.payload, "envelope_kbps": r.envelope, "file_kbps": r.file, "wire_kbps": r.wire,
-        "error_mean_pct_iod": r.mean, "error_max_pct_iod": r.max})
+fn row(r: &Rates) -> Value {
+    json!({"payload_kbps": r.payload_kbps, "envelope_kbps": r.envelope_kbps, "file_kbps": r.file_kbps, "wire_kbps": r.wire_kbps,
+        "error_mean_pct_iod": r.error_mean_pct_iod, "error_max_pct_iod": r.error_max_pct_iod})
 }
 
 /// Runs `salam bench wire`.
@@ -103,7 +84,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned());
         let p = Params::default();
         // A file is not latency-bound: as many frames per packet as the envelope allows.
-        let whole = Params { frames_per_packet: fap::packet::MAX_FRAMES, ..Params::default() };
+        let whole = crate::eval::coding::file_params(&p);
         let file_enc = run_one(&input, Planner::File, &whole).with_context(|| name.clone())?;
         let hold = run_one(&input, Planner::Hold, &p).with_context(|| name.clone())?;
         let mut lags = vec![];
@@ -127,7 +108,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 "max_delay": delays.iter().map(|(ms, r)| json!({"max_delay_ms": ms, "run": row(r)})).collect::<Vec<_>>()})
             })
             .collect();
-        println!("{}", json!({"wire_overhead_bytes": super::encode::WIRE_OVERHEAD_BYTES, "clips": v}));
+        println!("{}", json!({"wire_overhead_bytes": WIRE_OVERHEAD_BYTES, "clips": v}));
         return Ok(());
     }
     println!(
@@ -140,7 +121,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for (name, _, _, f, h, _, _) in &clips {
         println!(
             "| {name} | {:.3} / {:.3} / {:.3} / {:.2} | {:.2} / {:.2} | {:.3} / {:.2} | {:.2} / {:.2} |",
-            f.payload, f.envelope, f.file, f.wire, f.mean, f.max, h.payload, h.wire, h.mean, h.max
+            f.payload_kbps,
+            f.envelope_kbps,
+            f.file_kbps,
+            f.wire_kbps,
+            f.error_mean_pct_iod,
+            f.error_max_pct_iod,
+            h.payload_kbps,
+            h.wire_kbps,
+            h.error_mean_pct_iod,
+            h.error_max_pct_iod
         );
     }
     println!("\nLive look-ahead (--latency-frames N): payload kbit/s, error mean/max % IOD");
@@ -148,20 +138,24 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     println!("| clip | {} |", head.join(" | "));
     println!("|---|{}", "---|".repeat(head.len()));
     for (name, _, _, _, _, lags, _) in &clips {
-        let cells: Vec<String> =
-            lags.iter().map(|(_, r)| format!("{:.3} ({:.2}/{:.2})", r.payload, r.mean, r.max)).collect();
+        let cells: Vec<String> = lags
+            .iter()
+            .map(|(_, r)| {
+                format!("{:.3} ({:.2}/{:.2})", r.payload_kbps, r.error_mean_pct_iod, r.error_max_pct_iod)
+            })
+            .collect();
         println!("| {name} | {} |", cells.join(" | "));
     }
     println!(
         "\nLive wire rate by --max-delay (default look-ahead; +{} B per message): wire kbit/s (envelope kbit/s)",
-        super::encode::WIRE_OVERHEAD_BYTES
+        WIRE_OVERHEAD_BYTES
     );
     let head: Vec<String> = a.max_delay.iter().map(|ms| format!("{ms} ms")).collect();
     println!("| clip | {} |", head.join(" | "));
     println!("|---|{}", "---|".repeat(head.len()));
     for (name, _, _, _, _, _, delays) in &clips {
         let cells: Vec<String> =
-            delays.iter().map(|(_, r)| format!("{:.2} ({:.3})", r.wire, r.envelope)).collect();
+            delays.iter().map(|(_, r)| format!("{:.2} ({:.3})", r.wire_kbps, r.envelope_kbps)).collect();
         println!("| {name} | {} |", cells.join(" | "));
     }
     Ok(())

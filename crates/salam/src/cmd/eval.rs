@@ -59,12 +59,19 @@ pub fn run(a: Args) -> Result<()> {
         default_qscale: fap::codec::Params::default().qscale,
         max_delays_ms: a.max_delay,
         face_dilate_iod: fidelity::DILATE_IOD,
-        h264: H264Settings { available: note.is_none(), note, crfs: a.crf, scales: a.scale, preset: a.preset },
+        h264: H264Settings {
+            available: note.is_none(),
+            note,
+            crfs: a.crf,
+            scales: a.scale,
+            preset: a.preset,
+        },
     };
     let report = run::run(&a.data, settings, &a.report);
     let json = serde_json::to_string_pretty(&report)?;
     std::fs::write(a.report.join("report.json"), json + "\n").context("cannot write report.json")?;
-    std::fs::write(a.report.join("report.html"), html::page(&report, &a.report)).context("cannot write report.html")?;
+    std::fs::write(a.report.join("report.html"), html::page(&report, &a.report))
+        .context("cannot write report.html")?;
     print_table(&report);
     if let Some(n) = &report.settings.h264.note {
         println!("H.264 baseline not run: {n}");
@@ -76,7 +83,12 @@ pub fn run(a: Args) -> Result<()> {
         a.report.display()
     );
     if !report.failed.is_empty() {
-        bail!("{} of {} sequences failed: {}", report.failed.len(), report.sequences.len(), report.failed.join(", "));
+        bail!(
+            "{} of {} sequences failed: {}",
+            report.failed.len(),
+            report.sequences.len(),
+            report.failed.join(", ")
+        );
     }
     Ok(())
 }

@@ -89,10 +89,15 @@ pub fn encode(frames: &Frames, fps: f64, scale: f64, crf: u32, preset: &str, tmp
     let total_bytes = std::fs::metadata(&file).with_context(|| format!("{}", file.display()))?.len();
     let steady_bytes = sizes.iter().skip(1).sum();
     let raw = run_tool(
-        Command::new("ffmpeg")
-            .args(["-hide_banner", "-loglevel", "error", "-i"])
-            .arg(&file)
-            .args(["-vf", &format!("scale={w}:{h}:flags=bicubic"), "-f", "rawvideo", "-pix_fmt", "gray", "-"]),
+        Command::new("ffmpeg").args(["-hide_banner", "-loglevel", "error", "-i"]).arg(&file).args([
+            "-vf",
+            &format!("scale={w}:{h}:flags=bicubic"),
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "gray",
+            "-",
+        ]),
         "ffmpeg (H.264 decode)",
         None,
     )?;

@@ -159,9 +159,11 @@ fn sequence_section(out: &Path, e: &SequenceEntry, r: &SequenceResult) -> String
         rf = esc(r.reference.as_deref().unwrap_or("none")),
     );
     if !r.unscored_points.is_empty() {
-        let _ = write!(s, "<p>Not scored (meta.json reference_unreliable): points {:?}.</p>", r.unscored_points);
+        let _ =
+            write!(s, "<p>Not scored (meta.json reference_unreliable): points {:?}.</p>", r.unscored_points);
     }
-    let png = std::fs::read(out.join(&r.strip_png)).map(|b| base64::engine::general_purpose::STANDARD.encode(b));
+    let png =
+        std::fs::read(out.join(&r.strip_png)).map(|b| base64::engine::general_purpose::STANDARD.encode(b));
     match png {
         Ok(b) => {
             let _ = write!(
@@ -176,11 +178,24 @@ fn sequence_section(out: &Path, e: &SequenceEntry, r: &SequenceResult) -> String
     }
     let acc = accuracy_rows(&r.tracking);
     if !acc.is_empty() {
-        s.push_str(&table(&["tracker", "NME %", "mouth", "eyes", "brows", "nose", "final", "frames > 10 %"], &acc));
+        s.push_str(&table(
+            &["tracker", "NME %", "mouth", "eyes", "brows", "nose", "final", "frames > 10 %"],
+            &acc,
+        ));
     }
-    let _ = write!(s, "<p>Live tracking: {:.0} frames/s incl. JPEG decoding.</p>", r.tracking.live_frames_per_s);
+    let _ =
+        write!(s, "<p>Live tracking: {:.0} frames/s incl. JPEG decoding.</p>", r.tracking.live_frames_per_s);
     s.push_str(&table(
-        &["encoder", "payload kbit/s", "envelope", "whole file", "wire", "error mean % IOD", "max", "messages"],
+        &[
+            "encoder",
+            "payload kbit/s",
+            "envelope",
+            "whole file",
+            "wire",
+            "error mean % IOD",
+            "max",
+            "messages",
+        ],
         &[rates_row("file", &r.coding.file), rates_row("live", &r.coding.live)],
     ));
     let rd = r.rd.qscale.iter().map(|q| {
@@ -196,7 +211,16 @@ fn sequence_section(out: &Path, e: &SequenceEntry, r: &SequenceResult) -> String
         ]
     });
     s.push_str(&table(
-        &["qscale", "file kbit/s", "file err", "live kbit/s", "live err", "live stream kbit/s", "SSIM", "PSNR dB"],
+        &[
+            "qscale",
+            "file kbit/s",
+            "file err",
+            "live kbit/s",
+            "live err",
+            "live stream kbit/s",
+            "SSIM",
+            "PSNR dB",
+        ],
         &rd.collect::<Vec<_>>(),
     ));
     let delays = r.rd.max_delay.iter().map(|d| {
@@ -285,7 +309,7 @@ pub fn page(rep: &Report, out: &Path) -> String {
          NME: distance to the reference ÷ the reference's inter-ocular distance (points 9–27), %, over the 13 tracked points \
          and frames 2..N; points a clip's meta.json marks <code>reference_unreliable</code> are not scored. \
          Rates in kbit/s. Texture-mode PSNR/SSIM over the face region (convex hull of the reference FCPs dilated by {} IOD) against the real frames 2..N. \
-         Frames limit: {}. Keys of report.json: proto/REPORT.md.</p>\n",
+         Frames limit: {}. Keys of report.json: proto/REPORT.md.</p>",
         esc(&rep.data_dir),
         rep.sequences.len(),
         rep.failed.len(),
@@ -300,13 +324,17 @@ pub fn page(rep: &Report, out: &Path) -> String {
         let _ = write!(
             s,
             "<p>H.264: ffmpeg/libx264 preset {}, CRF {:?} at frame-size factors {:?} (scaled down with bicubic, encoded, decoded, scaled back up); \
-             the ratio is the cheapest size's interpolated rate at our SSIM ÷ ours (≤: an upper bound, >: a lower bound).</p>\n",
+             the ratio is the cheapest size's interpolated rate at our SSIM ÷ ours (≤: an upper bound, >: a lower bound).</p>",
             esc(&h.preset),
             h.crfs,
             h.scales
         );
     } else {
-        let _ = write!(s, "<p class=\"err\">H.264 baseline not run: {}</p>\n", esc(h.note.as_deref().unwrap_or("")));
+        let _ = write!(
+            s,
+            "<p class=\"err\">H.264 baseline not run: {}</p>",
+            esc(h.note.as_deref().unwrap_or(""))
+        );
     }
     if !rep.failed.is_empty() {
         s.push_str("<h2 class=\"err\">Failed sequences</h2><ul>");

@@ -50,7 +50,8 @@ pub fn colour(i: usize) -> RGBColor {
 }
 
 fn span(vals: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
-    let (lo, hi) = vals.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) =
+        vals.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
     if lo > hi {
         return None;
     }
@@ -63,7 +64,9 @@ pub fn line_chart(c: &Chart, series: &[Series]) -> Result<String, String> {
     let tx = |x: f64| if c.log_x { x.max(1e-9).log10() } else { x };
     let pts: Vec<Vec<(f64, f64)>> = series
         .iter()
-        .map(|s| s.points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()).map(|&(x, y)| (tx(x), y)).collect())
+        .map(|s| {
+            s.points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()).map(|&(x, y)| (tx(x), y)).collect()
+        })
         .collect();
     let (x0, x1) = span(pts.iter().flatten().map(|p| p.0)).unwrap_or((0.0, 1.0));
     let (y0, y1) = span(pts.iter().flatten().map(|p| p.1)).unwrap_or((0.0, 1.0));
@@ -81,7 +84,13 @@ pub fn line_chart(c: &Chart, series: &[Series]) -> Result<String, String> {
             .map_err(|e| err(&e))?;
         let fmt_x = |v: &f64| {
             let x = if c.log_x { 10f64.powf(*v) } else { *v };
-            if x.abs() >= 100.0 { format!("{x:.0}") } else if x.abs() >= 1.0 { format!("{x:.1}") } else { format!("{x:.2}") }
+            if x.abs() >= 100.0 {
+                format!("{x:.0}")
+            } else if x.abs() >= 1.0 {
+                format!("{x:.1}")
+            } else {
+                format!("{x:.2}")
+            }
         };
         chart
             .configure_mesh()
@@ -167,7 +176,13 @@ pub fn rd_fidelity(r: &SequenceResult) -> Result<String, String> {
 pub fn rd_coding(r: &SequenceResult) -> Result<String, String> {
     let q = &r.rd.qscale;
     line_chart(
-        &Chart { title: "Rate vs coding error", x: "payload kbit/s (log)", y: "mean error, % IOD", log_x: true, size: SIZE },
+        &Chart {
+            title: "Rate vs coding error",
+            x: "payload kbit/s (log)",
+            y: "mean error, % IOD",
+            log_x: true,
+            size: SIZE,
+        },
         &[
             Series {
                 label: "file encoder".into(),
@@ -210,7 +225,10 @@ pub fn nme_over_time(r: &SequenceResult) -> Option<Result<String, String>> {
     if series.is_empty() {
         return None;
     }
-    Some(line_chart(&Chart { title: "Tracking NME per frame", x: "time (s)", y: "NME, % IOD", log_x: false, size: SIZE }, &series))
+    Some(line_chart(
+        &Chart { title: "Tracking NME per frame", x: "time (s)", y: "NME, % IOD", log_x: false, size: SIZE },
+        &series,
+    ))
 }
 
 /// Payload bits of each frame over time, both encoders.
@@ -224,7 +242,10 @@ pub fn bits_over_time(r: &SequenceResult) -> Result<String, String> {
     };
     line_chart(
         &Chart { title: "Payload bits per frame", x: "time (s)", y: "bits", log_x: false, size: SIZE },
-        &[s("live encoder", 1, &r.coding.live.bits_per_frame), s("file encoder", 0, &r.coding.file.bits_per_frame)],
+        &[
+            s("live encoder", 1, &r.coding.live.bits_per_frame),
+            s("file encoder", 0, &r.coding.file.bits_per_frame),
+        ],
     )
 }
 
@@ -236,10 +257,21 @@ mod tests {
     fn draws_an_svg_with_its_legend_and_log_ticks() {
         let svg = line_chart(
             &Chart { title: "t", x: "kbit/s", y: "SSIM", log_x: true, size: (300, 200) },
-            &[Series { label: "ours".into(), colour: colour(0), points: vec![(0.1, 0.8), (10.0, 0.9)], markers: true, dashed: false }],
+            &[Series {
+                label: "ours".into(),
+                colour: colour(0),
+                points: vec![(0.1, 0.8), (10.0, 0.9)],
+                markers: true,
+                dashed: false,
+            }],
         )
         .unwrap();
-        assert!(svg.starts_with("<svg") && svg.contains("ours") && svg.contains("<polyline") && svg.contains("<circle"));
+        assert!(
+            svg.starts_with("<svg")
+                && svg.contains("ours")
+                && svg.contains("<polyline")
+                && svg.contains("<circle")
+        );
         // Ticks are in kbit/s, not log10 units.
         assert!(svg.contains(">1.0<") || svg.contains(">1<") || svg.contains(">10.0<"), "{svg}");
     }

@@ -87,7 +87,12 @@ pub fn run(data: &Path, settings: Settings, out: &Path) -> Report {
             Err(p) => (None, Some(format!("panicked: {}", panic_text(p.as_ref())))),
         };
         if let Some(e) = &error {
-            bar.println(format!("{name}: FAILED: {e}"));
+            // Said as it happens (the report and the exit status say it again).
+            if bar.is_hidden() {
+                eprintln!("{name}: FAILED: {e}");
+            } else {
+                bar.println(format!("{name}: FAILED: {e}"));
+            }
         }
         SequenceEntry { name, path: seq.display().to_string(), kind: kind_of(seq, data), error, result }
     };

@@ -9,10 +9,10 @@ use super::fidelity::{self, Frames};
 use super::report::*;
 use super::{h264, strip};
 use anyhow::{Context, Result};
+use fap::Tracks;
 use fap::clip::Planner;
 use fap::codec::{CodecHeader, Params};
 use fap::schema::{FcpSet, Region, Schema};
-use fap::Tracks;
 use sender::eval::Reference;
 use sender::{Method, TrackOptions};
 use std::path::Path;
@@ -88,7 +88,9 @@ pub fn measure(seq: &Path, name: &str, s: &Settings, out: &Path, tick: &dyn Fn()
     let fps = tracks.fps;
     // The face regions: the reference where it has the frame, else our track.
     let region_points: Vec<FcpSet> = (0..n)
-        .map(|k| reference.as_ref().and_then(|r| r.frames.get(k).copied().flatten()).unwrap_or(tracks.frames[k]))
+        .map(|k| {
+            reference.as_ref().and_then(|r| r.frames.get(k).copied().flatten()).unwrap_or(tracks.frames[k])
+        })
         .collect();
     let frames = Frames::load(seq, &region_points, s.face_dilate_iod)?;
     let (w, h) = frames.size();
@@ -187,7 +189,8 @@ pub fn measure(seq: &Path, name: &str, s: &Settings, out: &Path, tick: &dyn Fn()
         None
     };
 
-    let neutral = CodecHeader::from_stream(&default_stream.header).context("our own stream header")?.model.fcps;
+    let neutral =
+        CodecHeader::from_stream(&default_stream.header).context("our own stream header")?.model.fcps;
     let cartoon = fidelity::player(&neutral, (w, h), None)?;
     let texture = fidelity::player(&neutral, (w, h), Some(&blob))?;
     let crop = strip::face_crop(&neutral, (w, h));
