@@ -272,7 +272,7 @@ mod tests {
                 && svg.contains("<polyline")
                 && svg.contains("<circle")
         );
-        // Ticks are in kbit/s, not log10 units.
-        assert!(svg.contains(">1.0<") || svg.contains(">1<") || svg.contains(">10.0<"), "{svg}");
+        // Ticks are in kbit/s (0.1 … 10), not log10 units (−1 … 1).
+        assert!(svg.contains("\n1.00\n") && svg.contains("\n10.0\n") && !svg.contains("\n-1.0"), "{svg}");
     }
 }
