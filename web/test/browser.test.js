@@ -13,19 +13,9 @@ import { join } from 'node:path';
 import { readContainer } from '../envelope.js';
 import { Reader } from '../postcard.js';
 import { salam, salamBin, ROOT, tmp } from './salam.js';
+import { why, OUT, sleep, waitFor, launch } from './chromium.js';
 
-const CHROMIUM = '/usr/bin/chromium';
-let playwright = null;
-try {
-  playwright = await import('playwright-core');
-} catch {
-  playwright = null;
-}
-const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? 'no /usr/bin/chromium (apt-get install chromium)'
-  : !playwright ? 'no playwright-core (npm ci in web/)' : '';
-const OUT = process.env.SALAM_WEB_OUT || join(ROOT, 'target/web-test');
 const OPTS = why ? { skip: why } : {};
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
 if (why) {
   if (process.env.CI) test('browser test prerequisites', () => assert.fail(why));
@@ -61,16 +51,6 @@ async function stop(p) {
   await p.done;
 }
 
-async function waitFor(fn, ms, what) {
-  const t0 = Date.now();
-  for (;;) {
-    const v = await fn();
-    if (v) return v;
-    if (Date.now() - t0 > ms) throw new Error(`timed out after ${ms} ms waiting for ${what}`);
-    await sleep(100);
-  }
-}
-
 let browser = null;
 let clip = null;
 let want = null;
@@ -97,14 +77,7 @@ before(async () => {
     .map((p) => (p.format === 2 ? p.start.index : p.seq));
   userDataDir = mkdtempSync(join(tmpdir(), 'salam-chromium-'));
   scratch.push(userDataDir);
-  browser = await playwright.chromium.launchPersistentContext(userDataDir, {
-    executablePath: CHROMIUM,
-    headless: true,
-    viewport: { width: 720, height: 640 },
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-      '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-    // (headless Chromium gives WebGL2 through SwiftShader with these flags alone)
-  });
+  browser = await launch(userDataDir);
   relay = await serve();
 });
 

@@ -7,33 +7,12 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn } from 'node:child_process';
-import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { mkdirSync, mkdtempSync, rmSync } from 'node:fs';
 import { connect } from 'node:net';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { salamBin, ROOT, tmp } from './salam.js';
-
-const CHROMIUM = '/usr/bin/chromium';
-let playwright = null;
-try {
-  playwright = await import('playwright-core');
-} catch {
-  playwright = null;
-}
-const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? 'no /usr/bin/chromium (apt-get install chromium)'
-  : !playwright ? 'no playwright-core (npm ci in web/)' : '';
-const OUT = process.env.SALAM_WEB_OUT || join(ROOT, 'target/web-test');
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-
-async function waitFor(fn, ms, what) {
-  const t0 = Date.now();
-  for (;;) {
-    const v = await fn();
-    if (v) return v;
-    if (Date.now() - t0 > ms) throw new Error(`timed out after ${ms} ms waiting for ${what}`);
-    await sleep(100);
-  }
-}
+import { why, OUT, sleep, waitFor, launch } from './chromium.js';
 
 const portOpen = (port) => new Promise((res) => {
   const s = connect(port, '127.0.0.1');
@@ -57,13 +36,8 @@ test('salam demo --serve plays in the browser and stops on SIGINT', why ? { skip
   try {
     const url = await waitFor(() => log.match(/viewer at (http:\/\/127\.0\.0\.1:(\d+)\/room\/demo)/), 240000, `the viewer URL (log: ${log})`);
     const port = Number(url[2]);
-    browser = await playwright.chromium.launchPersistentContext(userDataDir, {
-      executablePath: CHROMIUM,
-      headless: true,
-      viewport: { width: 720, height: 640 },
-      args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-        '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-    });
+    browser = await launch(userDataDir);
+
     const page = await browser.newPage();
     const logs = [];
     page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));

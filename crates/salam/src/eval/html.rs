@@ -368,24 +368,11 @@ pub fn page(rep: &Report, out: &Path) -> String {
     s.push_str("<h2>Means per kind</h2>");
     let mut sums = vec![summary_row("all", &rep.overall.all)];
     sums.extend(rep.overall.by_kind.iter().map(|k| summary_row(&k.kind, &k.summary)));
-    s.push_str(&table(
-        &[
-            "kind",
-            "sequences",
-            "NME default %",
-            "NME paper %",
-            "fail default %",
-            "fail paper %",
-            "file kbit/s",
-            "live kbit/s",
-            "live wire",
-            "coding err",
-            "SSIM",
-            "H.264 ÷ payload (median)",
-            "H.264 ÷ stream (median)",
-        ],
-        &sums,
-    ));
+    // The headline's columns, frames → sequences; ratios are medians.
+    let mut head = vec!["kind", "sequences"];
+    head.extend(&HEADLINE[1..]);
+    s.push_str(&table(&head, &sums));
+    s.push_str("<p>Means over the sequences of each kind; the H.264 ratios are medians.</p>");
     for e in &rep.sequences {
         if let Some(r) = &e.result {
             s.push_str(&sequence_section(out, e, r));
