@@ -285,6 +285,7 @@ fn sequence_section(out: &Path, e: &SequenceEntry, r: &SequenceResult) -> String
     s.push_str("<div class=\"plots\">");
     s.push_str(&plot(plots::rd_fidelity(r)));
     s.push_str(&plot(plots::rd_coding(r)));
+    s.push_str(&plot(plots::rate_over_delay(r)));
     if let Some(p) = plots::nme_over_time(r) {
         s.push_str(&plot(p));
     }

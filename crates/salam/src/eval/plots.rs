@@ -202,6 +202,32 @@ pub fn rd_coding(r: &SequenceResult) -> Result<String, String> {
     )
 }
 
+/// The live encoder's rates against `--max-delay` (frames per packet).
+pub fn rate_over_delay(r: &SequenceResult) -> Result<String, String> {
+    let d = &r.rd.max_delay;
+    let s = |l: &str, i: usize, f: fn(&super::report::DelayPoint) -> f64| Series {
+        label: l.into(),
+        colour: colour(i),
+        points: d.iter().map(|p| (p.max_delay_ms, f(p))).collect(),
+        markers: true,
+        dashed: false,
+    };
+    line_chart(
+        &Chart {
+            title: "Live rate vs --max-delay",
+            x: "max delay (ms)",
+            y: "kbit/s",
+            log_x: false,
+            size: SIZE,
+        },
+        &[
+            s("wire", 0, |p| p.wire_kbps),
+            s("envelope", 1, |p| p.envelope_kbps),
+            s("payload", 2, |p| p.payload_kbps),
+        ],
+    )
+}
+
 fn over_time(v: &[Option<f32>], fps: f64) -> Vec<(f64, f64)> {
     v.iter().enumerate().filter_map(|(k, x)| x.map(|x| (k as f64 / fps, f64::from(x)))).collect()
 }
