@@ -42,6 +42,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Benchmarks that need more than criterion (e.g. the relay under load).
     Bench(cmd::bench::Args),
+    /// Automatic-initialisation accuracy over the data folder (tuning split).
+    InitEval(cmd::init_eval::Args),
     /// The whole call on the bundled sample, no flags needed.
     Demo(cmd::demo::Args),
 }
@@ -105,6 +107,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::InitEval(a) => cmd::init_eval::run(a),
     }
 }
 

@@ -60,6 +60,13 @@ pub fn validate(p: &FcpSet, width: usize, height: usize) -> Result<(), String> {
     Ok(())
 }
 
+/// The `fcp_init.json` layout (`{"schema":"fcp29","frame":1,"points":{…}}`)
+/// for points found automatically or corrected by hand, so they load back
+/// through [`load_init`] like any marked file.
+pub fn to_fcp29_json(p: &FcpSet) -> String {
+    serde_json::json!({"schema": "fcp29", "frame": 1, "points": fap::tracks::points_to_map(p)}).to_string()
+}
+
 fn parse_json(text: &str) -> Result<FcpSet, String> {
     let v: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("not valid JSON: {e}"))?;
     let schema = v.get("schema").and_then(|s| s.as_str()).unwrap_or("fcp29");
@@ -129,6 +136,15 @@ mod tests {
         let b = load_init(&write("b.json", &json), 640, 480).unwrap();
         assert_eq!(a, b);
         assert_eq!(a[0], [151.0, 75.5]);
+    }
+
+    #[test]
+    fn fcp29_json_round_trips() {
+        let mut p = [[0.0f32; 2]; NUM_FCP];
+        for (i, q) in p.iter_mut().enumerate() {
+            *q = [10.0 + i as f32, 20.5 + 2.0 * i as f32];
+        }
+        assert_eq!(load_init(&write("rt.json", &to_fcp29_json(&p)), 100, 100).unwrap(), p);
     }
 
     #[test]

@@ -9,11 +9,15 @@
 //! ([`smooth`]); the live sender skips that. [`eval`] scores tracks against
 //! ground truth.
 
+pub mod clips;
+pub mod detect;
 pub mod eval;
+pub mod fit;
 pub mod init;
 pub mod input;
 pub mod keyframe;
 pub mod ncc;
+pub mod pdm;
 pub mod pose;
 pub mod scale;
 pub mod shape;

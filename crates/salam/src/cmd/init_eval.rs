@@ -1,0 +1,215 @@
+//! `salam init-eval`: how good the automatic initialisation is, measured
+//! honestly. The clips are split in two halves (`sender::clips`, the
+//! convention of `bench/tuning_split.py`); for each half in turn the face
+//! model is trained and its one constant (the shape model's ridge `lambda`)
+//! chosen on that half, then reported on the other half, which had no say.
+//! Printed per held-out clip: the initialisation error on frame 1 and on 20
+//! random frames (mean and max % IOD over the 29 points), and the tracking
+//! NME of the whole pipeline started from the automatic points beside the
+//! same started from `fcp_init.json`.
+
+use anyhow::Context;
+use fap::schema::{FcpSet, NUM_FCP, iod};
+use sender::clips::{self, Clip};
+use sender::detect::{self, FaceBox};
+use sender::fit::{FaceModel, Sample};
+use std::path::PathBuf;
+
+/// Arguments of `salam init-eval`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The shared data folder (synth/ and real/ clips).
+    #[arg(long, default_value = "../shared/data")]
+    data: PathBuf,
+    /// Ridge constants tried for the shape model (IOD²).
+    #[arg(long, value_delimiter = ',', default_value = "0,0.0003,0.001,0.003,0.01")]
+    lambdas: Vec<f32>,
+    /// Training frames taken per clip (evenly spread).
+    #[arg(long, default_value_t = 16)]
+    train_frames: usize,
+    /// Also train on every clip (lambda chosen on all) and write the model
+    /// here: how the shipped `crates/sender/face_model.json` is made.
+    #[arg(long)]
+    write_model: Option<PathBuf>,
+    /// Skip the tracking comparison (it tracks every held-out clip twice).
+    #[arg(long)]
+    no_tracking: bool,
+}
+
+/// One evaluated frame: the detector's boxes, frame and reference.
+struct Probe {
+    faces: Vec<FaceBox>,
+    frame: sender::input::Frame,
+    reference: Option<FcpSet>,
+}
+
+/// Error of `p` against `r` over the scored points: (mean, max) in % IOD.
+fn error(p: &FcpSet, r: &FcpSet, unscored: &[usize]) -> (f32, f32) {
+    let d = iod(r).max(1e-6);
+    let errs: Vec<f32> = (0..NUM_FCP)
+        .filter(|i| !unscored.contains(&(i + 1)))
+        .map(|i| 100.0 * (p[i][0] - r[i][0]).hypot(p[i][1] - r[i][1]) / d)
+        .collect();
+    (errs.iter().sum::<f32>() / errs.len().max(1) as f32, errs.iter().copied().fold(0.0, f32::max))
+}
+
+/// The box holding the reference's centre (training only: which face is the annotated one).
+fn box_of(faces: &[FaceBox], r: &FcpSet) -> Option<FaceBox> {
+    let c = r.iter().fold([0.0, 0.0], |c, q| [c[0] + q[0] / NUM_FCP as f32, c[1] + q[1] / NUM_FCP as f32]);
+    faces.iter().copied().find(|b| c[0] > b.x && c[0] < b.x + b.size && c[1] > b.y && c[1] < b.y + b.size)
+}
+
+fn training_set(clips: &[&Clip], per_clip: usize) -> anyhow::Result<(Vec<Sample>, Vec<FcpSet>)> {
+    let mut samples = Vec::new();
+    let mut shapes = Vec::new();
+    for c in clips {
+        shapes.extend(c.reference.frames.iter().flatten().copied());
+        let n = c.frames.len().min(c.reference.frames.len());
+        for j in 0..per_clip.min(n) {
+            let k = j * n / per_clip.min(n);
+            let Some(points) = c.reference.frames[k] else { continue };
+            let frame = c.frame(k)?;
+            let face = box_of(&detect::detect(&frame), &points);
+            samples.push(Sample { frame, points, face });
+        }
+    }
+    Ok((samples, shapes))
+}
+
+/// Frame 1 then 20 random frames of a clip, detected once (the detector
+/// does not depend on the constant being chosen).
+fn probes(c: &Clip) -> anyhow::Result<Vec<Probe>> {
+    let n = c.frames.len().min(c.reference.frames.len());
+    let mut ks = vec![0];
+    ks.extend(clips::random_frames(&c.name, n, 20));
+    ks.into_iter()
+        .map(|k| {
+            let frame = c.frame(k)?;
+            Ok(Probe { faces: detect::detect(&frame), frame, reference: c.reference.frames[k] })
+        })
+        .collect()
+}
+
+/// Per probe: the (mean, max) error, or `None` when no single face was found.
+fn run_probes(model: &FaceModel, c: &Clip, ps: &[Probe]) -> Vec<Option<(f32, f32)>> {
+    ps.iter()
+        .map(|p| {
+            let r = p.reference?;
+            let b = detect::choose(&p.faces, None).ok()?;
+            Some(error(&model.fit(&p.frame, &b), &r, &c.reference.unscored))
+        })
+        .collect()
+}
+
+/// What the constant is chosen by: mean error over every probe, a missed
+/// detection counted as 100 % IOD.
+fn objective(errs: &[Vec<Option<(f32, f32)>>]) -> f32 {
+    let all: Vec<f32> = errs.iter().flatten().map(|e| e.map_or(100.0, |e| e.0)).collect();
+    all.iter().sum::<f32>() / all.len().max(1) as f32
+}
+
+fn choose_lambda(
+    base: &FaceModel,
+    lambdas: &[f32],
+    clips: &[&Clip],
+    probes: &[&[Probe]],
+) -> (f32, Vec<String>) {
+    let mut best = (f32::INFINITY, base.lambda);
+    let mut log = Vec::new();
+    for &l in lambdas {
+        let m = FaceModel { lambda: l, ..base.clone() };
+        let errs: Vec<_> = clips.iter().zip(probes).map(|(c, p)| run_probes(&m, c, p)).collect();
+        let o = objective(&errs);
+        log.push(format!("lambda={l}: {o:.2}"));
+        if o < best.0 {
+            best = (o, l);
+        }
+    }
+    (best.1, log)
+}
+
+fn fmt_stats(e: &[Option<(f32, f32)>]) -> String {
+    let ok: Vec<(f32, f32)> = e.iter().flatten().copied().collect();
+    if ok.is_empty() {
+        return "– | –".into();
+    }
+    let mean = ok.iter().map(|e| e.0).sum::<f32>() / ok.len() as f32;
+    let max = ok.iter().map(|e| e.1).fold(0.0, f32::max);
+    let miss = e.len() - ok.len();
+    let miss = if miss > 0 { format!(" ({miss} missed)") } else { String::new() };
+    format!("{mean:.2}{miss} | {max:.1}")
+}
+
+fn tracking_nme(c: &Clip, init: Option<&FcpSet>) -> anyhow::Result<f32> {
+    let path = match init {
+        Some(p) => {
+            let path = std::env::temp_dir().join(format!("salam-init-eval-{}-{}.json", std::process::id(), c.name));
+            std::fs::write(&path, sender::init::to_fcp29_json(p))?;
+            path
+        }
+        None => c.dir.join("fcp_init.json"),
+    };
+    let opts = sender::TrackOptions { init: Some(path.clone()), ..Default::default() };
+    let t = sender::track_sequence(&c.dir, &opts, &mut |_, _| {})?;
+    if init.is_some() {
+        let _ = std::fs::remove_file(&path);
+    }
+    Ok(sender::eval::score(&t.frames, &c.reference).mean_nme)
+}
+
+/// Runs `salam init-eval`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let all = clips::list(&args.data).map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(!all.is_empty(), "{}: no clips with frames and a reference", args.data.display());
+    let half = |h: char| all.iter().filter(|(_, x)| *x == h).map(|(c, _)| c).collect::<Vec<_>>();
+    let mut probes_of = std::collections::HashMap::new();
+    for (c, _) in &all {
+        probes_of.insert(c.name.clone(), probes(c).with_context(|| c.name.clone())?);
+    }
+    let default_lambda = args.lambdas.first().copied().unwrap_or(0.0);
+    for (tune, held) in [('A', 'B'), ('B', 'A')] {
+        let (tc, hc) = (half(tune), half(held));
+        let (samples, shapes) = training_set(&tc, args.train_frames)?;
+        let base = FaceModel::train(&samples, &shapes, default_lambda);
+        let tp: Vec<&[Probe]> = tc.iter().map(|c| probes_of[&c.name].as_slice()).collect();
+        let (lambda, log) = choose_lambda(&base, &args.lambdas, &tc, &tp);
+        let model = FaceModel { lambda, ..base };
+        let names: Vec<&str> = tc.iter().map(|c| c.name.as_str()).collect();
+        println!("## Trained and tuned on half {tune} ({}), reported on half {held}\n", names.join(", "));
+        println!("{} training frames; search: {}; chosen lambda = {lambda}\n", samples.len(), log.join("; "));
+        println!(
+            "| clip | frame 1 mean % IOD | frame 1 max | 20 random: mean | max | track NME from auto init | from fcp_init.json |"
+        );
+        println!("|---|---|---|---|---|---|---|");
+        for c in &hc {
+            let ps = &probes_of[&c.name];
+            let e = run_probes(&model, c, ps);
+            let track = if args.no_tracking {
+                "– | –".to_string()
+            } else {
+                let auto = ps[0].faces.len();
+                match detect::choose(&ps[0].faces, None) {
+                    Ok(b) => {
+                        let p = model.fit(&ps[0].frame, &b);
+                        format!("{:.2} | {:.2}", tracking_nme(c, Some(&p))?, tracking_nme(c, None)?)
+                    }
+                    Err(_) => format!("({auto} faces) | {:.2}", tracking_nme(c, None)?),
+                }
+            };
+            let tag = if c.kind == "real" { " (real)" } else { "" };
+            println!("| {}{tag} | {} | {} | {track} |", c.name, fmt_stats(&e[..1]), fmt_stats(&e[1..]));
+        }
+        println!();
+    }
+    if let Some(out) = &args.write_model {
+        let every: Vec<&Clip> = all.iter().map(|(c, _)| c).collect();
+        let (samples, shapes) = training_set(&every, args.train_frames)?;
+        let base = FaceModel::train(&samples, &shapes, default_lambda);
+        let ap: Vec<&[Probe]> = every.iter().map(|c| probes_of[&c.name].as_slice()).collect();
+        let (lambda, log) = choose_lambda(&base, &args.lambdas, &every, &ap);
+        let model = FaceModel { lambda, ..base };
+        std::fs::write(out, model.to_json()).with_context(|| format!("{}: cannot write", out.display()))?;
+        println!("model on all {} clips ({}; lambda = {lambda}) -> {}", every.len(), log.join("; "), out.display());
+    }
+    Ok(())
+}

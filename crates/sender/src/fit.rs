@@ -1,0 +1,278 @@
+//! Automatic FCP initialisation: detector box → mean shape → local search of
+//! every point → shape model, repeated coarse to fine (an active shape model
+//! fit, Cootes et al. 1995, with correlation templates as the appearance).
+//!
+//! The model ([`FaceModel`]) holds where the 29 points sit inside a
+//! SeetaFace box on average, the 29-point [`Pdm`], and one mean patch per
+//! point and level, all trained from reference shapes on real frames
+//! ([`FaceModel::train`]; `salam init-eval` trains on one half of the clips
+//! and reports on the other). Patches are sampled in the face's own frame
+//! (the similarity of the current fit), so scale and roll do not change
+//! them.
+
+use crate::detect::{self, DetectError, FaceBox};
+use crate::input::Frame;
+use crate::pdm::{Pdm, Similarity};
+use fap::schema::{FcpSet, NUM_FCP};
+use serde::{Deserialize, Serialize};
+
+/// The shipped model, trained on every shared clip (`salam init-eval --write-model`).
+const DEFAULT_MODEL: &str = include_str!("../face_model.json");
+
+/// One search level: patch and search sizes in model units (IOD = 1).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct Level {
+    /// Sample spacing (IOD units).
+    pub step: f32,
+    /// Template half-size in samples.
+    pub half: usize,
+    /// Search radius in samples.
+    pub radius: usize,
+    /// Search-and-fit rounds at this level.
+    pub rounds: usize,
+}
+
+/// Coarse to fine: the box places the mean within ~0.1 IOD, the coarse
+/// level finds features within ±0.2 IOD, the fine one settles them.
+pub const LEVELS: [Level; 2] = [
+    Level { step: 1.0 / 24.0, half: 5, radius: 5, rounds: 3 },
+    Level { step: 1.0 / 48.0, half: 5, radius: 3, rounds: 2 },
+];
+
+/// Everything the fit needs, serialisable so a trained model ships as JSON.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct FaceModel {
+    /// Mean position of each point relative to a detector box: `(p − (x, y)) / size`.
+    pub in_box: Vec<[f32; 2]>,
+    /// The shape model.
+    pub pdm: Pdm,
+    /// Search levels, coarse first.
+    pub levels: Vec<Level>,
+    /// `templates[level][point]`: zero-mean, unit-norm mean patch, row-major.
+    pub templates: Vec<Vec<Vec<f32>>>,
+    /// The shape model's ridge constant (IOD²), chosen on a tuning half.
+    pub lambda: f32,
+}
+
+/// Why a model file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// Not JSON of the model's layout.
+    #[error("face model: {0}")]
+    Json(#[from] serde_json::Error),
+    /// Sizes that do not fit together.
+    #[error("face model: {0}")]
+    Invalid(String),
+}
+
+/// One training example: a frame, its reference FCPs and the detector's box on it.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// The frame.
+    pub frame: Frame,
+    /// Reference FCPs on it.
+    pub points: FcpSet,
+    /// The detected face box that holds the reference (none: box statistics skip it).
+    pub face: Option<FaceBox>,
+}
+
+/// Luma pyramid: level `l` is `2^l` times smaller (box filter), so a patch
+/// whose samples are several pixels apart is read from a level where they
+/// are about one apart and does not alias.
+struct Pyramid(Vec<Frame>);
+
+impl Pyramid {
+    fn new(f: &Frame) -> Pyramid {
+        let mut v = vec![f.clone()];
+        while v.len() < 4 && v[v.len() - 1].width >= 32 && v[v.len() - 1].height >= 32 {
+            let mut h = Frame { width: 0, height: 0, data: Vec::new() };
+            v[v.len() - 1].half_into(&mut h);
+            v.push(h);
+        }
+        Pyramid(v)
+    }
+
+    /// Samples an `n×n` grid centred on model point `c` with spacing `step`
+    /// (model units) through `t`, from the level where a step is ≥ 1 px.
+    fn sample(&self, t: &Similarity, c: [f32; 2], step: f32, n: usize, out: &mut Vec<f32>) {
+        let px = t.scale() * step;
+        let mut l = 0;
+        while l + 1 < self.0.len() && px / (1 << (l + 1)) as f32 >= 1.0 {
+            l += 1;
+        }
+        let f = &self.0[l];
+        let k = (1 << l) as f32;
+        // Level-l pixel i covers full pixels k·i .. k·i + k − 1: centre k·i + (k − 1)/2.
+        let off = (k - 1.0) / 2.0;
+        let h = (n as f32 - 1.0) / 2.0;
+        out.clear();
+        for r in 0..n {
+            for col in 0..n {
+                let q = t.apply([c[0] + (col as f32 - h) * step, c[1] + (r as f32 - h) * step]);
+                out.push(f.bilinear((q[0] - off) / k, (q[1] - off) / k));
+            }
+        }
+    }
+}
+
+/// Zero mean, unit norm (a flat patch stays all zero and matches nothing).
+fn normalise(p: &mut [f32]) {
+    let n = p.len() as f32;
+    let m = p.iter().sum::<f32>() / n;
+    p.iter_mut().for_each(|v| *v -= m);
+    let s = p.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if s > 1e-6 {
+        p.iter_mut().for_each(|v| *v /= s);
+    }
+}
+
+/// Best offset of `tpl` (side `m`) inside `region` (side `m + 2r`) by
+/// normalised cross-correlation: (dx, dy) in samples, sub-sample by a
+/// parabola through the peak's neighbours, and the peak's correlation.
+fn best_match(region: &[f32], tpl: &[f32], m: usize, r: usize) -> (f32, f32, f32) {
+    let side = m + 2 * r;
+    let w = 2 * r + 1;
+    let mut score = vec![-1.0f32; w * w];
+    let n = (m * m) as f32;
+    for oy in 0..w {
+        for ox in 0..w {
+            let (mut s, mut s2, mut st) = (0.0f32, 0.0f32, 0.0f32);
+            for y in 0..m {
+                let row = &region[(oy + y) * side + ox..(oy + y) * side + ox + m];
+                for (v, t) in row.iter().zip(&tpl[y * m..y * m + m]) {
+                    s += v;
+                    s2 += v * v;
+                    st += v * t;
+                }
+            }
+            // The template has zero mean, so Σ(v − v̄)t = Σ v t.
+            let var = s2 - s * s / n;
+            score[oy * w + ox] = if var > 1e-6 { st / var.sqrt() } else { -1.0 };
+        }
+    }
+    let (k, &best) = score.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap_or((0, &-1.0));
+    let (bx, by) = (k % w, k / w);
+    let para = |a: f32, b: f32, c: f32| {
+        let d = a - 2.0 * b + c;
+        if d < -1e-6 { (0.5 * (a - c) / d).clamp(-0.5, 0.5) } else { 0.0 }
+    };
+    let sx = if bx > 0 && bx + 1 < w { para(score[k - 1], best, score[k + 1]) } else { 0.0 };
+    let sy = if by > 0 && by + 1 < w { para(score[k - w], best, score[k + w]) } else { 0.0 };
+    (bx as f32 + sx - r as f32, by as f32 + sy - r as f32, best)
+}
+
+impl FaceModel {
+    /// The model shipped with the binary.
+    pub fn builtin() -> FaceModel {
+        // A compile-time constant; failing to parse it is a build defect the
+        // unit tests catch.
+        FaceModel::from_json(DEFAULT_MODEL).expect("shipped face model is valid")
+    }
+
+    /// Parses and checks a model file.
+    pub fn from_json(text: &str) -> Result<FaceModel, ModelError> {
+        let m: FaceModel = serde_json::from_str(text)?;
+        let bad = |s: &str| Err(ModelError::Invalid(s.into()));
+        if m.in_box.len() != NUM_FCP || m.pdm.mean.len() != NUM_FCP {
+            return bad("in_box and pdm.mean need 29 points");
+        }
+        if m.pdm.modes.len() != m.pdm.variances.len() || m.pdm.modes.iter().any(|v| v.len() != 2 * NUM_FCP) {
+            return bad("pdm modes need 58 coordinates and one variance each");
+        }
+        if m.templates.len() != m.levels.len() {
+            return bad("one template set per level");
+        }
+        for (l, t) in m.levels.iter().zip(&m.templates) {
+            let side = 2 * l.half + 1;
+            if t.len() != NUM_FCP || t.iter().any(|p| p.len() != side * side) || l.step <= 0.0 {
+                return bad("templates: 29 per level, (2·half+1)² values each");
+            }
+        }
+        Ok(m)
+    }
+
+    /// The model as JSON.
+    pub fn to_json(&self) -> String {
+        // Plain numbers and vectors: serialising cannot fail.
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    /// Trains on `samples` with the shape model's ridge constant `lambda`.
+    /// The shape model also learns from `extra_shapes` (e.g. every
+    /// reference frame of the training clips, which costs no image work).
+    pub fn train(samples: &[Sample], extra_shapes: &[FcpSet], lambda: f32) -> FaceModel {
+        let mut shapes: Vec<FcpSet> = samples.iter().map(|s| s.points).collect();
+        shapes.extend_from_slice(extra_shapes);
+        let pdm = Pdm::train(&shapes, 0.98);
+        let boxed: Vec<_> = samples.iter().filter_map(|s| s.face.map(|b| (s.points, b))).collect();
+        let mut in_box = vec![[0.0f32; 2]; NUM_FCP];
+        for (p, b) in &boxed {
+            for (o, q) in in_box.iter_mut().zip(p) {
+                o[0] += (q[0] - b.x) / b.size / boxed.len() as f32;
+                o[1] += (q[1] - b.y) / b.size / boxed.len() as f32;
+            }
+        }
+        let mut templates = Vec::new();
+        let mut buf = Vec::new();
+        for l in LEVELS {
+            let side = 2 * l.half + 1;
+            let mut acc = vec![vec![0.0f32; side * side]; NUM_FCP];
+            for s in samples {
+                let pyr = Pyramid::new(&s.frame);
+                let t = Similarity::fit(&pdm.mean, &s.points, &[1.0; NUM_FCP]);
+                for (i, a) in acc.iter_mut().enumerate() {
+                    // Sample around the reference point itself, in the face's frame.
+                    let c = t.inverse().apply(s.points[i]);
+                    pyr.sample(&t, c, l.step, side, &mut buf);
+                    normalise(&mut buf);
+                    a.iter_mut().zip(&buf).for_each(|(x, v)| *x += v);
+                }
+            }
+            acc.iter_mut().for_each(|a| normalise(a));
+            templates.push(acc);
+        }
+        FaceModel { in_box, pdm, levels: LEVELS.to_vec(), templates, lambda }
+    }
+
+    /// The mean shape placed in a detector box (the fit's start).
+    pub fn place(&self, b: &FaceBox) -> FcpSet {
+        let mut p = [[0.0; 2]; NUM_FCP];
+        for (o, q) in p.iter_mut().zip(&self.in_box) {
+            *o = [b.x + q[0] * b.size, b.y + q[1] * b.size];
+        }
+        p
+    }
+
+    /// Fits the 29 FCPs to the face in box `b` of `frame`.
+    pub fn fit(&self, frame: &Frame, b: &FaceBox) -> FcpSet {
+        let pyr = Pyramid::new(frame);
+        let (mut shape, _) = self.pdm.fit(&self.place(b), &[1.0; NUM_FCP], self.lambda);
+        let mut region = Vec::new();
+        for (l, tpls) in self.levels.iter().zip(&self.templates) {
+            let m = 2 * l.half + 1;
+            for _ in 0..l.rounds {
+                let t = Similarity::fit(&self.pdm.mean, &shape, &[1.0; NUM_FCP]);
+                let inv = t.inverse();
+                let mut target = shape;
+                let mut w = [0.0f32; NUM_FCP];
+                for i in 0..NUM_FCP {
+                    let c = inv.apply(shape[i]);
+                    pyr.sample(&t, c, l.step, m + 2 * l.radius, &mut region);
+                    let (dx, dy, score) = best_match(&region, &tpls[i], m, l.radius);
+                    target[i] = t.apply([c[0] + dx * l.step, c[1] + dy * l.step]);
+                    w[i] = score.max(0.0);
+                }
+                shape = self.pdm.fit(&target, &w, self.lambda).0;
+            }
+        }
+        shape
+    }
+}
+
+/// Detects the face (the only one, or the `pick`-th from the left) and fits
+/// the 29 FCPs to it: the whole automatic initialisation of one frame.
+pub fn init_frame(model: &FaceModel, frame: &Frame, pick: Option<usize>) -> Result<FcpSet, DetectError> {
+    let faces = detect::detect(frame);
+    let b = detect::choose(&faces, pick)?;
+    Ok(model.fit(frame, &b))
+}
