@@ -42,6 +42,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Benchmarks that need more than criterion (e.g. the relay under load).
     Bench(cmd::bench::Args),
+    /// Find the face and write its 29 FCPs (face.json); --edit to check and drag them.
+    Init(cmd::init::Args),
     /// Automatic-initialisation accuracy over the data folder (tuning split).
     InitEval(cmd::init_eval::Args),
     /// The whole call on the bundled sample, no flags needed.
@@ -107,6 +109,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Init(a) => cmd::init::run(a),
         Command::InitEval(a) => cmd::init_eval::run(a),
     }
 }

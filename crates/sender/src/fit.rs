@@ -21,6 +21,7 @@ const DEFAULT_MODEL: &str = include_str!("../face_model.json");
 
 /// One search level: patch and search sizes in model units (IOD = 1).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
 pub struct Level {
     /// Sample spacing (IOD units).
     pub step: f32,
@@ -33,10 +34,14 @@ pub struct Level {
 }
 
 /// Coarse to fine: the box places the mean within ~0.1 IOD, the coarse
-/// level finds features within ±0.2 IOD, the fine one settles them.
-pub const LEVELS: [Level; 2] = [
+/// level finds features within ±0.2 IOD, the finer ones settle them
+/// (measured with `salam init-eval --levels …`: a third, 1/96-IOD level took
+/// the tuning halves' mean error from 3.3/3.5 to 3.0/3.2 % IOD; a bigger
+/// template or a 1/16 level did not help).
+pub const LEVELS: [Level; 3] = [
     Level { step: 1.0 / 24.0, half: 5, radius: 5, rounds: 3 },
     Level { step: 1.0 / 48.0, half: 5, radius: 3, rounds: 2 },
+    Level { step: 1.0 / 96.0, half: 5, radius: 2, rounds: 2 },
 ];
 
 /// Everything the fit needs, serialisable so a trained model ships as JSON.
@@ -200,7 +205,7 @@ impl FaceModel {
     /// Trains on `samples` with the shape model's ridge constant `lambda`.
     /// The shape model also learns from `extra_shapes` (e.g. every
     /// reference frame of the training clips, which costs no image work).
-    pub fn train(samples: &[Sample], extra_shapes: &[FcpSet], lambda: f32) -> FaceModel {
+    pub fn train(samples: &[Sample], extra_shapes: &[FcpSet], levels: &[Level], lambda: f32) -> FaceModel {
         let mut shapes: Vec<FcpSet> = samples.iter().map(|s| s.points).collect();
         shapes.extend_from_slice(extra_shapes);
         let pdm = Pdm::train(&shapes, 0.98);
@@ -214,7 +219,7 @@ impl FaceModel {
         }
         let mut templates = Vec::new();
         let mut buf = Vec::new();
-        for l in LEVELS {
+        for &l in levels {
             let side = 2 * l.half + 1;
             let mut acc = vec![vec![0.0f32; side * side]; NUM_FCP];
             for s in samples {
@@ -231,7 +236,7 @@ impl FaceModel {
             acc.iter_mut().for_each(|a| normalise(a));
             templates.push(acc);
         }
-        FaceModel { in_box, pdm, levels: LEVELS.to_vec(), templates, lambda }
+        FaceModel { in_box, pdm, levels: levels.to_vec(), templates, lambda }
     }
 
     /// The mean shape placed in a detector box (the fit's start).

@@ -32,8 +32,11 @@ pub use tracker::{Method, Params, Tracker};
 /// Options for [`track_sequence`].
 #[derive(Debug, Clone, Default)]
 pub struct TrackOptions {
-    /// Initial FCP file; default `SEQ/fcp_init.json`.
+    /// Initial FCP file; default `SEQ/fcp_init.json` when it exists, else
+    /// (and for [`AUTO_INIT`]) the points are found automatically ([`auto_init`]).
     pub init: Option<PathBuf>,
+    /// Which face the automatic initialisation takes when there are several.
+    pub face: Option<usize>,
     /// Tracker mode.
     pub method: Method,
     /// Frame rate when neither the y4m header nor `meta.json` gives one.
@@ -61,6 +64,49 @@ pub enum TrackError {
     /// The initial points are missing or invalid.
     #[error(transparent)]
     Init(#[from] init::InitError),
+    /// No `--init` and the automatic initialisation found no single face.
+    #[error("{name} frame 1: {err}")]
+    Detect {
+        /// The input.
+        name: PathBuf,
+        /// Why.
+        err: detect::DetectError,
+    },
+}
+
+/// `--init auto`: find the face and fit the points instead of reading a file.
+pub const AUTO_INIT: &str = "auto";
+
+/// Finds the face in `frame` (the only one, or the `face`-th from the left)
+/// and fits the 29 FCPs with the built-in model: what `salam init` writes,
+/// and what every command does when it has no points file.
+pub fn auto_init(frame: &input::Frame, face: Option<usize>) -> Result<fap::schema::FcpSet, detect::DetectError> {
+    static MODEL: std::sync::OnceLock<fit::FaceModel> = std::sync::OnceLock::new();
+    fit::init_frame(MODEL.get_or_init(fit::FaceModel::builtin), frame, face)
+}
+
+/// The points to start from on `first`, frame 1 of `seq`: the `init` file;
+/// without one `SEQ/fcp_init.json` when it exists; else (and for
+/// `--init auto`) the face found automatically, `face` picking among several.
+pub fn initial_points(
+    seq: &Path,
+    init: Option<&Path>,
+    face: Option<usize>,
+    first: &input::Frame,
+) -> Result<fap::schema::FcpSet, TrackError> {
+    let path = match init {
+        Some(p) if p.as_os_str() != AUTO_INIT => Some(p.to_path_buf()),
+        Some(_) => None,
+        None => Some(seq.join("fcp_init.json")).filter(|p| seq.is_dir() && p.is_file()),
+    };
+    match path {
+        Some(p) => Ok(init::load_init(&p, first.width, first.height)?),
+        None => {
+            let p = auto_init(first, face).map_err(|err| TrackError::Detect { name: seq.into(), err })?;
+            tracing::info!("{}: no points file, face found automatically", seq.display());
+            Ok(p)
+        }
+    }
 }
 
 /// Tracks a whole sequence (frame folder, `.y4m` file, or `-` for y4m on
@@ -73,18 +119,8 @@ pub fn track_sequence(
 ) -> Result<Tracks, TrackError> {
     let mut src = input::FrameSource::open(seq)?;
     let total = src.len_hint().unwrap_or(0);
-    let init_path = match &opts.init {
-        Some(p) => p.clone(),
-        None if seq.as_os_str() == "-" || seq.is_file() => {
-            return Err(TrackError::Input(format!(
-                "{}: no --init given (needed for a y4m stream; e.g. --init face.json)",
-                seq.display()
-            )));
-        }
-        None => seq.join("fcp_init.json"),
-    };
     let first = src.next().ok_or_else(|| input::InputError::NoFrames(src.name().to_path_buf()))??;
-    let init = init::load_init(&init_path, first.width, first.height)?;
+    let init = initial_points(seq, opts.init.as_deref(), opts.face, &first)?;
     let fps = src.fps().or(opts.fps).unwrap_or(25.0);
     let mut tracker = Tracker::with_model(
         opts.method,

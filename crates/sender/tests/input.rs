@@ -84,9 +84,20 @@ fn y4m_file_tracks_like_the_frame_folder() {
     }
     let b = track_sequence(&dir, &opts, &mut |_, _| {}).unwrap();
     assert_eq!(a.frames, b.frames);
-    // Without --init a stream has nothing to start from.
-    let e = track_sequence(&file, &TrackOptions::default(), &mut |_, _| {}).unwrap_err().to_string();
-    assert!(e.contains("clip.y4m: no --init given"), "{e}");
+    // Without --init a stream starts from the face found on frame 1.
+    let auto = track_sequence(&file, &TrackOptions::default(), &mut |_, _| {}).unwrap();
+    let init = sender::init::load_init(&seq.join("fcp_init.json"), w, h).unwrap();
+    let iod = fap::schema::iod(&init);
+    let err: f32 = auto.frames[0].iter().zip(&init).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>()
+        / (29.0 * iod);
+    assert!(err < 0.05, "automatic init {:.1} % IOD from fcp_init.json", 100.0 * err);
+    // A stream without a face says so.
+    let flat = d.join("flat.y4m");
+    let mut y4m = format!("YUV4MPEG2 W{w} H{h} F25:1 Ip A1:1 Cmono\nFRAME\n").into_bytes();
+    y4m.extend(std::iter::repeat_n(90u8, w * h));
+    std::fs::write(&flat, &y4m).unwrap();
+    let e = track_sequence(&flat, &TrackOptions::default(), &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("flat.y4m frame 1: no face found"), "{e}");
 }
 
 #[test]

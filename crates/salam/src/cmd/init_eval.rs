@@ -31,6 +31,9 @@ pub struct Args {
     /// here: how the shipped `crates/sender/face_model.json` is made.
     #[arg(long)]
     write_model: Option<PathBuf>,
+    /// Search levels as JSON (for experiments; default: `sender::fit::LEVELS`).
+    #[arg(long, hide = true)]
+    levels: Option<String>,
     /// Skip the tracking comparison (it tracks every held-out clip twice).
     #[arg(long)]
     no_tracking: bool,
@@ -166,11 +169,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for (c, _) in &all {
         probes_of.insert(c.name.clone(), probes(c).with_context(|| c.name.clone())?);
     }
+    let levels: Vec<sender::fit::Level> = match &args.levels {
+        Some(j) => serde_json::from_str(j).context("--levels")?,
+        None => sender::fit::LEVELS.to_vec(),
+    };
     let default_lambda = args.lambdas.first().copied().unwrap_or(0.0);
     for (tune, held) in [('A', 'B'), ('B', 'A')] {
         let (tc, hc) = (half(tune), half(held));
         let (samples, shapes) = training_set(&tc, args.train_frames)?;
-        let base = FaceModel::train(&samples, &shapes, default_lambda);
+        let base = FaceModel::train(&samples, &shapes, &levels, default_lambda);
         let tp: Vec<&[Probe]> = tc.iter().map(|c| probes_of[&c.name].as_slice()).collect();
         let (lambda, log) = choose_lambda(&base, &args.lambdas, &tc, &tp);
         let model = FaceModel { lambda, ..base };
@@ -204,7 +211,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(out) = &args.write_model {
         let every: Vec<&Clip> = all.iter().map(|(c, _)| c).collect();
         let (samples, shapes) = training_set(&every, args.train_frames)?;
-        let base = FaceModel::train(&samples, &shapes, default_lambda);
+        let base = FaceModel::train(&samples, &shapes, &levels, default_lambda);
         let ap: Vec<&[Probe]> = every.iter().map(|c| probes_of[&c.name].as_slice()).collect();
         let (lambda, log) = choose_lambda(&base, &args.lambdas, &every, &ap);
         let model = FaceModel { lambda, ..base };

@@ -9,6 +9,7 @@ pub mod demo;
 pub mod encode;
 pub mod eval;
 pub mod export_fap;
+pub mod init;
 pub mod init_eval;
 pub mod lips;
 pub mod mesh;

@@ -31,9 +31,13 @@ pub struct Args {
     /// Packets per second at most when not --realtime (the relay closes publishers above its limit).
     #[arg(long, default_value_t = 100.0)]
     max_rate: f64,
-    /// Initial FCPs for live input (default SEQ/fcp_init.json; required for y4m).
+    /// Initial FCPs for live input, or `auto` to find the face (default
+    /// SEQ/fcp_init.json when it exists, else `auto`).
     #[arg(long)]
     init: Option<PathBuf>,
+    /// Which face `auto` takes when the frame has several (1 = leftmost).
+    #[arg(long)]
+    face: Option<usize>,
     /// Frame rate for live input when neither the y4m header nor meta.json gives one.
     #[arg(long)]
     fps: Option<f64>,
@@ -174,15 +178,8 @@ fn replay(
 fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow::Result<()> {
     let (seq, init, realtime, max_rate) = (&args.input, args.init.as_deref(), args.realtime, args.max_rate);
     let mut src = sender::input::FrameSource::open(seq)?;
-    let init_path = match init {
-        Some(p) => p.to_path_buf(),
-        None if seq.as_os_str() == "-" || seq.is_file() => {
-            bail!("{}: --init is needed for y4m input", seq.display())
-        }
-        None => seq.join("fcp_init.json"),
-    };
     let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
-    let init = sender::init::load_init(&init_path, first.width, first.height)?;
+    let init = sender::initial_points(seq, init, args.face, &first)?;
     let fps = args.fps.or(src.fps()).unwrap_or(25.0);
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
     let mut tracker = sender::Tracker::new(sender::Method::default(), &first, &init);

@@ -25,9 +25,13 @@ pub struct Args {
     /// Sequence folder, frame folder, .y4m file, or - for y4m on stdin.
     seq: PathBuf,
     /// Initial FCPs: fcp_init.json (fcp29), an iBUG-68 .pts, or a 68-point JSON
-    /// (landmarks_ref.json: its first frame). Default: SEQ/fcp_init.json.
+    /// (landmarks_ref.json: its first frame), or `auto` to find the face.
+    /// Default: SEQ/fcp_init.json when it exists, else `auto`.
     #[arg(long)]
     init: Option<PathBuf>,
+    /// Which face `auto` takes when the frame has several (1 = leftmost).
+    #[arg(long)]
+    face: Option<usize>,
     /// paper = the seed paper's integer cross-correlation (baseline);
     /// default = frame-1 templates, head transform, priors, sub-pixel ZNCC.
     #[arg(long, value_enum, default_value = "default")]
@@ -75,6 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let opts = sender::TrackOptions {
         init: args.init.clone(),
+        face: args.face,
         method: match args.method {
             MethodArg::Paper => sender::Method::Paper,
             MethodArg::Default => sender::Method::Default,
