@@ -13,10 +13,12 @@ use std::sync::OnceLock;
 /// The SeetaFace frontal model, shipped by the `rustface` crate.
 const MODEL: &[u8] = include_bytes!("../models/seeta_fd_frontal_v1.0.bin");
 
-/// Smallest face looked for, in full-frame pixels (a face this small has an
-/// inter-ocular distance of ~30 px, below which the tracker's templates
-/// carry no detail anyway).
-const MIN_FACE: u32 = 64;
+/// Smallest face looked for, in full-frame pixels: 40 px on the half frame,
+/// SeetaFace's window, so the pyramid never upsamples (asking for 64 px made
+/// it start at 1.25× and cost a third more time). A face this small has an
+/// inter-ocular distance of ~35 px, below which the tracker's templates
+/// carry little detail anyway.
+const MIN_FACE: u32 = 80;
 
 /// One detected face: a square box in frame pixels and the cascade's score.
 #[derive(Debug, Clone, Copy, PartialEq)]
