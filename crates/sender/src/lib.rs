@@ -19,6 +19,7 @@ pub mod keyframe;
 pub mod ncc;
 pub mod pdm;
 pub mod pose;
+pub mod reinit;
 pub mod scale;
 pub mod shape;
 pub mod smooth;
@@ -37,6 +38,8 @@ pub struct TrackOptions {
     pub init: Option<PathBuf>,
     /// Which face the automatic initialisation takes when there are several.
     pub face: Option<usize>,
+    /// Re-initialise when the face is lost ([`reinit::Reinit`]), as the live sender does.
+    pub reinit: bool,
     /// Tracker mode.
     pub method: Method,
     /// Frame rate when neither the y4m header nor `meta.json` gives one.
@@ -109,6 +112,12 @@ pub fn initial_points(
     }
 }
 
+/// The tracker [`track_sequence`] runs: plain, or re-initialising.
+enum Live {
+    Plain(Box<Tracker>),
+    Reinit(Box<reinit::Reinit>),
+}
+
 /// Tracks a whole sequence (frame folder, `.y4m` file, or `-` for y4m on
 /// stdin); `progress(done, total)` is called per frame (`total` is 0 when unknown).
 /// Frame 1 carries the initial points unchanged, with confidence 1.
@@ -122,19 +131,31 @@ pub fn track_sequence(
     let first = src.next().ok_or_else(|| input::InputError::NoFrames(src.name().to_path_buf()))??;
     let init = initial_points(seq, opts.init.as_deref(), opts.face, &first)?;
     let fps = src.fps().or(opts.fps).unwrap_or(25.0);
-    let mut tracker = Tracker::with_model(
-        opts.method,
-        &first,
-        &init,
-        opts.params.unwrap_or_default(),
-        opts.mouth_model.clone(),
-    );
+    let params = opts.params.unwrap_or_default();
+    let mut tracker = if opts.reinit {
+        Live::Reinit(Box::new(reinit::Reinit::new(
+            opts.method,
+            params,
+            opts.mouth_model.clone(),
+            &first,
+            &init,
+            opts.face,
+        )))
+    } else {
+        Live::Plain(Box::new(Tracker::with_model(opts.method, &first, &init, params, opts.mouth_model.clone())))
+    };
     let mut frames = vec![init];
     let mut confidence = vec![[1.0; fap::NUM_FCP]];
     progress(1, total);
     for f in src {
         let f = f?;
-        let (p, c) = tracker.track(&f);
+        let (p, c) = match &mut tracker {
+            Live::Plain(t) => t.track(&f),
+            Live::Reinit(t) => {
+                let (p, c, _) = t.track(&f);
+                (p, c)
+            }
+        };
         frames.push(p);
         confidence.push(c);
         progress(frames.len(), total);

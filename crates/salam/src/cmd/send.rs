@@ -182,7 +182,15 @@ fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow
     let init = sender::initial_points(seq, init, args.face, &first)?;
     let fps = args.fps.or(src.fps()).unwrap_or(25.0);
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
-    let mut tracker = sender::Tracker::new(sender::Method::default(), &first, &init);
+    // A live call must survive the face leaving the frame: re-initialise.
+    let mut tracker = sender::reinit::Reinit::new(
+        sender::Method::default(),
+        sender::Params::default(),
+        None,
+        &first,
+        &init,
+        args.face,
+    );
     let start = Instant::now();
     let epoch = now_us();
     let params = fap::codec::Params {
@@ -211,7 +219,7 @@ fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow
         pace(start, if realtime { k as f64 / fps } else { 0.0 });
         let captured = if realtime { now_us() } else { 0 };
         let f = f?;
-        let (p, c) = tracker.track(&f);
+        let (p, c, _) = tracker.track(&f);
         if !frame(&p, &c, captured) {
             return Ok(());
         }

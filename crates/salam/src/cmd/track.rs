@@ -32,6 +32,10 @@ pub struct Args {
     /// Which face `auto` takes when the frame has several (1 = leftmost).
     #[arg(long)]
     face: Option<usize>,
+    /// When the face is lost for a while, hold the points and find the face
+    /// again (as `salam send` always does).
+    #[arg(long)]
+    reinit: bool,
     /// paper = the seed paper's integer cross-correlation (baseline);
     /// default = frame-1 templates, head transform, priors, sub-pixel ZNCC.
     #[arg(long, value_enum, default_value = "default")]
@@ -80,6 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let opts = sender::TrackOptions {
         init: args.init.clone(),
         face: args.face,
+        reinit: args.reinit,
         method: match args.method {
             MethodArg::Paper => sender::Method::Paper,
             MethodArg::Default => sender::Method::Default,
