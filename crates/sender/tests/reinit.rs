@@ -50,6 +50,25 @@ fn face_leaving_and_coming_back_is_held_then_found_again() {
     for k in found..found + EASE_FRAMES {
         assert!(err(&out[k + 1], &out[k]) <= total / EASE_FRAMES as f32 + 1.5, "jump at {k}");
     }
+    // In the stream: the held frames decode face-lost and still, the rest not lost.
+    let mut enc = fap::codec::Encoder::new(fap::codec::Params::default(), &init, 25.0, 640, 490);
+    let mut packets = vec![enc.header()];
+    for (k, p) in out.iter().enumerate() {
+        let c = [if (lost..found).contains(&k) { 0.0 } else { 1.0 }; 29];
+        packets.extend(enc.push(p, Some(&c), k as u64 * 40_000));
+    }
+    packets.extend(enc.finish());
+    let (_, dec) = fap::codec::decode_packets(&packets).unwrap();
+    assert_eq!(dec.len(), out.len());
+    for (k, d) in dec.iter().enumerate() {
+        assert_eq!(d.face_lost, (lost..found).contains(&k), "frame index {k}");
+        if (lost..found).contains(&k) {
+            // The coder keeps converging on the held points for a few frames
+            // (closed-loop prediction), never away from them.
+            let e = err(&d.fcps, &out[lost]);
+            assert!(e <= err(&dec[lost].fcps, &out[lost]) + 0.05, "decoded frame {k} moved away while lost");
+        }
+    }
     // Tracking again, as accurate as an automatic start allows.
     for k in found + EASE_FRAMES..frames.len() {
         let e = err(&out[k], gt[k].as_ref().unwrap());

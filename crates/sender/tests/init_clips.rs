@@ -1,0 +1,28 @@
+//! The automatic initialisation on frame 1 of every clip in ../shared/data
+//! (whatever the folders hold): one face found, the 29 points fitted within
+//! a loose bound of the reference. The measured, held-out figures are
+//! `salam init-eval`'s (README); this guards against a broken detector,
+//! model or fit. Skips with a reason when ../shared is missing; CI fails.
+
+use fap::schema::iod;
+use std::path::Path;
+
+#[test]
+fn every_clip_frame_1_is_found_and_fitted() {
+    let data = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
+    if !data.is_dir() {
+        assert!(std::env::var_os("CI").is_none(), "{} is missing (CI needs it)", data.display());
+        eprintln!("skipping: {} is missing", data.display());
+        return;
+    }
+    let clips = sender::clips::list(data).unwrap();
+    assert!(!clips.is_empty(), "no clips under {}", data.display());
+    for (c, _) in &clips {
+        let frame = c.frame(0).unwrap();
+        let p = sender::auto_init(&frame, None).unwrap_or_else(|e| panic!("{}: {e}", c.name));
+        let r = c.reference.frames[0].unwrap();
+        let e: f32 = p.iter().zip(&r).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>() / (29.0 * iod(&r));
+        eprintln!("{}: frame 1 auto init {:.2} % IOD", c.name, 100.0 * e);
+        assert!(e < 0.08, "{}: frame 1 auto init {:.1} % IOD from the reference", c.name, 100.0 * e);
+    }
+}
