@@ -31,6 +31,10 @@ pub struct Level {
     pub radius: usize,
     /// Search-and-fit rounds at this level.
     pub rounds: usize,
+    /// Match gradient magnitude instead of intensity (edges are shared by
+    /// faces whose shading differs).
+    #[serde(default)]
+    pub grad: bool,
 }
 
 /// Coarse to fine: the box places the mean within ~0.1 IOD, the coarse
@@ -39,9 +43,9 @@ pub struct Level {
 /// the tuning halves' mean error from 3.3/3.5 to 3.0/3.2 % IOD; a bigger
 /// template or a 1/16 level did not help).
 pub const LEVELS: [Level; 3] = [
-    Level { step: 1.0 / 24.0, half: 5, radius: 5, rounds: 3 },
-    Level { step: 1.0 / 48.0, half: 5, radius: 3, rounds: 2 },
-    Level { step: 1.0 / 96.0, half: 5, radius: 2, rounds: 2 },
+    Level { step: 1.0 / 24.0, half: 5, radius: 5, rounds: 3, grad: false },
+    Level { step: 1.0 / 48.0, half: 5, radius: 3, rounds: 2, grad: false },
+    Level { step: 1.0 / 96.0, half: 5, radius: 2, rounds: 2, grad: false },
 ];
 
 /// Everything the fit needs, serialisable so a trained model ships as JSON.
@@ -97,9 +101,28 @@ impl Pyramid {
         Pyramid(v)
     }
 
+    /// The `n×n` grid of [`Pyramid::sample_raw`] at level `l`'s step, or
+    /// with `grad` its gradient magnitude (central differences on a grid one
+    /// sample larger each side).
+    fn feature(&self, t: &Similarity, c: [f32; 2], l: &Level, n: usize, out: &mut Vec<f32>, tmp: &mut Vec<f32>) {
+        if !l.grad {
+            return self.sample_raw(t, c, l.step, n, out);
+        }
+        let g = n + 2;
+        self.sample_raw(t, c, l.step, g, tmp);
+        out.clear();
+        for y in 1..=n {
+            for x in 1..=n {
+                let dx = tmp[y * g + x + 1] - tmp[y * g + x - 1];
+                let dy = tmp[(y + 1) * g + x] - tmp[(y - 1) * g + x];
+                out.push(dx.hypot(dy));
+            }
+        }
+    }
+
     /// Samples an `n×n` grid centred on model point `c` with spacing `step`
     /// (model units) through `t`, from the level where a step is ≥ 1 px.
-    fn sample(&self, t: &Similarity, c: [f32; 2], step: f32, n: usize, out: &mut Vec<f32>) {
+    fn sample_raw(&self, t: &Similarity, c: [f32; 2], step: f32, n: usize, out: &mut Vec<f32>) {
         let px = t.scale() * step;
         let mut l = 0;
         while l + 1 < self.0.len() && px / (1 << (l + 1)) as f32 >= 1.0 {
@@ -218,7 +241,7 @@ impl FaceModel {
             }
         }
         let mut templates = Vec::new();
-        let mut buf = Vec::new();
+        let (mut buf, mut tmp) = (Vec::new(), Vec::new());
         for &l in levels {
             let side = 2 * l.half + 1;
             let mut acc = vec![vec![0.0f32; side * side]; NUM_FCP];
@@ -228,7 +251,7 @@ impl FaceModel {
                 for (i, a) in acc.iter_mut().enumerate() {
                     // Sample around the reference point itself, in the face's frame.
                     let c = t.inverse().apply(s.points[i]);
-                    pyr.sample(&t, c, l.step, side, &mut buf);
+                    pyr.feature(&t, c, &l, side, &mut buf, &mut tmp);
                     normalise(&mut buf);
                     a.iter_mut().zip(&buf).for_each(|(x, v)| *x += v);
                 }
@@ -252,7 +275,7 @@ impl FaceModel {
     pub fn fit(&self, frame: &Frame, b: &FaceBox) -> FcpSet {
         let pyr = Pyramid::new(frame);
         let (mut shape, _) = self.pdm.fit(&self.place(b), &[1.0; NUM_FCP], self.lambda);
-        let mut region = Vec::new();
+        let (mut region, mut tmp) = (Vec::new(), Vec::new());
         for (l, tpls) in self.levels.iter().zip(&self.templates) {
             let m = 2 * l.half + 1;
             for _ in 0..l.rounds {
@@ -262,10 +285,10 @@ impl FaceModel {
                 let mut w = [0.0f32; NUM_FCP];
                 for i in 0..NUM_FCP {
                     let c = inv.apply(shape[i]);
-                    pyr.sample(&t, c, l.step, m + 2 * l.radius, &mut region);
+                    pyr.feature(&t, c, l, m + 2 * l.radius, &mut region, &mut tmp);
                     let (dx, dy, score) = best_match(&region, &tpls[i], m, l.radius);
                     target[i] = t.apply([c[0] + dx * l.step, c[1] + dy * l.step]);
-                    w[i] = score.max(0.0);
+                    w[i] = score.max(0.0).powi(2);
                 }
                 shape = self.pdm.fit(&target, &w, self.lambda).0;
             }

@@ -12,7 +12,7 @@ use anyhow::Context;
 use fap::schema::{FcpSet, NUM_FCP, iod};
 use sender::clips::{self, Clip};
 use sender::detect::{self, FaceBox};
-use sender::fit::{FaceModel, Sample};
+use sender::fit::{FaceModel, Level, Sample};
 use std::path::PathBuf;
 
 /// Arguments of `salam init-eval`.
@@ -111,24 +111,38 @@ fn objective(errs: &[Vec<Option<(f32, f32)>>]) -> f32 {
     all.iter().sum::<f32>() / all.len().max(1) as f32
 }
 
-fn choose_lambda(
-    base: &FaceModel,
+/// Which levels match gradient magnitude instead of intensity: none, the
+/// coarse one, the fine ones, all. Chosen with lambda on the tuning half.
+const GRAD_CHOICES: [[bool; 3]; 4] =
+    [[false, false, false], [true, false, false], [false, true, true], [true, true, true]];
+
+/// Trains one model per feature choice and picks it and lambda together,
+/// by [`objective`] on `clips`.
+fn choose(
+    levels: &[Level],
     lambdas: &[f32],
+    train: &(Vec<Sample>, Vec<FcpSet>),
     clips: &[&Clip],
     probes: &[&[Probe]],
-) -> (f32, Vec<String>) {
-    let mut best = (f32::INFINITY, base.lambda);
+) -> (FaceModel, Vec<String>) {
+    let mut best: Option<(f32, FaceModel)> = None;
     let mut log = Vec::new();
-    for &l in lambdas {
-        let m = FaceModel { lambda: l, ..base.clone() };
-        let errs: Vec<_> = clips.iter().zip(probes).map(|(c, p)| run_probes(&m, c, p)).collect();
-        let o = objective(&errs);
-        log.push(format!("lambda={l}: {o:.2}"));
-        if o < best.0 {
-            best = (o, l);
+    for g in GRAD_CHOICES {
+        let lv: Vec<Level> = levels.iter().enumerate().map(|(i, l)| Level { grad: g[i.min(2)], ..*l }).collect();
+        let base = FaceModel::train(&train.0, &train.1, &lv, 0.0);
+        for &l in lambdas {
+            let m = FaceModel { lambda: l, ..base.clone() };
+            let errs: Vec<_> = clips.iter().zip(probes).map(|(c, p)| run_probes(&m, c, p)).collect();
+            let o = objective(&errs);
+            log.push(format!("grad={g:?} lambda={l}: {o:.2}"));
+            if best.as_ref().is_none_or(|b| o < b.0) {
+                best = Some((o, m));
+            }
         }
     }
-    (best.1, log)
+    // `GRAD_CHOICES` and `lambdas` are non-empty (clap gives a default list).
+    let model = best.map(|b| b.1).unwrap_or_else(|| FaceModel::train(&train.0, &train.1, levels, 0.0));
+    (model, log)
 }
 
 fn fmt_stats(e: &[Option<(f32, f32)>]) -> String {
@@ -169,21 +183,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for (c, _) in &all {
         probes_of.insert(c.name.clone(), probes(c).with_context(|| c.name.clone())?);
     }
-    let levels: Vec<sender::fit::Level> = match &args.levels {
+    anyhow::ensure!(!args.lambdas.is_empty(), "--lambdas: give at least one value");
+    let levels: Vec<Level> = match &args.levels {
         Some(j) => serde_json::from_str(j).context("--levels")?,
         None => sender::fit::LEVELS.to_vec(),
     };
-    let default_lambda = args.lambdas.first().copied().unwrap_or(0.0);
     for (tune, held) in [('A', 'B'), ('B', 'A')] {
         let (tc, hc) = (half(tune), half(held));
-        let (samples, shapes) = training_set(&tc, args.train_frames)?;
-        let base = FaceModel::train(&samples, &shapes, &levels, default_lambda);
+        let train = training_set(&tc, args.train_frames)?;
         let tp: Vec<&[Probe]> = tc.iter().map(|c| probes_of[&c.name].as_slice()).collect();
-        let (lambda, log) = choose_lambda(&base, &args.lambdas, &tc, &tp);
-        let model = FaceModel { lambda, ..base };
+        let (model, log) = choose(&levels, &args.lambdas, &train, &tc, &tp);
         let names: Vec<&str> = tc.iter().map(|c| c.name.as_str()).collect();
         println!("## Trained and tuned on half {tune} ({}), reported on half {held}\n", names.join(", "));
-        println!("{} training frames; search: {}; chosen lambda = {lambda}\n", samples.len(), log.join("; "));
+        let grad: Vec<bool> = model.levels.iter().map(|l| l.grad).collect();
+        println!(
+            "{} training frames; search: {}; chosen: gradient levels {grad:?}, lambda = {}\n",
+            train.0.len(),
+            log.join("; "),
+            model.lambda
+        );
         println!(
             "| clip | frame 1 mean % IOD | frame 1 max | 20 random: mean | max | track NME from auto init | from fcp_init.json |"
         );
@@ -210,13 +228,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(out) = &args.write_model {
         let every: Vec<&Clip> = all.iter().map(|(c, _)| c).collect();
-        let (samples, shapes) = training_set(&every, args.train_frames)?;
-        let base = FaceModel::train(&samples, &shapes, &levels, default_lambda);
+        let train = training_set(&every, args.train_frames)?;
         let ap: Vec<&[Probe]> = every.iter().map(|c| probes_of[&c.name].as_slice()).collect();
-        let (lambda, log) = choose_lambda(&base, &args.lambdas, &every, &ap);
-        let model = FaceModel { lambda, ..base };
+        let (model, log) = choose(&levels, &args.lambdas, &train, &every, &ap);
         std::fs::write(out, model.to_json()).with_context(|| format!("{}: cannot write", out.display()))?;
-        println!("model on all {} clips ({}; lambda = {lambda}) -> {}", every.len(), log.join("; "), out.display());
+        let grad: Vec<bool> = model.levels.iter().map(|l| l.grad).collect();
+        println!(
+            "model trained and tuned on all {} clips ({}; gradient levels {grad:?}, lambda = {}) -> {}",
+            every.len(),
+            log.join("; "),
+            model.lambda,
+            out.display()
+        );
     }
     Ok(())
 }
