@@ -30,7 +30,12 @@ fn init_writes_points_and_names_what_is_wrong() {
     let p = sender::init::load_init(&out, 640, 490).unwrap();
     let want = sender::init::load_init(&sample().join("fcp_init.json"), 640, 490).unwrap();
     let iod = fap::schema::iod(&want);
-    assert!((p[21][0] - want[21][0]).hypot(p[21][1] - want[21][1]) < 0.1 * iod, "nose tip {:?} vs {:?}", p[21], want[21]);
+    assert!(
+        (p[21][0] - want[21][0]).hypot(p[21][1] - want[21][1]) < 0.1 * iod,
+        "nose tip {:?} vs {:?}",
+        p[21],
+        want[21]
+    );
 
     // Two copies of the frame side by side.
     let f = image::open(sample().join("frames/000001.jpg")).unwrap().to_luma8();

@@ -93,7 +93,9 @@ pub fn detect(frame: &Frame) -> Vec<FaceBox> {
 pub fn choose(faces: &[FaceBox], pick: Option<usize>) -> Result<FaceBox, DetectError> {
     match (faces.len(), pick) {
         (0, _) => Err(DetectError::NoFace),
-        (n, Some(k)) => faces.get(k.wrapping_sub(1)).copied().ok_or(DetectError::NoSuchFace { want: k, found: n }),
+        (n, Some(k)) => {
+            faces.get(k.wrapping_sub(1)).copied().ok_or(DetectError::NoSuchFace { want: k, found: n })
+        }
         (1, None) => Ok(faces[0]),
         (n, None) => Err(DetectError::Several(n)),
     }

@@ -104,7 +104,15 @@ impl Pyramid {
     /// The `n×n` grid of [`Pyramid::sample_raw`] at level `l`'s step, or
     /// with `grad` its gradient magnitude (central differences on a grid one
     /// sample larger each side).
-    fn feature(&self, t: &Similarity, c: [f32; 2], l: &Level, n: usize, out: &mut Vec<f32>, tmp: &mut Vec<f32>) {
+    fn feature(
+        &self,
+        t: &Similarity,
+        c: [f32; 2],
+        l: &Level,
+        n: usize,
+        out: &mut Vec<f32>,
+        tmp: &mut Vec<f32>,
+    ) {
         if !l.grad {
             return self.sample_raw(t, c, l.step, n, out);
         }
@@ -303,4 +311,33 @@ pub fn init_frame(model: &FaceModel, frame: &Frame, pick: Option<usize>) -> Resu
     let faces = detect::detect(frame);
     let b = detect::choose(&faces, pick)?;
     Ok(model.fit(frame, &b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_model_loads_and_bad_models_are_named() {
+        let m = FaceModel::builtin();
+        assert_eq!(m.templates.len(), m.levels.len());
+        let mut bad = m.clone();
+        bad.templates[0].pop();
+        let e = FaceModel::from_json(&bad.to_json()).unwrap_err().to_string();
+        assert!(e.starts_with("face model: templates"), "{e}");
+        assert!(FaceModel::from_json("{}").unwrap_err().to_string().starts_with("face model: "));
+    }
+
+    #[test]
+    fn match_finds_a_shifted_template() {
+        let (m, r) = (5, 3);
+        let side = m + 2 * r;
+        let region: Vec<f32> =
+            (0..side * side).map(|i| ((i as f32 * 12.9898).sin() * 437.585).fract()).collect();
+        let (ox, oy) = (4, 1);
+        let mut tpl: Vec<f32> = (0..m * m).map(|i| region[(oy + i / m) * side + ox + i % m]).collect();
+        normalise(&mut tpl);
+        let (dx, dy, s) = best_match(&region, &tpl, m, r);
+        assert!((dx - 1.0).abs() <= 0.5 && (dy + 2.0).abs() <= 0.5 && s > 0.99, "{dx} {dy} {s}");
+    }
 }

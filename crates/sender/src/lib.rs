@@ -83,7 +83,10 @@ pub const AUTO_INIT: &str = "auto";
 /// Finds the face in `frame` (the only one, or the `face`-th from the left)
 /// and fits the 29 FCPs with the built-in model: what `salam init` writes,
 /// and what every command does when it has no points file.
-pub fn auto_init(frame: &input::Frame, face: Option<usize>) -> Result<fap::schema::FcpSet, detect::DetectError> {
+pub fn auto_init(
+    frame: &input::Frame,
+    face: Option<usize>,
+) -> Result<fap::schema::FcpSet, detect::DetectError> {
     static MODEL: std::sync::OnceLock<fit::FaceModel> = std::sync::OnceLock::new();
     fit::init_frame(MODEL.get_or_init(fit::FaceModel::builtin), frame, face)
 }
@@ -142,7 +145,13 @@ pub fn track_sequence(
             opts.face,
         )))
     } else {
-        Live::Plain(Box::new(Tracker::with_model(opts.method, &first, &init, params, opts.mouth_model.clone())))
+        Live::Plain(Box::new(Tracker::with_model(
+            opts.method,
+            &first,
+            &init,
+            params,
+            opts.mouth_model.clone(),
+        )))
     };
     let mut frames = vec![init];
     let mut confidence = vec![[1.0; fap::NUM_FCP]];

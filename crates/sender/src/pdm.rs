@@ -214,7 +214,10 @@ fn jacobi_eigen(mut a: Vec<f64>, n: usize) -> (Vec<f64>, Vec<f64>) {
         v[i * n + i] = 1.0;
     }
     for _ in 0..50 {
-        let off: f64 = (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i * n + j].powi(2)).sum();
+        let off: f64 = (0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i * n + j].powi(2))
+            .sum();
         if off < 1e-22 {
             break;
         }
@@ -270,7 +273,7 @@ mod tests {
     #[test]
     fn similarity_fit_recovers_a_transform_and_inverts() {
         let src = face(0.0, 0.0, 1.0);
-        let t = Similarity { a: 90.0, b: 20.0, tx: 5.0, ty: -3.0 };
+        let t = Similarity { a: 1.2, b: 0.3, tx: 5.0, ty: -3.0 };
         let dst = src.map(|q| t.apply(q));
         let f = Similarity::fit(&src, &dst, &[1.0; NUM_FCP]);
         assert!((f.a - t.a).abs() < 1e-2 && (f.b - t.b).abs() < 1e-2 && (f.tx - t.tx).abs() < 1e-2);

@@ -95,7 +95,8 @@ impl Reinit {
                 if (*since).is_multiple_of(RETRY_EVERY)
                     && let Ok(p) = crate::auto_init(frame, self.face)
                 {
-                    self.tracker = Tracker::with_model(self.method, frame, &p, self.params, self.mouth.clone());
+                    self.tracker =
+                        Tracker::with_model(self.method, frame, &p, self.params, self.mouth.clone());
                     self.reinits += 1;
                     tracing::info!("face found again: tracking re-initialised");
                     self.state = State::Easing { from: held, k: 1 };

@@ -21,7 +21,8 @@ fn every_clip_frame_1_is_found_and_fitted() {
         let frame = c.frame(0).unwrap();
         let p = sender::auto_init(&frame, None).unwrap_or_else(|e| panic!("{}: {e}", c.name));
         let r = c.reference.frames[0].unwrap();
-        let e: f32 = p.iter().zip(&r).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>() / (29.0 * iod(&r));
+        let e: f32 =
+            p.iter().zip(&r).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>() / (29.0 * iod(&r));
         eprintln!("{}: frame 1 auto init {:.2} % IOD", c.name, 100.0 * e);
         assert!(e < 0.08, "{}: frame 1 auto init {:.1} % IOD from the reference", c.name, 100.0 * e);
     }

@@ -88,8 +88,9 @@ fn y4m_file_tracks_like_the_frame_folder() {
     let auto = track_sequence(&file, &TrackOptions::default(), &mut |_, _| {}).unwrap();
     let init = sender::init::load_init(&seq.join("fcp_init.json"), w, h).unwrap();
     let iod = fap::schema::iod(&init);
-    let err: f32 = auto.frames[0].iter().zip(&init).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>()
-        / (29.0 * iod);
+    let err: f32 =
+        auto.frames[0].iter().zip(&init).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>()
+            / (29.0 * iod);
     assert!(err < 0.05, "automatic init {:.1} % IOD from fcp_init.json", 100.0 * err);
     // A stream without a face says so.
     let flat = d.join("flat.y4m");

@@ -22,8 +22,10 @@ fn face_leaving_and_coming_back_is_held_then_found_again() {
     for f in &mut frames[gone..back] {
         f.data.fill(120.0);
     }
-    let init = sender::init::load_init(&seq.join("fcp_init.json"), frames[0].width, frames[0].height).unwrap();
-    let mut r = Reinit::new(sender::Method::Default, sender::Params::default(), None, &frames[0], &init, None);
+    let init =
+        sender::init::load_init(&seq.join("fcp_init.json"), frames[0].width, frames[0].height).unwrap();
+    let mut r =
+        Reinit::new(sender::Method::Default, sender::Params::default(), None, &frames[0], &init, None);
     let mut events = vec![Event::Tracking];
     let mut out = vec![init];
     let mut conf = vec![1.0];

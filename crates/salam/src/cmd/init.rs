@@ -72,9 +72,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => sender::init::load_init(p, frame.width, frame.height)?,
         None => {
             let start = std::time::Instant::now();
-            let p = sender::auto_init(&frame, args.face).with_context(|| {
-                format!("{} frame {}", args.input.display(), args.frame)
-            })?;
+            let p = sender::auto_init(&frame, args.face)
+                .with_context(|| format!("{} frame {}", args.input.display(), args.frame))?;
             eprintln!("face found and fitted in {:.0} ms", start.elapsed().as_secs_f64() * 1e3);
             p
         }
@@ -88,7 +87,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn write_points(out: &Path, p: &FcpSet) -> anyhow::Result<()> {
-    std::fs::write(out, sender::init::to_fcp29_json(p)).with_context(|| format!("{}: cannot write", out.display()))
+    std::fs::write(out, sender::init::to_fcp29_json(p))
+        .with_context(|| format!("{}: cannot write", out.display()))
 }
 
 /// The editing page (plain HTML + JS, no build step).
@@ -151,7 +151,11 @@ fn serve_one(
         }
     }
     let reply = |conn: &mut TcpStream, status: &str, ctype: &str, body: &[u8]| -> std::io::Result<()> {
-        write!(conn, "HTTP/1.1 {status}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n", body.len())?;
+        write!(
+            conn,
+            "HTTP/1.1 {status}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n",
+            body.len()
+        )?;
         conn.write_all(body)
     };
     match (method, path) {

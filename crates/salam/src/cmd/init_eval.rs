@@ -128,7 +128,8 @@ fn choose(
     let mut best: Option<(f32, FaceModel)> = None;
     let mut log = Vec::new();
     for g in GRAD_CHOICES {
-        let lv: Vec<Level> = levels.iter().enumerate().map(|(i, l)| Level { grad: g[i.min(2)], ..*l }).collect();
+        let lv: Vec<Level> =
+            levels.iter().enumerate().map(|(i, l)| Level { grad: g[i.min(2)], ..*l }).collect();
         let base = FaceModel::train(&train.0, &train.1, &lv, 0.0);
         for &l in lambdas {
             let m = FaceModel { lambda: l, ..base.clone() };
@@ -160,7 +161,8 @@ fn fmt_stats(e: &[Option<(f32, f32)>]) -> String {
 fn tracking_nme(c: &Clip, init: Option<&FcpSet>) -> anyhow::Result<f32> {
     let path = match init {
         Some(p) => {
-            let path = std::env::temp_dir().join(format!("salam-init-eval-{}-{}.json", std::process::id(), c.name));
+            let path =
+                std::env::temp_dir().join(format!("salam-init-eval-{}-{}.json", std::process::id(), c.name));
             std::fs::write(&path, sender::init::to_fcp29_json(p))?;
             path
         }
