@@ -8,17 +8,9 @@ import { spawn } from 'node:child_process';
 import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
-import { salamBin, ROOT } from './salam.js';
+import { salamBin, ROOT, CHROMIUM, browserPrereqs } from './salam.js';
 
-const CHROMIUM = '/usr/bin/chromium';
-let playwright = null;
-try {
-  playwright = await import('playwright-core');
-} catch {
-  playwright = null;
-}
-const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? 'no /usr/bin/chromium (apt-get install chromium)'
-  : !playwright ? 'no playwright-core (npm ci in web/)' : '';
+const { playwright, why } = await browserPrereqs();
 const OUT = process.env.SALAM_WEB_OUT || join(ROOT, 'target/web-test');
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const scratch = [];

@@ -42,3 +42,18 @@ export function missing() {
 }
 
 export const tmp = () => mkdtempSync(join(tmpdir(), 'salam-web-'));
+
+export const CHROMIUM = '/usr/bin/chromium';
+
+/** playwright-core (or null) and why the browser tests cannot run ('' when they can). */
+export async function browserPrereqs() {
+  let playwright = null;
+  try {
+    playwright = await import('playwright-core');
+  } catch {
+    playwright = null;
+  }
+  const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? `no ${CHROMIUM} (apt-get install chromium)`
+    : !playwright ? 'no playwright-core (npm ci in web/)' : '';
+  return { playwright, why };
+}
