@@ -85,6 +85,80 @@ pub struct Sample {
     pub face: Option<FaceBox>,
 }
 
+/// iBUG-68's left-right mirror (0-based): jaw, brows, nose wings, eyes, lips.
+fn ibug_mirror(i: usize) -> usize {
+    const PAIRS: [(usize, usize); 24] = [
+        (17, 26),
+        (18, 25),
+        (19, 24),
+        (20, 23),
+        (21, 22),
+        (31, 35),
+        (32, 34),
+        (36, 45),
+        (37, 44),
+        (38, 43),
+        (39, 42),
+        (40, 47),
+        (41, 46),
+        (48, 54),
+        (49, 53),
+        (50, 52),
+        (55, 59),
+        (56, 58),
+        (60, 64),
+        (61, 63),
+        (65, 67),
+        (0, 16),
+        (1, 15),
+        (2, 14),
+    ];
+    match i {
+        0..=16 => 16 - i,
+        _ => PAIRS.iter().find_map(|&(a, b)| (a == i).then_some(b).or((b == i).then_some(a))).unwrap_or(i),
+    }
+}
+
+/// For each FCP, the FCP of the mirrored face (its iBUG points mirrored).
+fn fcp_mirror() -> [usize; NUM_FCP] {
+    let pts = &fap::schema::Schema::get().points;
+    let mut out = [0; NUM_FCP];
+    for (i, o) in out.iter_mut().enumerate() {
+        let mut want: Vec<usize> = pts[i].ibug68.iter().map(|&k| ibug_mirror(k)).collect();
+        want.sort_unstable();
+        *o = pts
+            .iter()
+            .position(|p| {
+                let mut v = p.ibug68.clone();
+                v.sort_unstable();
+                v == want
+            })
+            .unwrap_or(i);
+    }
+    out
+}
+
+impl Sample {
+    /// The sample seen in a mirror: frame flipped left-right, points
+    /// flipped and renamed (right eye ↔ left eye), box flipped. Faces are
+    /// nearly symmetric, so this doubles the appearance the model learns from.
+    pub fn mirrored(&self) -> Sample {
+        let (w, h) = (self.frame.width, self.frame.height);
+        let mut data = Vec::with_capacity(w * h);
+        for row in self.frame.data.chunks_exact(w) {
+            data.extend(row.iter().rev());
+        }
+        let m = fcp_mirror();
+        let flip = |q: [f32; 2]| [w as f32 - 1.0 - q[0], q[1]];
+        let mut points = self.points;
+        for (i, p) in points.iter_mut().enumerate() {
+            *p = flip(self.points[m[i]]);
+        }
+        let face = self.face.map(|b| FaceBox { x: w as f32 - b.x - b.size, ..b });
+        Sample { frame: Frame { width: w, height: h, data }, points, face }
+    }
+}
+
 /// Luma pyramid: level `l` is `2^l` times smaller (box filter), so a patch
 /// whose samples are several pixels apart is read from a level where they
 /// are about one apart and does not alias.
@@ -326,6 +400,16 @@ mod tests {
         let e = FaceModel::from_json(&bad.to_json()).unwrap_err().to_string();
         assert!(e.starts_with("face model: templates"), "{e}");
         assert!(FaceModel::from_json("{}").unwrap_err().to_string().starts_with("face model: "));
+    }
+
+    #[test]
+    fn mirror_swaps_sides_and_is_its_own_inverse() {
+        let m = fcp_mirror();
+        for (i, &j) in m.iter().enumerate() {
+            assert_eq!(m[j], i, "point {}", i + 1);
+        }
+        // Outer eye corners 9 ↔ 27, mouth corners 3 ↔ 23, nose tip 22 stays.
+        assert_eq!((m[8], m[2], m[21]), (26, 22, 21));
     }
 
     #[test]

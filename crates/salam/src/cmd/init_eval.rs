@@ -34,6 +34,11 @@ pub struct Args {
     /// Search levels as JSON (for experiments; default: `sender::fit::LEVELS`).
     #[arg(long, hide = true)]
     levels: Option<String>,
+    /// Also train on every training frame seen in a mirror (an experiment:
+    /// it made both held-out halves worse, mean frame-1 error 3.81 → 4.21
+    /// and 3.19 → 3.60 % IOD, so the shipped model is trained without).
+    #[arg(long, hide = true)]
+    mirror: bool,
     /// Skip the tracking comparison (it tracks every held-out clip twice).
     #[arg(long)]
     no_tracking: bool,
@@ -62,7 +67,11 @@ fn box_of(faces: &[FaceBox], r: &FcpSet) -> Option<FaceBox> {
     faces.iter().copied().find(|b| c[0] > b.x && c[0] < b.x + b.size && c[1] > b.y && c[1] < b.y + b.size)
 }
 
-fn training_set(clips: &[&Clip], per_clip: usize) -> anyhow::Result<(Vec<Sample>, Vec<FcpSet>)> {
+fn training_set(
+    clips: &[&Clip],
+    per_clip: usize,
+    mirror: bool,
+) -> anyhow::Result<(Vec<Sample>, Vec<FcpSet>)> {
     let mut samples = Vec::new();
     let mut shapes = Vec::new();
     for c in clips {
@@ -73,7 +82,11 @@ fn training_set(clips: &[&Clip], per_clip: usize) -> anyhow::Result<(Vec<Sample>
             let Some(points) = c.reference.frames[k] else { continue };
             let frame = c.frame(k)?;
             let face = box_of(&detect::detect(&frame), &points);
-            samples.push(Sample { frame, points, face });
+            let s = Sample { frame, points, face };
+            if mirror {
+                samples.push(s.mirrored());
+            }
+            samples.push(s);
         }
     }
     Ok((samples, shapes))
@@ -192,7 +205,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     for (tune, held) in [('A', 'B'), ('B', 'A')] {
         let (tc, hc) = (half(tune), half(held));
-        let train = training_set(&tc, args.train_frames)?;
+        let train = training_set(&tc, args.train_frames, args.mirror)?;
         let tp: Vec<&[Probe]> = tc.iter().map(|c| probes_of[&c.name].as_slice()).collect();
         let (model, log) = choose(&levels, &args.lambdas, &train, &tc, &tp);
         let names: Vec<&str> = tc.iter().map(|c| c.name.as_str()).collect();
@@ -230,7 +243,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(out) = &args.write_model {
         let every: Vec<&Clip> = all.iter().map(|(c, _)| c).collect();
-        let train = training_set(&every, args.train_frames)?;
+        let train = training_set(&every, args.train_frames, args.mirror)?;
         let ap: Vec<&[Probe]> = every.iter().map(|c| probes_of[&c.name].as_slice()).collect();
         let (model, log) = choose(&levels, &args.lambdas, &train, &every, &ap);
         std::fs::write(out, model.to_json()).with_context(|| format!("{}: cannot write", out.display()))?;
