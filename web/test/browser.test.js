@@ -12,9 +12,17 @@ import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { readContainer } from '../envelope.js';
 import { Reader } from '../postcard.js';
-import { salam, salamBin, ROOT, tmp, CHROMIUM, browserPrereqs } from './salam.js';
+import { salam, salamBin, ROOT, tmp } from './salam.js';
 
-const { playwright, why } = await browserPrereqs();
+const CHROMIUM = '/usr/bin/chromium';
+let playwright = null;
+try {
+  playwright = await import('playwright-core');
+} catch {
+  playwright = null;
+}
+const why = !salamBin() ? 'no salam binary' : !existsSync(CHROMIUM) ? 'no /usr/bin/chromium (apt-get install chromium)'
+  : !playwright ? 'no playwright-core (npm ci in web/)' : '';
 const OUT = process.env.SALAM_WEB_OUT || join(ROOT, 'target/web-test');
 const OPTS = why ? { skip: why } : {};
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
