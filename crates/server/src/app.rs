@@ -1,6 +1,6 @@
-//! HTTP surface: `/ws/{room}`, `/healthz`, `/metrics`, `/rooms`, the pages
-//! ([`crate::web`]), and `serve`
-//! with graceful shutdown.
+//! HTTP surface: `/ws/{room}`, `/healthz`, the pages ([`crate::web`]), the
+//! admin routes `/metrics` and `/rooms` (guarded, or on their own listener via
+//! [`serve_admin`]), and `serve` with graceful shutdown.
 
 use crate::conn;
 use crate::relay::Relay;
@@ -42,6 +42,12 @@ pub enum ServeError {
         "no SALAM_SECRET: refusing to serve open on non-loopback address {0} (set SALAM_SECRET or bind 127.0.0.1)"
     )]
     OpenNonLoopback(SocketAddr),
+    /// The admin routes on a non-loopback address without an admin token
+    /// would show every room and participant to anyone.
+    #[error(
+        "no SALAM_ADMIN_TOKEN: refusing to serve /rooms and /metrics on non-loopback address {0} (set SALAM_ADMIN_TOKEN or bind 127.0.0.1)"
+    )]
+    OpenAdminNonLoopback(SocketAddr),
     /// The socket failed.
     #[error("serve: {0}")]
     Io(#[from] std::io::Error),
@@ -55,15 +61,45 @@ pub fn check_bind(addr: SocketAddr, secret: Option<&[u8]>) -> Result<(), ServeEr
     Ok(())
 }
 
-/// The relay's routes.
+/// Refuses the admin routes anywhere but loopback unless they want a token.
+pub fn check_admin_bind(addr: SocketAddr, admin_token: Option<&str>) -> Result<(), ServeError> {
+    if admin_token.is_none() && !addr.ip().is_loopback() {
+        return Err(ServeError::OpenAdminNonLoopback(addr));
+    }
+    Ok(())
+}
+
+/// The relay's public routes. `/metrics` and `/rooms` are among them but answer
+/// only an open (loopback) relay or the admin token.
 pub fn router(relay: Arc<Relay>) -> Router {
     Router::new()
         .route("/ws/{room}", get(ws_handler))
-        .route("/healthz", get(|State(relay): State<Arc<Relay>>| async move { relay.health() }))
-        .route("/metrics", get(metrics_handler))
-        .route("/rooms", get(rooms_handler))
+        .route("/healthz", get(health_handler))
+        .route("/metrics", get(metrics_handler::<false>))
+        .route("/rooms", get(rooms_handler::<false>))
         .merge(crate::web::routes())
         .with_state(relay)
+}
+
+/// The admin listener's routes (`--admin-addr`): `/metrics`, `/rooms`, `/healthz`.
+pub fn admin_router(relay: Arc<Relay>) -> Router {
+    Router::new()
+        .route("/healthz", get(health_handler))
+        .route("/metrics", get(metrics_handler::<true>))
+        .route("/rooms", get(rooms_handler::<true>))
+        .with_state(relay)
+}
+
+/// Serves the admin routes until the relay shuts down ([`Relay::begin_shutdown`]).
+pub async fn serve_admin(listener: TcpListener, relay: Arc<Relay>) -> Result<(), ServeError> {
+    check_admin_bind(listener.local_addr()?, relay.config.admin_token.as_deref())?;
+    let mut down = relay.shutdown_signal();
+    axum::serve(listener, admin_router(relay))
+        .with_graceful_shutdown(async move {
+            let _ = down.wait_for(|d| *d).await;
+        })
+        .await?;
+    Ok(())
 }
 
 /// Serves until `shutdown` resolves, then closes every websocket with 1001 and returns.
@@ -137,11 +173,7 @@ async fn ws_handler(
     let role = match relay.config.secret.as_deref() {
         None => asked.unwrap_or(Role::Publish),
         Some(secret) => {
-            let bearer = headers
-                .get(header::AUTHORIZATION)
-                .and_then(|v| v.to_str().ok())
-                .and_then(|v| v.strip_prefix("Bearer "))
-                .map(str::to_string);
+            let bearer = bearer(&headers).map(str::to_string);
             // Browsers cannot set headers on a websocket and must not put a
             // token in a URL (logs, history): they offer it as a subprotocol.
             let offered = headers
@@ -178,11 +210,50 @@ async fn ws_handler(
         .on_upgrade(move |socket| conn::run(socket, relay, room, role, name))
 }
 
-async fn metrics_handler(State(relay): State<Arc<Relay>>) -> Response {
+async fn health_handler(State(relay): State<Arc<Relay>>) -> String {
+    relay.health()
+}
+
+/// Whether a request may see the admin routes. With an admin token set, only
+/// that token. Without one: the admin listener (loopback, [`check_admin_bind`])
+/// and an open relay (loopback only, [`check_bind`]) answer anyone; a public
+/// listener with a room secret answers no one.
+fn admin_allowed(relay: &Relay, headers: &HeaderMap, admin_listener: bool) -> bool {
+    match &relay.config.admin_token {
+        Some(want) => bearer(headers).is_some_and(|got| crate::token::same(got.as_bytes(), want.as_bytes())),
+        None => admin_listener || relay.config.secret.is_none(),
+    }
+}
+
+fn bearer(headers: &HeaderMap) -> Option<&str> {
+    headers.get(header::AUTHORIZATION)?.to_str().ok()?.strip_prefix("Bearer ")
+}
+
+fn admin_refusal() -> Response {
+    refuse(
+        StatusCode::UNAUTHORIZED,
+        "admin route: needs Authorization: Bearer <SALAM_ADMIN_TOKEN> (or use salam serve --admin-addr)"
+            .into(),
+    )
+}
+
+async fn metrics_handler<const ADMIN_LISTENER: bool>(
+    State(relay): State<Arc<Relay>>,
+    headers: HeaderMap,
+) -> Response {
+    if !admin_allowed(&relay, &headers, ADMIN_LISTENER) {
+        return admin_refusal();
+    }
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], relay.render_metrics()).into_response()
 }
 
-async fn rooms_handler(State(relay): State<Arc<Relay>>) -> Response {
+async fn rooms_handler<const ADMIN_LISTENER: bool>(
+    State(relay): State<Arc<Relay>>,
+    headers: HeaderMap,
+) -> Response {
+    if !admin_allowed(&relay, &headers, ADMIN_LISTENER) {
+        return admin_refusal();
+    }
     Json(serde_json::json!({ "rooms": relay.stats() })).into_response()
 }
 

@@ -48,4 +48,9 @@ pub struct Config {
     /// Web origins besides the relay's own whose pages may open websockets
     /// (`--allow-origin`); requests without `Origin` (native clients) always may.
     pub allowed_origins: Vec<String>,
+    /// Bearer token for `/rooms` and `/metrics` (`SALAM_ADMIN_TOKEN`). They name
+    /// participants and rooms, so with a room secret set they answer on the public
+    /// listener only to this token; the admin listener (`--admin-addr`) wants it too
+    /// when it is set.
+    pub admin_token: Option<String>,
 }

@@ -26,7 +26,7 @@ pub mod room;
 pub mod token;
 pub mod web;
 
-pub use app::{ServeError, check_bind, router, serve};
+pub use app::{ServeError, admin_router, check_admin_bind, check_bind, router, serve, serve_admin};
 pub use config::{Config, Limits};
 pub use relay::Relay;
 pub use token::{Claims, Role};

@@ -120,6 +120,18 @@ pub fn verify(secret: &[u8], token: &str, room: &str, now_s: u64) -> Result<Clai
     Ok(claims)
 }
 
+/// Compares two secrets in constant time (for the admin token), so a
+/// byte-by-byte guess learns nothing from response timing.
+pub fn same(a: &[u8], b: &[u8]) -> bool {
+    // Comparing MACs of both under one key keeps lengths from leaking too.
+    let tag = |x: &[u8]| {
+        let mut m = HmacSha256::new_from_slice(b"salam-compare").expect("HMAC takes any key length");
+        m.update(x);
+        m.finalize().into_bytes()
+    };
+    tag(a).iter().zip(tag(b).iter()).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
 /// Seconds since the Unix epoch, 0 if the clock is before it.
 pub fn unix_now() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0)

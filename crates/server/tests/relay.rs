@@ -1,103 +1,17 @@
 //! End-to-end relay tests over real loopback sockets (127.0.0.1:0 only).
 
-use fap::packet::{FramePacket, Packet, Start, StreamHeader};
+mod common;
 
-const END: Packet = Packet::End { seq: 0, frames: 0 };
+use common::*;
+use fap::packet::Packet;
 use futures_util::SinkExt;
-use server::client::{ClientError, Event, Target, WsStream, connect, next_event};
+use server::client::{ClientError, Event, WsStream, connect};
 use server::control::{ClientMsg, ServerMsg};
 use server::token::{Claims, Role, mint, unix_now};
-use server::{Config, Limits, Relay};
+use server::{Config, Limits};
 use std::net::SocketAddr;
-use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 use tokio_tungstenite::tungstenite::Message;
-
-struct Running {
-    addr: SocketAddr,
-    relay: Arc<Relay>,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<(), server::ServeError>>,
-}
-
-async fn start(config: Config) -> Running {
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let relay = Arc::new(Relay::new(config));
-    let (tx, rx) = oneshot::channel::<()>();
-    let task = tokio::spawn(server::serve(listener, relay.clone(), async move {
-        let _ = rx.await;
-    }));
-    Running { addr, relay, stop: Some(tx), task }
-}
-
-fn target(addr: SocketAddr, room: &str, role: Role) -> Target {
-    Target { server: format!("ws://{addr}"), room: room.into(), token: None, role: Some(role), name: None }
-}
-
-fn header() -> Packet {
-    Packet::Header(StreamHeader {
-        fps: 30.0,
-        width: 320,
-        height: 240,
-        epoch_us: 1_000_000,
-        codec: vec![9; 40],
-    })
-}
-
-fn frame(seq: u32, intra: bool, payload: usize) -> Packet {
-    Packet::Frame(FramePacket {
-        seq: (seq % 32) as u8,
-        start: if intra { Start::Intra(seq) } else { Start::After(0) },
-        face_lost: false,
-        count: 1,
-        payload: (0..payload).map(|i| (i as u32 ^ seq) as u8).collect(),
-    })
-}
-
-/// Next meaningful event, skipping pings.
-async fn next(ws: &mut WsStream) -> Event {
-    next_event(ws, Duration::from_secs(20)).await.unwrap().expect("no event within 20 s")
-}
-
-/// Reads until the welcome; returns own id.
-async fn welcome(ws: &mut WsStream) -> u32 {
-    match next(ws).await {
-        Event::Control(ServerMsg::Welcome { id, .. }) => id,
-        e => panic!("expected welcome, got {e:?}"),
-    }
-}
-
-/// Collects raw packets of any stream until its End (or stream_ended).
-async fn collect_until_end(ws: &mut WsStream) -> Vec<Vec<u8>> {
-    let mut out = Vec::new();
-    loop {
-        match next(ws).await {
-            Event::Packet { packet: Packet::End { .. }, raw, .. } => {
-                out.push(raw);
-                return out;
-            }
-            Event::Packet { raw, .. } => out.push(raw),
-            Event::Control(ServerMsg::StreamEnded { .. }) => return out,
-            Event::Closed { code, reason } => panic!("closed early: {code:?} {reason}"),
-            Event::Control(_) => {}
-        }
-    }
-}
-
-async fn send(ws: &mut WsStream, p: &Packet) {
-    ws.send(Message::binary(p.encode())).await.unwrap();
-}
-
-async fn closed(ws: &mut WsStream) -> (Option<u16>, String) {
-    loop {
-        if let Event::Closed { code, reason } = next(ws).await {
-            return (code, reason);
-        }
-    }
-}
 
 #[tokio::test]
 async fn two_viewers_get_bit_identical_packets() {
@@ -171,7 +85,7 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
 #[tokio::test]
 async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
     let limits = Limits { viewer_queue: 16, max_packets_per_sec: 1_000_000, ..Limits::default() };
-    let s = start(Config { limits, secret: None, allowed_origins: vec![] }).await;
+    let s = start(Config { limits, secret: None, ..Config::default() }).await;
     let mut stalled = connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut stalled).await;
     let mut fast = connect(&target(s.addr, "r", Role::View)).await.unwrap();
@@ -228,8 +142,7 @@ async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
 async fn tokens_are_checked() {
     let secret = b"test-secret".to_vec();
     let s =
-        start(Config { limits: Limits::default(), secret: Some(secret.clone()), allowed_origins: vec![] })
-            .await;
+        start(Config { limits: Limits::default(), secret: Some(secret.clone()), ..Config::default() }).await;
     let tok = |room: &str, role, exp| mint(&secret, &Claims { room: room.into(), role, exp }).unwrap();
     let mut t = target(s.addr, "r", Role::View);
     t.role = None;
@@ -316,7 +229,7 @@ async fn limits_close_with_codes_and_reasons() {
         max_rooms: 2,
         ..Limits::default()
     };
-    let s = start(Config { limits, secret: None, allowed_origins: vec![] }).await;
+    let s = start(Config { limits, secret: None, ..Config::default() }).await;
     let mut big = connect(&target(s.addr, "a", Role::Publish)).await.unwrap();
     welcome(&mut big).await;
     let _ = big.send(Message::binary(frame(0, true, 4000).encode())).await;
@@ -420,6 +333,7 @@ async fn origin_is_checked_and_a_token_may_come_as_a_subprotocol() {
         limits: Limits::default(),
         secret: Some(secret.clone()),
         allowed_origins: vec!["https://app.example".into()],
+        ..Config::default()
     };
     let s = start(config).await;
     let tok = mint(&secret, &Claims { room: "r".into(), role: Role::View, exp: unix_now() + 60 }).unwrap();

@@ -11,6 +11,11 @@ pub struct Args {
     /// Address to listen on. Without SALAM_SECRET only loopback addresses are allowed.
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: SocketAddr,
+    /// Also serve `/metrics`, `/rooms` and `/healthz` on this address (loopback
+    /// unless SALAM_ADMIN_TOKEN is set). With SALAM_SECRET set the public address
+    /// answers them only with `Authorization: Bearer $SALAM_ADMIN_TOKEN`.
+    #[arg(long, value_name = "ADDR")]
+    admin_addr: Option<SocketAddr>,
     /// Largest websocket message accepted, bytes (larger: close 1009).
     #[arg(long, default_value_t = 64 * 1024)]
     max_message_bytes: usize,
@@ -50,6 +55,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let secret = std::env::var("SALAM_SECRET").ok().filter(|s| !s.is_empty()).map(String::into_bytes);
     server::check_bind(args.addr, secret.as_deref())?;
+    let admin_token = std::env::var("SALAM_ADMIN_TOKEN").ok().filter(|s| !s.is_empty());
+    if let Some(a) = args.admin_addr {
+        server::app::check_admin_bind(a, admin_token.as_deref())?;
+    }
     let limits = server::Limits {
         max_message_bytes: args.max_message_bytes,
         max_packets_per_sec: args.max_packets_per_sec,
@@ -66,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         limits,
         secret,
         allowed_origins: args.allow_origin,
+        admin_token,
     }));
     let mut rt = tokio::runtime::Builder::new_multi_thread();
     if let Some(n) = args.threads {
@@ -82,10 +92,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("binding {}", args.addr))?;
         let local = listener.local_addr()?;
-        // One stdout line a script (or `salam bench relay`) can wait for.
+        let admin = match args.admin_addr {
+            None => None,
+            Some(a) => Some(tokio::net::TcpListener::bind(a).await.with_context(|| format!("binding {a}"))?),
+        };
+        // One stdout line a script (or `salam bench relay`) can wait for; the admin one after it.
         println!("listening on http://{local}");
+        let admin = match admin {
+            None => None,
+            Some(l) => {
+                println!("admin on http://{}", l.local_addr()?);
+                Some(tokio::spawn(server::app::serve_admin(l, relay.clone())))
+            }
+        };
         std::io::stdout().flush()?;
         server::serve(listener, relay, shutdown_signal()).await?;
+        if let Some(a) = admin {
+            a.await.context("admin listener")??;
+        }
         eprintln!("salam serve: shut down");
         Ok(())
     })
