@@ -1,5 +1,6 @@
 //! What the relay allows: limits and the token secret.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Limits that protect the relay and its users from one misbehaving client.
@@ -53,4 +54,18 @@ pub struct Config {
     /// listener only to this token; the admin listener (`--admin-addr`) wants it too
     /// when it is set.
     pub admin_token: Option<String>,
+    /// Called with every text message a connection receives, before the relay
+    /// handles it. Tests use it to inject a fault (a panic) into a connection
+    /// task and check that the relay cleans up; `None` in `salam serve`.
+    pub fault_hook: Option<FaultHook>,
+}
+
+/// A hook a test installs to inject faults ([`Config::fault_hook`]).
+#[derive(Clone)]
+pub struct FaultHook(pub Arc<dyn Fn(&str) + Send + Sync>);
+
+impl std::fmt::Debug for FaultHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FaultHook")
+    }
 }

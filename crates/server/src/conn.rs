@@ -73,6 +73,21 @@ impl Bucket {
     }
 }
 
+/// Leaves the room when dropped: if the connection task panics, unwinding
+/// still removes the member, so no ghost keeps its writer, its queue, its
+/// room and its place under the limits.
+struct Membership<'a> {
+    relay: &'a Relay,
+    room: Arc<Room>,
+    id: ConnId,
+}
+
+impl Drop for Membership<'_> {
+    fn drop(&mut self) {
+        self.relay.leave(&self.room, self.id);
+    }
+}
+
 struct Gauge<'a>(&'a Relay);
 
 impl Drop for Gauge<'_> {
@@ -103,8 +118,9 @@ pub async fn run(socket: WebSocket, relay: Arc<Relay>, room_name: String, role: 
             Err(e) => Some(Closing::new(close::TRY_AGAIN_LATER, "full", e.to_string())),
             Ok(room) => {
                 tracing::debug!(id, room = %room_name, role = role.as_str(), "joined");
-                let c = read_loop(&mut stream, &relay, &room, id, role, &ctrl_tx, &mut shutdown).await;
-                relay.leave(&room, id);
+                let member = Membership { relay: &relay, room, id };
+                let c = read_loop(&mut stream, &relay, &member.room, id, role, &ctrl_tx, &mut shutdown).await;
+                drop(member);
                 tracing::debug!(id, room = %room_name, reason = c.as_ref().map(|c| c.reason.as_str()), "left");
                 c
             }
@@ -230,6 +246,9 @@ fn publish(relay: &Relay, room: &Room, id: ConnId, role: Role, bucket: &mut Buck
 
 fn on_text(relay: &Relay, room: &Room, id: ConnId, ctrl: &mpsc::Sender<Ctrl>, t: &str) -> Step {
     let m = &relay.metrics;
+    if let Some(hook) = &relay.config.fault_hook {
+        (hook.0)(t);
+    }
     let msg = serde_json::from_str::<ClientMsg>(t).map_err(|e| {
         Closing::new(close::INVALID_DATA, "malformed_control", format!("malformed control message: {e}"))
     })?;

@@ -27,6 +27,6 @@ pub mod token;
 pub mod web;
 
 pub use app::{ServeError, admin_router, check_admin_bind, check_bind, router, serve, serve_admin};
-pub use config::{Config, Limits};
+pub use config::{Config, FaultHook, Limits};
 pub use relay::Relay;
 pub use token::{Claims, Role};

@@ -6,8 +6,10 @@
 mod common;
 
 use common::*;
+use futures_util::SinkExt;
 use server::Config;
 use server::token::{Claims, Role, mint, unix_now};
+use tokio_tungstenite::tungstenite::Message;
 
 const SECRET: &[u8] = b"attack-secret";
 
@@ -56,4 +58,33 @@ async fn without_an_admin_token_the_admin_routes_live_on_the_admin_listener() {
     call.finish().await;
     s.relay.begin_shutdown();
     admin_task.await.unwrap().unwrap();
+}
+
+#[tokio::test]
+async fn a_panicking_connection_leaves_its_room_and_the_room_goes_on() {
+    let hook = server::FaultHook(std::sync::Arc::new(|t: &str| {
+        if t == "boom" {
+            panic!("injected fault in a connection task");
+        }
+    }));
+    let s = start(Config { fault_hook: Some(hook), ..Config::default() }).await;
+    let call = Call::start(s.addr, "r", None).await;
+    let mut victim = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    welcome(&mut victim).await;
+    assert_eq!(s.relay.stats()[0].participants.len(), 3);
+    victim.send(Message::text("boom")).await.unwrap();
+    // Its socket is closed (the writer ends once the member is gone) ...
+    closed(&mut victim).await;
+    // ... and it is no longer a member, nor an open connection.
+    let t0 = std::time::Instant::now();
+    while s.relay.stats()[0].participants.len() != 2 {
+        assert!(t0.elapsed().as_secs() < 10, "ghost member after a panic: {:?}", s.relay.stats());
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    let m = s.relay.render_metrics();
+    assert_eq!(server::metrics::sample(&m, "salam_connections"), Some(2.0), "{m}");
+    // The room still works: the call goes on and a newcomer joins it.
+    let mut late = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    welcome(&mut late).await;
+    call.finish().await;
 }
