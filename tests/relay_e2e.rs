@@ -213,6 +213,50 @@ fn tokens_gate_the_cli() {
         .output()
         .unwrap();
     assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let long = Command::new(SALAM)
+        .args(["token", "--room", "r", "--ttl", "2d"])
+        .env("SALAM_SECRET", "e2e-secret")
+        .env_remove("SALAM_MAX_TOKEN_LIFETIME")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&long.stderr);
+    assert!(!long.status.success() && err.contains("maximum token lifetime"), "{err}");
+    // With a secret the public address keeps the room list to itself.
+    assert!(http_get(&addr, "/rooms").contains("admin route"));
+}
+
+#[test]
+fn admin_addr_serves_the_admin_routes_apart() {
+    let mut child = Command::new(SALAM)
+        .args(["serve", "--addr", "127.0.0.1:0", "--admin-addr", "127.0.0.1:0"])
+        .env("SALAM_SECRET", "e2e-secret")
+        .env_remove("SALAM_ADMIN_TOKEN")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let _proc = Proc(child);
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    let public = line.trim().strip_prefix("listening on http://").unwrap().to_string();
+    line.clear();
+    out.read_line(&mut line).unwrap();
+    let admin = line.trim().strip_prefix("admin on http://").unwrap().to_string();
+    assert!(http_get(&public, "/rooms").contains("admin route"));
+    assert!(http_get(&public, "/metrics").contains("admin route"));
+    assert_eq!(http_get(&public, "/healthz"), "ok\n");
+    assert_eq!(http_get(&admin, "/rooms"), r#"{"rooms":[]}"#);
+    assert!(http_get(&admin, "/metrics").contains("salam_limit_hits_total"));
+    // Off loopback the admin routes want a token.
+    let refused = Command::new(SALAM)
+        .args(["serve", "--addr", "127.0.0.1:0", "--admin-addr", "0.0.0.0:0"])
+        .env("SALAM_SECRET", "e2e-secret")
+        .env_remove("SALAM_ADMIN_TOKEN")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && err.contains("SALAM_ADMIN_TOKEN"), "{err}");
 }
 
 #[test]

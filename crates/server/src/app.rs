@@ -2,12 +2,14 @@
 //! admin routes `/metrics` and `/rooms` (guarded, or on their own listener via
 //! [`serve_admin`]), and `serve` with graceful shutdown.
 
+use crate::admission::Refusal;
 use crate::conn;
+use crate::metrics::Limit;
 use crate::relay::Relay;
 use crate::token::{Role, unix_now, verify};
 use axum::Router;
 use axum::extract::ws::WebSocketUpgrade;
-use axum::extract::{Path, Query, State};
+use axum::extract::{ConnectInfo, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Json, Response};
 use axum::routing::get;
@@ -116,7 +118,7 @@ pub async fn serve(
             tracing::debug!("TCP_NODELAY: {e}");
         }
     });
-    axum::serve(listener, router(relay.clone()))
+    axum::serve(listener, router(relay.clone()).into_make_service_with_connect_info::<SocketAddr>())
         .with_graceful_shutdown(async move {
             shutdown.await;
             r.begin_shutdown();
@@ -148,6 +150,7 @@ fn refuse(status: StatusCode, why: String) -> Response {
 
 async fn ws_handler(
     State(relay): State<Arc<Relay>>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
     Path(room): Path<String>,
     Query(q): Query<WsQuery>,
     headers: HeaderMap,
@@ -170,8 +173,9 @@ async fn ws_handler(
         Ok(r) => r,
         Err(e) => return refuse(StatusCode::BAD_REQUEST, e.to_string()),
     };
-    let role = match relay.config.secret.as_deref() {
-        None => asked.unwrap_or(Role::Publish),
+    let limits = &relay.config.limits;
+    let (role, token) = match relay.config.secret.as_deref() {
+        None => (asked.unwrap_or(Role::Publish), None),
         Some(secret) => {
             let bearer = bearer(&headers).map(str::to_string);
             // Browsers cannot set headers on a websocket and must not put a
@@ -184,30 +188,51 @@ async fn ws_handler(
             let Some(token) = q.token.or(bearer).or(offered) else {
                 return refuse(
                     StatusCode::UNAUTHORIZED,
-                    "token required (?token=, Authorization: Bearer, or subprotocol token.T)".into(),
+                    "token required (Authorization: Bearer, subprotocol token.T, or ?token=)".into(),
                 );
             };
-            let claims = match verify(secret, &token, &room, unix_now()) {
+            let now = unix_now();
+            let checked = verify(secret, &token, &room, now)
+                .and_then(|c| c.check_lifetime(now, limits.max_token_lifetime.as_secs()).map(|()| c));
+            let claims = match checked {
                 Ok(c) => c,
-                Err(e) => return refuse(StatusCode::UNAUTHORIZED, format!("invalid token: {e}")),
+                Err(e) => {
+                    if matches!(e, crate::token::TokenError::TooLong(_)) {
+                        relay.metrics.hit(Limit::TokenLifetime);
+                    }
+                    return refuse(StatusCode::UNAUTHORIZED, format!("invalid token: {e}"));
+                }
             };
-            match (asked, claims.role) {
+            let role = match (asked, claims.role) {
                 (Some(Role::Publish), Role::View) => {
                     return refuse(StatusCode::FORBIDDEN, "token only allows viewing".into());
                 }
                 (Some(r), _) => r,
                 (None, r) => r,
-            }
+            };
+            (role, Some(token))
+        }
+    };
+    let permit = match relay.admission.admit(limits.caps(), peer.ip(), token.as_deref()) {
+        Ok(p) => p,
+        Err(e) => {
+            let (status, limit) = match e {
+                Refusal::Total(_) => (StatusCode::SERVICE_UNAVAILABLE, Limit::Connections),
+                Refusal::Addr(_) => (StatusCode::TOO_MANY_REQUESTS, Limit::ConnectionsPerAddr),
+                Refusal::Token(_) => (StatusCode::TOO_MANY_REQUESTS, Limit::ConnectionsPerToken),
+            };
+            relay.metrics.hit(limit);
+            return refuse(status, e.to_string());
         }
     };
     let name: String = q.name.unwrap_or_default().chars().filter(|c| !c.is_control()).take(32).collect();
-    let limit = relay.config.limits.max_message_bytes;
+    let limit = limits.max_message_bytes;
     ws.protocols([PROTOCOL])
         .max_message_size(limit)
         .max_frame_size(limit)
         .read_buffer_size(READ_BUFFER)
         .write_buffer_size(0)
-        .on_upgrade(move |socket| conn::run(socket, relay, room, role, name))
+        .on_upgrade(move |socket| conn::run(socket, relay, room, role, name, permit))
 }
 
 async fn health_handler(State(relay): State<Arc<Relay>>) -> String {

@@ -10,6 +10,25 @@ pub struct Limits {
     pub max_message_bytes: usize,
     /// Packets per second one publisher may send (with one second of burst); more closes with 1008.
     pub max_packets_per_sec: u32,
+    /// Text (control) messages per second one connection may send (with one
+    /// second of burst); more closes with 1008. Each `list` takes the room lock.
+    pub max_text_per_sec: u32,
+    /// Bytes per second one publisher may send, sustained; more closes with
+    /// 1008. A call needs well under 1 kbit/s; the message-size and packet
+    /// limits alone would allow 12.5 MiB/s.
+    pub max_publish_bytes_per_sec: u32,
+    /// Bytes a publisher may send above the sustained rate at once: room for a
+    /// texture keyframe (the relay keeps up to 2 MiB of keyframe pieces).
+    pub publish_burst_bytes: u32,
+    /// Open connections in total; the next upgrade is refused with HTTP 503.
+    pub max_connections: usize,
+    /// Open connections per client IP address; the next is refused with HTTP 429.
+    pub max_connections_per_addr: usize,
+    /// Open connections per token; the next is refused with HTTP 429.
+    pub max_connections_per_token: usize,
+    /// Tokens whose expiry lies further ahead than this are refused (HTTP 401):
+    /// a leaked token must not be good for ever. `salam token` mints no longer ones.
+    pub max_token_lifetime: Duration,
     /// Participants (publishers and viewers) per room; the next one is closed with 1013.
     pub max_participants_per_room: usize,
     /// Rooms per relay; a connection that would open one more is closed with 1013.
@@ -29,12 +48,30 @@ impl Default for Limits {
         Self {
             max_message_bytes: 64 * 1024,
             max_packets_per_sec: 200,
+            max_text_per_sec: 20,
+            max_publish_bytes_per_sec: 64 * 1024,
+            publish_burst_bytes: 2 * 1024 * 1024,
+            max_connections: 16_384,
+            max_connections_per_addr: 128,
+            max_connections_per_token: 64,
+            max_token_lifetime: Duration::from_secs(crate::token::DEFAULT_MAX_LIFETIME_S),
             max_participants_per_room: 4096,
             max_rooms: 4096,
             idle_timeout: Duration::from_secs(30),
             viewer_queue: 256,
             resync_packets: 240,
             resync_bytes: 256 * 1024,
+        }
+    }
+}
+
+impl Limits {
+    /// The connection caps checked before an upgrade.
+    pub fn caps(&self) -> crate::admission::Caps {
+        crate::admission::Caps {
+            total: self.max_connections,
+            per_addr: self.max_connections_per_addr,
+            per_token: self.max_connections_per_token,
         }
     }
 }

@@ -5,6 +5,7 @@
 //! only ever blocks its own writer; the room sees a full queue and drops.
 
 use crate::control::{ClientMsg, ConnId, ParticipantInfo, ServerMsg, close};
+use crate::metrics::Limit;
 use crate::relay::Relay;
 use crate::room::{Ctrl, Media, MemberHandle, Payload, Room};
 use crate::token::Role;
@@ -48,27 +49,48 @@ fn clip_reason(s: &str) -> String {
     s[..end].to_string()
 }
 
-/// Refills `rate` tokens per second up to `rate`: a one-second burst allowance.
+/// A token bucket: refills `rate` per second up to `burst`, starts full.
 struct Bucket {
     rate: f64,
+    burst: f64,
     tokens: f64,
     last: Instant,
 }
 
 impl Bucket {
-    fn new(rate: u32) -> Self {
-        Self { rate: f64::from(rate), tokens: f64::from(rate), last: Instant::now() }
+    fn new(rate: u32, burst: u32) -> Self {
+        let burst = f64::from(burst);
+        Self { rate: f64::from(rate), burst, tokens: burst, last: Instant::now() }
     }
 
-    fn take(&mut self) -> bool {
+    /// Takes `n` if there are that many.
+    fn take(&mut self, n: f64) -> bool {
         let now = Instant::now();
-        self.tokens = (self.tokens + now.duration_since(self.last).as_secs_f64() * self.rate).min(self.rate);
+        self.tokens = (self.tokens + now.duration_since(self.last).as_secs_f64() * self.rate).min(self.burst);
         self.last = now;
-        if self.tokens >= 1.0 {
-            self.tokens -= 1.0;
+        if self.tokens >= n {
+            self.tokens -= n;
             true
         } else {
             false
+        }
+    }
+}
+
+/// A connection's rate limits: messages of each kind, and a publisher's bytes.
+struct Rates {
+    text: Bucket,
+    packets: Bucket,
+    bytes: Bucket,
+}
+
+impl Rates {
+    fn new(l: &crate::config::Limits) -> Self {
+        Self {
+            // One second of burst for message counts; bytes get the keyframe burst.
+            text: Bucket::new(l.max_text_per_sec, l.max_text_per_sec),
+            packets: Bucket::new(l.max_packets_per_sec, l.max_packets_per_sec),
+            bytes: Bucket::new(l.max_publish_bytes_per_sec, l.publish_burst_bytes),
         }
     }
 }
@@ -97,7 +119,15 @@ impl Drop for Gauge<'_> {
 }
 
 /// Serves one upgraded websocket until it closes.
-pub async fn run(socket: WebSocket, relay: Arc<Relay>, room_name: String, role: Role, name: String) {
+/// `_permit` holds the connection's place under the connection caps until it ends.
+pub async fn run(
+    socket: WebSocket,
+    relay: Arc<Relay>,
+    room_name: String,
+    role: Role,
+    name: String,
+    _permit: crate::admission::Permit,
+) {
     let m = &relay.metrics;
     m.connections.fetch_add(1, Relaxed);
     m.connections_total.fetch_add(1, Relaxed);
@@ -167,23 +197,31 @@ async fn read_loop(
     let mut deadline = Instant::now() + idle;
     let ping_every = (idle / 3).max(Duration::from_millis(10));
     let mut ping = tokio::time::interval_at(Instant::now() + ping_every, ping_every);
-    let mut bucket = Bucket::new(limits.max_packets_per_sec);
+    let mut rates = Rates::new(limits);
     loop {
         tokio::select! {
             msg = stream.next() => {
                 let msg = match msg {
                     None => return None,
                     Some(Ok(msg)) => msg,
-                    Some(Err(e)) => return Some(classify(&e.to_string(), limits.max_message_bytes)),
+                    Some(Err(e)) => return Some(classify(relay, &e.to_string())),
                 };
                 deadline = Instant::now() + idle;
                 match msg {
                     Message::Binary(b) => {
-                        if let Err(c) = publish(relay, room, id, role, &mut bucket, &b) {
+                        if let Err(c) = publish(relay, room, id, role, &mut rates, &b) {
                             return Some(c);
                         }
                     }
                     Message::Text(t) => {
+                        if !rates.text.take(1.0) {
+                            relay.metrics.hit(Limit::TextRate);
+                            return Some(Closing::new(
+                                close::POLICY,
+                                "rate_limit",
+                                format!("rate limit: more than {} control messages/s", limits.max_text_per_sec),
+                            ));
+                        }
                         if let Err(c) = on_text(relay, room, id, ctrl, t.as_str()) {
                             return Some(c);
                         }
@@ -210,8 +248,10 @@ async fn read_loop(
 }
 
 /// Maps a websocket read error to a close: oversize messages get 1009, the rest 1002.
-fn classify(err: &str, limit: usize) -> Closing {
+fn classify(relay: &Relay, err: &str) -> Closing {
     if err.contains("too long") || err.contains("Space limit") {
+        relay.metrics.hit(Limit::MessageSize);
+        let limit = relay.config.limits.max_message_bytes;
         Closing::new(close::TOO_BIG, "too_big", format!("message too big: limit is {limit} bytes"))
     } else {
         Closing::new(close::PROTOCOL, "protocol", format!("websocket protocol error: {err}"))
@@ -221,17 +261,29 @@ fn classify(err: &str, limit: usize) -> Closing {
 /// What handling one message yields: carry on, or close with a reason.
 type Step = Result<(), Closing>;
 
-fn publish(relay: &Relay, room: &Room, id: ConnId, role: Role, bucket: &mut Bucket, b: &[u8]) -> Step {
+fn publish(relay: &Relay, room: &Room, id: ConnId, role: Role, rates: &mut Rates, b: &[u8]) -> Step {
     let m = &relay.metrics;
     let limits = &relay.config.limits;
     if role == Role::View {
         return Err(Closing::new(close::POLICY, "not_publisher", "this connection may only view"));
     }
-    if !bucket.take() {
+    if !rates.packets.take(1.0) {
+        m.hit(Limit::PacketRate);
         return Err(Closing::new(
             close::POLICY,
             "rate_limit",
             format!("rate limit: more than {} packets/s", limits.max_packets_per_sec),
+        ));
+    }
+    if !rates.bytes.take(b.len() as f64) {
+        m.hit(Limit::ByteRate);
+        return Err(Closing::new(
+            close::POLICY,
+            "rate_limit",
+            format!(
+                "rate limit: more than {} bytes/s (burst {} bytes)",
+                limits.max_publish_bytes_per_sec, limits.publish_burst_bytes
+            ),
         ));
     }
     let packet = Packet::decode(b).map_err(|e| {

@@ -5,6 +5,7 @@
 //! * [`relay`] — the room registry and shared state.
 //! * [`cluster`] — rooms across relay nodes over NATS (`--nats`).
 //! * [`room`] — fan-out, late-join replay and the lagging-viewer policy.
+//! * [`admission`] — connection caps (total, per address, per token) before the upgrade.
 //! * [`conn`] — one websocket: rules, limits, reader and writer tasks.
 //! * [`control`] — the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
 //! * [`token`] — HMAC-SHA256 room tokens.
@@ -13,6 +14,7 @@
 //! * [`web`] — the embedded browser receiver (`/`, `/room/{room}`, `/web/…`) and the Origin rule.
 //! * [`bench`] — the load generator behind `salam bench relay`.
 
+pub mod admission;
 pub mod app;
 pub mod bench;
 pub mod client;

@@ -11,6 +11,56 @@ use std::time::Duration;
 pub const LATENCY_BUCKETS: [f64; 12] =
     [0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 1.0];
 
+/// A limit that can close or refuse a connection, as labelled in
+/// `salam_limit_hits_total{limit="…"}`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Limit {
+    /// Control messages per second.
+    TextRate,
+    /// Binary messages (packets) per second.
+    PacketRate,
+    /// Publisher bytes per second beyond the burst.
+    ByteRate,
+    /// Message size.
+    MessageSize,
+    /// Connections in total.
+    Connections,
+    /// Connections per client address.
+    ConnectionsPerAddr,
+    /// Connections per token.
+    ConnectionsPerToken,
+    /// Token lifetime.
+    TokenLifetime,
+}
+
+impl Limit {
+    /// Every limit, in the order of [`Metrics::limit_hits`].
+    pub const ALL: [Limit; 8] = [
+        Limit::TextRate,
+        Limit::PacketRate,
+        Limit::ByteRate,
+        Limit::MessageSize,
+        Limit::Connections,
+        Limit::ConnectionsPerAddr,
+        Limit::ConnectionsPerToken,
+        Limit::TokenLifetime,
+    ];
+
+    /// The label value.
+    pub fn label(self) -> &'static str {
+        match self {
+            Limit::TextRate => "text_rate",
+            Limit::PacketRate => "packet_rate",
+            Limit::ByteRate => "byte_rate",
+            Limit::MessageSize => "message_size",
+            Limit::Connections => "connections",
+            Limit::ConnectionsPerAddr => "connections_per_addr",
+            Limit::ConnectionsPerToken => "connections_per_token",
+            Limit::TokenLifetime => "token_lifetime",
+        }
+    }
+}
+
 /// All counters of one relay.
 #[derive(Default)]
 pub struct Metrics {
@@ -36,12 +86,19 @@ pub struct Metrics {
     pub control_drops: AtomicU64,
     /// Connections closed by the relay for a rule (limits, malformed input, idle).
     pub closes_policy: AtomicU64,
+    /// Each limit's hits (a close or a refused upgrade), by limit.
+    pub limit_hits: [AtomicU64; Limit::ALL.len()],
     latency: [AtomicU64; LATENCY_BUCKETS.len() + 1],
     latency_sum_ns: AtomicU64,
     latency_count: AtomicU64,
 }
 
 impl Metrics {
+    /// Counts one hit of `limit`.
+    pub fn hit(&self, limit: Limit) {
+        self.limit_hits[limit as usize].fetch_add(1, Relaxed);
+    }
+
     /// Records one packet's time from arrival at the relay to being handed to a viewer's socket.
     pub fn observe_latency(&self, d: Duration) {
         let s = d.as_secs_f64();
@@ -95,6 +152,17 @@ impl Metrics {
             "Connections closed for a limit or bad input.",
             self.closes_policy.load(Relaxed),
         );
+        let name = "salam_limit_hits_total";
+        let _ = writeln!(s, "# HELP {name} Connections closed or refused, by the limit they hit.");
+        let _ = writeln!(s, "# TYPE {name} counter");
+        for l in Limit::ALL {
+            let _ = writeln!(
+                s,
+                "{name}{{limit=\"{}\"}} {}",
+                l.label(),
+                self.limit_hits[l as usize].load(Relaxed)
+            );
+        }
         let name = "salam_relay_latency_seconds";
         let _ = writeln!(s, "# HELP {name} Packet arrival at the relay to handoff to a viewer socket.");
         let _ = writeln!(s, "# TYPE {name} histogram");
@@ -116,6 +184,11 @@ pub fn sample(text: &str, name: &str) -> Option<f64> {
     text.lines().find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.trim().parse().ok())
 }
 
+/// How often `limit` was hit, from Prometheus text; for clients and tests.
+pub fn limit_hits(text: &str, limit: Limit) -> Option<f64> {
+    sample(text, &format!("salam_limit_hits_total{{limit=\"{}\"}}", limit.label()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,5 +206,9 @@ mod tests {
         assert_eq!(sample(&t, "salam_rooms"), Some(1.0));
         assert_eq!(sample(&t, "salam_streams"), Some(2.0));
         assert_eq!(sample(&t, "salam_relay_latency_seconds_count"), Some(3.0));
+        m.hit(Limit::ByteRate);
+        let t = m.render(0, 0);
+        assert_eq!(limit_hits(&t, Limit::ByteRate), Some(1.0));
+        assert_eq!(limit_hits(&t, Limit::TextRate), Some(0.0));
     }
 }

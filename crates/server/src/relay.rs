@@ -1,6 +1,7 @@
 //! The relay's shared state: the room registry, the limits, the metrics and the
 //! shutdown signal every connection watches.
 
+use crate::admission::Admission;
 use crate::cluster::Link;
 use crate::config::Config;
 use crate::control::{ConnId, ParticipantInfo};
@@ -31,6 +32,8 @@ pub struct Relay {
     pub config: Config,
     /// Counters for `/metrics`.
     pub metrics: Metrics,
+    /// Open connections in total, per address and per token, for the caps.
+    pub admission: Admission,
     rooms: Mutex<HashMap<String, Arc<Room>>>,
     next_id: AtomicU32,
     shutdown: watch::Sender<bool>,
@@ -44,6 +47,7 @@ impl Relay {
         Self {
             config,
             metrics: Metrics::default(),
+            admission: Admission::default(),
             rooms: Mutex::new(HashMap::new()),
             next_id: AtomicU32::new(1),
             shutdown: watch::Sender::new(false),

@@ -14,6 +14,14 @@ use thiserror::Error;
 
 type HmacSha256 = Hmac<Sha256>;
 
+/// The longest token lifetime a relay accepts and `salam token` mints unless
+/// `SALAM_MAX_TOKEN_LIFETIME` says otherwise: a day.
+pub const DEFAULT_MAX_LIFETIME_S: u64 = 24 * 3600;
+
+/// Clock skew between the minting machine and the relay that a fresh
+/// maximum-lifetime token may show.
+const SKEW_S: u64 = 60;
+
 /// What a connection may do in its room.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -74,6 +82,9 @@ pub enum TokenError {
     /// Signed for another room.
     #[error("token is for room {0:?}")]
     WrongRoom(String),
+    /// Expires further ahead than the relay's maximum lifetime.
+    #[error("token lifetime exceeds the relay's maximum of {0} s")]
+    TooLong(u64),
     /// Unknown role name.
     #[error("unknown role {0:?} (expected publish or view)")]
     Role(String),
@@ -132,6 +143,16 @@ pub fn same(a: &[u8], b: &[u8]) -> bool {
     tag(a).iter().zip(tag(b).iter()).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
+impl Claims {
+    /// Refuses claims that expire more than `max_s` seconds after `now_s`.
+    pub fn check_lifetime(&self, now_s: u64, max_s: u64) -> Result<(), TokenError> {
+        if self.exp > now_s.saturating_add(max_s).saturating_add(SKEW_S) {
+            return Err(TokenError::TooLong(max_s));
+        }
+        Ok(())
+    }
+}
+
 /// Seconds since the Unix epoch, 0 if the clock is before it.
 pub fn unix_now() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0)
@@ -154,6 +175,14 @@ mod tests {
         assert_eq!(verify(b"s3cret", &t, "r2", 999), Err(TokenError::WrongRoom("r1".into())));
         assert_eq!(verify(b"s3cret", "garbage", "r1", 0), Err(TokenError::Format));
         assert_eq!(mint(b"", &claims(1)), Err(TokenError::EmptySecret));
+    }
+
+    #[test]
+    fn lifetime_is_bounded() {
+        assert_eq!(claims(1000 + 3600).check_lifetime(1000, 3600), Ok(()));
+        assert_eq!(claims(1000 + 3600 + SKEW_S).check_lifetime(1000, 3600), Ok(()));
+        assert_eq!(claims(1000 + 7200).check_lifetime(1000, 3600), Err(TokenError::TooLong(3600)));
+        assert_eq!(claims(u64::MAX).check_lifetime(u64::MAX, 1), Ok(()));
     }
 
     #[test]

@@ -84,7 +84,13 @@ async fn late_joiner_starts_at_last_intra_and_converges() {
 
 #[tokio::test]
 async fn stalled_viewer_does_not_delay_others_and_its_queue_stays_bounded() {
-    let limits = Limits { viewer_queue: 16, max_packets_per_sec: 1_000_000, ..Limits::default() };
+    let limits = Limits {
+        viewer_queue: 16,
+        max_packets_per_sec: 1_000_000,
+        max_publish_bytes_per_sec: u32::MAX,
+        publish_burst_bytes: u32::MAX,
+        ..Limits::default()
+    };
     let s = start(Config { limits, secret: None, ..Config::default() }).await;
     let mut stalled = connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut stalled).await;

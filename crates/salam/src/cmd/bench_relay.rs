@@ -58,6 +58,11 @@ impl Drop for Child {
     }
 }
 
+/// Sockets the bench opens to one node at most.
+fn total_connections(args: &Args) -> usize {
+    args.rooms * (args.viewers + args.publishers) + args.idle
+}
+
 /// Starts one `salam serve` child on a free loopback port, on NATS if `nats` is set.
 fn spawn_relay(args: &Args, nats: Option<&str>) -> anyhow::Result<(Child, Node)> {
     let exe = std::env::current_exe().context("locating the salam binary")?;
@@ -73,6 +78,8 @@ fn spawn_relay(args: &Args, nats: Option<&str>) -> anyhow::Result<(Child, Node)>
         cmd.args(["--addr", "127.0.0.1:0"])
             .args(["--max-participants", &(args.viewers + args.publishers + args.idle + 16).to_string()])
             .args(["--max-rooms", &(args.rooms + 16).to_string()])
+            // Every simulated client comes from 127.0.0.1; the other limits stay at their defaults.
+            .args(["--max-connections-per-addr", &(total_connections(args) + 16).to_string()])
             .args(["--max-packets-per-sec", &((args.rate * 4.0).ceil() as u64 + 50).to_string()])
             .env("SALAM_LOG", "error")
             .stdout(Stdio::piped())
@@ -109,7 +116,7 @@ async fn wait_connected(nodes: &[Node]) -> anyhow::Result<()> {
 /// Runs `salam bench relay`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.nodes >= 1, "--nodes must be at least 1");
-    let total = args.rooms * (args.viewers + args.publishers) + args.idle;
+    let total = total_connections(&args);
     let opts = BenchOptions {
         rooms: args.rooms,
         viewers: args.viewers,

@@ -22,6 +22,24 @@ pub struct Args {
     /// Packets per second one publisher may send (more: close 1008).
     #[arg(long, default_value_t = 200)]
     max_packets_per_sec: u32,
+    /// Control (text) messages per second one connection may send (more: close 1008).
+    #[arg(long, default_value_t = 20)]
+    max_text_per_sec: u32,
+    /// Bytes per second one publisher may send, sustained (more: close 1008).
+    #[arg(long, default_value_t = 64 * 1024)]
+    max_publish_bytes_per_sec: u32,
+    /// Bytes a publisher may send at once above that rate (a texture keyframe).
+    #[arg(long, default_value_t = 2 * 1024 * 1024)]
+    publish_burst_bytes: u32,
+    /// Open connections in total (the next upgrade: HTTP 503).
+    #[arg(long, default_value_t = 16_384)]
+    max_connections: usize,
+    /// Open connections per client IP address (the next: HTTP 429).
+    #[arg(long, default_value_t = 128)]
+    max_connections_per_addr: usize,
+    /// Open connections per token (the next: HTTP 429).
+    #[arg(long, default_value_t = 64)]
+    max_connections_per_token: usize,
     /// Participants per room (the next one: close 1013).
     #[arg(long, default_value_t = 4096)]
     max_participants: usize,
@@ -66,6 +84,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_rooms: args.max_rooms,
         idle_timeout: Duration::from_secs_f64(args.idle_timeout),
         viewer_queue: args.queue.max(2),
+        max_text_per_sec: args.max_text_per_sec,
+        max_publish_bytes_per_sec: args.max_publish_bytes_per_sec,
+        publish_burst_bytes: args.publish_burst_bytes,
+        max_connections: args.max_connections,
+        max_connections_per_addr: args.max_connections_per_addr,
+        max_connections_per_token: args.max_connections_per_token,
+        max_token_lifetime: Duration::from_secs(crate::cmd::token::max_lifetime()?),
         ..server::Limits::default()
     };
     if secret.is_none() {
@@ -76,6 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         secret,
         allowed_origins: args.allow_origin,
         admin_token,
+        fault_hook: None,
     }));
     let mut rt = tokio::runtime::Builder::new_multi_thread();
     if let Some(n) = args.threads {

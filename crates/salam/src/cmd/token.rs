@@ -35,13 +35,29 @@ pub fn parse_ttl(s: &str) -> anyhow::Result<u64> {
     n.checked_mul(mul).filter(|&t| t > 0).with_context(|| format!("--ttl {s:?}: must be positive and sane"))
 }
 
+/// The longest token lifetime: `SALAM_MAX_TOKEN_LIFETIME` (e.g. 12h) or a
+/// day. `salam serve` refuses longer tokens and `salam token` mints none.
+pub fn max_lifetime() -> anyhow::Result<u64> {
+    match std::env::var("SALAM_MAX_TOKEN_LIFETIME") {
+        Ok(s) if !s.is_empty() => parse_ttl(&s).context("SALAM_MAX_TOKEN_LIFETIME"),
+        _ => Ok(server::token::DEFAULT_MAX_LIFETIME_S),
+    }
+}
+
 /// Runs `salam token`: prints the token on stdout.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let secret = std::env::var("SALAM_SECRET").ok().filter(|s| !s.is_empty());
     let secret = secret.context("SALAM_SECRET is not set: it is the key tokens are signed with")?;
     anyhow::ensure!(server::app::valid_room(&args.room), "--room {:?}: 1-64 of [A-Za-z0-9._-]", args.room);
     let role: Role = args.role.parse()?;
-    let exp = unix_now().saturating_add(parse_ttl(&args.ttl)?);
+    let ttl = parse_ttl(&args.ttl)?;
+    let max = max_lifetime()?;
+    anyhow::ensure!(
+        ttl <= max,
+        "--ttl {}: longer than the relays' maximum token lifetime of {max} s (SALAM_MAX_TOKEN_LIFETIME)",
+        args.ttl
+    );
+    let exp = unix_now().saturating_add(ttl);
     println!("{}", mint(secret.as_bytes(), &Claims { room: args.room, role, exp })?);
     Ok(())
 }

@@ -124,6 +124,8 @@ pub async fn http(addr: SocketAddr, path: &str, headers: &[(&str, &str)]) -> (u1
 pub struct Call {
     pub publisher: WsStream,
     pub viewer: WsStream,
+    /// The publisher's stream id.
+    pub stream: u32,
     sent: Vec<Packet>,
 }
 
@@ -136,13 +138,13 @@ impl Call {
         welcome(&mut viewer).await;
         t.role = Some(Role::Publish);
         let mut publisher = server::client::connect(&t).await.unwrap();
-        welcome(&mut publisher).await;
+        let stream = welcome(&mut publisher).await;
         let mut sent = vec![header()];
         sent.extend((0..20).map(|i| frame(i, i.is_multiple_of(10), 24)));
         for p in &sent {
             send(&mut publisher, p).await;
         }
-        Call { publisher, viewer, sent }
+        Call { publisher, viewer, stream, sent }
     }
 
     /// Publishes 20 more frames and the End; asserts the viewer received all of it.
@@ -153,10 +155,22 @@ impl Call {
         }
         self.sent.extend(more);
         let want: Vec<Vec<u8>> = self.sent.iter().map(Packet::encode).collect();
-        assert_eq!(
-            collect_until_end(&mut self.viewer).await,
-            want,
-            "the call next to the attack lost packets"
-        );
+        // Only this call's stream: an attacker in the same room may publish too.
+        let mut got = Vec::new();
+        loop {
+            match next(&mut self.viewer).await {
+                Event::Packet { stream, packet, raw } if stream == self.stream => {
+                    got.push(raw);
+                    if matches!(packet, Packet::End { .. }) {
+                        break;
+                    }
+                }
+                Event::Closed { code, reason } => panic!("the call's viewer was closed: {code:?} {reason}"),
+                _ => {}
+            }
+        }
+        // Counts first: a mismatch of thousands of bytes is unreadable.
+        assert_eq!(got.len(), want.len(), "the call next to the attack lost packets");
+        assert!(got == want, "the call next to the attack got altered packets");
     }
 }
