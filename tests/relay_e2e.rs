@@ -289,3 +289,30 @@ fn sender_reconnects_after_a_relay_restart_and_resumes_at_an_i_frame() {
     assert!(start.is_multiple_of(50), "resumed at an I-frame (frame {start})");
     assert_eq!(got.as_slice(), &want_frames[start..]);
 }
+
+#[test]
+fn send_checks_its_input_before_connecting() {
+    // Nothing listens on port 1: a sender that connected first would report
+    // the connection after its retries instead of the missing input.
+    for input in ["/nonexistent/clip", "/nonexistent/clip.y4m", "/nonexistent/clip.salam"] {
+        let out = Command::new(SALAM)
+            .args([
+                "send",
+                input,
+                "--server",
+                "ws://127.0.0.1:1",
+                "--room",
+                "r",
+                "--init",
+                "/nonexistent/i.json",
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{input}");
+        assert!(
+            err.contains(input) && !err.contains("attempts") && err.lines().count() == 1,
+            "{input}: {err}"
+        );
+    }
+}

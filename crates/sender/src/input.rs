@@ -200,6 +200,14 @@ pub fn decode_image(path: &Path) -> Result<Frame, InputError> {
     Frame::new(w, h, data).ok_or_else(|| InputError::Corrupt { path: path.into(), msg: "empty image".into() })
 }
 
+/// Largest y4m frame accepted, in pixels (8K UHD is 33.2 M): a header is
+/// untrusted input and W×H sizes the frame buffer.
+pub const Y4M_MAX_PIXELS: usize = 36 << 20;
+
+/// Longest y4m header or FRAME line read; a stream without newlines must not
+/// grow a line buffer without end.
+const Y4M_MAX_LINE: u64 = 4096;
+
 /// y4m stream geometry parsed from the header.
 struct Y4mStream {
     reader: Box<dyn BufRead>,
@@ -227,11 +235,18 @@ impl Y4mStream {
         let mut fps = None;
         let mut colour = "420jpeg".to_string();
         for t in tokens {
-            let (k, v) = t.split_at(1);
+            // Split after the first character, not byte: a token may start with any UTF-8.
+            let mut chars = t.chars();
+            let k = chars.next();
+            let v = chars.as_str();
             match k {
-                "W" => s.width = v.parse().map_err(|_| bad(format!("bad width {v:?} in y4m header")))?,
-                "H" => s.height = v.parse().map_err(|_| bad(format!("bad height {v:?} in y4m header")))?,
-                "F" => {
+                Some('W') => {
+                    s.width = v.parse().map_err(|_| bad(format!("bad width {v:?} in y4m header")))?
+                }
+                Some('H') => {
+                    s.height = v.parse().map_err(|_| bad(format!("bad height {v:?} in y4m header")))?
+                }
+                Some('F') => {
                     let (n, d) = v.split_once(':').unwrap_or((v, "1"));
                     let (n, d) = (n.parse::<f64>().ok(), d.parse::<f64>().ok());
                     if let (Some(n), Some(d)) = (n, d)
@@ -241,12 +256,20 @@ impl Y4mStream {
                         fps = Some(n / d);
                     }
                 }
-                "C" => colour = v.to_string(),
+                Some('C') => colour = v.to_string(),
                 _ => {}
             }
         }
         if s.width == 0 || s.height == 0 {
             return Err(bad("y4m header lacks W/H".into()));
+        }
+        if s.width.checked_mul(s.height).is_none_or(|px| px > Y4M_MAX_PIXELS) {
+            return Err(bad(format!(
+                "y4m frame {}x{} is larger than {} Mpixels",
+                s.width,
+                s.height,
+                Y4M_MAX_PIXELS >> 20
+            )));
         }
         let (w, h) = (s.width, s.height);
         let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
@@ -272,12 +295,18 @@ impl Y4mStream {
 
     fn read_line(&mut self) -> Result<Option<String>, InputError> {
         let mut line = Vec::new();
-        let n = self
-            .reader
+        let n = (&mut self.reader)
+            .take(Y4M_MAX_LINE)
             .read_until(b'\n', &mut line)
             .map_err(|e| InputError::Unreadable { path: self.name.clone(), msg: e.to_string() })?;
         if n == 0 {
             return Ok(None);
+        }
+        if n as u64 == Y4M_MAX_LINE && line.last() != Some(&b'\n') {
+            return Err(InputError::Y4m {
+                path: self.name.clone(),
+                msg: format!("a y4m header or FRAME line longer than {Y4M_MAX_LINE} bytes"),
+            });
         }
         Ok(Some(String::from_utf8_lossy(&line).trim_end().to_string()))
     }

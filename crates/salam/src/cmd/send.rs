@@ -98,12 +98,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (tx, rx) = mpsc::channel::<Packet>(64);
     let kf = keyframe.clone();
     let retries = args.retries;
+    // The input is checked (opened, first frame read, initial points loaded)
+    // before any connection attempt: a missing file is one line at once, not
+    // after the connection's retries.
+    let (ready_tx, ready) = std::sync::mpsc::sync_channel::<()>(1);
     let producer = std::thread::spawn(move || -> anyhow::Result<()> {
         match source {
-            Source::Replay(packets) => replay(packets, &tx, args.realtime, args.max_rate),
-            Source::Live => live(&args, &tx, &kf),
+            Source::Replay(packets) => {
+                let _ = ready_tx.send(());
+                replay(packets, &tx, args.realtime, args.max_rate)
+            }
+            Source::Live => live(&args, &tx, &kf, ready_tx),
         }
     });
+    if ready.recv().is_err() {
+        // The producer gave up before it was ready: its error is the one to show.
+        producer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))??;
+        bail!("the input ended before its first frame");
+    }
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     let sent = rt.block_on(publish(target, rx, keyframe, retries));
     // The producer stops on its own once the receiver is gone.
@@ -171,7 +183,14 @@ fn replay(
     Ok(())
 }
 
-fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow::Result<()> {
+/// Tracks and encodes a sequence; says `ready` once the input has opened and
+/// its first frame and initial points are loaded.
+fn live(
+    args: &Args,
+    tx: &mpsc::Sender<Packet>,
+    keyframe: &AtomicBool,
+    ready: std::sync::mpsc::SyncSender<()>,
+) -> anyhow::Result<()> {
     let (seq, init, realtime, max_rate) = (&args.input, args.init.as_deref(), args.realtime, args.max_rate);
     let mut src = sender::input::FrameSource::open(seq)?;
     let init_path = match init {
@@ -183,6 +202,7 @@ fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow
     };
     let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
     let init = sender::init::load_init(&init_path, first.width, first.height)?;
+    let _ = ready.send(());
     let fps = args.fps.or(src.fps()).unwrap_or(25.0);
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
     let mut tracker = sender::Tracker::new(sender::Method::default(), &first, &init);

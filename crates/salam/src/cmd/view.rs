@@ -42,12 +42,27 @@ struct Followed {
     waiting_intra: bool,
     ended: bool,
     dirty: bool,
+    /// Frames in decoded.json as last written.
+    written: usize,
     resyncs: u64,
     packets: u64,
     bytes: u64,
     win_packets: u64,
     win_bytes: u64,
     win_latency_ms: Vec<f64>,
+}
+
+/// Streams up to this many frames (a minute at 25 fps) get decoded.json
+/// rewritten every second.
+const REWRITE_EVERY_TICK: usize = 1500;
+
+/// Whether the once-a-second tick rewrites a decoded.json that holds `written`
+/// frames now that `len` are decoded. Past [`REWRITE_EVERY_TICK`] frames only
+/// once the stream has grown by half: the sizes written then grow
+/// geometrically, so a call's rewrites cost a constant times its final file
+/// (a rewrite every second would be quadratic in the call's length).
+fn rewrite_due(len: usize, written: usize) -> bool {
+    len > written && (len <= REWRITE_EVERY_TICK || len >= written + written / 2)
 }
 
 fn dir_name(info: &StreamInfo) -> String {
@@ -71,6 +86,7 @@ impl Followed {
             waiting_intra: false,
             ended: false,
             dirty: false,
+            written: 0,
             resyncs: 0,
             packets: 0,
             bytes: 0,
@@ -78,6 +94,14 @@ impl Followed {
             win_bytes: 0,
             win_latency_ms: Vec::new(),
         }
+    }
+
+    /// Rewrites decoded.json if it is due ([`rewrite_due`]), or at once with `now`.
+    fn write_if_due(&mut self, now: bool) -> anyhow::Result<()> {
+        if now || rewrite_due(self.frames.len(), self.written) {
+            self.write()?;
+        }
+        Ok(())
     }
 
     /// Writes decoded.json atomically (tmp + rename) so a reader never sees half a file.
@@ -100,6 +124,7 @@ impl Followed {
         std::fs::write(&tmp, t.to_json()).with_context(|| format!("{}: cannot write", tmp.display()))?;
         std::fs::rename(&tmp, &path).with_context(|| format!("{}: cannot write", path.display()))?;
         self.dirty = false;
+        self.written = self.frames.len();
         Ok(())
     }
 
@@ -260,7 +285,7 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
             m = ws.next() => m,
             _ = tick.tick() => {
                 for s in streams.values_mut() {
-                    s.write()?;
+                    s.write_if_due(false)?;
                     if args.stats && !s.ended {
                         println!("{}", s.stats_line(t0.elapsed().as_secs_f64()));
                     }
@@ -331,4 +356,33 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
         eprintln!("salam view: no stream appeared in room {}", args.room.room);
     }
     Ok(streams)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rewrite_due;
+
+    #[test]
+    fn rewrites_cost_linear_in_the_call() {
+        // One hour at 25 fps, one tick a second.
+        let (mut written, mut frames_written) = (0usize, 0usize);
+        let mut writes = 0;
+        for t in 1..=3600 {
+            let len = 25 * t;
+            if rewrite_due(len, written) {
+                written = len;
+                frames_written += len;
+                writes += 1;
+            }
+        }
+        let last = 25 * 3600;
+        // Every tick for the first minute, then a growing interval; the final write happens at the end.
+        assert!(writes < 60 + 20, "{writes} rewrites");
+        assert!(
+            frames_written <= 1500 * 60 + 3 * last,
+            "{frames_written} frames rewritten for a {last}-frame call"
+        );
+        assert!(!rewrite_due(10, 10), "nothing new: no rewrite");
+        assert!(rewrite_due(10, 0));
+    }
 }
