@@ -116,6 +116,7 @@ async fn join(addr: &str, room: &str, role: Role) -> WsStream {
         token: None,
         role: Some(role),
         name: None,
+        ca: None,
     };
     let mut ws = connect(&t).await.unwrap();
     match next(&mut ws).await {

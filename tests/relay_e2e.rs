@@ -225,10 +225,12 @@ fn tokens_gate_the_cli() {
     assert!(http_get(&addr, "/rooms").contains("admin route"));
 }
 
-#[test]
-fn admin_addr_serves_the_admin_routes_apart() {
+/// `salam serve ARGS --addr 127.0.0.1:0 --admin-addr 127.0.0.1:0` with a
+/// secret; the public and the admin address.
+fn serve_with_admin(extra: &[&str]) -> (Proc, String, String) {
     let mut child = Command::new(SALAM)
         .args(["serve", "--addr", "127.0.0.1:0", "--admin-addr", "127.0.0.1:0"])
+        .args(extra)
         .env("SALAM_SECRET", "e2e-secret")
         .env_remove("SALAM_ADMIN_TOKEN")
         .stdout(Stdio::piped())
@@ -236,13 +238,19 @@ fn admin_addr_serves_the_admin_routes_apart() {
         .spawn()
         .unwrap();
     let mut out = BufReader::new(child.stdout.take().unwrap());
-    let _proc = Proc(child);
+    let proc = Proc(child);
     let mut line = String::new();
     out.read_line(&mut line).unwrap();
-    let public = line.trim().strip_prefix("listening on http://").unwrap().to_string();
+    let public = line.trim().split_once("://").unwrap().1.to_string();
     line.clear();
     out.read_line(&mut line).unwrap();
     let admin = line.trim().strip_prefix("admin on http://").unwrap().to_string();
+    (proc, public, admin)
+}
+
+#[test]
+fn admin_addr_serves_the_admin_routes_apart() {
+    let (_proc, public, admin) = serve_with_admin(&[]);
     assert!(http_get(&public, "/rooms").contains("admin route"));
     assert!(http_get(&public, "/metrics").contains("admin route"));
     assert_eq!(http_get(&public, "/healthz"), "ok\n");
@@ -315,4 +323,62 @@ fn send_checks_its_input_before_connecting() {
             "{input}: {err}"
         );
     }
+}
+
+/// Mints a token for `room` with the e2e secret.
+fn token(room: &str, role: &str) -> String {
+    let out = Command::new(SALAM)
+        .args(["token", "--room", room, "--role", role, "--ttl", "10m"])
+        .env("SALAM_SECRET", "e2e-secret")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    String::from_utf8(out.stdout).unwrap().trim().to_string()
+}
+
+#[test]
+fn send_and_view_over_wss_with_a_self_made_certificate() {
+    let dir = workdir("relay_wss");
+    let (clip, want) = sample_clip(&dir);
+    let ck = rcgen::generate_simple_self_signed(vec!["localhost".to_string()]).unwrap();
+    let (cert, key) = (dir.join("cert.pem"), dir.join("key.pem"));
+    std::fs::write(&cert, ck.cert.pem()).unwrap();
+    std::fs::write(&key, ck.signing_key.serialize_pem()).unwrap();
+    let (cert_s, key_s) = (cert.to_str().unwrap(), key.to_str().unwrap());
+    let (_server, addr, admin) = serve_with_admin(&["--tls-cert", cert_s, "--tls-key", key_s]);
+    let port = addr.rsplit_once(':').unwrap().1;
+    let url = format!("wss://localhost:{port}");
+    let out = dir.join("v");
+    let view_token = token("tls", "view");
+    let mut v = Proc(
+        Command::new(SALAM)
+            .args(["view", "--server", &url, "--room", "tls", "--ca", cert_s, "--token", &view_token])
+            .args(["--duration", "120", "--out", out.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    wait_participants(&admin, "tls", 1);
+    let send_token = token("tls", "publish");
+    let mut sender = Proc(
+        Command::new(SALAM)
+            .args(["send", clip.to_str().unwrap(), "--server", &url, "--room", "tls", "--ca", cert_s])
+            .args(["--token", &send_token])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    sender.wait_ok("salam send over wss://", Duration::from_secs(60));
+    v.wait_ok("salam view over wss://", Duration::from_secs(60));
+    assert_eq!(decoded_in(&out), want, "the viewer over TLS decodes exactly what salam decode does");
+    // Without --ca the self-signed relay is refused, in one line.
+    let refused = Command::new(SALAM)
+        .args(["view", "--server", &url, "--room", "tls", "--token", &view_token, "--duration", "1"])
+        .arg("--out")
+        .arg(dir.join("refused"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && err.lines().count() == 1, "{err}");
 }

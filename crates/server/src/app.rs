@@ -111,13 +111,37 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
     check_bind(listener.local_addr()?, relay.config.secret.as_deref())?;
-    let r = relay.clone();
     // Packets are tiny and latency-bound: Nagle would hold them back waiting for ACKs.
-    let listener = listener.tap_io(|tcp| {
+    let nodelay: fn(&mut tokio::net::TcpStream) = |tcp| {
         if let Err(e) = tcp.set_nodelay(true) {
             tracing::debug!("TCP_NODELAY: {e}");
         }
-    });
+    };
+    serve_on(listener.tap_io(nodelay), relay, shutdown).await
+}
+
+/// [`serve`] over TLS (`wss://`, `https://`) with `tls` (see [`crate::tls::server_config`]).
+pub async fn serve_tls(
+    listener: TcpListener,
+    tls: Arc<rustls::ServerConfig>,
+    relay: Arc<Relay>,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<(), ServeError> {
+    check_bind(listener.local_addr()?, relay.config.secret.as_deref())?;
+    // The TLS listener sets TCP_NODELAY itself; the tap only supplies the peer address.
+    let none: fn(&mut tokio_rustls::server::TlsStream<tokio::net::TcpStream>) = |_| {};
+    serve_on(crate::tls::TlsListener::new(listener, tls)?.tap_io(none), relay, shutdown).await
+}
+
+async fn serve_on<L>(
+    listener: axum::serve::TapIo<L, fn(&mut L::Io)>,
+    relay: Arc<Relay>,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<(), ServeError>
+where
+    L: axum::serve::Listener<Addr = SocketAddr>,
+{
+    let r = relay.clone();
     axum::serve(listener, router(relay.clone()).into_make_service_with_connect_info::<SocketAddr>())
         .with_graceful_shutdown(async move {
             shutdown.await;

@@ -351,6 +351,7 @@ pub async fn run(
         token: None,
         role: Some(role),
         name: None,
+        ca: None,
     };
     let mut r = BenchReport { rss_start_kib: nodes_rss_kib(nodes), ..BenchReport::default() };
     let failures = AtomicU64::new(0);

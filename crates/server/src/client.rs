@@ -17,9 +17,12 @@ pub type WsStream = WebSocketStream<MaybeTlsStream<TcpStream>>;
 /// Why the client could not connect or understand the relay.
 #[derive(Debug, Error)]
 pub enum ClientError {
-    /// The server URL is not `ws://HOST:PORT` (or `http://`).
-    #[error("server URL {0:?}: expected ws://HOST:PORT")]
+    /// The server URL is not `ws://HOST:PORT` or `wss://HOST:PORT` (or `http(s)://`).
+    #[error("server URL {0:?}: expected ws://HOST:PORT or wss://HOST:PORT")]
     Url(String),
+    /// The TLS roots for `wss://` could not be loaded.
+    #[error("{0}")]
+    Tls(#[from] crate::tls::TlsError),
     /// The relay answered the upgrade with an HTTP error (bad token, bad room…).
     #[error("relay refused the connection: HTTP {status}: {body}")]
     Refused {
@@ -52,6 +55,9 @@ pub struct Target {
     pub role: Option<Role>,
     /// Display name.
     pub name: Option<String>,
+    /// PEM file of the CA (or the self-signed certificate) a `wss://` relay's
+    /// certificate must chain to; without it, the system's root store.
+    pub ca: Option<std::path::PathBuf>,
 }
 
 fn query_escape(s: &str) -> String {
@@ -67,11 +73,14 @@ fn query_escape(s: &str) -> String {
 }
 
 impl Target {
-    /// The websocket URL: `ws://HOST:PORT/ws/ROOM?role=…&token=…&name=…`.
+    /// The websocket URL: `ws://HOST:PORT/ws/ROOM?role=…&name=…`. The token
+    /// is not in it (proxies log URLs): [`connect`] sends it as `Authorization: Bearer`.
     pub fn url(&self) -> Result<String, ClientError> {
         let base = self.server.trim_end_matches('/');
         let base = if let Some(rest) = base.strip_prefix("http://") {
             format!("ws://{rest}")
+        } else if let Some(rest) = base.strip_prefix("https://") {
+            format!("wss://{rest}")
         } else if base.starts_with("ws://") || base.starts_with("wss://") {
             base.to_string()
         } else {
@@ -80,9 +89,6 @@ impl Target {
         let mut q = Vec::new();
         if let Some(r) = self.role {
             q.push(format!("role={}", r.as_str()));
-        }
-        if let Some(t) = &self.token {
-            q.push(format!("token={}", query_escape(t)));
         }
         if let Some(n) = &self.name {
             q.push(format!("name={}", query_escape(n)));
@@ -97,14 +103,29 @@ pub fn client_config() -> WebSocketConfig {
     WebSocketConfig::default().read_buffer_size(8 * 1024).write_buffer_size(0)
 }
 
-/// Connects to the relay.
+/// Connects to the relay: the token in an `Authorization: Bearer` header,
+/// TLS for `wss://` (roots from [`Target::ca`] or the system store).
 pub async fn connect(t: &Target) -> Result<WsStream, ClientError> {
-    connect_url(&t.url()?).await
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let url = t.url()?;
+    let mut req = url.as_str().into_client_request()?;
+    if let Some(tok) = &t.token {
+        let value = format!("Bearer {tok}")
+            .parse()
+            .map_err(|_| ClientError::Url("token is not header-safe".into()))?;
+        req.headers_mut().insert(tungstenite::http::header::AUTHORIZATION, value);
+    }
+    let tls = if url.starts_with("wss://") {
+        Some(tokio_tungstenite::Connector::Rustls(crate::tls::client_config(t.ca.as_deref())?))
+    } else {
+        None
+    };
+    refusal(tokio_tungstenite::connect_async_tls_with_config(req, Some(client_config()), true, tls).await)
 }
 
-/// Connects to a full websocket URL, turning HTTP refusals into [`ClientError::Refused`].
-pub async fn connect_url(url: &str) -> Result<WsStream, ClientError> {
-    match tokio_tungstenite::connect_async_with_config(url, Some(client_config()), true).await {
+/// Turns HTTP refusals of the upgrade into [`ClientError::Refused`].
+fn refusal<R>(r: Result<(WsStream, R), tungstenite::Error>) -> Result<WsStream, ClientError> {
+    match r {
         Ok((ws, _)) => Ok(ws),
         Err(tungstenite::Error::Http(resp)) => Err(ClientError::Refused {
             status: resp.status().as_u16(),

@@ -8,6 +8,7 @@
 //! * [`admission`] — connection caps (total, per address, per token) before the upgrade.
 //! * [`conn`] — one websocket: rules, limits, reader and writer tasks.
 //! * [`control`] — the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
+//! * [`tls`] — rustls for `serve --tls-cert/--tls-key` and for `wss://` clients.
 //! * [`token`] — HMAC-SHA256 room tokens.
 //! * [`metrics`] — Prometheus counters and the latency histogram.
 //! * [`client`] — the native websocket client used by `salam send`/`view`, tests and the bench.
@@ -25,10 +26,13 @@ pub mod control;
 pub mod metrics;
 pub mod relay;
 pub mod room;
+pub mod tls;
 pub mod token;
 pub mod web;
 
-pub use app::{ServeError, admin_router, check_admin_bind, check_bind, router, serve, serve_admin};
+pub use app::{
+    ServeError, admin_router, check_admin_bind, check_bind, router, serve, serve_admin, serve_tls,
+};
 pub use config::{Config, FaultHook, Limits};
 pub use relay::Relay;
 pub use token::{Claims, Role};

@@ -7,9 +7,13 @@ use server::token::Role;
 /// Where to connect and as whom.
 #[derive(clap::Args)]
 pub struct RoomArgs {
-    /// Relay address, ws://HOST:PORT.
+    /// Relay address, ws://HOST:PORT or wss://HOST:PORT (TLS).
     #[arg(long)]
     pub server: String,
+    /// For wss://: PEM file of the CA (or self-signed certificate) the relay's
+    /// certificate must chain to; default: the system's root store.
+    #[arg(long, value_name = "FILE")]
+    pub ca: Option<std::path::PathBuf>,
     /// Room to join.
     #[arg(long)]
     pub room: String,
@@ -30,6 +34,7 @@ impl RoomArgs {
             token: self.token.clone(),
             role: Some(role),
             name: self.name.clone(),
+            ca: self.ca.clone(),
         }
     }
 }

@@ -16,6 +16,12 @@ pub struct Args {
     /// answers them only with `Authorization: Bearer $SALAM_ADMIN_TOKEN`.
     #[arg(long, value_name = "ADDR")]
     admin_addr: Option<SocketAddr>,
+    /// PEM certificate chain: serve TLS (wss://, https://) with it and --tls-key.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    tls_cert: Option<std::path::PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_key: Option<std::path::PathBuf>,
     /// Largest websocket message accepted, bytes (larger: close 1009).
     #[arg(long, default_value_t = 64 * 1024)]
     max_message_bytes: usize,
@@ -93,6 +99,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_token_lifetime: Duration::from_secs(crate::cmd::token::max_lifetime()?),
         ..server::Limits::default()
     };
+    // Before anything listens: a bad certificate is an error at start.
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(c), Some(k)) => Some(server::tls::server_config(c, k)?),
+        _ => None,
+    };
     if secret.is_none() {
         tracing::warn!("no SALAM_SECRET: serving open (no tokens), loopback only");
     }
@@ -123,7 +134,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Some(a) => Some(tokio::net::TcpListener::bind(a).await.with_context(|| format!("binding {a}"))?),
         };
         // One stdout line a script (or `salam bench relay`) can wait for; the admin one after it.
-        println!("listening on http://{local}");
+        let scheme = if tls.is_some() { "https" } else { "http" };
+        println!("listening on {scheme}://{local}");
         let admin = match admin {
             None => None,
             Some(l) => {
@@ -132,7 +144,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         };
         std::io::stdout().flush()?;
-        server::serve(listener, relay, shutdown_signal()).await?;
+        match tls {
+            Some(tls) => server::serve_tls(listener, tls, relay, shutdown_signal()).await?,
+            None => server::serve(listener, relay, shutdown_signal()).await?,
+        }
         if let Some(a) = admin {
             a.await.context("admin listener")??;
         }

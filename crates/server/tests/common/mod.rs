@@ -38,7 +38,14 @@ pub async fn start(config: Config) -> Running {
 }
 
 pub fn target(addr: SocketAddr, room: &str, role: Role) -> Target {
-    Target { server: format!("ws://{addr}"), room: room.into(), token: None, role: Some(role), name: None }
+    Target {
+        server: format!("ws://{addr}"),
+        room: room.into(),
+        token: None,
+        role: Some(role),
+        name: None,
+        ca: None,
+    }
 }
 
 pub fn header() -> Packet {
