@@ -8,7 +8,7 @@ mod common;
 use common::*;
 use fap::packet::{KeyframeChunk, Packet};
 use futures_util::SinkExt;
-use server::client::{ClientError, Event, control_message};
+use server::client::{ClientError, Event, WsStream, control_message};
 use server::control::{ClientMsg, ServerMsg};
 use server::metrics::Limit;
 use server::token::{Claims, Role, mint, unix_now};
@@ -106,20 +106,26 @@ fn hits(s: &Running, l: Limit) -> f64 {
     server::metrics::limit_hits(&s.relay.render_metrics(), l).unwrap()
 }
 
+/// Sends `msgs` as fast as the socket takes them (until the relay closes it)
+/// and asserts the close: 1008 with `reason` in its text.
+async fn flood(ws: &mut WsStream, msgs: impl Iterator<Item = Message>, reason: &str) {
+    for m in msgs {
+        if ws.send(m).await.is_err() {
+            break;
+        }
+    }
+    let (code, got) = closed(ws).await;
+    assert_eq!(code, Some(1008), "{got}");
+    assert!(got.contains(reason), "{got}");
+}
+
 #[tokio::test]
 async fn control_message_flood_is_closed_with_1008() {
     let s = start(Config::default()).await;
     let call = Call::start(s.addr, "r", None).await;
-    let mut flood = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
-    welcome(&mut flood).await;
-    for _ in 0..200 {
-        if flood.send(control_message(&ClientMsg::List)).await.is_err() {
-            break;
-        }
-    }
-    let (code, reason) = closed(&mut flood).await;
-    assert_eq!(code, Some(1008), "{reason}");
-    assert!(reason.contains("control messages/s"), "{reason}");
+    let mut ws = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    welcome(&mut ws).await;
+    flood(&mut ws, (0..200).map(|_| control_message(&ClientMsg::List)), "control messages/s").await;
     assert_eq!(hits(&s, Limit::TextRate), 1.0);
     call.finish().await;
 }
@@ -128,17 +134,10 @@ async fn control_message_flood_is_closed_with_1008() {
 async fn packet_flood_is_closed_with_1008() {
     let s = start(Config::default()).await;
     let call = Call::start(s.addr, "r", None).await;
-    let mut flood = server::client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
-    welcome(&mut flood).await;
-    send(&mut flood, &header()).await;
-    for i in 0..1000 {
-        if flood.send(Message::binary(frame(i, true, 4).encode())).await.is_err() {
-            break;
-        }
-    }
-    let (code, reason) = closed(&mut flood).await;
-    assert_eq!(code, Some(1008), "{reason}");
-    assert!(reason.contains("packets/s"), "{reason}");
+    let mut ws = server::client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
+    welcome(&mut ws).await;
+    send(&mut ws, &header()).await;
+    flood(&mut ws, (0..1000).map(|i| Message::binary(frame(i, true, 4).encode())), "packets/s").await;
     assert_eq!(hits(&s, Limit::PacketRate), 1.0);
     call.finish().await;
 }
@@ -149,37 +148,30 @@ async fn a_keyframe_burst_passes_and_a_byte_flood_is_closed_with_1008() {
     let limits = &s.relay.config.limits;
     let (rate, burst) = (limits.max_publish_bytes_per_sec as f64, limits.publish_burst_bytes as f64);
     let call = Call::start(s.addr, "r", None).await;
-    let mut flood = server::client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
-    welcome(&mut flood).await;
+    let mut ws = server::client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
+    welcome(&mut ws).await;
     let t0 = std::time::Instant::now();
-    send(&mut flood, &header()).await;
+    send(&mut ws, &header()).await;
     // A 1 MiB texture keyframe in 32 KiB pieces, all at once: within the burst.
     let total = 1 << 20;
     for offset in (0..total).step_by(32 * 1024) {
         let piece = KeyframeChunk { total, offset, data: vec![0x5a; 32 * 1024] };
-        send(&mut flood, &Packet::Keyframe(piece)).await;
+        send(&mut ws, &Packet::Keyframe(piece)).await;
     }
-    send(&mut flood, &frame(0, true, 24)).await;
+    send(&mut ws, &frame(0, true, 24)).await;
     let mut ok = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut ok).await;
     // Still connected after the keyframe: it answers a list.
-    flood.send(control_message(&ClientMsg::List)).await.unwrap();
+    ws.send(control_message(&ClientMsg::List)).await.unwrap();
     loop {
-        match next(&mut flood).await {
+        match next(&mut ws).await {
             Event::Control(ServerMsg::Streams { .. }) => break,
             Event::Closed { code, reason } => panic!("keyframe burst was closed: {code:?} {reason}"),
             _ => {}
         }
     }
     // Then 48 KiB frames as fast as it can: at 200 packets/s that is 9.4 MiB/s.
-    for i in 1..200 {
-        if flood.send(Message::binary(frame(i, true, 48 * 1024).encode())).await.is_err() {
-            break;
-        }
-    }
-    let (code, reason) = closed(&mut flood).await;
-    assert_eq!(code, Some(1008), "{reason}");
-    assert!(reason.contains("bytes/s"), "{reason}");
+    flood(&mut ws, (1..200).map(|i| Message::binary(frame(i, true, 48 * 1024).encode())), "bytes/s").await;
     assert_eq!(hits(&s, Limit::ByteRate), 1.0);
     let accepted = server::metrics::sample(&s.relay.render_metrics(), "salam_bytes_in_total").unwrap();
     let bound = burst + rate * t0.elapsed().as_secs_f64() + 4096.0;
