@@ -7,9 +7,9 @@ use fap::packet::{FramePacket, Packet, Start};
 
 /// The end-of-stream packet (envelope 2 carries the next packet number; the relay does not read it).
 const END: Packet = Packet::End { seq: 0, frames: 0 };
+use client::loadgen::http_get;
+use client::{Event, Target, WsStream, connect, next_event};
 use futures_util::{SinkExt, StreamExt};
-use server::bench::http_get;
-use server::client::{Event, Target, WsStream, connect, next_event};
 use server::control::ServerMsg;
 use server::token::Role;
 use std::io::{BufRead, BufReader};
@@ -37,7 +37,7 @@ impl Drop for Proc {
 
 /// The nats-server binary, or `None` (printed) when the test must skip.
 fn nats_or_skip(test: &str) -> Option<PathBuf> {
-    let found = server::bench::nats_server_binary();
+    let found = client::loadgen::nats_server_binary();
     if found.is_none() {
         assert!(std::env::var_os("CI").is_none(), "{test}: nats-server not installed, and CI is set");
         eprintln!("{test}: SKIPPED: nats-server not installed (apt-get install nats-server)");
@@ -50,7 +50,7 @@ fn free_port() -> u16 {
 }
 
 fn start_nats(bin: &Path, port: u16) -> Proc {
-    Proc(server::bench::spawn_nats_server(bin, port).unwrap())
+    Proc(client::loadgen::spawn_nats_server(bin, port).unwrap())
 }
 
 /// A relay node on its own loopback port, joined to NATS at `port`.
@@ -377,7 +377,7 @@ async fn keyframe_requests_reach_the_publisher_on_its_node() {
             break info.id;
         }
     };
-    vb.send(server::client::control_message(&server::control::ClientMsg::KeyframeRequest { stream: shown }))
+    vb.send(client::control_message(&server::control::ClientMsg::KeyframeRequest { stream: shown }))
         .await
         .unwrap();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(5);

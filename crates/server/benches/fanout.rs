@@ -37,7 +37,7 @@ fn bench(c: &mut Criterion) {
             room.join(info, MemberHandle { media: mt, ctrl: ct }, Instant::now(), &m);
             rx.push((mr, cr));
         }
-        let h = server::bench::header();
+        let h = client::loadgen::header();
         room.publish(1, &h, &h.encode(), Instant::now(), &limits, &m).unwrap();
         let mut seq = 0;
         g.throughput(Throughput::Elements(n as u64));

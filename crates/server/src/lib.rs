@@ -8,17 +8,13 @@
 //! * [`admission`] — connection caps (total, per address, per token) before the upgrade.
 //! * [`conn`] — one websocket: rules, limits, reader and writer tasks.
 //! * [`control`] — the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
-//! * [`tls`] — rustls for `serve --tls-cert/--tls-key` and for `wss://` clients.
+//! * [`tls`] — rustls for `serve --tls-cert/--tls-key`, and the client config `wss://` clients use.
 //! * [`token`] — HMAC-SHA256 room tokens.
 //! * [`metrics`] — Prometheus counters and the latency histogram.
-//! * [`client`] — the native websocket client used by `salam send`/`view`, tests and the bench.
 //! * [`web`] — the embedded browser receiver (`/`, `/room/{room}`, `/web/…`) and the Origin rule.
-//! * [`bench`] — the load generator behind `salam bench relay`.
 
 pub mod admission;
 pub mod app;
-pub mod bench;
-pub mod client;
 pub mod cluster;
 pub mod config;
 pub mod conn;

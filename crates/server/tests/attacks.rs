@@ -5,10 +5,10 @@
 
 mod common;
 
+use client::{ClientError, Event, WsStream, control_message};
 use common::*;
 use fap::packet::{KeyframeChunk, Packet};
 use futures_util::SinkExt;
-use server::client::{ClientError, Event, WsStream, control_message};
 use server::control::{ClientMsg, ServerMsg};
 use server::metrics::Limit;
 use server::token::{Claims, Role, mint, unix_now};
@@ -73,7 +73,7 @@ async fn a_panicking_connection_leaves_its_room_and_the_room_goes_on() {
     }));
     let s = start(Config { fault_hook: Some(hook), ..Config::default() }).await;
     let call = Call::start(s.addr, "r", None).await;
-    let mut victim = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    let mut victim = client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut victim).await;
     assert_eq!(s.relay.stats()[0].participants.len(), 3);
     victim.send(Message::text("boom")).await.unwrap();
@@ -88,14 +88,14 @@ async fn a_panicking_connection_leaves_its_room_and_the_room_goes_on() {
     let m = s.relay.render_metrics();
     assert_eq!(server::metrics::sample(&m, "salam_connections"), Some(2.0), "{m}");
     // The room still works: the call goes on and a newcomer joins it.
-    let mut late = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    let mut late = client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut late).await;
     call.finish().await;
 }
 
 /// The refusal of an upgrade: HTTP status and reason.
-async fn refused(t: &server::client::Target) -> (u16, String) {
-    match server::client::connect(t).await {
+async fn refused(t: &client::Target) -> (u16, String) {
+    match client::connect(t).await {
         Err(ClientError::Refused { status, body }) => (status, body),
         Err(e) => panic!("expected an HTTP refusal, got {e}"),
         Ok(_) => panic!("expected an HTTP refusal, got a connection"),
@@ -123,7 +123,7 @@ async fn flood(ws: &mut WsStream, msgs: impl Iterator<Item = Message>, reason: &
 async fn control_message_flood_is_closed_with_1008() {
     let s = start(Config::default()).await;
     let call = Call::start(s.addr, "r", None).await;
-    let mut ws = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    let mut ws = client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut ws).await;
     flood(&mut ws, (0..200).map(|_| control_message(&ClientMsg::List)), "control messages/s").await;
     assert_eq!(hits(&s, Limit::TextRate), 1.0);
@@ -134,7 +134,7 @@ async fn control_message_flood_is_closed_with_1008() {
 async fn packet_flood_is_closed_with_1008() {
     let s = start(Config::default()).await;
     let call = Call::start(s.addr, "r", None).await;
-    let mut ws = server::client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
+    let mut ws = client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
     welcome(&mut ws).await;
     send(&mut ws, &header()).await;
     flood(&mut ws, (0..1000).map(|i| Message::binary(frame(i, true, 4).encode())), "packets/s").await;
@@ -148,7 +148,7 @@ async fn a_keyframe_burst_passes_and_a_byte_flood_is_closed_with_1008() {
     let limits = &s.relay.config.limits;
     let (rate, burst) = (limits.max_publish_bytes_per_sec as f64, limits.publish_burst_bytes as f64);
     let call = Call::start(s.addr, "r", None).await;
-    let mut ws = server::client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
+    let mut ws = client::connect(&target(s.addr, "r", Role::Publish)).await.unwrap();
     welcome(&mut ws).await;
     let t0 = std::time::Instant::now();
     send(&mut ws, &header()).await;
@@ -159,7 +159,7 @@ async fn a_keyframe_burst_passes_and_a_byte_flood_is_closed_with_1008() {
         send(&mut ws, &Packet::Keyframe(piece)).await;
     }
     send(&mut ws, &frame(0, true, 24)).await;
-    let mut ok = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    let mut ok = client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
     welcome(&mut ok).await;
     // Still connected after the keyframe: it answers a list.
     ws.send(control_message(&ClientMsg::List)).await.unwrap();
@@ -184,8 +184,8 @@ async fn connections_per_address_are_capped_with_http_429() {
     let limits = Limits { max_connections_per_addr: 4, ..Limits::default() };
     let s = start(Config { limits, ..Config::default() }).await;
     let call = Call::start(s.addr, "r", None).await;
-    let a = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
-    let _b = server::client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    let a = client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
+    let _b = client::connect(&target(s.addr, "r", Role::View)).await.unwrap();
     let (status, body) = refused(&target(s.addr, "r", Role::View)).await;
     assert_eq!(status, 429, "{body}");
     assert!(body.contains("from this address"), "{body}");
@@ -194,7 +194,7 @@ async fn connections_per_address_are_capped_with_http_429() {
     drop(a);
     let t0 = std::time::Instant::now();
     loop {
-        match server::client::connect(&target(s.addr, "r", Role::View)).await {
+        match client::connect(&target(s.addr, "r", Role::View)).await {
             Ok(_) => break,
             Err(_) if t0.elapsed().as_secs() < 10 => {
                 tokio::time::sleep(std::time::Duration::from_millis(20)).await
@@ -210,7 +210,7 @@ async fn connections_in_total_are_capped_with_http_503() {
     let limits = Limits { max_connections: 3, ..Limits::default() };
     let s = start(Config { limits, ..Config::default() }).await;
     let call = Call::start(s.addr, "r", None).await;
-    let _a = server::client::connect(&target(s.addr, "other", Role::View)).await.unwrap();
+    let _a = client::connect(&target(s.addr, "other", Role::View)).await.unwrap();
     let (status, body) = refused(&target(s.addr, "other", Role::View)).await;
     assert_eq!(status, 503, "{body}");
     assert!(body.contains("relay full"), "{body}");
@@ -225,8 +225,8 @@ async fn connections_per_token_are_capped_with_http_429() {
     let call = Call::start(s.addr, "r", Some(token("r", Role::Publish, 600))).await;
     let mut t = target(s.addr, "r", Role::View);
     t.token = Some(token("r", Role::View, 600));
-    let _a = server::client::connect(&t).await.unwrap();
-    let _b = server::client::connect(&t).await.unwrap();
+    let _a = client::connect(&t).await.unwrap();
+    let _b = client::connect(&t).await.unwrap();
     let (status, body) = refused(&t).await;
     assert_eq!(status, 429, "{body}");
     assert!(body.contains("with this token"), "{body}");
@@ -267,7 +267,7 @@ async fn bad_messages_close_only_their_sender() {
         ("bad control JSON", Role::View, Message::text("{not json"), 1007, "malformed control"),
     ];
     for (what, role, msg, want, text) in attacks {
-        let mut ws = server::client::connect(&target(s.addr, "r", role)).await.unwrap();
+        let mut ws = client::connect(&target(s.addr, "r", role)).await.unwrap();
         welcome(&mut ws).await;
         let _ = ws.send(msg).await;
         let (code, reason) = closed(&mut ws).await;

@@ -2,10 +2,10 @@
 
 mod common;
 
+use client::{ClientError, Event, WsStream, connect};
 use common::*;
 use fap::packet::Packet;
 use futures_util::SinkExt;
-use server::client::{ClientError, Event, WsStream, connect};
 use server::control::{ClientMsg, ServerMsg};
 use server::token::{Claims, Role, mint, unix_now};
 use server::{Config, Limits};
@@ -216,7 +216,7 @@ async fn malformed_packet_closes_only_its_sender() {
     send(&mut good, &frame(0, true, 4)).await;
     send(&mut good, &END).await;
     assert_eq!(collect_until_end(&mut v).await.len(), 3);
-    good.send(server::client::control_message(&ClientMsg::List)).await.unwrap();
+    good.send(client::control_message(&ClientMsg::List)).await.unwrap();
     loop {
         match next(&mut good).await {
             Event::Control(ServerMsg::Streams { .. }) => break,
@@ -292,7 +292,7 @@ async fn idle_connections_time_out_in_virtual_time() {
     let t0 = tokio::time::Instant::now();
     for _ in 0..3 {
         tokio::time::sleep(Duration::from_secs(10)).await;
-        active.send(server::client::control_message(&ClientMsg::List)).await.unwrap();
+        active.send(client::control_message(&ClientMsg::List)).await.unwrap();
     }
     tokio::time::sleep(Duration::from_secs(1)).await;
     // The silent one never read (so never answered a ping) and is closed at the timeout.
@@ -302,7 +302,7 @@ async fn idle_connections_time_out_in_virtual_time() {
     assert!(t0.elapsed() >= idle);
     for _ in 0..3 {
         tokio::time::sleep(Duration::from_secs(10)).await;
-        active.send(server::client::control_message(&ClientMsg::List)).await.unwrap();
+        active.send(client::control_message(&ClientMsg::List)).await.unwrap();
     }
     // The active one is still there: it answers the list.
     loop {

@@ -4,8 +4,8 @@
 
 mod common;
 
+use client::{ClientError, connect};
 use common::*;
-use server::client::{ClientError, connect};
 use server::token::{Claims, Role, mint, unix_now};
 use server::{Config, Relay};
 use std::path::PathBuf;

@@ -6,7 +6,7 @@
 //! one run.
 
 use anyhow::Context;
-use server::bench::{BenchOptions, BenchReport, Node, run as bench};
+use client::loadgen::{BenchOptions, BenchReport, Node, run as bench};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
@@ -101,7 +101,7 @@ fn spawn_relay(args: &Args, nats: Option<&str>) -> anyhow::Result<(Child, Node)>
 async fn wait_connected(nodes: &[Node]) -> anyhow::Result<()> {
     for n in nodes {
         let t0 = std::time::Instant::now();
-        while !server::bench::http_get(&n.addr, "/healthz")
+        while !client::loadgen::http_get(&n.addr, "/healthz")
             .await
             .unwrap_or_default()
             .contains("nats: connected")
@@ -144,11 +144,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let url = match &args.nats {
             Some(u) => u.clone(),
             None => {
-                let bin = server::bench::nats_server_binary()
+                let bin = client::loadgen::nats_server_binary()
                     .context("--nodes needs nats-server (apt-get install nats-server) or --nats URL")?;
                 let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
                 nats_child = Some(Child(
-                    server::bench::spawn_nats_server(&bin, port).context("starting nats-server")?,
+                    client::loadgen::spawn_nats_server(&bin, port).context("starting nats-server")?,
                 ));
                 format!("nats://127.0.0.1:{port}")
             }

@@ -184,7 +184,7 @@ fn relay_call(clip: &Path, view_dir: &Path) -> Result<PathBuf> {
     // Send only once the viewer is in the room, so it sees the stream from its first packet.
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let t0 = std::time::Instant::now();
-    while !rt.block_on(server::bench::http_get(addr, "/rooms")).unwrap_or_default().contains("\"demo\"") {
+    while !rt.block_on(client::loadgen::http_get(addr, "/rooms")).unwrap_or_default().contains("\"demo\"") {
         anyhow::ensure!(t0.elapsed().as_secs() < 10, "the viewer did not join the relay within 10 s");
         std::thread::sleep(std::time::Duration::from_millis(20));
     }

@@ -1,7 +1,7 @@
 //! The relay-and-room arguments shared by `salam send` and `salam view`, so
 //! both spell and document them the same way.
 
-use server::client::Target;
+use client::Target;
 use server::token::Role;
 
 /// Where to connect and as whom.

@@ -4,9 +4,9 @@
 //! honours the relay's keyframe requests (live input).
 
 use anyhow::{Context, bail};
+use client::{Event, Target, WsStream, classify, connect};
 use fap::packet::Packet;
 use futures_util::{SinkExt, StreamExt};
-use server::client::{Event, Target, WsStream, classify, connect};
 use server::control::ServerMsg;
 use server::token::Role;
 use std::path::{Path, PathBuf};
@@ -280,7 +280,7 @@ async fn connect_with_backoff(t: &Target, retries: u32) -> anyhow::Result<WsStre
                     }
                 }
             }
-            Err(e @ server::client::ClientError::Refused { .. }) => return Err(e.into()),
+            Err(e @ client::ClientError::Refused { .. }) => return Err(e.into()),
             Err(e) if attempt + 1 >= retries => return Err(e).context(format!("after {retries} attempts")),
             Err(e) => tracing::warn!("connecting to {}: {e}; retrying in {delay:?}", t.server),
         }

@@ -3,11 +3,11 @@
 //! statistics, and with `--out` render the frames when the streams end.
 
 use anyhow::Context;
+use client::{Event, classify, connect, control_message};
 use fap::codec::Decoder;
 use fap::packet::{Packet, StreamHeader};
 use fap::{FcpSet, NUM_FCP, Tracks};
 use futures_util::{SinkExt, StreamExt};
-use server::client::{Event, classify, connect, control_message};
 use server::control::{ClientMsg, ConnId, ServerMsg, StreamInfo};
 use server::token::Role;
 use std::collections::BTreeMap;

@@ -2,9 +2,9 @@
 //! port, clients, and packets.
 #![allow(dead_code)]
 
+use client::{Event, Target, WsStream, next_event};
 use fap::packet::{FramePacket, Packet, Start, StreamHeader};
 use futures_util::SinkExt;
-use server::client::{Event, Target, WsStream, next_event};
 use server::control::ServerMsg;
 use server::token::Role;
 use server::{Config, Relay};
@@ -141,10 +141,10 @@ impl Call {
     pub async fn start(addr: SocketAddr, room: &str, token: Option<String>) -> Call {
         let mut t = target(addr, room, Role::View);
         t.token = token.clone();
-        let mut viewer = server::client::connect(&t).await.unwrap();
+        let mut viewer = client::connect(&t).await.unwrap();
         welcome(&mut viewer).await;
         t.role = Some(Role::Publish);
-        let mut publisher = server::client::connect(&t).await.unwrap();
+        let mut publisher = client::connect(&t).await.unwrap();
         let stream = welcome(&mut publisher).await;
         let mut sent = vec![header()];
         sent.extend((0..20).map(|i| frame(i, i.is_multiple_of(10), 24)));

@@ -1,10 +1,14 @@
-//! The native websocket client of the relay: URL building, connecting, and
-//! classifying what the relay sends. Used by `salam send`/`view`, the
-//! integration tests and the load bench, so they all speak the same dialect.
+//! The native websocket client of the relay: URL building, connecting
+//! (`ws://`, or `wss://` with rustls), and classifying what the relay sends;
+//! and the load generator behind `salam bench relay` ([`loadgen`]). Used by
+//! `salam send`/`view`, the demo, the relay's integration tests and the bench,
+//! so they all speak the same dialect — and the relay library holds no client code.
 
-use crate::control::{ConnId, ServerMsg, split_packet};
-use crate::token::Role;
+pub mod loadgen;
+
 use fap::packet::Packet;
+use server::control::{ConnId, ServerMsg, split_packet};
+use server::token::Role;
 use thiserror::Error;
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
@@ -22,7 +26,7 @@ pub enum ClientError {
     Url(String),
     /// The TLS roots for `wss://` could not be loaded.
     #[error("{0}")]
-    Tls(#[from] crate::tls::TlsError),
+    Tls(#[from] server::tls::TlsError),
     /// The relay answered the upgrade with an HTTP error (bad token, bad room…).
     #[error("relay refused the connection: HTTP {status}: {body}")]
     Refused {
@@ -116,7 +120,7 @@ pub async fn connect(t: &Target) -> Result<WsStream, ClientError> {
         req.headers_mut().insert(tungstenite::http::header::AUTHORIZATION, value);
     }
     let tls = if url.starts_with("wss://") {
-        Some(tokio_tungstenite::Connector::Rustls(crate::tls::client_config(t.ca.as_deref())?))
+        Some(tokio_tungstenite::Connector::Rustls(server::tls::client_config(t.ca.as_deref())?))
     } else {
         None
     };
@@ -203,6 +207,6 @@ pub async fn next_event(ws: &mut WsStream, limit: std::time::Duration) -> Result
 }
 
 /// A control message as a websocket text message.
-pub fn control_message(c: &crate::control::ClientMsg) -> Message {
+pub fn control_message(c: &server::control::ClientMsg) -> Message {
     Message::text(serde_json::to_string(c).unwrap_or_default())
 }

@@ -2,11 +2,11 @@
 //! viewers on loopback against a running relay, measuring delivered packets,
 //! sender → viewer latency, losses and the relay's memory.
 
-use crate::client::{ClientError, Target, WsStream, connect};
-use crate::control::split_packet;
-use crate::token::Role;
+use crate::{ClientError, Target, WsStream, connect};
 use fap::packet::{FramePacket, Packet, Start, StreamHeader};
 use futures_util::{SinkExt, StreamExt};
+use server::control::split_packet;
+use server::token::Role;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
@@ -464,7 +464,7 @@ pub async fn run(
         let metrics = http_get(addr, "/metrics")
             .await
             .map_err(|e| BenchError::Metrics(format!("http://{addr}/metrics"), e))?;
-        r.server_drops += crate::metrics::sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
+        r.server_drops += server::metrics::sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
         r.relay_p50_ms = r.relay_p50_ms.max(histogram_quantile_ms(&metrics, 0.5));
         r.relay_p99_ms = r.relay_p99_ms.max(histogram_quantile_ms(&metrics, 0.99));
     }
@@ -486,7 +486,7 @@ pub async fn run(
 mod tests {
     #[test]
     fn quantile_from_buckets() {
-        let m = crate::metrics::Metrics::default();
+        let m = server::metrics::Metrics::default();
         for us in [50u64, 60, 70, 3000] {
             m.observe_latency(std::time::Duration::from_micros(us));
         }
