@@ -41,6 +41,24 @@ pub enum ClientError {
     /// A binary message without a stream id, or whose packet does not decode.
     #[error("relay sent a malformed packet: {0}")]
     BadPacket(String),
+    /// The relay closed the connection before its welcome (room full, shutdown…).
+    #[error("relay closed the connection ({code:?}): {reason}")]
+    Closed {
+        /// Close code, if any.
+        code: Option<u16>,
+        /// Close reason.
+        reason: String,
+    },
+    /// Every attempt of [`join`] failed.
+    #[error("could not connect to {server} after {attempts} attempts: {last}")]
+    GaveUp {
+        /// The relay.
+        server: String,
+        /// Attempts made.
+        attempts: u32,
+        /// The last attempt's error.
+        last: Box<ClientError>,
+    },
     /// A text message outside the control vocabulary.
     #[error("relay sent an unknown control message: {0}")]
     BadControl(String),
@@ -209,4 +227,54 @@ pub async fn next_event(ws: &mut WsStream, limit: std::time::Duration) -> Result
 /// A control message as a websocket text message.
 pub fn control_message(c: &server::control::ClientMsg) -> Message {
     Message::text(serde_json::to_string(c).unwrap_or_default())
+}
+
+/// First wait between attempts of [`join`]; it doubles up to [`MAX_BACKOFF`].
+pub const FIRST_BACKOFF: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// Longest wait between attempts of [`join`].
+pub const MAX_BACKOFF: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Connects and waits for the relay's `welcome`, retrying with exponential
+/// backoff (network errors, a relay that is restarting) up to `attempts`
+/// times. An HTTP refusal (bad token, full relay) or a close before the
+/// welcome is final at once: retrying would not change the answer.
+pub async fn join(t: &Target, attempts: u32) -> Result<(WsStream, ServerMsg), ClientError> {
+    use futures_util::StreamExt;
+    let mut delay = FIRST_BACKOFF;
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        let last = match connect(t).await {
+            Ok(mut ws) => loop {
+                match ws.next().await {
+                    Some(Ok(m)) => match classify(m)? {
+                        Some(Event::Control(w @ ServerMsg::Welcome { .. })) => return Ok((ws, w)),
+                        Some(Event::Closed { code, reason }) => {
+                            return Err(ClientError::Closed { code, reason });
+                        }
+                        _ => {}
+                    },
+                    Some(Err(e)) => break ClientError::Ws(e),
+                    None => {
+                        break ClientError::Closed { code: None, reason: "eof before the welcome".into() };
+                    }
+                }
+            },
+            Err(e @ (ClientError::Refused { .. } | ClientError::Url(_) | ClientError::Tls(_))) => {
+                return Err(e);
+            }
+            Err(e) => e,
+        };
+        if attempt >= attempts.max(1) {
+            return Err(ClientError::GaveUp {
+                server: t.server.clone(),
+                attempts: attempt,
+                last: Box::new(last),
+            });
+        }
+        tracing::warn!("connecting to {}: {last}; retrying in {delay:?}", t.server);
+        tokio::time::sleep(delay).await;
+        delay = (delay * 2).min(MAX_BACKOFF);
+    }
 }

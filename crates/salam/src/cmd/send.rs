@@ -4,7 +4,7 @@
 //! honours the relay's keyframe requests (live input).
 
 use anyhow::{Context, bail};
-use client::{Event, Target, WsStream, classify, connect};
+use client::{Event, Target, WsStream, classify};
 use fap::packet::Packet;
 use futures_util::{SinkExt, StreamExt};
 use server::control::ServerMsg;
@@ -263,36 +263,6 @@ pub struct SendStats {
     pub elapsed: Duration,
 }
 
-async fn connect_with_backoff(t: &Target, retries: u32) -> anyhow::Result<WsStream> {
-    let mut delay = Duration::from_millis(200);
-    let mut attempt = 0;
-    loop {
-        match connect(t).await {
-            Ok(mut ws) => {
-                // The welcome comes first; anything else means the relay refused us.
-                while let Some(Ok(m)) = ws.next().await {
-                    match classify(m) {
-                        Ok(Some(Event::Control(ServerMsg::Welcome { .. }))) => return Ok(ws),
-                        Ok(Some(Event::Closed { code, reason })) => {
-                            bail!("relay closed the connection ({code:?}): {reason}")
-                        }
-                        _ => {}
-                    }
-                }
-            }
-            Err(e @ client::ClientError::Refused { .. }) => return Err(e.into()),
-            Err(e) if attempt + 1 >= retries => return Err(e).context(format!("after {retries} attempts")),
-            Err(e) => tracing::warn!("connecting to {}: {e}; retrying in {delay:?}", t.server),
-        }
-        attempt += 1;
-        if attempt >= retries {
-            bail!("could not connect to {} after {retries} attempts", t.server);
-        }
-        tokio::time::sleep(delay).await;
-        delay = (delay * 2).min(Duration::from_secs(5));
-    }
-}
-
 /// Sends everything `rx` yields; on a lost connection reconnects, re-sends the
 /// header, asks the producer for an I-frame and skips P-frames until one comes.
 pub async fn publish(
@@ -305,7 +275,7 @@ pub async fn publish(
     let mut st = SendStats::default();
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("connecting to {}", t.server));
-    let mut ws = connect_with_backoff(&t, retries).await?;
+    let mut ws = client::join(&t, retries).await?.0;
     let mut header: Option<Vec<u8>> = None;
     let mut need_intra = false;
     loop {
@@ -387,7 +357,7 @@ async fn reconnect(
     keyframe: &AtomicBool,
     need_intra: &mut bool,
 ) -> anyhow::Result<WsStream> {
-    let mut ws = connect_with_backoff(t, retries).await?;
+    let mut ws = client::join(t, retries).await?.0;
     st.reconnects += 1;
     if let Some(h) = header {
         ws.send(Message::binary(h.clone())).await.context("re-sending the stream header")?;
