@@ -4,7 +4,10 @@
 //! `salam send`/`view`, the demo, the relay's integration tests and the bench,
 //! so they all speak the same dialect — and the relay library holds no client code.
 
+pub mod follow;
 pub mod loadgen;
+
+pub use follow::{Follower, Step};
 
 use fap::packet::Packet;
 use server::control::{ConnId, ServerMsg, split_packet};

@@ -3,9 +3,8 @@
 //! statistics, and with `--out` render the frames when the streams end.
 
 use anyhow::Context;
-use client::{Event, classify, connect, control_message};
-use fap::codec::Decoder;
-use fap::packet::{Packet, StreamHeader};
+use client::{Event, Follower, classify, connect, control_message};
+use fap::packet::Packet;
 use fap::{FcpSet, NUM_FCP, Tracks};
 use futures_util::{SinkExt, StreamExt};
 use server::control::{ClientMsg, ConnId, ServerMsg, StreamInfo};
@@ -35,16 +34,13 @@ pub struct Args {
 struct Followed {
     info: StreamInfo,
     dir: PathBuf,
-    header: Option<StreamHeader>,
-    decoder: Option<Decoder>,
+    /// Decoding and resync at an I-frame (`client::Follower`).
+    follow: Follower,
     frames: Vec<FcpSet>,
     lost: Vec<bool>,
-    waiting_intra: bool,
-    ended: bool,
     dirty: bool,
     /// Frames in decoded.json as last written.
     written: usize,
-    resyncs: u64,
     packets: u64,
     bytes: u64,
     win_packets: u64,
@@ -79,15 +75,11 @@ impl Followed {
         Self {
             dir: root.join(dir_name(&info)),
             info,
-            header: None,
-            decoder: None,
+            follow: Follower::default(),
             frames: Vec::new(),
             lost: Vec::new(),
-            waiting_intra: false,
-            ended: false,
             dirty: false,
             written: 0,
-            resyncs: 0,
             packets: 0,
             bytes: 0,
             win_packets: 0,
@@ -111,7 +103,7 @@ impl Followed {
         }
         std::fs::create_dir_all(&self.dir)
             .with_context(|| format!("{}: cannot create", self.dir.display()))?;
-        let fps = self.header.as_ref().map_or(25.0, |h| f64::from(h.fps));
+        let fps = self.follow.header().map_or(25.0, |h| f64::from(h.fps));
         let any_lost = self.lost.iter().any(|&l| l);
         let t = Tracks {
             fps,
@@ -134,75 +126,17 @@ impl Followed {
         self.bytes += raw_len as u64;
         self.win_packets += 1;
         self.win_bytes += raw_len as u64;
-        match p {
-            Packet::Header(h) => {
-                self.decoder = match Decoder::new(&h) {
-                    Ok(d) => Some(d),
-                    Err(e) => {
-                        tracing::warn!("stream {}: unusable header: {e}", self.info.id);
-                        None
-                    }
-                };
-                self.header = Some(h);
-                self.waiting_intra = false;
-                self.ended = false;
-                false
-            }
-            Packet::Frame(f) => {
-                if self.waiting_intra && !f.is_intra() {
-                    // Already asked: P packets cannot decode until the I-frame.
-                    return false;
-                }
-                let (seq, intra) = (f.seq, f.is_intra());
-                let r = self.decoder.as_mut().map(|d| d.decode(&f));
-                if intra && self.waiting_intra {
-                    self.resyncs += 1;
-                }
-                self.decoded(r, seq)
-            }
-            Packet::KeepAlive { seq, next } => {
-                let r = self.decoder.as_mut().map(|d| d.hold_until(seq, next));
-                self.decoded(r, seq)
-            }
-            Packet::Keyframe(_) => false,
-            Packet::End { seq, frames } => {
-                // The frames since the last packet held still to the end.
-                let r = self.decoder.as_mut().map(|d| d.hold_until(seq, frames));
-                self.ended = true;
-                self.decoded(r, seq)
-            }
+        let step = self.follow.packet(p);
+        if let (Some(h), Some(last)) = (self.follow.header(), step.frames.last()) {
+            let lat = super::send::now_us().saturating_sub(h.time_us(last.index)) as f64 / 1000.0;
+            self.win_latency_ms.push(lat);
         }
-    }
-
-    /// Takes what the decoder made of a packet; true when the publisher
-    /// should be asked for an I-frame.
-    fn decoded(
-        &mut self,
-        r: Option<Result<Vec<fap::codec::DecodedFrame>, fap::codec::CodecError>>,
-        seq: u8,
-    ) -> bool {
-        match r {
-            None => false,
-            Some(Ok(frames)) => {
-                self.waiting_intra = false;
-                if let (Some(h), Some(last)) = (&self.header, frames.last()) {
-                    let lat = super::send::now_us().saturating_sub(h.time_us(last.index)) as f64 / 1000.0;
-                    self.win_latency_ms.push(lat);
-                }
-                for d in frames {
-                    self.frames.push(d.fcps);
-                    self.lost.push(d.face_lost);
-                }
-                self.dirty = true;
-                false
-            }
-            Some(Err(e)) => {
-                // Packets were lost (the relay dropped them for us): wait for an I-frame.
-                tracing::warn!("stream {}: packet #{seq}: {e}; asking for an I-frame", self.info.id);
-                self.waiting_intra = true;
-                true
-            }
+        for d in &step.frames {
+            self.frames.push(d.fcps);
+            self.lost.push(d.face_lost);
         }
+        self.dirty |= !step.frames.is_empty();
+        step.ask_keyframe
     }
 
     fn stats_line(&mut self, t: f64) -> String {
@@ -217,7 +151,7 @@ impl Followed {
             self.win_packets,
             q(0.5),
             q(0.99),
-            self.resyncs,
+            self.follow.resyncs(),
             self.frames.len()
         );
         self.win_bytes = 0;
@@ -233,7 +167,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let streams = rt.block_on(follow(&args, &root))?;
     if args.out.is_some() {
         for s in streams.values() {
-            let Some(h) = &s.header else { continue };
+            let Some(h) = s.follow.header() else { continue };
             if s.frames.is_empty() {
                 continue;
             }
@@ -258,7 +192,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.info.name,
             s.packets,
             s.frames.len(),
-            s.resyncs,
+            s.follow.resyncs(),
             s.dir.join("decoded.json").display()
         );
     }
@@ -286,7 +220,7 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
             _ = tick.tick() => {
                 for s in streams.values_mut() {
                     s.write_if_due(false)?;
-                    if args.stats && !s.ended {
+                    if args.stats && !s.follow.ended() {
                         println!("{}", s.stats_line(t0.elapsed().as_secs_f64()));
                     }
                 }
@@ -321,7 +255,7 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
             }
             Event::Control(ServerMsg::StreamEnded { stream }) => {
                 if let Some(s) = streams.get_mut(&stream) {
-                    s.ended = true;
+                    s.follow.end();
                 }
             }
             Event::Control(_) => {}
@@ -335,13 +269,13 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
                 }
             }
             Event::Closed { code, reason } => {
-                if streams.values().all(|s| s.ended) && !streams.is_empty() {
+                if streams.values().all(|s| s.follow.ended()) && !streams.is_empty() {
                     break Ok(());
                 }
                 break Err(anyhow::anyhow!("relay closed the connection ({code:?}): {reason}"));
             }
         }
-        if !streams.is_empty() && streams.values().all(|s| s.ended) {
+        if !streams.is_empty() && streams.values().all(|s| s.follow.ended()) {
             break Ok(());
         }
     };
