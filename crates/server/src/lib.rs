@@ -5,17 +5,16 @@
 //! * [`relay`] — the room registry and shared state.
 //! * [`cluster`] — rooms across relay nodes over NATS (`--nats`).
 //! * [`room`] — fan-out, late-join replay and the lagging-viewer policy.
+//! * [`admission`] — connection caps (total, per address, per token) before the upgrade.
 //! * [`conn`] — one websocket: rules, limits, reader and writer tasks.
 //! * [`control`] — the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
+//! * [`tls`] — rustls for `serve --tls-cert/--tls-key`, and the client config `wss://` clients use.
 //! * [`token`] — HMAC-SHA256 room tokens.
 //! * [`metrics`] — Prometheus counters and the latency histogram.
-//! * [`client`] — the native websocket client used by `salam send`/`view`, tests and the bench.
 //! * [`web`] — the embedded browser receiver (`/`, `/room/{room}`, `/web/…`) and the Origin rule.
-//! * [`bench`] — the load generator behind `salam bench relay`.
 
+pub mod admission;
 pub mod app;
-pub mod bench;
-pub mod client;
 pub mod cluster;
 pub mod config;
 pub mod conn;
@@ -23,10 +22,13 @@ pub mod control;
 pub mod metrics;
 pub mod relay;
 pub mod room;
+pub mod tls;
 pub mod token;
 pub mod web;
 
-pub use app::{ServeError, check_bind, router, serve};
-pub use config::{Config, Limits};
+pub use app::{
+    ServeError, admin_router, check_admin_bind, check_bind, router, serve, serve_admin, serve_tls,
+};
+pub use config::{Config, FaultHook, Limits};
 pub use relay::Relay;
 pub use token::{Claims, Role};

@@ -6,7 +6,7 @@
 //! one run.
 
 use anyhow::Context;
-use server::bench::{BenchOptions, BenchReport, Node, run as bench};
+use client::loadgen::{BenchOptions, BenchReport, Node, run as bench};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
@@ -58,6 +58,11 @@ impl Drop for Child {
     }
 }
 
+/// Sockets the bench opens to one node at most.
+fn total_connections(args: &Args) -> usize {
+    args.rooms * (args.viewers + args.publishers) + args.idle
+}
+
 /// Starts one `salam serve` child on a free loopback port, on NATS if `nats` is set.
 fn spawn_relay(args: &Args, nats: Option<&str>) -> anyhow::Result<(Child, Node)> {
     let exe = std::env::current_exe().context("locating the salam binary")?;
@@ -73,6 +78,8 @@ fn spawn_relay(args: &Args, nats: Option<&str>) -> anyhow::Result<(Child, Node)>
         cmd.args(["--addr", "127.0.0.1:0"])
             .args(["--max-participants", &(args.viewers + args.publishers + args.idle + 16).to_string()])
             .args(["--max-rooms", &(args.rooms + 16).to_string()])
+            // Every simulated client comes from 127.0.0.1; the other limits stay at their defaults.
+            .args(["--max-connections-per-addr", &(total_connections(args) + 16).to_string()])
             .args(["--max-packets-per-sec", &((args.rate * 4.0).ceil() as u64 + 50).to_string()])
             .env("SALAM_LOG", "error")
             .stdout(Stdio::piped())
@@ -94,7 +101,7 @@ fn spawn_relay(args: &Args, nats: Option<&str>) -> anyhow::Result<(Child, Node)>
 async fn wait_connected(nodes: &[Node]) -> anyhow::Result<()> {
     for n in nodes {
         let t0 = std::time::Instant::now();
-        while !server::bench::http_get(&n.addr, "/healthz")
+        while !client::loadgen::http_get(&n.addr, "/healthz")
             .await
             .unwrap_or_default()
             .contains("nats: connected")
@@ -109,7 +116,7 @@ async fn wait_connected(nodes: &[Node]) -> anyhow::Result<()> {
 /// Runs `salam bench relay`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.nodes >= 1, "--nodes must be at least 1");
-    let total = args.rooms * (args.viewers + args.publishers) + args.idle;
+    let total = total_connections(&args);
     let opts = BenchOptions {
         rooms: args.rooms,
         viewers: args.viewers,
@@ -137,11 +144,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let url = match &args.nats {
             Some(u) => u.clone(),
             None => {
-                let bin = server::bench::nats_server_binary()
+                let bin = client::loadgen::nats_server_binary()
                     .context("--nodes needs nats-server (apt-get install nats-server) or --nats URL")?;
                 let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
                 nats_child = Some(Child(
-                    server::bench::spawn_nats_server(&bin, port).context("starting nats-server")?,
+                    client::loadgen::spawn_nats_server(&bin, port).context("starting nats-server")?,
                 ));
                 format!("nats://127.0.0.1:{port}")
             }

@@ -4,9 +4,9 @@
 //! honours the relay's keyframe requests (live input).
 
 use anyhow::{Context, bail};
+use client::{Event, Target, WsStream, classify};
 use fap::packet::Packet;
 use futures_util::{SinkExt, StreamExt};
-use server::client::{Event, Target, WsStream, classify, connect};
 use server::control::ServerMsg;
 use server::token::Role;
 use std::path::{Path, PathBuf};
@@ -106,12 +106,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (tx, rx) = mpsc::channel::<Packet>(64);
     let kf = keyframe.clone();
     let retries = args.retries;
+    // The input is checked (opened, first frame read, initial points loaded)
+    // before any connection attempt: a missing file is one line at once, not
+    // after the connection's retries.
+    let (ready_tx, ready) = std::sync::mpsc::sync_channel::<()>(1);
     let producer = std::thread::spawn(move || -> anyhow::Result<()> {
         match source {
-            Source::Replay(packets) => replay(packets, &tx, args.realtime, args.max_rate, args.repeat),
-            Source::Live => live(&args, &tx, &kf),
+            Source::Replay(packets) => {
+                let _ = ready_tx.send(());
+                replay(packets, &tx, args.realtime, args.max_rate, args.repeat)
+            }
+            Source::Live => live(&args, &tx, &kf, ready_tx),
         }
     });
+    if ready.recv().is_err() {
+        // The producer gave up before it was ready: its error is the one to show.
+        producer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))??;
+        bail!("the input ended before its first frame");
+    }
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     let sent = rt.block_on(publish(target, rx, keyframe, retries));
     // The producer stops on its own once the receiver is gone.
@@ -195,11 +207,19 @@ fn replay(
     Ok(())
 }
 
-fn live(args: &Args, tx: &mpsc::Sender<Packet>, keyframe: &AtomicBool) -> anyhow::Result<()> {
+/// Tracks and encodes a sequence; says `ready` once the input has opened and
+/// its first frame and initial points are loaded.
+fn live(
+    args: &Args,
+    tx: &mpsc::Sender<Packet>,
+    keyframe: &AtomicBool,
+    ready: std::sync::mpsc::SyncSender<()>,
+) -> anyhow::Result<()> {
     let (seq, init, realtime, max_rate) = (&args.input, args.init.as_deref(), args.realtime, args.max_rate);
     let mut src = sender::input::FrameSource::open(seq)?;
     let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
     let init = sender::initial_points(seq, init, args.face, &first)?;
+    let _ = ready.send(());
     let fps = args.fps.or(src.fps()).unwrap_or(25.0);
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
     // A live call must survive the face leaving the frame: re-initialise.
@@ -268,36 +288,6 @@ pub struct SendStats {
     pub elapsed: Duration,
 }
 
-async fn connect_with_backoff(t: &Target, retries: u32) -> anyhow::Result<WsStream> {
-    let mut delay = Duration::from_millis(200);
-    let mut attempt = 0;
-    loop {
-        match connect(t).await {
-            Ok(mut ws) => {
-                // The welcome comes first; anything else means the relay refused us.
-                while let Some(Ok(m)) = ws.next().await {
-                    match classify(m) {
-                        Ok(Some(Event::Control(ServerMsg::Welcome { .. }))) => return Ok(ws),
-                        Ok(Some(Event::Closed { code, reason })) => {
-                            bail!("relay closed the connection ({code:?}): {reason}")
-                        }
-                        _ => {}
-                    }
-                }
-            }
-            Err(e @ server::client::ClientError::Refused { .. }) => return Err(e.into()),
-            Err(e) if attempt + 1 >= retries => return Err(e).context(format!("after {retries} attempts")),
-            Err(e) => tracing::warn!("connecting to {}: {e}; retrying in {delay:?}", t.server),
-        }
-        attempt += 1;
-        if attempt >= retries {
-            bail!("could not connect to {} after {retries} attempts", t.server);
-        }
-        tokio::time::sleep(delay).await;
-        delay = (delay * 2).min(Duration::from_secs(5));
-    }
-}
-
 /// Sends everything `rx` yields; on a lost connection reconnects, re-sends the
 /// header, asks the producer for an I-frame and skips P-frames until one comes.
 pub async fn publish(
@@ -310,7 +300,7 @@ pub async fn publish(
     let mut st = SendStats::default();
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("connecting to {}", t.server));
-    let mut ws = connect_with_backoff(&t, retries).await?;
+    let mut ws = client::join(&t, retries).await?.0;
     let mut header: Option<Vec<u8>> = None;
     let mut need_intra = false;
     loop {
@@ -392,7 +382,7 @@ async fn reconnect(
     keyframe: &AtomicBool,
     need_intra: &mut bool,
 ) -> anyhow::Result<WsStream> {
-    let mut ws = connect_with_backoff(t, retries).await?;
+    let mut ws = client::join(t, retries).await?.0;
     st.reconnects += 1;
     if let Some(h) = header {
         ws.send(Message::binary(h.clone())).await.context("re-sending the stream header")?;

@@ -11,12 +11,41 @@ pub struct Args {
     /// Address to listen on. Without SALAM_SECRET only loopback addresses are allowed.
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: SocketAddr,
+    /// Also serve `/metrics`, `/rooms` and `/healthz` on this address (loopback
+    /// unless SALAM_ADMIN_TOKEN is set). With SALAM_SECRET set the public address
+    /// answers them only with `Authorization: Bearer $SALAM_ADMIN_TOKEN`.
+    #[arg(long, value_name = "ADDR")]
+    admin_addr: Option<SocketAddr>,
+    /// PEM certificate chain: serve TLS (wss://, https://) with it and --tls-key.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    tls_cert: Option<std::path::PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_key: Option<std::path::PathBuf>,
     /// Largest websocket message accepted, bytes (larger: close 1009).
     #[arg(long, default_value_t = 64 * 1024)]
     max_message_bytes: usize,
     /// Packets per second one publisher may send (more: close 1008).
     #[arg(long, default_value_t = 200)]
     max_packets_per_sec: u32,
+    /// Control (text) messages per second one connection may send (more: close 1008).
+    #[arg(long, default_value_t = 20)]
+    max_text_per_sec: u32,
+    /// Bytes per second one publisher may send, sustained (more: close 1008).
+    #[arg(long, default_value_t = 64 * 1024)]
+    max_publish_bytes_per_sec: u32,
+    /// Bytes a publisher may send at once above that rate (a texture keyframe).
+    #[arg(long, default_value_t = 2 * 1024 * 1024)]
+    publish_burst_bytes: u32,
+    /// Open connections in total (the next upgrade: HTTP 503).
+    #[arg(long, default_value_t = 16_384)]
+    max_connections: usize,
+    /// Open connections per client IP address (the next: HTTP 429).
+    #[arg(long, default_value_t = 128)]
+    max_connections_per_addr: usize,
+    /// Open connections per token (the next: HTTP 429).
+    #[arg(long, default_value_t = 64)]
+    max_connections_per_token: usize,
     /// Participants per room (the next one: close 1013).
     #[arg(long, default_value_t = 4096)]
     max_participants: usize,
@@ -50,6 +79,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let secret = std::env::var("SALAM_SECRET").ok().filter(|s| !s.is_empty()).map(String::into_bytes);
     server::check_bind(args.addr, secret.as_deref())?;
+    let admin_token = std::env::var("SALAM_ADMIN_TOKEN").ok().filter(|s| !s.is_empty());
+    if let Some(a) = args.admin_addr {
+        server::app::check_admin_bind(a, admin_token.as_deref())?;
+    }
     let limits = server::Limits {
         max_message_bytes: args.max_message_bytes,
         max_packets_per_sec: args.max_packets_per_sec,
@@ -57,7 +90,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_rooms: args.max_rooms,
         idle_timeout: Duration::from_secs_f64(args.idle_timeout),
         viewer_queue: args.queue.max(2),
+        max_text_per_sec: args.max_text_per_sec,
+        max_publish_bytes_per_sec: args.max_publish_bytes_per_sec,
+        publish_burst_bytes: args.publish_burst_bytes,
+        max_connections: args.max_connections,
+        max_connections_per_addr: args.max_connections_per_addr,
+        max_connections_per_token: args.max_connections_per_token,
+        max_token_lifetime: Duration::from_secs(crate::cmd::token::max_lifetime()?),
         ..server::Limits::default()
+    };
+    // Before anything listens: a bad certificate is an error at start.
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(c), Some(k)) => Some(server::tls::server_config(c, k)?),
+        _ => None,
     };
     if secret.is_none() {
         tracing::warn!("no SALAM_SECRET: serving open (no tokens), loopback only");
@@ -66,6 +111,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         limits,
         secret,
         allowed_origins: args.allow_origin,
+        admin_token,
+        fault_hook: None,
     }));
     let mut rt = tokio::runtime::Builder::new_multi_thread();
     if let Some(n) = args.threads {
@@ -82,10 +129,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("binding {}", args.addr))?;
         let local = listener.local_addr()?;
-        // One stdout line a script (or `salam bench relay`) can wait for.
-        println!("listening on http://{local}");
+        let admin = match args.admin_addr {
+            None => None,
+            Some(a) => Some(tokio::net::TcpListener::bind(a).await.with_context(|| format!("binding {a}"))?),
+        };
+        // One stdout line a script (or `salam bench relay`) can wait for; the admin one after it.
+        let scheme = if tls.is_some() { "https" } else { "http" };
+        println!("listening on {scheme}://{local}");
+        let admin = match admin {
+            None => None,
+            Some(l) => {
+                println!("admin on http://{}", l.local_addr()?);
+                Some(tokio::spawn(server::app::serve_admin(l, relay.clone())))
+            }
+        };
         std::io::stdout().flush()?;
-        server::serve(listener, relay, shutdown_signal()).await?;
+        match tls {
+            Some(tls) => server::serve_tls(listener, tls, relay, shutdown_signal()).await?,
+            None => server::serve(listener, relay, shutdown_signal()).await?,
+        }
+        if let Some(a) = admin {
+            a.await.context("admin listener")??;
+        }
         eprintln!("salam serve: shut down");
         Ok(())
     })

@@ -3,11 +3,10 @@
 //! statistics, and with `--out` render the frames when the streams end.
 
 use anyhow::Context;
-use fap::codec::Decoder;
-use fap::packet::{Packet, StreamHeader};
+use client::{Event, Follower, classify, connect, control_message};
+use fap::packet::Packet;
 use fap::{FcpSet, NUM_FCP, Tracks};
 use futures_util::{SinkExt, StreamExt};
-use server::client::{Event, classify, connect, control_message};
 use server::control::{ClientMsg, ConnId, ServerMsg, StreamInfo};
 use server::token::Role;
 use std::collections::BTreeMap;
@@ -35,19 +34,31 @@ pub struct Args {
 struct Followed {
     info: StreamInfo,
     dir: PathBuf,
-    header: Option<StreamHeader>,
-    decoder: Option<Decoder>,
+    /// Decoding and resync at an I-frame (`client::Follower`).
+    follow: Follower,
     frames: Vec<FcpSet>,
     lost: Vec<bool>,
-    waiting_intra: bool,
-    ended: bool,
     dirty: bool,
-    resyncs: u64,
+    /// Frames in decoded.json as last written.
+    written: usize,
     packets: u64,
     bytes: u64,
     win_packets: u64,
     win_bytes: u64,
     win_latency_ms: Vec<f64>,
+}
+
+/// Streams up to this many frames (a minute at 25 fps) get decoded.json
+/// rewritten every second.
+const REWRITE_EVERY_TICK: usize = 1500;
+
+/// Whether the once-a-second tick rewrites a decoded.json that holds `written`
+/// frames now that `len` are decoded. Past [`REWRITE_EVERY_TICK`] frames only
+/// once the stream has grown by half: the sizes written then grow
+/// geometrically, so a call's rewrites cost a constant times its final file
+/// (a rewrite every second would be quadratic in the call's length).
+fn rewrite_due(len: usize, written: usize) -> bool {
+    len > written && (len <= REWRITE_EVERY_TICK || len >= written + written / 2)
 }
 
 fn dir_name(info: &StreamInfo) -> String {
@@ -64,20 +75,25 @@ impl Followed {
         Self {
             dir: root.join(dir_name(&info)),
             info,
-            header: None,
-            decoder: None,
+            follow: Follower::default(),
             frames: Vec::new(),
             lost: Vec::new(),
-            waiting_intra: false,
-            ended: false,
             dirty: false,
-            resyncs: 0,
+            written: 0,
             packets: 0,
             bytes: 0,
             win_packets: 0,
             win_bytes: 0,
             win_latency_ms: Vec::new(),
         }
+    }
+
+    /// Rewrites decoded.json if it is due ([`rewrite_due`]), or at once with `now`.
+    fn write_if_due(&mut self, now: bool) -> anyhow::Result<()> {
+        if now || rewrite_due(self.frames.len(), self.written) {
+            self.write()?;
+        }
+        Ok(())
     }
 
     /// Writes decoded.json atomically (tmp + rename) so a reader never sees half a file.
@@ -87,7 +103,7 @@ impl Followed {
         }
         std::fs::create_dir_all(&self.dir)
             .with_context(|| format!("{}: cannot create", self.dir.display()))?;
-        let fps = self.header.as_ref().map_or(25.0, |h| f64::from(h.fps));
+        let fps = self.follow.header().map_or(25.0, |h| f64::from(h.fps));
         let any_lost = self.lost.iter().any(|&l| l);
         let t = Tracks {
             fps,
@@ -100,6 +116,7 @@ impl Followed {
         std::fs::write(&tmp, t.to_json()).with_context(|| format!("{}: cannot write", tmp.display()))?;
         std::fs::rename(&tmp, &path).with_context(|| format!("{}: cannot write", path.display()))?;
         self.dirty = false;
+        self.written = self.frames.len();
         Ok(())
     }
 
@@ -109,75 +126,17 @@ impl Followed {
         self.bytes += raw_len as u64;
         self.win_packets += 1;
         self.win_bytes += raw_len as u64;
-        match p {
-            Packet::Header(h) => {
-                self.decoder = match Decoder::new(&h) {
-                    Ok(d) => Some(d),
-                    Err(e) => {
-                        tracing::warn!("stream {}: unusable header: {e}", self.info.id);
-                        None
-                    }
-                };
-                self.header = Some(h);
-                self.waiting_intra = false;
-                self.ended = false;
-                false
-            }
-            Packet::Frame(f) => {
-                if self.waiting_intra && !f.is_intra() {
-                    // Already asked: P packets cannot decode until the I-frame.
-                    return false;
-                }
-                let (seq, intra) = (f.seq, f.is_intra());
-                let r = self.decoder.as_mut().map(|d| d.decode(&f));
-                if intra && self.waiting_intra {
-                    self.resyncs += 1;
-                }
-                self.decoded(r, seq)
-            }
-            Packet::KeepAlive { seq, next } => {
-                let r = self.decoder.as_mut().map(|d| d.hold_until(seq, next));
-                self.decoded(r, seq)
-            }
-            Packet::Keyframe(_) => false,
-            Packet::End { seq, frames } => {
-                // The frames since the last packet held still to the end.
-                let r = self.decoder.as_mut().map(|d| d.hold_until(seq, frames));
-                self.ended = true;
-                self.decoded(r, seq)
-            }
+        let step = self.follow.packet(p);
+        if let (Some(h), Some(last)) = (self.follow.header(), step.frames.last()) {
+            let lat = super::send::now_us().saturating_sub(h.time_us(last.index)) as f64 / 1000.0;
+            self.win_latency_ms.push(lat);
         }
-    }
-
-    /// Takes what the decoder made of a packet; true when the publisher
-    /// should be asked for an I-frame.
-    fn decoded(
-        &mut self,
-        r: Option<Result<Vec<fap::codec::DecodedFrame>, fap::codec::CodecError>>,
-        seq: u8,
-    ) -> bool {
-        match r {
-            None => false,
-            Some(Ok(frames)) => {
-                self.waiting_intra = false;
-                if let (Some(h), Some(last)) = (&self.header, frames.last()) {
-                    let lat = super::send::now_us().saturating_sub(h.time_us(last.index)) as f64 / 1000.0;
-                    self.win_latency_ms.push(lat);
-                }
-                for d in frames {
-                    self.frames.push(d.fcps);
-                    self.lost.push(d.face_lost);
-                }
-                self.dirty = true;
-                false
-            }
-            Some(Err(e)) => {
-                // Packets were lost (the relay dropped them for us): wait for an I-frame.
-                tracing::warn!("stream {}: packet #{seq}: {e}; asking for an I-frame", self.info.id);
-                self.waiting_intra = true;
-                true
-            }
+        for d in &step.frames {
+            self.frames.push(d.fcps);
+            self.lost.push(d.face_lost);
         }
+        self.dirty |= !step.frames.is_empty();
+        step.ask_keyframe
     }
 
     fn stats_line(&mut self, t: f64) -> String {
@@ -192,7 +151,7 @@ impl Followed {
             self.win_packets,
             q(0.5),
             q(0.99),
-            self.resyncs,
+            self.follow.resyncs(),
             self.frames.len()
         );
         self.win_bytes = 0;
@@ -208,7 +167,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let streams = rt.block_on(follow(&args, &root))?;
     if args.out.is_some() {
         for s in streams.values() {
-            let Some(h) = &s.header else { continue };
+            let Some(h) = s.follow.header() else { continue };
             if s.frames.is_empty() {
                 continue;
             }
@@ -233,7 +192,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.info.name,
             s.packets,
             s.frames.len(),
-            s.resyncs,
+            s.follow.resyncs(),
             s.dir.join("decoded.json").display()
         );
     }
@@ -260,8 +219,8 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
             m = ws.next() => m,
             _ = tick.tick() => {
                 for s in streams.values_mut() {
-                    s.write()?;
-                    if args.stats && !s.ended {
+                    s.write_if_due(false)?;
+                    if args.stats && !s.follow.ended() {
                         println!("{}", s.stats_line(t0.elapsed().as_secs_f64()));
                     }
                 }
@@ -296,7 +255,7 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
             }
             Event::Control(ServerMsg::StreamEnded { stream }) => {
                 if let Some(s) = streams.get_mut(&stream) {
-                    s.ended = true;
+                    s.follow.end();
                 }
             }
             Event::Control(_) => {}
@@ -310,13 +269,13 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
                 }
             }
             Event::Closed { code, reason } => {
-                if streams.values().all(|s| s.ended) && !streams.is_empty() {
+                if streams.values().all(|s| s.follow.ended()) && !streams.is_empty() {
                     break Ok(());
                 }
                 break Err(anyhow::anyhow!("relay closed the connection ({code:?}): {reason}"));
             }
         }
-        if !streams.is_empty() && streams.values().all(|s| s.ended) {
+        if !streams.is_empty() && streams.values().all(|s| s.follow.ended()) {
             break Ok(());
         }
     };
@@ -331,4 +290,33 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
         eprintln!("salam view: no stream appeared in room {}", args.room.room);
     }
     Ok(streams)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rewrite_due;
+
+    #[test]
+    fn rewrites_cost_linear_in_the_call() {
+        // One hour at 25 fps, one tick a second.
+        let (mut written, mut frames_written) = (0usize, 0usize);
+        let mut writes = 0;
+        for t in 1..=3600 {
+            let len = 25 * t;
+            if rewrite_due(len, written) {
+                written = len;
+                frames_written += len;
+                writes += 1;
+            }
+        }
+        let last = 25 * 3600;
+        // Every tick for the first minute, then a growing interval; the final write happens at the end.
+        assert!(writes < 60 + 20, "{writes} rewrites");
+        assert!(
+            frames_written <= 1500 * 60 + 3 * last,
+            "{frames_written} frames rewritten for a {last}-frame call"
+        );
+        assert!(!rewrite_due(10, 10), "nothing new: no rewrite");
+        assert!(rewrite_due(10, 0));
+    }
 }

@@ -1,10 +1,17 @@
-//! The native websocket client of the relay: URL building, connecting, and
-//! classifying what the relay sends. Used by `salam send`/`view`, the
-//! integration tests and the load bench, so they all speak the same dialect.
+//! The native websocket client of the relay: URL building, connecting
+//! (`ws://`, or `wss://` with rustls), and classifying what the relay sends;
+//! and the load generator behind `salam bench relay` ([`loadgen`]). Used by
+//! `salam send`/`view`, the demo, the relay's integration tests and the bench,
+//! so they all speak the same dialect — and the relay library holds no client code.
 
-use crate::control::{ConnId, ServerMsg, split_packet};
-use crate::token::Role;
+pub mod follow;
+pub mod loadgen;
+
+pub use follow::{Follower, Step};
+
 use fap::packet::Packet;
+use server::control::{ConnId, ServerMsg, split_packet};
+use server::token::Role;
 use thiserror::Error;
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
@@ -17,9 +24,12 @@ pub type WsStream = WebSocketStream<MaybeTlsStream<TcpStream>>;
 /// Why the client could not connect or understand the relay.
 #[derive(Debug, Error)]
 pub enum ClientError {
-    /// The server URL is not `ws://HOST:PORT` (or `http://`).
-    #[error("server URL {0:?}: expected ws://HOST:PORT")]
+    /// The server URL is not `ws://HOST:PORT` or `wss://HOST:PORT` (or `http(s)://`).
+    #[error("server URL {0:?}: expected ws://HOST:PORT or wss://HOST:PORT")]
     Url(String),
+    /// The TLS roots for `wss://` could not be loaded.
+    #[error("{0}")]
+    Tls(#[from] server::tls::TlsError),
     /// The relay answered the upgrade with an HTTP error (bad token, bad room…).
     #[error("relay refused the connection: HTTP {status}: {body}")]
     Refused {
@@ -34,6 +44,24 @@ pub enum ClientError {
     /// A binary message without a stream id, or whose packet does not decode.
     #[error("relay sent a malformed packet: {0}")]
     BadPacket(String),
+    /// The relay closed the connection before its welcome (room full, shutdown…).
+    #[error("relay closed the connection ({code:?}): {reason}")]
+    Closed {
+        /// Close code, if any.
+        code: Option<u16>,
+        /// Close reason.
+        reason: String,
+    },
+    /// Every attempt of [`join`] failed.
+    #[error("could not connect to {server} after {attempts} attempts: {last}")]
+    GaveUp {
+        /// The relay.
+        server: String,
+        /// Attempts made.
+        attempts: u32,
+        /// The last attempt's error.
+        last: Box<ClientError>,
+    },
     /// A text message outside the control vocabulary.
     #[error("relay sent an unknown control message: {0}")]
     BadControl(String),
@@ -52,6 +80,9 @@ pub struct Target {
     pub role: Option<Role>,
     /// Display name.
     pub name: Option<String>,
+    /// PEM file of the CA (or the self-signed certificate) a `wss://` relay's
+    /// certificate must chain to; without it, the system's root store.
+    pub ca: Option<std::path::PathBuf>,
 }
 
 fn query_escape(s: &str) -> String {
@@ -67,11 +98,14 @@ fn query_escape(s: &str) -> String {
 }
 
 impl Target {
-    /// The websocket URL: `ws://HOST:PORT/ws/ROOM?role=…&token=…&name=…`.
+    /// The websocket URL: `ws://HOST:PORT/ws/ROOM?role=…&name=…`. The token
+    /// is not in it (proxies log URLs): [`connect`] sends it as `Authorization: Bearer`.
     pub fn url(&self) -> Result<String, ClientError> {
         let base = self.server.trim_end_matches('/');
         let base = if let Some(rest) = base.strip_prefix("http://") {
             format!("ws://{rest}")
+        } else if let Some(rest) = base.strip_prefix("https://") {
+            format!("wss://{rest}")
         } else if base.starts_with("ws://") || base.starts_with("wss://") {
             base.to_string()
         } else {
@@ -80,9 +114,6 @@ impl Target {
         let mut q = Vec::new();
         if let Some(r) = self.role {
             q.push(format!("role={}", r.as_str()));
-        }
-        if let Some(t) = &self.token {
-            q.push(format!("token={}", query_escape(t)));
         }
         if let Some(n) = &self.name {
             q.push(format!("name={}", query_escape(n)));
@@ -97,14 +128,29 @@ pub fn client_config() -> WebSocketConfig {
     WebSocketConfig::default().read_buffer_size(8 * 1024).write_buffer_size(0)
 }
 
-/// Connects to the relay.
+/// Connects to the relay: the token in an `Authorization: Bearer` header,
+/// TLS for `wss://` (roots from [`Target::ca`] or the system store).
 pub async fn connect(t: &Target) -> Result<WsStream, ClientError> {
-    connect_url(&t.url()?).await
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let url = t.url()?;
+    let mut req = url.as_str().into_client_request()?;
+    if let Some(tok) = &t.token {
+        let value = format!("Bearer {tok}")
+            .parse()
+            .map_err(|_| ClientError::Url("token is not header-safe".into()))?;
+        req.headers_mut().insert(tungstenite::http::header::AUTHORIZATION, value);
+    }
+    let tls = if url.starts_with("wss://") {
+        Some(tokio_tungstenite::Connector::Rustls(server::tls::client_config(t.ca.as_deref())?))
+    } else {
+        None
+    };
+    refusal(tokio_tungstenite::connect_async_tls_with_config(req, Some(client_config()), true, tls).await)
 }
 
-/// Connects to a full websocket URL, turning HTTP refusals into [`ClientError::Refused`].
-pub async fn connect_url(url: &str) -> Result<WsStream, ClientError> {
-    match tokio_tungstenite::connect_async_with_config(url, Some(client_config()), true).await {
+/// Turns HTTP refusals of the upgrade into [`ClientError::Refused`].
+fn refusal<R>(r: Result<(WsStream, R), tungstenite::Error>) -> Result<WsStream, ClientError> {
+    match r {
         Ok((ws, _)) => Ok(ws),
         Err(tungstenite::Error::Http(resp)) => Err(ClientError::Refused {
             status: resp.status().as_u16(),
@@ -182,6 +228,56 @@ pub async fn next_event(ws: &mut WsStream, limit: std::time::Duration) -> Result
 }
 
 /// A control message as a websocket text message.
-pub fn control_message(c: &crate::control::ClientMsg) -> Message {
+pub fn control_message(c: &server::control::ClientMsg) -> Message {
     Message::text(serde_json::to_string(c).unwrap_or_default())
+}
+
+/// First wait between attempts of [`join`]; it doubles up to [`MAX_BACKOFF`].
+pub const FIRST_BACKOFF: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// Longest wait between attempts of [`join`].
+pub const MAX_BACKOFF: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Connects and waits for the relay's `welcome`, retrying with exponential
+/// backoff (network errors, a relay that is restarting) up to `attempts`
+/// times. An HTTP refusal (bad token, full relay) or a close before the
+/// welcome is final at once: retrying would not change the answer.
+pub async fn join(t: &Target, attempts: u32) -> Result<(WsStream, ServerMsg), ClientError> {
+    use futures_util::StreamExt;
+    let mut delay = FIRST_BACKOFF;
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        let last = match connect(t).await {
+            Ok(mut ws) => loop {
+                match ws.next().await {
+                    Some(Ok(m)) => match classify(m)? {
+                        Some(Event::Control(w @ ServerMsg::Welcome { .. })) => return Ok((ws, w)),
+                        Some(Event::Closed { code, reason }) => {
+                            return Err(ClientError::Closed { code, reason });
+                        }
+                        _ => {}
+                    },
+                    Some(Err(e)) => break ClientError::Ws(e),
+                    None => {
+                        break ClientError::Closed { code: None, reason: "eof before the welcome".into() };
+                    }
+                }
+            },
+            Err(e @ (ClientError::Refused { .. } | ClientError::Url(_) | ClientError::Tls(_))) => {
+                return Err(e);
+            }
+            Err(e) => e,
+        };
+        if attempt >= attempts.max(1) {
+            return Err(ClientError::GaveUp {
+                server: t.server.clone(),
+                attempts: attempt,
+                last: Box::new(last),
+            });
+        }
+        tracing::warn!("connecting to {}: {last}; retrying in {delay:?}", t.server);
+        tokio::time::sleep(delay).await;
+        delay = (delay * 2).min(MAX_BACKOFF);
+    }
 }
