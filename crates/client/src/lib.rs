@@ -3,15 +3,17 @@
 //! and the load generator behind `salam bench relay` ([`loadgen`]). Used by
 //! `salam send`/`view`, the demo, the relay's integration tests and the bench,
 //! so they all speak the same dialect — and the relay library holds no client code.
+//! The wire vocabulary comes from `relay-proto`, so this crate does not link the relay.
 
 pub mod follow;
 pub mod loadgen;
+pub mod tls;
 
 pub use follow::{Follower, Step};
 
 use fap::packet::Packet;
-use server::control::{ConnId, ServerMsg, split_packet};
-use server::token::Role;
+use relay_proto::Role;
+use relay_proto::control::{ConnId, ServerMsg, split_packet};
 use thiserror::Error;
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
@@ -29,7 +31,7 @@ pub enum ClientError {
     Url(String),
     /// The TLS roots for `wss://` could not be loaded.
     #[error("{0}")]
-    Tls(#[from] server::tls::TlsError),
+    Tls(#[from] tls::TlsError),
     /// The relay answered the upgrade with an HTTP error (bad token, bad room…).
     #[error("relay refused the connection: HTTP {status}: {body}")]
     Refused {
@@ -141,7 +143,7 @@ pub async fn connect(t: &Target) -> Result<WsStream, ClientError> {
         req.headers_mut().insert(tungstenite::http::header::AUTHORIZATION, value);
     }
     let tls = if url.starts_with("wss://") {
-        Some(tokio_tungstenite::Connector::Rustls(server::tls::client_config(t.ca.as_deref())?))
+        Some(tokio_tungstenite::Connector::Rustls(tls::client_config(t.ca.as_deref())?))
     } else {
         None
     };
@@ -228,7 +230,7 @@ pub async fn next_event(ws: &mut WsStream, limit: std::time::Duration) -> Result
 }
 
 /// A control message as a websocket text message.
-pub fn control_message(c: &server::control::ClientMsg) -> Message {
+pub fn control_message(c: &relay_proto::control::ClientMsg) -> Message {
     Message::text(serde_json::to_string(c).unwrap_or_default())
 }
 

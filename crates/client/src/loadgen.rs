@@ -5,8 +5,8 @@
 use crate::{ClientError, Target, WsStream, connect};
 use fap::packet::{FramePacket, Packet, Start, StreamHeader};
 use futures_util::{SinkExt, StreamExt};
-use server::control::split_packet;
-use server::token::Role;
+use relay_proto::Role;
+use relay_proto::control::split_packet;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
@@ -135,6 +135,12 @@ pub async fn http_get(addr: &str, path: &str) -> std::io::Result<String> {
     s.read_to_end(&mut buf).await?;
     let text = String::from_utf8_lossy(&buf).to_string();
     Ok(text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default())
+}
+
+/// The value of an unlabelled sample `name` in Prometheus text; the client
+/// reads the relay's `/metrics` as text rather than linking the relay.
+fn sample(text: &str, name: &str) -> Option<f64> {
+    text.lines().find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.trim().parse().ok())
 }
 
 /// Upper bound (ms) of the relay-latency bucket holding quantile `q`, from Prometheus text.
@@ -464,7 +470,7 @@ pub async fn run(
         let metrics = http_get(addr, "/metrics")
             .await
             .map_err(|e| BenchError::Metrics(format!("http://{addr}/metrics"), e))?;
-        r.server_drops += server::metrics::sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
+        r.server_drops += sample(&metrics, "salam_drops_total").unwrap_or(f64::NAN) as u64;
         r.relay_p50_ms = r.relay_p50_ms.max(histogram_quantile_ms(&metrics, 0.5));
         r.relay_p99_ms = r.relay_p99_ms.max(histogram_quantile_ms(&metrics, 0.99));
     }
@@ -493,5 +499,14 @@ mod tests {
         let t = m.render(0, 0);
         assert_eq!(super::histogram_quantile_ms(&t, 0.5), 0.1);
         assert_eq!(super::histogram_quantile_ms(&t, 0.99), 5.0);
+    }
+
+    #[test]
+    fn sample_reads_the_relay_text() {
+        let m = server::metrics::Metrics::default();
+        let t = m.render(0, 0);
+        assert_eq!(super::sample(&t, "salam_drops_total"), Some(0.0));
+        assert_eq!(super::sample("salam_drops_total 7\n", "salam_drops_total"), Some(7.0));
+        assert_eq!(super::sample("salam_drops_total_x 7\n", "salam_drops_total"), None);
     }
 }

@@ -7,8 +7,8 @@
 //! * [`room`] — fan-out, late-join replay and the lagging-viewer policy.
 //! * [`admission`] — connection caps (total, per address, per token) before the upgrade.
 //! * [`conn`] — one websocket: rules, limits, reader and writer tasks.
-//! * [`control`] — the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
-//! * [`tls`] — rustls for `serve --tls-cert/--tls-key`, and the client config `wss://` clients use.
+//! * [`control`] — re-export of `relay_proto::control`, the JSON control vocabulary and binary framing (`proto/CONTROL.md`).
+//! * [`tls`] — rustls for `serve --tls-cert/--tls-key`.
 //! * [`token`] — HMAC-SHA256 room tokens.
 //! * [`metrics`] — Prometheus counters and the latency histogram.
 //! * [`web`] — the embedded browser receiver (`/`, `/room/{room}`, `/web/…`) and the Origin rule.
@@ -18,7 +18,7 @@ pub mod app;
 pub mod cluster;
 pub mod config;
 pub mod conn;
-pub mod control;
+pub use relay_proto::control;
 pub mod metrics;
 pub mod relay;
 pub mod room;

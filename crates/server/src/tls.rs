@@ -1,6 +1,6 @@
-//! TLS for the relay (`salam serve --tls-cert --tls-key`) and its native
-//! clients (`wss://`, roots from the system store or `--ca FILE`), on rustls
-//! with the ring provider (the one the NATS client already links).
+//! TLS for the relay (`salam serve --tls-cert --tls-key`), on rustls with the
+//! ring provider (the one the NATS client already links). The client half
+//! (`wss://` roots) is `client::tls`.
 
 use axum::serve::Listener;
 use rustls_pki_types::pem::PemObject;
@@ -70,37 +70,6 @@ pub fn server_config(cert: &Path, key: &Path) -> Result<Arc<rustls::ServerConfig
         .with_safe_default_protocol_versions()?
         .with_no_client_auth()
         .with_single_cert(chain, key)?;
-    Ok(Arc::new(config))
-}
-
-/// A client TLS configuration trusting `ca` (a PEM file, e.g. a self-signed
-/// relay's certificate) or, without it, the system's root store.
-pub fn client_config(ca: Option<&Path>) -> Result<Arc<rustls::ClientConfig>, TlsError> {
-    let mut roots = rustls::RootCertStore::empty();
-    match ca {
-        Some(path) => {
-            for c in certs(path)? {
-                roots.add(c)?;
-            }
-        }
-        None => {
-            let found = rustls_native_certs::load_native_certs();
-            for c in found.certs {
-                // A broken system root must not stop the others from working.
-                let _ = roots.add(c);
-            }
-            if roots.is_empty() {
-                return Err(TlsError::Pem {
-                    path: "system root store".into(),
-                    msg: "no usable root certificate (give the relay's CA with --ca FILE)".into(),
-                });
-            }
-        }
-    }
-    let config = rustls::ClientConfig::builder_with_provider(provider())
-        .with_safe_default_protocol_versions()?
-        .with_root_certificates(roots)
-        .with_no_client_auth();
     Ok(Arc::new(config))
 }
 

@@ -22,36 +22,8 @@ pub const DEFAULT_MAX_LIFETIME_S: u64 = 24 * 3600;
 /// maximum-lifetime token may show.
 const SKEW_S: u64 = 60;
 
-/// What a connection may do in its room.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Role {
-    /// May publish one stream and view the others (a call participant).
-    Publish,
-    /// May only view.
-    View,
-}
-
-impl Role {
-    /// The lower-case name used in tokens, URLs and control messages.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Role::Publish => "publish",
-            Role::View => "view",
-        }
-    }
-}
-
-impl std::str::FromStr for Role {
-    type Err = TokenError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "publish" => Ok(Role::Publish),
-            "view" => Ok(Role::View),
-            other => Err(TokenError::Role(other.to_string())),
-        }
-    }
-}
+/// Roles are part of the wire vocabulary; re-exported so token users need one import.
+pub use relay_proto::Role;
 
 /// The signed statement inside a token.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -85,9 +57,6 @@ pub enum TokenError {
     /// Expires further ahead than the relay's maximum lifetime.
     #[error("token lifetime exceeds the relay's maximum of {0} s")]
     TooLong(u64),
-    /// Unknown role name.
-    #[error("unknown role {0:?} (expected publish or view)")]
-    Role(String),
     /// An empty secret would make every token forgeable.
     #[error("the secret is empty")]
     EmptySecret,

@@ -88,6 +88,6 @@ fn bad_pem_files_are_one_line_errors() {
     let e = server::tls::server_config(&cert, &cert).unwrap_err().to_string();
     assert!(e.contains("cert.pem") && e.contains("private key"), "{e}");
     let e =
-        server::tls::client_config(Some(std::path::Path::new("/nonexistent.pem"))).unwrap_err().to_string();
+        client::tls::client_config(Some(std::path::Path::new("/nonexistent.pem"))).unwrap_err().to_string();
     assert!(e.contains("/nonexistent.pem") && !e.contains('\n'), "{e}");
 }

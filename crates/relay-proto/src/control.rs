@@ -2,7 +2,7 @@
 //! relayed packets, shared by the relay and its native clients. The normative
 //! description is `proto/CONTROL.md`; keep the two in step.
 
-use crate::token::Role;
+use crate::role::Role;
 use serde::{Deserialize, Serialize};
 
 /// Identifies a participant and, for publishers, its one stream.
