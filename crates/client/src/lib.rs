@@ -1,12 +1,14 @@
 //! The native websocket client of the relay: URL building, connecting
 //! (`ws://`, or `wss://` with rustls), and classifying what the relay sends;
-//! and the load generator behind `salam bench relay` ([`loadgen`]). Used by
-//! `salam send`/`view`, the demo, the relay's integration tests and the bench,
+//! following a stream ([`follow`]) and publishing one through reconnects
+//! ([`publish`]); and the load generator behind `salam bench relay`
+//! ([`loadgen`]). Used by `salam send`/`view`, the demo, the relay's integration tests and the bench,
 //! so they all speak the same dialect — and the relay library holds no client code.
 //! The wire vocabulary comes from `relay-proto`, so this crate does not link the relay.
 
 pub mod follow;
 pub mod loadgen;
+pub mod publish;
 pub mod tls;
 
 pub use follow::{Follower, Step};

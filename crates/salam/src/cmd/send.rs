@@ -1,22 +1,16 @@
 //! `salam send`: publish a stream to a relay room — tracked and encoded live
 //! from a sequence (folder, .y4m or `-` for y4m on stdin), or replayed from a
-//! recorded `.salam` file. Reconnects with backoff and resumes at an I-frame;
-//! honours the relay's keyframe requests (live input).
+//! recorded `.salam` file. Reconnecting with backoff and resuming at an I-frame
+//! is `client::publish`; live input honours the relay's keyframe requests.
 
 use anyhow::{Context, bail};
-use client::{Event, Target, WsStream, classify};
+use client::publish::{PublishError, PublishStats, Publisher};
 use fap::packet::Packet;
-use futures_util::{SinkExt, StreamExt};
-use server::control::ServerMsg;
 use server::token::Role;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
-use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::protocol::CloseFrame;
-use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 
 /// Arguments of `salam send`.
 #[derive(clap::Args)]
@@ -102,10 +96,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let target = args.room.target(Role::Publish);
     target.url()?;
-    let keyframe = Arc::new(AtomicBool::new(false));
+    let (server, room) = (target.server.clone(), target.room.clone());
+    let publisher = Publisher::new(target, args.retries);
     let (tx, rx) = mpsc::channel::<Packet>(64);
-    let kf = keyframe.clone();
-    let retries = args.retries;
+    let kf = publisher.keyframe();
     // The input is checked (opened, first frame read, initial points loaded)
     // before any connection attempt: a missing file is one line at once, not
     // after the connection's retries.
@@ -125,7 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("the input ended before its first frame");
     }
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
-    let sent = rt.block_on(publish(target, rx, keyframe, retries));
+    let sent = rt.block_on(publish(&publisher, rx, &server, &room));
     // The producer stops on its own once the receiver is gone.
     let produced = producer.join().map_err(|_| anyhow::anyhow!("the tracking thread panicked"))?;
     let stats = sent?;
@@ -273,121 +267,21 @@ fn live(
     Ok(())
 }
 
-/// What a publishing run did.
-#[derive(Debug, Default)]
-pub struct SendStats {
-    /// Packets sent (all connections).
-    pub packets: u64,
-    /// Bytes sent.
-    pub bytes: u64,
-    /// Reconnections after a lost connection.
-    pub reconnects: u32,
-    /// P-frames not sent while waiting for an I-frame after a reconnect.
-    pub skipped: u64,
-    /// Wall time.
-    pub elapsed: Duration,
-}
-
-/// Sends everything `rx` yields; on a lost connection reconnects, re-sends the
-/// header, asks the producer for an I-frame and skips P-frames until one comes.
-pub async fn publish(
-    t: Target,
-    mut rx: mpsc::Receiver<Packet>,
-    keyframe: Arc<AtomicBool>,
-    retries: u32,
-) -> anyhow::Result<SendStats> {
-    let t0 = Instant::now();
-    let mut st = SendStats::default();
+/// Runs `publisher` with a spinner showing what has been sent.
+async fn publish(
+    publisher: &Publisher,
+    rx: mpsc::Receiver<Packet>,
+    server: &str,
+    room: &str,
+) -> Result<PublishStats, PublishError> {
     let bar = indicatif::ProgressBar::new_spinner();
-    bar.set_message(format!("connecting to {}", t.server));
-    let mut ws = client::join(&t, retries).await?.0;
-    let mut header: Option<Vec<u8>> = None;
-    let mut need_intra = false;
-    loop {
-        let item = tokio::select! {
-            p = rx.recv() => Some(p),
-            msg = ws.next() => {
-                match msg.map(|m| m.map(classify)) {
-                    Some(Ok(Ok(Some(Event::Control(ServerMsg::KeyframeRequest { .. }))))) => {
-                        keyframe.store(true, Ordering::Relaxed);
-                        None
-                    }
-                    Some(Ok(Ok(Some(Event::Closed { code, reason })))) => {
-                        if code == Some(1008) || code == Some(1007) || code == Some(1009) {
-                            bail!("relay closed the connection ({code:?}): {reason}");
-                        }
-                        tracing::warn!("relay closed ({code:?}: {reason}); reconnecting");
-                        ws = reconnect(&t, retries, &header, &mut st, &keyframe, &mut need_intra).await?;
-                        None
-                    }
-                    Some(Ok(_)) => None,
-                    Some(Err(_)) | None => {
-                        ws = reconnect(&t, retries, &header, &mut st, &keyframe, &mut need_intra).await?;
-                        None
-                    }
-                }
-            }
-        };
-        let Some(p) = item else { continue };
-        let Some(p) = p else { break };
-        match &p {
-            Packet::Header(_) => {
-                header = Some(p.encode());
-                need_intra = false;
-            }
-            Packet::Frame(f) => {
-                if need_intra && !f.is_intra() {
-                    st.skipped += 1;
-                    continue;
-                }
-                need_intra = false;
-            }
-            // Useless to a receiver until the I-frame.
-            Packet::KeepAlive { .. } if need_intra => continue,
-            _ => {}
-        }
-        let bytes = p.encode();
-        let is_end = matches!(p, Packet::End { .. });
-        while let Err(e) = ws.send(Message::binary(bytes.clone())).await {
-            tracing::warn!("send failed: {e}; reconnecting");
-            ws = reconnect(&t, retries, &header, &mut st, &keyframe, &mut need_intra).await?;
-            if matches!(p, Packet::Frame(ref f) if !f.is_intra()) {
-                st.skipped += 1;
-                break;
-            }
-        }
-        st.packets += 1;
-        st.bytes += bytes.len() as u64;
-        bar.set_message(format!("{} packets, {} bytes sent to room {}", st.packets, st.bytes, t.room));
-        bar.tick();
-        if is_end {
-            break;
-        }
-    }
-    let _ = ws.close(Some(CloseFrame { code: CloseCode::Normal, reason: "stream ended".into() })).await;
-    // Read until the relay acknowledges the close so the last packets are not reset away.
-    let _ =
-        tokio::time::timeout(Duration::from_secs(2), async { while let Some(Ok(_)) = ws.next().await {} })
-            .await;
+    bar.set_message(format!("connecting to {server}"));
+    let sent = publisher
+        .run(rx, |st| {
+            bar.set_message(format!("{} packets, {} bytes sent to room {room}", st.packets, st.bytes));
+            bar.tick();
+        })
+        .await;
     bar.finish_and_clear();
-    st.elapsed = t0.elapsed();
-    Ok(st)
-}
-
-async fn reconnect(
-    t: &Target,
-    retries: u32,
-    header: &Option<Vec<u8>>,
-    st: &mut SendStats,
-    keyframe: &AtomicBool,
-    need_intra: &mut bool,
-) -> anyhow::Result<WsStream> {
-    let mut ws = client::join(t, retries).await?.0;
-    st.reconnects += 1;
-    if let Some(h) = header {
-        ws.send(Message::binary(h.clone())).await.context("re-sending the stream header")?;
-    }
-    keyframe.store(true, Ordering::Relaxed);
-    *need_intra = true;
-    Ok(ws)
+    sent
 }

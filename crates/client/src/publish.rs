@@ -1,0 +1,170 @@
+//! Publishing one stream through a relay that may drop the connection: on a
+//! reconnect the stream header is sent again and P-frames are skipped until
+//! the next I-frame, so viewers never get a P-frame they cannot decode.
+
+use crate::{ClientError, Event, Target, WsStream, classify, join};
+use fap::packet::Packet;
+use futures_util::{SinkExt, StreamExt};
+use relay_proto::control::{ServerMsg, close};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use tokio::sync::mpsc;
+use tokio_tungstenite::tungstenite::protocol::CloseFrame;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
+use tokio_tungstenite::tungstenite::{self, Message};
+
+/// What a publishing run did.
+#[derive(Debug, Default, Clone)]
+pub struct PublishStats {
+    /// Packets sent (all connections).
+    pub packets: u64,
+    /// Bytes sent.
+    pub bytes: u64,
+    /// Reconnections after a lost connection.
+    pub reconnects: u32,
+    /// P-frames not sent while waiting for an I-frame after a reconnect.
+    pub skipped: u64,
+    /// Wall time.
+    pub elapsed: Duration,
+}
+
+/// Why publishing stopped before the stream's end.
+#[derive(Debug, Error)]
+pub enum PublishError {
+    /// Connecting (or reconnecting) failed, or the relay closed the
+    /// connection for a reason a retry would not fix (policy, bad data, too big).
+    #[error(transparent)]
+    Client(#[from] ClientError),
+    /// The stream header could not be sent again after a reconnect.
+    #[error("re-sending the stream header: {0}")]
+    Header(tungstenite::Error),
+}
+
+/// Sends a producer's packets to a relay room, surviving lost connections.
+/// The producer watches [`Publisher::keyframe`] and encodes an I-frame soon
+/// after it turns true (a relay request, or a reconnect).
+pub struct Publisher {
+    target: Target,
+    attempts: u32,
+    keyframe: Arc<AtomicBool>,
+}
+
+/// Close codes after which reconnecting would only be refused again.
+fn is_fatal(code: Option<u16>) -> bool {
+    matches!(code, Some(close::POLICY | close::INVALID_DATA | close::TOO_BIG))
+}
+
+impl Publisher {
+    /// A publisher to `target`, with `attempts` connection attempts (backoff
+    /// between them) each time it connects.
+    pub fn new(target: Target, attempts: u32) -> Self {
+        Publisher { target, attempts, keyframe: Arc::new(AtomicBool::new(false)) }
+    }
+
+    /// Set when the producer should encode an I-frame; the producer clears it.
+    pub fn keyframe(&self) -> Arc<AtomicBool> {
+        self.keyframe.clone()
+    }
+
+    /// Sends everything `rx` yields until an End packet or the channel closes;
+    /// `progress` sees the totals after every packet. On a lost connection it
+    /// reconnects, re-sends the header, asks for an I-frame and skips P-frames
+    /// (and keep-alives) until one comes.
+    pub async fn run(
+        &self,
+        mut rx: mpsc::Receiver<Packet>,
+        mut progress: impl FnMut(&PublishStats),
+    ) -> Result<PublishStats, PublishError> {
+        let t0 = Instant::now();
+        let mut st = PublishStats::default();
+        let mut ws = join(&self.target, self.attempts).await?.0;
+        let mut header: Option<Vec<u8>> = None;
+        let mut need_intra = false;
+        loop {
+            let item = tokio::select! {
+                p = rx.recv() => Some(p),
+                msg = ws.next() => {
+                    match msg.map(|m| m.map(classify)) {
+                        Some(Ok(Ok(Some(Event::Control(ServerMsg::KeyframeRequest { .. }))))) => {
+                            self.keyframe.store(true, Ordering::Relaxed);
+                            None
+                        }
+                        Some(Ok(Ok(Some(Event::Closed { code, reason })))) => {
+                            if is_fatal(code) {
+                                return Err(ClientError::Closed { code, reason }.into());
+                            }
+                            tracing::warn!("relay closed ({code:?}: {reason}); reconnecting");
+                            ws = self.reconnect(&header, &mut st, &mut need_intra).await?;
+                            None
+                        }
+                        Some(Ok(_)) => None,
+                        Some(Err(_)) | None => {
+                            ws = self.reconnect(&header, &mut st, &mut need_intra).await?;
+                            None
+                        }
+                    }
+                }
+            };
+            let Some(p) = item else { continue };
+            let Some(p) = p else { break };
+            match &p {
+                Packet::Header(_) => {
+                    header = Some(p.encode());
+                    need_intra = false;
+                }
+                Packet::Frame(f) => {
+                    if need_intra && !f.is_intra() {
+                        st.skipped += 1;
+                        continue;
+                    }
+                    need_intra = false;
+                }
+                // Useless to a receiver until the I-frame.
+                Packet::KeepAlive { .. } if need_intra => continue,
+                _ => {}
+            }
+            let bytes = p.encode();
+            let is_end = matches!(p, Packet::End { .. });
+            while let Err(e) = ws.send(Message::binary(bytes.clone())).await {
+                tracing::warn!("send failed: {e}; reconnecting");
+                ws = self.reconnect(&header, &mut st, &mut need_intra).await?;
+                if matches!(p, Packet::Frame(ref f) if !f.is_intra()) {
+                    st.skipped += 1;
+                    break;
+                }
+            }
+            st.packets += 1;
+            st.bytes += bytes.len() as u64;
+            progress(&st);
+            if is_end {
+                break;
+            }
+        }
+        let _ = ws.close(Some(CloseFrame { code: CloseCode::Normal, reason: "stream ended".into() })).await;
+        // Read until the relay acknowledges the close so the last packets are not reset away.
+        let _ = tokio::time::timeout(Duration::from_secs(2), async {
+            while let Some(Ok(_)) = ws.next().await {}
+        })
+        .await;
+        st.elapsed = t0.elapsed();
+        Ok(st)
+    }
+
+    async fn reconnect(
+        &self,
+        header: &Option<Vec<u8>>,
+        st: &mut PublishStats,
+        need_intra: &mut bool,
+    ) -> Result<WsStream, PublishError> {
+        let mut ws = join(&self.target, self.attempts).await?.0;
+        st.reconnects += 1;
+        if let Some(h) = header {
+            ws.send(Message::binary(h.clone())).await.map_err(PublishError::Header)?;
+        }
+        self.keyframe.store(true, Ordering::Relaxed);
+        *need_intra = true;
+        Ok(ws)
+    }
+}
