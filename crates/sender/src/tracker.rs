@@ -385,6 +385,9 @@ struct DefaultState {
     score_avg: Vec<f32>,
     /// The mouth's shape model ([`Params::mouth_model`]).
     mouth: Option<MouthModel>,
+    /// Both lips' frame-1 thickness (canonical px): the closed mouth's
+    /// distance from the upper lip's top to the lower lip's bottom.
+    lips: f32,
     /// Least canonical distance of the lower lip below the upper lip.
     lip_gap: f32,
     /// Most canonical distance of a lower lid below its neutral position.
@@ -602,6 +605,8 @@ impl DefaultState {
             })
             .collect();
         let k = anchors.len();
+        let lips =
+            (init[fcp(4)][1] - init[fcp(1)][1]).max(0.0) + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0);
         DefaultState {
             p,
             init: *init,
@@ -617,9 +622,8 @@ impl DefaultState {
             sigma,
             score_avg: vec![0.9; TRACKED.len()],
             mouth,
-            lip_gap: p.lip_gap
-                * ((init[fcp(4)][1] - init[fcp(1)][1]).max(0.0)
-                    + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)),
+            lips,
+            lip_gap: p.lip_gap * lips,
             lid_down: p.lid_down * d,
             corner_in: p.corner_spread_in * d * p.spread,
             close_step: p.close_step * d,
@@ -802,10 +806,7 @@ impl DefaultState {
         let sg_in = self.corner_in;
         // Where the lower lip sits with the mouth closed ([`Params::lower_up`]).
         let (closed, sg_up) = if TRACKED[k] == 2 && self.p.lower_up > 0.0 {
-            (
-                self.u[0][1] + self.lip_gap / self.p.lip_gap.max(1e-3),
-                self.p.lower_up * iod(&self.init).max(10.0),
-            )
+            (self.u[0][1] + self.lips, self.p.lower_up * iod(&self.init).max(10.0))
         } else {
             (f32::NEG_INFINITY, 1.0)
         };
