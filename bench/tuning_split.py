@@ -24,6 +24,7 @@ on both halves, so the held-out half is also unseen by the model.
 
 import argparse
 import concurrent.futures as cf
+import itertools
 import json
 import os
 import sys
@@ -78,13 +79,32 @@ def choose(args, ibug, regions, clips, grid, pool):
     params = {}
     best = objective(evaluate(args, ibug, regions, clips, params, pool))
     log = [f"defaults: {best:.3f}"]
-    for key, values in grid.items():
-        for v in values:
-            trial = dict(params, **{key: v})
+    if args.joint:
+        # Every combination: the grid's values can help only together
+        # (coordinate descent would reject each alone).
+        keys = list(grid)
+        for combo in itertools.product(*(grid[k] for k in keys)):
+            trial = dict(zip(keys, combo))
             o = objective(evaluate(args, ibug, regions, clips, trial, pool))
-            log.append(f"{key}={v}: {o:.3f}")
+            log.append(f"{json.dumps(trial)}: {o:.3f}")
             if o < best - 1e-9:
                 best, params = o, trial
+        return params, log
+    for n in range(args.passes):
+        before = dict(params)
+        if n:
+            log.append(f"pass {n + 1}")
+        for key, values in grid.items():
+            for v in values:
+                if params.get(key) == v:
+                    continue
+                trial = dict(params, **{key: v})
+                o = objective(evaluate(args, ibug, regions, clips, trial, pool))
+                log.append(f"{key}={v}: {o:.3f}")
+                if o < best - 1e-9:
+                    best, params = o, trial
+        if params == before:
+            break
     return params, log
 
 
@@ -104,6 +124,10 @@ def main():
     ap.add_argument("--data", default=os.path.join(ct.ROOT, "..", "shared", "data"))
     ap.add_argument("--bin", default=os.path.join(ct.ROOT, "target", "release", "salam"))
     ap.add_argument("--grid", required=True, help='JSON: {"param": [values, ...], ...}')
+    ap.add_argument("--joint", action="store_true",
+                    help="search every combination of the grid's values instead of one key at a time")
+    ap.add_argument("--passes", type=int, default=1,
+                    help="coordinate-descent passes over the grid (stops early when a pass changes nothing)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--train-mouth-model", action="store_true",
                     help="train the mouth's shape model on the tuning half's references")

@@ -153,11 +153,13 @@ pub struct Params {
     pub edge_x_smooth: f32,
     /// Scale of the generic face depth the head pose uses
     /// ([`crate::pose::fcp_depth`]): 1 = anthropometric means, 0 = a flat
-    /// face (the planar similarity or affine map of `affine`). Off by
-    /// default: on the tuning split (`bench/tuning_split.py`) half A chose 1
-    /// and half B chose 0; 1 helps turning heads (lp_d3 4.09 → 3.56 % NME,
-    /// its nose 4.19 → 2.63) but costs the mouth on calm ones (st_aoc mouth
-    /// 3.71 → 5.36), whose anchors sit above the mouth it extrapolates to.
+    /// face (the planar similarity or affine map of `affine`). 1.5 chosen
+    /// by both halves of the tuning split together with [`Params::lid_up`]
+    /// (`bench/tuning_split.py --joint`; alone, half B preferred the flat
+    /// face because its lower lids then jumped onto the iris under sideways
+    /// gaze): turning heads gain most (lp_d3 3.75 → 3.25 % NME, its nose
+    /// 4.19 → 2.45; st_aoc 3.45 → 2.71). More than the anthropometric 1 —
+    /// perspective at phone distance exaggerates the depth effect.
     pub depth: f32,
     /// Faces larger than this inter-ocular distance (px) are tracked in
     /// frames scaled down to it ([`crate::scale`]); 0 = never scale (the
@@ -211,6 +213,12 @@ pub struct Params {
     /// frames); frame 1's place is not the closed place when the clip
     /// starts with the mouth open (st_aoc).
     pub lower_up: f32,
+    /// Most a lower lid rises above its neutral place (fraction of IOD;
+    /// 0 = unbounded). Lower lids rise only a little (a squint, a smile's
+    /// cheeks); a lower lid found higher is on the iris's or the upper
+    /// lid's edge — its frame-1 look holds the iris's lower rim, which a
+    /// sideways gaze moves away (lp_d10 frames 229–235, 283–295).
+    pub lid_up: f32,
 }
 
 /// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
@@ -262,7 +270,7 @@ impl Default for Params {
             lower_tol: 0.08,
             close_reach: 1.0,
             edge_x_smooth: 0.3,
-            depth: 0.0,
+            depth: 1.5,
             face_iod: 0.0,
             mouth_model: false,
             lid_profile: false,
@@ -270,6 +278,7 @@ impl Default for Params {
             bank_capture: 0.9,
             flat_mouth: false,
             lower_up: 0.08,
+            lid_up: 0.04,
         }
     }
 }
@@ -392,6 +401,8 @@ struct DefaultState {
     lip_gap: f32,
     /// Most canonical distance of a lower lid below its neutral position.
     lid_down: f32,
+    /// Most canonical distance of a lower lid above its neutral position ([`Params::lid_up`]).
+    lid_up: f32,
     /// Canonical horizontal spread of a mouth corner moving inward.
     corner_in: f32,
     /// Canonical px per frame the mouth may close / open.
@@ -625,6 +636,7 @@ impl DefaultState {
             lips,
             lip_gap: p.lip_gap * lips,
             lid_down: p.lid_down * d,
+            lid_up: if p.lid_up > 0.0 { p.lid_up * d } else { f32::INFINITY },
             corner_in: p.corner_spread_in * d * p.spread,
             close_step: p.close_step * d,
             open_step: p.open_step * d,
@@ -989,7 +1001,7 @@ impl DefaultState {
                     self.u[0][1] + self.lip_gap.max(opening0 - self.close_step),
                     self.u[0][1] + opening0 + self.open_step,
                 ),
-                7 | 25 => (f32::NEG_INFINITY, neutral[1] + self.lid_down),
+                7 | 25 => (neutral[1] - self.lid_up, neutral[1] + self.lid_down),
                 _ => (f32::NEG_INFINITY, f32::INFINITY),
             };
             let sg = self.sigma[k];
