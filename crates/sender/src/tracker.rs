@@ -219,6 +219,11 @@ pub struct Params {
     /// lid's edge — its frame-1 look holds the iris's lower rim, which a
     /// sideways gaze moves away (lp_d10 frames 229–235, 283–295).
     pub lid_up: f32,
+    /// An upper lid is searched only above where its lower lid was last
+    /// frame: a wide-open or turned eye's upper lid, whose frame-1 look is
+    /// gone, otherwise matches the lower lid's edge (lp_d3 frames 229–247:
+    /// 18 % IOD low). Split: A chose it (2.882 → 2.868), B a tie (2.566).
+    pub lid_order: bool,
 }
 
 /// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
@@ -279,6 +284,7 @@ impl Default for Params {
             flat_mouth: false,
             lower_up: 0.08,
             lid_up: 0.04,
+            lid_order: true,
         }
     }
 }
@@ -1002,6 +1008,9 @@ impl DefaultState {
                     self.u[0][1] + opening0 + self.open_step,
                 ),
                 7 | 25 => (neutral[1] - self.lid_up, neutral[1] + self.lid_down),
+                // An upper lid is never below its lower lid (TRACKED lists
+                // each lower lid right after its upper lid).
+                6 | 24 if self.p.lid_order => (f32::NEG_INFINITY, self.u[k + 1][1]),
                 _ => (f32::NEG_INFINITY, f32::INFINITY),
             };
             let sg = self.sigma[k];
