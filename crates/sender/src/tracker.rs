@@ -68,7 +68,10 @@ pub struct Params {
     pub head_radius: usize,
     /// Search radius for head anchors at full resolution, after the coarse pass.
     pub fine_radius: usize,
-    /// Number of head anchors picked from frame 1.
+    /// Number of head anchors picked from frame 1 (textured points plus
+    /// the six rigid FCPs). 40: both halves of the tuning split chose it
+    /// over 24/32/48/64 once the pose was 3-D (A 2.868 → 2.847, B 2.566 →
+    /// 2.508); the pose's pitch is better held with more of them.
     pub anchors: usize,
     /// Weight of the displacement prior (score units per σ²).
     pub prior: f32,
@@ -243,7 +246,7 @@ impl Default for Params {
             radius: 6,
             head_radius: 6,
             fine_radius: 3,
-            anchors: 32,
+            anchors: 40,
             prior: 0.03,
             fallback: 0.5,
             reacquire: 1.0,
