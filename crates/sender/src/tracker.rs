@@ -81,7 +81,9 @@ pub struct Params {
     pub reacquire: f32,
     /// Scales every point's anatomical spread.
     pub spread: f32,
-    /// Tukey cutoff of the head fit, in px.
+    /// Tukey cutoff of the head fit, in px. 4.5 with [`Params::flat_mouth`]
+    /// (chosen together on half A of the split, 2.847 → 2.798, and better
+    /// on held-out B, 2.508 → 2.447): the 3-D pose keeps more anchors.
     pub head_cut: f32,
     /// Spread of the nose tip around its head-predicted position (fraction of IOD).
     pub nose_spread: f32,
@@ -207,6 +209,9 @@ pub struct Params {
     /// it) by the planar similarity of the same anchors instead of the 3-D
     /// pose: the anchors all sit between the brows and the nose, and the
     /// pose's small pitch errors grow with depth and distance below them.
+    /// On with `head_cut` 4.5: without it the looser pose fit's pitch
+    /// takes st_aoc's lower lip 11.7 % IOD off (half B alone chose 4.5
+    /// without it, 2.426, which fails on held-out A: 3.057).
     pub flat_mouth: bool,
     /// Spread (fraction of IOD; 0 = off) of the lower lip above where it
     /// sits when the mouth is closed — the upper lip's place now plus both
@@ -251,7 +256,7 @@ impl Default for Params {
             fallback: 0.5,
             reacquire: 1.0,
             spread: 1.0,
-            head_cut: 3.0,
+            head_cut: 4.5,
             fallback_neutral: true,
             lower_reach: 2.5,
             corner_spread_x: 0.15,
@@ -284,7 +289,7 @@ impl Default for Params {
             lid_profile: false,
             bank: 4,
             bank_capture: 0.9,
-            flat_mouth: false,
+            flat_mouth: true,
             lower_up: 0.08,
             lid_up: 0.04,
             lid_order: true,
