@@ -4,8 +4,10 @@
 //!   window in the previous frame is correlated (normalised, no mean removal)
 //!   over the 21×21 window around the same integer position in the new frame;
 //!   the best match is the new position. Kept as the baseline we report against.
-//! * [`Method::Default`]: a head transform (similarity, robust IRLS fit, or
-//!   with [`Params::depth`] the rigid 3-D pose of [`crate::pose`]) from
+//! * [`Method::Default`]: a head transform (by default the rigid 3-D pose
+//!   of [`crate::pose`] on a generic face depth, robust IRLS fit, with the
+//!   mouth and jaw carried by the planar similarity of the same anchors;
+//!   `depth` 0 gives the similarity alone) from
 //!   textured rigid anchors matched against their frame-1 templates; every
 //!   tracked point then matched against its own frame-1 template in the frame
 //!   sampled back to frame-1 coordinates (no drift, rotation/scale handled),
@@ -28,8 +30,9 @@
 //!   lip's inner edge inside an open mouth look like the lower lip, the chin
 //!   below it does not; a lower lip at or above neutral also searches up to
 //!   the upper lip (`close_reach`: clips that start with the mouth open);
-//! * lower lids drop at most `lid_down` below neutral (a closed lid's lash
-//!   line otherwise drags them down), and the outer brows search and spread
+//! * lower lids drop at most `lid_down` below and rise at most `lid_up`
+//!   above neutral (a closed lid's lash line, a gazing eye's iris rim), an
+//!   upper lid stays above its lower lid (`lid_order`), and the outer brows search and spread
 //!   further sideways (`brow_reach_x`, `brow_spread_x`: head turns
 //!   foreshorten them beyond what the similarity head carries).
 
