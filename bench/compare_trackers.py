@@ -169,6 +169,8 @@ def main():
     seqs = []
     for kind in ("synth", "real"):
         d = os.path.join(args.data, kind)
+        if not os.path.isdir(d):
+            continue
         for name in sorted(os.listdir(d)):
             if os.path.isdir(os.path.join(d, name, "frames")):
                 seqs.append((kind, name, os.path.join(d, name)))

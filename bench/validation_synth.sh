@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Three synthetic sequences kept out of ../shared and out of every tuning
+# run: a check of the tracker on expressions, faces and head motion it was
+# not chosen on (bench/TRACKING.md, "The 3-D head pose on by default").
+#   bash bench/validation_synth.sh [OUT]          # default OUT=/tmp/salam-val
+#   python3 bench/compare_trackers.py --no-build --data OUT --methods default,live --regions
+set -euo pipefail
+here="$(cd "$(dirname "$0")/.." && pwd)"
+shared="${SHARED:-$here/../shared}"
+out="${1:-/tmp/salam-val}"
+tool="$shared/tools/synth_face.py"
+bases="$shared/data/synth/bases"
+[ -f "$tool" ] || { echo "validation_synth: $tool not found (set SHARED=...)" >&2; exit 1; }
+mkdir -p "$out/synth"
+gen() { # name base seed iod events head-trans head-rot head-scale auto-blink
+  python3 "$tool" --base "$bases/$2.png" --landmarks "$bases/$2_68.json" --out "$out/synth/$1" \
+    --seed "$3" --frames 160 --iod "$4" --events "$5" --head-trans "$6" --head-rot "$7" \
+    --head-scale "$8" --auto-blink "$9" > /dev/null
+}
+gen v_anger_winkl london_021 101 110 'anger@10:15/25/15,wink_l@60,browraise_l@80:10/15/10,disgust@110:12/18/12' 3 1.5 0.01 12 &
+gen v_pucker_jaw london_043 102 105 'pucker@10:12/20/12,jaw@55:10/15/10,wink_r@90,fear@110:12/20/12' 4 2 0.02 14 &
+gen v_smile_sad london_005 103 115 'smile@10:15/25/15*1.2,sadness@65:15/20/15,surprise@110:12/20/12' 6 3 0.03 10 &
+wait
+echo "wrote $out/synth/{v_anger_winkl,v_pucker_jaw,v_smile_sad}"
