@@ -13,6 +13,7 @@
 use crate::detect::{self, DetectError, FaceBox};
 use crate::input::Frame;
 use crate::pdm::{Pdm, Similarity};
+use crate::sdm::Cascade;
 use fap::schema::{FcpSet, NUM_FCP};
 use serde::{Deserialize, Serialize};
 
@@ -61,6 +62,14 @@ pub struct FaceModel {
     pub templates: Vec<Vec<Vec<f32>>>,
     /// The shape model's ridge constant (IOD²), chosen on a tuning half.
     pub lambda: f32,
+    /// The discriminative refinement run after the template fit (none: the
+    /// template fit's shape is the answer).
+    #[serde(default)]
+    pub refine: Option<Cascade>,
+    /// Where the refinement starts: the template fit's result (`false`) or
+    /// the mean shape placed in the box (`true`, skipping the template fit).
+    #[serde(default)]
+    pub refine_from_box: bool,
 }
 
 /// Why a model file could not be used.
@@ -161,11 +170,13 @@ impl Sample {
 
 /// Luma pyramid: level `l` is `2^l` times smaller (box filter), so a patch
 /// whose samples are several pixels apart is read from a level where they
-/// are about one apart and does not alias.
-struct Pyramid(Vec<Frame>);
+/// are about one apart and does not alias. Public so a trainer can build
+/// one per training frame once and reuse it over every stage.
+pub struct Pyramid(Vec<Frame>);
 
 impl Pyramid {
-    fn new(f: &Frame) -> Pyramid {
+    /// Up to four levels, each half the previous one's size.
+    pub fn new(f: &Frame) -> Pyramid {
         let mut v = vec![f.clone()];
         while v.len() < 4 && v[v.len() - 1].width >= 32 && v[v.len() - 1].height >= 32 {
             let mut h = Frame { width: 0, height: 0, data: Vec::new() };
@@ -204,7 +215,7 @@ impl Pyramid {
 
     /// Samples an `n×n` grid centred on model point `c` with spacing `step`
     /// (model units) through `t`, from the level where a step is ≥ 1 px.
-    fn sample_raw(&self, t: &Similarity, c: [f32; 2], step: f32, n: usize, out: &mut Vec<f32>) {
+    pub(crate) fn sample_raw(&self, t: &Similarity, c: [f32; 2], step: f32, n: usize, out: &mut Vec<f32>) {
         let px = t.scale() * step;
         let mut l = 0;
         while l + 1 < self.0.len() && px / (1 << (l + 1)) as f32 >= 1.0 {
@@ -298,6 +309,9 @@ impl FaceModel {
                 return bad("templates: 29 per level, (2·half+1)² values each");
             }
         }
+        if let Some(c) = &m.refine {
+            c.check().map_err(ModelError::Invalid)?;
+        }
         Ok(m)
     }
 
@@ -341,7 +355,7 @@ impl FaceModel {
             acc.iter_mut().for_each(|a| normalise(a));
             templates.push(acc);
         }
-        FaceModel { in_box, pdm, levels: levels.to_vec(), templates, lambda }
+        FaceModel { in_box, pdm, levels: levels.to_vec(), templates, lambda, refine: None, refine_from_box: false }
     }
 
     /// The mean shape placed in a detector box (the fit's start).
@@ -353,9 +367,27 @@ impl FaceModel {
         p
     }
 
-    /// Fits the 29 FCPs to the face in box `b` of `frame`.
+    /// Fits the 29 FCPs to the face in box `b` of `frame`: the template
+    /// fit, then the refinement when the model has one.
     pub fn fit(&self, frame: &Frame, b: &FaceBox) -> FcpSet {
+        self.fit_stages(frame, b, usize::MAX)
+    }
+
+    /// [`FaceModel::fit`] with at most `stages` refinement stages (for
+    /// choosing how many to ship).
+    pub fn fit_stages(&self, frame: &Frame, b: &FaceBox, stages: usize) -> FcpSet {
         let pyr = Pyramid::new(frame);
+        match &self.refine {
+            Some(c) => {
+                let start = if self.refine_from_box { self.place(b) } else { self.fit_templates(&pyr, b) };
+                c.refine(&pyr, &self.pdm.mean, &start, stages)
+            }
+            None => self.fit_templates(&pyr, b),
+        }
+    }
+
+    /// The template (active shape model) fit alone.
+    pub fn fit_templates(&self, pyr: &Pyramid, b: &FaceBox) -> FcpSet {
         let (mut shape, _) = self.pdm.fit(&self.place(b), &[1.0; NUM_FCP], self.lambda);
         let (mut region, mut tmp) = (Vec::new(), Vec::new());
         for (l, tpls) in self.levels.iter().zip(&self.templates) {

@@ -21,6 +21,7 @@ pub mod pdm;
 pub mod pose;
 pub mod reinit;
 pub mod scale;
+pub mod sdm;
 pub mod shape;
 pub mod smooth;
 pub mod tracker;

@@ -12,7 +12,8 @@ use anyhow::Context;
 use fap::schema::{FcpSet, NUM_FCP, iod};
 use sender::clips::{self, Clip};
 use sender::detect::{self, FaceBox};
-use sender::fit::{FaceModel, Level, Sample};
+use sender::fit::{FaceModel, Level, Pyramid, Sample};
+use sender::sdm::{self, Cascade, Example, StageCfg};
 use std::path::PathBuf;
 
 /// Arguments of `salam init-eval`.
@@ -42,7 +43,42 @@ pub struct Args {
     /// Skip the tracking comparison (it tracks every held-out clip twice).
     #[arg(long)]
     no_tracking: bool,
+    /// Report the template fit alone (no refinement cascade).
+    #[arg(long)]
+    no_refine: bool,
+    /// Ridge constants tried for the refinement stages.
+    #[arg(long, value_delimiter = ',', default_value = "0.003,0.01,0.03,0.1")]
+    refine_lambdas: Vec<f32>,
+    /// Frames per clip the refinement trains on (evenly spread).
+    #[arg(long, default_value_t = 40)]
+    refine_frames: usize,
+    /// Perturbed starts per training frame.
+    #[arg(long, default_value_t = 10)]
+    starts: usize,
+    /// Refinement stages as JSON `[{"step":…,"cell":…},…]` (default: `REFINE_STAGES`).
+    #[arg(long, hide = true)]
+    stages: Option<String>,
+    /// Refinement start modes tried: `box` (mean in the detector box), `fit`
+    /// (the template fit's result).
+    #[arg(long, value_delimiter = ',', default_value = "box,fit")]
+    refine_starts: Vec<String>,
+    /// Also train the refinement on every frame seen in a mirror.
+    #[arg(long)]
+    refine_mirror: bool,
 }
+
+/// The refinement's stages, coarse to fine: a patch `2·cell` samples
+/// across, `step` IOD apart.
+const REFINE_STAGES: [StageCfg; 4] = [
+    StageCfg { step: 1.0 / 12.0, cell: 4 },
+    StageCfg { step: 1.0 / 16.0, cell: 4 },
+    StageCfg { step: 1.0 / 24.0, cell: 4 },
+    StageCfg { step: 1.0 / 32.0, cell: 4 },
+];
+
+/// Spread of the training starts around the start they perturb: log-scale,
+/// rotation (rad), shift (IOD) standard deviations.
+const JITTER: [f32; 3] = [0.05, 0.07, 0.05];
 
 /// One evaluated frame: the detector's boxes, frame and reference.
 struct Probe {
@@ -108,13 +144,152 @@ fn probes(c: &Clip) -> anyhow::Result<Vec<Probe>> {
 
 /// Per probe: the (mean, max) error, or `None` when no single face was found.
 fn run_probes(model: &FaceModel, c: &Clip, ps: &[Probe]) -> Vec<Option<(f32, f32)>> {
+    run_probes_stages(model, c, ps, usize::MAX)
+}
+
+/// [`run_probes`] with at most `stages` refinement stages.
+fn run_probes_stages(model: &FaceModel, c: &Clip, ps: &[Probe], stages: usize) -> Vec<Option<(f32, f32)>> {
     ps.iter()
         .map(|p| {
             let r = p.reference?;
             let b = detect::choose(&p.faces, None).ok()?;
-            Some(error(&model.fit(&p.frame, &b), &r, &c.reference.unscored))
+            Some(error(&model.fit_stages(&p.frame, &b, stages), &r, &c.reference.unscored))
         })
         .collect()
+}
+
+/// The synthetic clips' five base photos with their 68 landmarks (mapped
+/// to fcp29 by the schema): more faces for the refinement to learn from.
+fn bases(data: &std::path::Path) -> anyhow::Result<Vec<Sample>> {
+    let dir = data.join("synth/bases");
+    let Ok(rd) = std::fs::read_dir(&dir) else { return Ok(Vec::new()) };
+    let mut pngs: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    pngs.sort();
+    let mut out = Vec::new();
+    for png in pngs {
+        let Some(stem) = png.file_stem().and_then(|s| s.to_str()) else { continue };
+        let json = png.with_file_name(format!("{stem}_68.json"));
+        if !json.exists() {
+            continue;
+        }
+        let frame = sender::input::decode_image(&png)?;
+        let points = sender::init::load_init(&json, frame.width, frame.height)?;
+        let face = box_of(&detect::detect(&frame), &points);
+        out.push(Sample { frame, points, face });
+    }
+    Ok(out)
+}
+
+/// `per_clip` evenly spread reference frames of one clip (optionally also mirrored).
+fn clip_samples(c: &Clip, per_clip: usize, mirror: bool) -> anyhow::Result<Vec<Sample>> {
+    Ok(training_set(&[c], per_clip, mirror)?.0)
+}
+
+/// The box a detector would most likely give around `points` (for a
+/// training frame where it found none): the box-to-shape mean fitted to them.
+fn box_from(model: &FaceModel, points: &FcpSet) -> FaceBox {
+    let t = sender::pdm::Similarity::fit(&model.in_box, points, &[1.0; NUM_FCP]);
+    FaceBox { x: t.tx, y: t.ty, size: t.scale(), score: 0.0 }
+}
+
+/// How the refinement is trained: its ridge constant and where it starts.
+#[derive(Clone, Copy, Debug)]
+struct RefineCfg {
+    lambda: f32,
+    from_box: bool,
+}
+
+/// Training starts: per frame `k` starts, the first exact, the rest jittered
+/// by [`JITTER`]; from the mean in the box, or (fit mode) alternately from
+/// the template fit's result and the box (its failures start near the box).
+fn examples(model: &FaceModel, samples: &[&Sample], k: usize, from_box: bool) -> (Vec<Pyramid>, Vec<Example>) {
+    let mut rng = sdm::Rng::new(0x5EED);
+    let (mut pyrs, mut ex) = (Vec::new(), Vec::new());
+    for (i, s) in samples.iter().enumerate() {
+        let pyr = Pyramid::new(&s.frame);
+        let b = s.face.unwrap_or_else(|| box_from(model, &s.points));
+        let placed = model.place(&b);
+        let fitted = if from_box { placed } else { model.fit_templates(&pyr, &b) };
+        let d = iod(&s.points);
+        for j in 0..k.max(1) {
+            let base = if j % 2 == 0 { fitted } else { placed };
+            let start = if j == 0 { base } else { sdm::jitter(&base, &mut rng, d, JITTER) };
+            ex.push(Example { frame: i, truth: s.points, start });
+        }
+        pyrs.push(pyr);
+    }
+    (pyrs, ex)
+}
+
+/// `model` with a refinement cascade trained on `samples`.
+fn with_refine(model: &FaceModel, samples: &[&Sample], stages: &[StageCfg], cfg: RefineCfg, k: usize) -> FaceModel {
+    let (pyrs, ex) = examples(model, samples, k, cfg.from_box);
+    let c = Cascade::train(&pyrs, &model.pdm.mean, &ex, stages, cfg.lambda);
+    FaceModel { refine: Some(c), refine_from_box: cfg.from_box, ..model.clone() }
+}
+
+/// Chooses the refinement's constants (ridge, start, number of stages) by
+/// two-fold cross-validation over `clips` (alternate clips; the template
+/// model retrained on each training fold with `asm`'s constants), so the
+/// choice never sees its own training frames. `extra` (the base photos)
+/// is in every training fold.
+#[allow(clippy::too_many_arguments)]
+fn choose_refine(
+    asm: &FaceModel,
+    clips: &[&Clip],
+    per_clip: &[Vec<Sample>],
+    extra: &[Sample],
+    probes: &[&[Probe]],
+    stages: &[StageCfg],
+    cfgs: &[RefineCfg],
+    k: usize,
+) -> ((RefineCfg, usize), Vec<String>) {
+    // (cfg, stages) → every probe's error over both folds.
+    let mut errs: Vec<Vec<Vec<Option<(f32, f32)>>>> = vec![vec![Vec::new(); stages.len() + 1]; cfgs.len()];
+    for fold in 0..2 {
+        let train: Vec<&Sample> = per_clip
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % 2 != fold)
+            .flat_map(|(_, v)| v.iter())
+            .chain(extra.iter())
+            .collect();
+        let owned: Vec<Sample> = train.iter().map(|s| (*s).clone()).collect();
+        let shapes: Vec<FcpSet> = clips
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % 2 != fold)
+            .flat_map(|(_, c)| c.reference.frames.iter().flatten().copied())
+            .collect();
+        let fold_asm = FaceModel::train(&owned, &shapes, &asm.levels, asm.lambda);
+        drop(owned);
+        for (ci, cfg) in cfgs.iter().enumerate() {
+            let m = with_refine(&fold_asm, &train, stages, *cfg, k);
+            for n in 0..=stages.len() {
+                for (i, (c, p)) in clips.iter().zip(probes).enumerate() {
+                    if i % 2 == fold {
+                        errs[ci][n].extend(run_probes_stages(&m, c, p, n));
+                    }
+                }
+            }
+        }
+    }
+    let mut log = Vec::new();
+    let mut best = ((cfgs[0], stages.len()), f32::INFINITY);
+    for (ci, cfg) in cfgs.iter().enumerate() {
+        let per: Vec<String> = (0..=stages.len()).map(|n| format!("{:.2}", objective(std::slice::from_ref(&errs[ci][n])))).collect();
+        log.push(format!("{} lambda={}: {}", if cfg.from_box { "box" } else { "fit" }, cfg.lambda, per.join("/")));
+        for n in 1..=stages.len() {
+            let o = objective(std::slice::from_ref(&errs[ci][n]));
+            if o < best.1 {
+                best = ((*cfg, n), o);
+            }
+        }
+    }
+    (best.0, log)
 }
 
 /// What the constant is chosen by: mean error over every probe, a missed
@@ -189,6 +364,61 @@ fn tracking_nme(c: &Clip, init: Option<&FcpSet>) -> anyhow::Result<f32> {
     Ok(sender::eval::score(&t.frames, &c.reference).mean_nme)
 }
 
+/// The refinement's settings from the arguments.
+struct RefineArgs {
+    stages: Vec<StageCfg>,
+    cfgs: Vec<RefineCfg>,
+    extra: Vec<Sample>,
+}
+
+impl RefineArgs {
+    fn new(args: &Args) -> anyhow::Result<RefineArgs> {
+        let stages: Vec<StageCfg> = match &args.stages {
+            Some(j) => serde_json::from_str(j).context("--stages")?,
+            None => REFINE_STAGES.to_vec(),
+        };
+        anyhow::ensure!(!stages.is_empty(), "--stages: give at least one stage");
+        let mut cfgs = Vec::new();
+        for st in &args.refine_starts {
+            let from_box = match st.as_str() {
+                "box" => true,
+                "fit" => false,
+                o => anyhow::bail!("--refine-starts: {o:?} is neither box nor fit"),
+            };
+            cfgs.extend(args.refine_lambdas.iter().map(|&lambda| RefineCfg { lambda, from_box }));
+        }
+        anyhow::ensure!(!cfgs.is_empty(), "--refine-lambdas/--refine-starts: give at least one value");
+        Ok(RefineArgs { stages, cfgs, extra: bases(&args.data)? })
+    }
+
+    /// `asm` with a cascade whose constants are chosen by cross-validation
+    /// over `clips`, then trained on all of them; and a line saying what was chosen.
+    fn apply(
+        &self,
+        args: &Args,
+        asm: &FaceModel,
+        clips: &[&Clip],
+        probes: &[&[Probe]],
+    ) -> anyhow::Result<(FaceModel, String)> {
+        let per_clip: Vec<Vec<Sample>> =
+            clips.iter().map(|c| clip_samples(c, args.refine_frames, args.refine_mirror)).collect::<Result<_, _>>()?;
+        let ((cfg, n), log) =
+            choose_refine(asm, clips, &per_clip, &self.extra, probes, &self.stages, &self.cfgs, args.starts);
+        let train: Vec<&Sample> = per_clip.iter().flatten().chain(self.extra.iter()).collect();
+        let model = with_refine(asm, &train, &self.stages[..n], cfg, args.starts);
+        let line = format!(
+            "refinement: {} training frames × {} starts; cross-validated (error after 0..{} stages): {}; chosen: start from {}, lambda = {}, {n} stages",
+            train.len(),
+            args.starts,
+            self.stages.len(),
+            log.join("; "),
+            if cfg.from_box { "box" } else { "template fit" },
+            cfg.lambda
+        );
+        Ok((model, line))
+    }
+}
+
 /// Runs `salam init-eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let all = clips::list(&args.data).map_err(anyhow::Error::msg)?;
@@ -203,11 +433,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(j) => serde_json::from_str(j).context("--levels")?,
         None => sender::fit::LEVELS.to_vec(),
     };
+    let refine = if args.no_refine { None } else { Some(RefineArgs::new(&args)?) };
     for (tune, held) in [('A', 'B'), ('B', 'A')] {
         let (tc, hc) = (half(tune), half(held));
         let train = training_set(&tc, args.train_frames, args.mirror)?;
         let tp: Vec<&[Probe]> = tc.iter().map(|c| probes_of[&c.name].as_slice()).collect();
-        let (model, log) = choose(&levels, &args.lambdas, &train, &tc, &tp);
+        let (mut model, log) = choose(&levels, &args.lambdas, &train, &tc, &tp);
         let names: Vec<&str> = tc.iter().map(|c| c.name.as_str()).collect();
         println!("## Trained and tuned on half {tune} ({}), reported on half {held}\n", names.join(", "));
         let grad: Vec<bool> = model.levels.iter().map(|l| l.grad).collect();
@@ -217,6 +448,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             log.join("; "),
             model.lambda
         );
+        if let Some(r) = &refine {
+            let (m, line) = r.apply(&args, &model, &tc, &tp)?;
+            model = m;
+            println!("{line}\n");
+        }
         println!(
             "| clip | frame 1 mean % IOD | frame 1 max | 20 random: mean | max | track NME from auto init | from fcp_init.json |"
         );
@@ -245,7 +481,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let every: Vec<&Clip> = all.iter().map(|(c, _)| c).collect();
         let train = training_set(&every, args.train_frames, args.mirror)?;
         let ap: Vec<&[Probe]> = every.iter().map(|c| probes_of[&c.name].as_slice()).collect();
-        let (model, log) = choose(&levels, &args.lambdas, &train, &every, &ap);
+        let (mut model, log) = choose(&levels, &args.lambdas, &train, &every, &ap);
+        if let Some(r) = &refine {
+            let (m, line) = r.apply(&args, &model, &every, &ap)?;
+            model = m;
+            println!("{line}");
+        }
         std::fs::write(out, model.to_json()).with_context(|| format!("{}: cannot write", out.display()))?;
         let grad: Vec<bool> = model.levels.iter().map(|l| l.grad).collect();
         println!(
