@@ -380,7 +380,7 @@ impl FaceModel {
         match &self.refine {
             Some(c) => {
                 let start = if self.refine_from_box { self.place(b) } else { self.fit_templates(&pyr, b) };
-                c.refine(&pyr, &self.pdm.mean, &start, stages)
+                c.refine(&pyr, &self.pdm, &start, stages)
             }
             None => self.fit_templates(&pyr, b),
         }

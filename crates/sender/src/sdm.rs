@@ -13,8 +13,10 @@
 //! errors and look closer.
 
 use crate::fit::Pyramid;
-use crate::pdm::Similarity;
-use fap::schema::{FcpSet, NUM_FCP, Point};
+use crate::pdm::{Pdm, Similarity};
+use fap::schema::{FcpSet, NUM_FCP};
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD as BASE64;
 use serde::{Deserialize, Serialize};
 
 /// Orientation bins per cell (signed gradient direction: a dark-to-light
@@ -47,15 +49,16 @@ pub struct Stage {
     pub w: Vec<f32>,
 }
 
-/// A stage as stored: weights quantised to integers with one scale per
-/// output column, which keeps the shipped JSON at a third of the size of
-/// plain floats and loses < 0.1 % of any weight (16-bit levels).
+/// A stage as stored: weights quantised to 16-bit integers with one scale
+/// per output column (the error is below 1/32767 of the column's largest
+/// weight), little-endian, base64: 2.7 characters a weight instead of ~11
+/// for JSON floats, so the shipped model stays small.
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct StageFile {
     cfg: StageCfg,
     scale: Vec<f32>,
-    q: Vec<i16>,
+    q: String,
 }
 
 impl From<Stage> for StageFile {
@@ -67,20 +70,27 @@ impl From<Stage> for StageFile {
             }
         }
         scale.iter_mut().for_each(|m| *m = m.max(1e-12) / 32767.0);
-        let q = s
+        let bytes: Vec<u8> = s
             .w
             .chunks_exact(OUT)
             .flat_map(|row| row.iter().zip(&scale).map(|(v, m)| (v / m).round() as i16).collect::<Vec<_>>())
+            .flat_map(i16::to_le_bytes)
             .collect();
-        StageFile { cfg: s.cfg, scale, q }
+        StageFile { cfg: s.cfg, scale, q: BASE64.encode(bytes) }
     }
 }
 
 impl From<StageFile> for Stage {
     fn from(f: StageFile) -> Stage {
-        // A length mismatch is caught by `Cascade::check` after loading.
-        let w = f
-            .q
+        // Bad base64 or a length mismatch leaves a weight count that
+        // `Cascade::check` rejects after loading.
+        let q: Vec<i16> = BASE64
+            .decode(f.q.as_bytes())
+            .unwrap_or_default()
+            .chunks_exact(2)
+            .map(|b| i16::from_le_bytes([b[0], b[1]]))
+            .collect();
+        let w = q
             .chunks(OUT)
             .flat_map(|row| row.iter().zip(&f.scale).map(|(&v, m)| f32::from(v) * m).collect::<Vec<_>>())
             .collect();
@@ -94,6 +104,10 @@ impl From<StageFile> for Stage {
 pub struct Cascade {
     /// Stages, applied in order.
     pub stages: Vec<Stage>,
+    /// After every stage, replace the shape by the shape model's nearest
+    /// shape with this ridge constant (none: the regressor's shape as is).
+    #[serde(default)]
+    pub project: Option<f32>,
 }
 
 /// Feature length of one stage, bias included.
@@ -194,15 +208,22 @@ impl Cascade {
     /// Refines `shape` (pixels) on `pyr`; `mean` is the shape model's mean
     /// (the face frame each stage samples in is the similarity from it).
     /// `stages` limits how many stages run (evaluation of a prefix).
-    pub fn refine(&self, pyr: &Pyramid, mean: &[Point], shape: &FcpSet, stages: usize) -> FcpSet {
+    pub fn refine(&self, pyr: &Pyramid, pdm: &Pdm, shape: &FcpSet, stages: usize) -> FcpSet {
         let (mut x, mut buf) = (Vec::with_capacity(DIM), Vec::new());
         let mut s = *shape;
         for st in self.stages.iter().take(stages) {
-            let t = Similarity::fit(mean, &s, &[1.0; NUM_FCP]);
+            let t = Similarity::fit(&pdm.mean, &s, &[1.0; NUM_FCP]);
             describe(pyr, &t, &s, &st.cfg, &mut x, &mut buf);
-            s = apply_update(&s, &t, &times(&x, &st.w));
+            s = self.constrain(pdm, apply_update(&s, &t, &times(&x, &st.w)));
         }
         s
+    }
+
+    fn constrain(&self, pdm: &Pdm, s: FcpSet) -> FcpSet {
+        match self.project {
+            Some(l) => pdm.fit(&s, &[1.0; NUM_FCP], l).0,
+            None => s,
+        }
     }
 
     /// Trains one stage per `cfgs` entry: descriptors at the examples'
@@ -210,7 +231,16 @@ impl Cascade {
     /// bias is not shrunk) onto the face-frame offset to the truth, then
     /// every example moved by its prediction before the next stage, so each
     /// stage learns the errors the previous ones leave.
-    pub fn train(pyrs: &[Pyramid], mean: &[Point], examples: &[Example], cfgs: &[StageCfg], lambda: f32) -> Cascade {
+    pub fn train(
+        pyrs: &[Pyramid],
+        pdm: &Pdm,
+        examples: &[Example],
+        cfgs: &[StageCfg],
+        lambda: f32,
+        project: Option<f32>,
+    ) -> Cascade {
+        let mean = &pdm.mean;
+        let out = Cascade { stages: Vec::new(), project };
         let mut cur: Vec<FcpSet> = examples.iter().map(|e| e.start).collect();
         let mut stages = Vec::new();
         let (mut x, mut buf) = (Vec::new(), Vec::new());
@@ -231,11 +261,11 @@ impl Cascade {
             }
             let w = ridge(&xs, &ys, examples.len(), lambda);
             for ((s, t), xi) in cur.iter_mut().zip(&ts).zip(xs.chunks_exact(DIM)) {
-                *s = apply_update(s, t, &times(xi, &w));
+                *s = out.constrain(pdm, apply_update(s, t, &times(xi, &w)));
             }
             stages.push(Stage { cfg: *cfg, w });
         }
-        Cascade { stages }
+        Cascade { stages, project }
     }
 }
 

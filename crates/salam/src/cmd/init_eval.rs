@@ -62,9 +62,14 @@ pub struct Args {
     /// (the template fit's result).
     #[arg(long, value_delimiter = ',', default_value = "box,fit")]
     refine_starts: Vec<String>,
-    /// Also train the refinement on every frame seen in a mirror.
+    /// Mirror augmentation choices tried for the refinement (`no`, `yes`:
+    /// also train on every frame seen in a mirror).
+    #[arg(long, value_delimiter = ',', default_value = "no,yes")]
+    refine_mirrors: Vec<String>,
+    /// Project the shape onto the shape model after every refinement stage
+    /// (with the template fit's ridge constant).
     #[arg(long)]
-    refine_mirror: bool,
+    refine_project: bool,
 }
 
 /// The refinement's stages, coarse to fine: a patch `2·cell` samples
@@ -183,9 +188,18 @@ fn bases(data: &std::path::Path) -> anyhow::Result<Vec<Sample>> {
     Ok(out)
 }
 
-/// `per_clip` evenly spread reference frames of one clip (optionally also mirrored).
-fn clip_samples(c: &Clip, per_clip: usize, mirror: bool) -> anyhow::Result<Vec<Sample>> {
-    Ok(training_set(&[c], per_clip, mirror)?.0)
+/// `per_clip` evenly spread reference frames of one clip.
+fn clip_samples(c: &Clip, per_clip: usize) -> anyhow::Result<Vec<Sample>> {
+    Ok(training_set(&[c], per_clip, false)?.0)
+}
+
+/// `train` and, when `mirror`, `mirrored` (its mirror images) together.
+fn with_mirror<'a>(train: &[&'a Sample], mirrored: &'a [Sample], mirror: bool) -> Vec<&'a Sample> {
+    let mut v = train.to_vec();
+    if mirror {
+        v.extend(mirrored.iter());
+    }
+    v
 }
 
 /// The box a detector would most likely give around `points` (for a
@@ -200,6 +214,8 @@ fn box_from(model: &FaceModel, points: &FcpSet) -> FaceBox {
 struct RefineCfg {
     lambda: f32,
     from_box: bool,
+    project: bool,
+    mirror: bool,
 }
 
 /// Training starts: per frame `k` starts, the first exact, the rest jittered
@@ -227,7 +243,8 @@ fn examples(model: &FaceModel, samples: &[&Sample], k: usize, from_box: bool) ->
 /// `model` with a refinement cascade trained on `samples`.
 fn with_refine(model: &FaceModel, samples: &[&Sample], stages: &[StageCfg], cfg: RefineCfg, k: usize) -> FaceModel {
     let (pyrs, ex) = examples(model, samples, k, cfg.from_box);
-    let c = Cascade::train(&pyrs, &model.pdm.mean, &ex, stages, cfg.lambda);
+    let project = cfg.project.then_some(model.lambda);
+    let c = Cascade::train(&pyrs, &model.pdm, &ex, stages, cfg.lambda, project);
     FaceModel { refine: Some(c), refine_from_box: cfg.from_box, ..model.clone() }
 }
 
@@ -266,8 +283,10 @@ fn choose_refine(
             .collect();
         let fold_asm = FaceModel::train(&owned, &shapes, &asm.levels, asm.lambda);
         drop(owned);
+        let mirrored: Vec<Sample> =
+            if cfgs.iter().any(|c| c.mirror) { train.iter().map(|s| s.mirrored()).collect() } else { Vec::new() };
         for (ci, cfg) in cfgs.iter().enumerate() {
-            let m = with_refine(&fold_asm, &train, stages, *cfg, k);
+            let m = with_refine(&fold_asm, &with_mirror(&train, &mirrored, cfg.mirror), stages, *cfg, k);
             for n in 0..=stages.len() {
                 for (i, (c, p)) in clips.iter().zip(probes).enumerate() {
                     if i % 2 == fold {
@@ -281,7 +300,13 @@ fn choose_refine(
     let mut best = ((cfgs[0], stages.len()), f32::INFINITY);
     for (ci, cfg) in cfgs.iter().enumerate() {
         let per: Vec<String> = (0..=stages.len()).map(|n| format!("{:.2}", objective(std::slice::from_ref(&errs[ci][n])))).collect();
-        log.push(format!("{} lambda={}: {}", if cfg.from_box { "box" } else { "fit" }, cfg.lambda, per.join("/")));
+        log.push(format!(
+            "{}{} lambda={}: {}",
+            if cfg.from_box { "box" } else { "fit" },
+            if cfg.mirror { "+mirror" } else { "" },
+            cfg.lambda,
+            per.join("/")
+        ));
         for n in 1..=stages.len() {
             let o = objective(std::slice::from_ref(&errs[ci][n]));
             if o < best.1 {
@@ -385,7 +410,15 @@ impl RefineArgs {
                 "fit" => false,
                 o => anyhow::bail!("--refine-starts: {o:?} is neither box nor fit"),
             };
-            cfgs.extend(args.refine_lambdas.iter().map(|&lambda| RefineCfg { lambda, from_box }));
+            for m in &args.refine_mirrors {
+                let mirror = match m.as_str() {
+                    "no" => false,
+                    "yes" => true,
+                    o => anyhow::bail!("--refine-mirrors: {o:?} is neither no nor yes"),
+                };
+                let project = args.refine_project;
+                cfgs.extend(args.refine_lambdas.iter().map(|&lambda| RefineCfg { lambda, from_box, project, mirror }));
+            }
         }
         anyhow::ensure!(!cfgs.is_empty(), "--refine-lambdas/--refine-starts: give at least one value");
         Ok(RefineArgs { stages, cfgs, extra: bases(&args.data)? })
@@ -401,18 +434,21 @@ impl RefineArgs {
         probes: &[&[Probe]],
     ) -> anyhow::Result<(FaceModel, String)> {
         let per_clip: Vec<Vec<Sample>> =
-            clips.iter().map(|c| clip_samples(c, args.refine_frames, args.refine_mirror)).collect::<Result<_, _>>()?;
+            clips.iter().map(|c| clip_samples(c, args.refine_frames)).collect::<Result<_, _>>()?;
         let ((cfg, n), log) =
             choose_refine(asm, clips, &per_clip, &self.extra, probes, &self.stages, &self.cfgs, args.starts);
         let train: Vec<&Sample> = per_clip.iter().flatten().chain(self.extra.iter()).collect();
+        let mirrored: Vec<Sample> = if cfg.mirror { train.iter().map(|s| s.mirrored()).collect() } else { Vec::new() };
+        let train = with_mirror(&train, &mirrored, cfg.mirror);
         let model = with_refine(asm, &train, &self.stages[..n], cfg, args.starts);
         let line = format!(
-            "refinement: {} training frames × {} starts; cross-validated (error after 0..{} stages): {}; chosen: start from {}, lambda = {}, {n} stages",
+            "refinement: {} training frames × {} starts; cross-validated (error after 0..{} stages): {}; chosen: start from {}, mirror {}, lambda = {}, {n} stages",
             train.len(),
             args.starts,
             self.stages.len(),
             log.join("; "),
             if cfg.from_box { "box" } else { "template fit" },
+            if cfg.mirror { "yes" } else { "no" },
             cfg.lambda
         );
         Ok((model, line))
