@@ -108,7 +108,30 @@ pub struct Cascade {
     /// shape with this ridge constant (none: the regressor's shape as is).
     #[serde(default)]
     pub project: Option<f32>,
+    /// Starts refined at run time: the given shape and the first
+    /// `starts − 1` of [`MULTI_START`]'s moves of it; the answer is the
+    /// per-coordinate median (one start that slides onto the wrong edge is
+    /// outvoted).
+    #[serde(default = "one")]
+    pub starts: usize,
 }
+
+fn one() -> usize {
+    1
+}
+
+/// Run-time start moves: shift x, shift y (IOD), log-scale, rotation (rad),
+/// about the spread of the training starts.
+pub const MULTI_START: [[f32; 4]; 8] = [
+    [0.05, 0.0, 0.0, 0.0],
+    [-0.05, 0.0, 0.0, 0.0],
+    [0.0, 0.05, 0.0, 0.0],
+    [0.0, -0.05, 0.0, 0.0],
+    [0.0, 0.0, 0.05, 0.0],
+    [0.0, 0.0, -0.05, 0.0],
+    [0.0, 0.0, 0.0, 0.07],
+    [0.0, 0.0, 0.0, -0.07],
+];
 
 /// Feature length of one stage, bias included.
 const DIM: usize = NUM_FCP * PER_POINT + 1;
@@ -209,6 +232,37 @@ impl Cascade {
     /// (the face frame each stage samples in is the similarity from it).
     /// `stages` limits how many stages run (evaluation of a prefix).
     pub fn refine(&self, pyr: &Pyramid, pdm: &Pdm, shape: &FcpSet, stages: usize) -> FcpSet {
+        if self.starts <= 1 {
+            return self.refine_one(pyr, pdm, shape, stages);
+        }
+        let t = Similarity::fit(&pdm.mean, shape, &[1.0; NUM_FCP]);
+        let iod = t.scale();
+        let n = NUM_FCP as f32;
+        let c = shape.iter().fold([0.0, 0.0], |c, q| [c[0] + q[0] / n, c[1] + q[1] / n]);
+        let mut outs = vec![self.refine_one(pyr, pdm, shape, stages)];
+        for m in MULTI_START.iter().take(self.starts - 1) {
+            let (a, b) = (m[2].exp() * m[3].cos(), m[2].exp() * m[3].sin());
+            let moved = shape.map(|q| {
+                let (x, y) = (q[0] - c[0], q[1] - c[1]);
+                [c[0] + a * x - b * y + m[0] * iod, c[1] + b * x + a * y + m[1] * iod]
+            });
+            outs.push(self.refine_one(pyr, pdm, &moved, stages));
+        }
+        let mut out = *shape;
+        let mut v = Vec::with_capacity(outs.len());
+        for (i, q) in out.iter_mut().enumerate() {
+            for (k, qk) in q.iter_mut().enumerate() {
+                v.clear();
+                v.extend(outs.iter().map(|o| o[i][k]));
+                v.sort_by(f32::total_cmp);
+                let h = v.len() / 2;
+                *qk = if v.len() % 2 == 1 { v[h] } else { 0.5 * (v[h - 1] + v[h]) };
+            }
+        }
+        out
+    }
+
+    fn refine_one(&self, pyr: &Pyramid, pdm: &Pdm, shape: &FcpSet, stages: usize) -> FcpSet {
         let (mut x, mut buf) = (Vec::with_capacity(DIM), Vec::new());
         let mut s = *shape;
         for st in self.stages.iter().take(stages) {
@@ -240,7 +294,7 @@ impl Cascade {
         project: Option<f32>,
     ) -> Cascade {
         let mean = &pdm.mean;
-        let out = Cascade { stages: Vec::new(), project };
+        let out = Cascade { stages: Vec::new(), project, starts: 1 };
         let mut cur: Vec<FcpSet> = examples.iter().map(|e| e.start).collect();
         let mut stages = Vec::new();
         let (mut x, mut buf) = (Vec::new(), Vec::new());
@@ -265,7 +319,7 @@ impl Cascade {
             }
             stages.push(Stage { cfg: *cfg, w });
         }
-        Cascade { stages, project }
+        Cascade { stages, project, starts: 1 }
     }
 }
 
@@ -409,6 +463,62 @@ mod tests {
         let mut b = vec![0.0, -4.0];
         cholesky_solve(&mut a, &mut b, 2, 1);
         assert!((b[0] - 1.0).abs() < 1e-12 && (b[1] + 2.0).abs() < 1e-12, "{b:?}");
+    }
+
+    #[test]
+    fn ridge_recovers_a_linear_map() {
+        let mut rng = Rng::new(7);
+        let n = 3 * DIM;
+        let truth: Vec<f32> = (0..DIM * OUT).map(|_| rng.normal()).collect();
+        let mut xs = Vec::with_capacity(n * DIM);
+        for _ in 0..n {
+            let mut x: Vec<f32> = (0..DIM - 1).map(|_| rng.normal()).collect();
+            x.push(1.0);
+            xs.extend(x);
+        }
+        let ys: Vec<f32> = xs.chunks_exact(DIM).flat_map(|x| times(x, &truth)).collect();
+        let w = ridge(&xs, &ys, n, 0.0);
+        let worst = w.iter().zip(&truth).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+        assert!(worst < 1e-2, "{worst}");
+    }
+
+    /// A drawn "face" (a dark blob at every point) and a cascade trained on
+    /// misplaced copies of its shape: refining a new misplacement must
+    /// bring the points most of the way back.
+    #[test]
+    fn a_trained_cascade_moves_points_back() {
+        let mut mean = [[0.0f32; 2]; NUM_FCP];
+        for (i, q) in mean.iter_mut().enumerate() {
+            let a = i as f32 * 2.4;
+            *q = [0.9 * a.cos() * (0.3 + 0.02 * i as f32), 0.9 * a.sin() * (0.3 + 0.025 * i as f32)];
+        }
+        let shapes: Vec<FcpSet> = (0..3).map(|k| mean.map(|q| [q[0] * (1.0 + 0.01 * k as f32), q[1]])).collect();
+        let pdm = Pdm::train(&shapes, 0.9);
+        let t = Similarity { a: 80.0, b: 0.0, tx: 120.0, ty: 120.0 };
+        let truth = pdm.mean.iter().map(|&q| t.apply(q)).collect::<Vec<_>>();
+        let truth: FcpSet = truth.try_into().unwrap();
+        let (w, h) = (240, 240);
+        let mut data = vec![200.0f32; w * h];
+        for (k, v) in data.iter_mut().enumerate() {
+            let (x, y) = ((k % w) as f32, (k / w) as f32);
+            for p in &truth {
+                *v -= 150.0 * (-((x - p[0]).powi(2) + (y - p[1]).powi(2)) / 8.0).exp();
+            }
+        }
+        let pyr = Pyramid::new(&crate::input::Frame { width: w, height: h, data });
+        let mut rng = Rng::new(3);
+        let iod = 80.0;
+        let examples: Vec<Example> = (0..200)
+            .map(|_| Example { frame: 0, truth, start: jitter(&truth, &mut rng, iod, [0.03, 0.03, 0.04]) })
+            .collect();
+        let cfgs = [StageCfg { step: 1.0 / 12.0, cell: 4 }, StageCfg { step: 1.0 / 16.0, cell: 4 }];
+        let c = Cascade::train(std::slice::from_ref(&pyr), &pdm, &examples, &cfgs, 1e-3, None);
+        let err = |s: &FcpSet| s.iter().zip(&truth).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>() / 29.0;
+        let start = jitter(&truth, &mut Rng::new(99), iod, [0.03, 0.03, 0.04]);
+        let out = c.refine(&pyr, &pdm, &start, 2);
+        assert!(err(&out) < 0.5 * err(&start), "start {} px, refined {} px", err(&start), err(&out));
+        let back: Cascade = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert!(back.check().is_ok());
     }
 
     #[test]

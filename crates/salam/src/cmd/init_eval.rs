@@ -240,6 +240,18 @@ fn examples(model: &FaceModel, samples: &[&Sample], k: usize, from_box: bool) ->
     (pyrs, ex)
 }
 
+/// Run-time start counts tried beside 1 (with every stage).
+const MULTI_CHOICES: [usize; 2] = [5, 9];
+
+/// `model` refining from `starts` starts.
+fn with_starts(model: &FaceModel, starts: usize) -> FaceModel {
+    let mut m = model.clone();
+    if let Some(c) = &mut m.refine {
+        c.starts = starts;
+    }
+    m
+}
+
 /// `model` with a refinement cascade trained on `samples`.
 fn with_refine(model: &FaceModel, samples: &[&Sample], stages: &[StageCfg], cfg: RefineCfg, k: usize) -> FaceModel {
     let (pyrs, ex) = examples(model, samples, k, cfg.from_box);
@@ -263,9 +275,11 @@ fn choose_refine(
     stages: &[StageCfg],
     cfgs: &[RefineCfg],
     k: usize,
-) -> ((RefineCfg, usize), Vec<String>) {
+) -> ((RefineCfg, usize, usize), Vec<String>) {
     // (cfg, stages) → every probe's error over both folds.
     let mut errs: Vec<Vec<Vec<Option<(f32, f32)>>>> = vec![vec![Vec::new(); stages.len() + 1]; cfgs.len()];
+    // (cfg, run-time starts) → the same, all stages.
+    let mut multi: Vec<Vec<Vec<Option<(f32, f32)>>>> = vec![vec![Vec::new(); MULTI_CHOICES.len()]; cfgs.len()];
     for fold in 0..2 {
         let train: Vec<&Sample> = per_clip
             .iter()
@@ -294,23 +308,44 @@ fn choose_refine(
                     }
                 }
             }
+            for (j, &st) in MULTI_CHOICES.iter().enumerate() {
+                let mm = with_starts(&m, st);
+                for (i, (c, p)) in clips.iter().zip(probes).enumerate() {
+                    if i % 2 == fold {
+                        multi[ci][j].extend(run_probes(&mm, c, p));
+                    }
+                }
+            }
         }
     }
     let mut log = Vec::new();
-    let mut best = ((cfgs[0], stages.len()), f32::INFINITY);
+    let mut best = ((cfgs[0], stages.len(), 1), f32::INFINITY);
     for (ci, cfg) in cfgs.iter().enumerate() {
-        let per: Vec<String> = (0..=stages.len()).map(|n| format!("{:.2}", objective(std::slice::from_ref(&errs[ci][n])))).collect();
+        let per: Vec<String> =
+            (0..=stages.len()).map(|n| format!("{:.2}", objective(std::slice::from_ref(&errs[ci][n])))).collect();
+        let per_multi: Vec<String> = MULTI_CHOICES
+            .iter()
+            .zip(&multi[ci])
+            .map(|(st, e)| format!("{st} starts {:.2}", objective(std::slice::from_ref(e))))
+            .collect();
         log.push(format!(
-            "{}{} lambda={}: {}",
+            "{}{} lambda={}: {} ({})",
             if cfg.from_box { "box" } else { "fit" },
             if cfg.mirror { "+mirror" } else { "" },
             cfg.lambda,
-            per.join("/")
+            per.join("/"),
+            per_multi.join(", ")
         ));
         for n in 1..=stages.len() {
             let o = objective(std::slice::from_ref(&errs[ci][n]));
             if o < best.1 {
-                best = ((*cfg, n), o);
+                best = ((*cfg, n, 1), o);
+            }
+        }
+        for (st, e) in MULTI_CHOICES.iter().zip(&multi[ci]) {
+            let o = objective(std::slice::from_ref(e));
+            if o < best.1 {
+                best = ((*cfg, stages.len(), *st), o);
             }
         }
     }
@@ -435,14 +470,14 @@ impl RefineArgs {
     ) -> anyhow::Result<(FaceModel, String)> {
         let per_clip: Vec<Vec<Sample>> =
             clips.iter().map(|c| clip_samples(c, args.refine_frames)).collect::<Result<_, _>>()?;
-        let ((cfg, n), log) =
+        let ((cfg, n, starts), log) =
             choose_refine(asm, clips, &per_clip, &self.extra, probes, &self.stages, &self.cfgs, args.starts);
         let train: Vec<&Sample> = per_clip.iter().flatten().chain(self.extra.iter()).collect();
         let mirrored: Vec<Sample> = if cfg.mirror { train.iter().map(|s| s.mirrored()).collect() } else { Vec::new() };
         let train = with_mirror(&train, &mirrored, cfg.mirror);
-        let model = with_refine(asm, &train, &self.stages[..n], cfg, args.starts);
+        let model = with_starts(&with_refine(asm, &train, &self.stages[..n], cfg, args.starts), starts);
         let line = format!(
-            "refinement: {} training frames × {} starts; cross-validated (error after 0..{} stages): {}; chosen: start from {}, mirror {}, lambda = {}, {n} stages",
+            "refinement: {} training frames × {} starts; cross-validated (error after 0..{} stages): {}; chosen: start from {}, mirror {}, lambda = {}, {n} stages, {starts} run-time start(s)",
             train.len(),
             args.starts,
             self.stages.len(),
