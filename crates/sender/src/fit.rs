@@ -1,10 +1,12 @@
 //! Automatic FCP initialisation: detector box → mean shape → local search of
 //! every point → shape model, repeated coarse to fine (an active shape model
-//! fit, Cootes et al. 1995, with correlation templates as the appearance).
+//! fit, Cootes et al. 1995, with correlation templates as the appearance),
+//! then a learned cascade of regressors ([`crate::sdm`]) that corrects the
+//! template fit's result.
 //!
 //! The model ([`FaceModel`]) holds where the 29 points sit inside a
-//! SeetaFace box on average, the 29-point [`Pdm`], and one mean patch per
-//! point and level, all trained from reference shapes on real frames
+//! SeetaFace box on average, the 29-point [`Pdm`], one mean patch per
+//! point and level, and the cascade, all trained from reference shapes on frames
 //! ([`FaceModel::train`]; `salam init-eval` trains on one half of the clips
 //! and reports on the other). Patches are sampled in the face's own frame
 //! (the similarity of the current fit), so scale and roll do not change
