@@ -357,7 +357,15 @@ impl FaceModel {
             acc.iter_mut().for_each(|a| normalise(a));
             templates.push(acc);
         }
-        FaceModel { in_box, pdm, levels: levels.to_vec(), templates, lambda, refine: None, refine_from_box: false }
+        FaceModel {
+            in_box,
+            pdm,
+            levels: levels.to_vec(),
+            templates,
+            lambda,
+            refine: None,
+            refine_from_box: false,
+        }
     }
 
     /// The mean shape placed in a detector box (the fit's start).

@@ -14,9 +14,9 @@
 
 use crate::fit::Pyramid;
 use crate::pdm::{Pdm, Similarity};
-use fap::schema::{FcpSet, NUM_FCP};
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD as BASE64;
+use fap::schema::{FcpSet, NUM_FCP};
 use serde::{Deserialize, Serialize};
 
 /// Orientation bins per cell (signed gradient direction: a dark-to-light
@@ -142,7 +142,14 @@ const DIM: usize = NUM_FCP * PER_POINT + 1;
 /// of [`BINS`] directions, summed per cell, then normalised per point
 /// (SIFT-style: unit length, clipped at 0.2, unit length again) so contrast
 /// and lighting level drop out. Ends with a constant 1 (the bias).
-fn describe(pyr: &Pyramid, t: &Similarity, shape: &FcpSet, cfg: &StageCfg, out: &mut Vec<f32>, buf: &mut Vec<f32>) {
+fn describe(
+    pyr: &Pyramid,
+    t: &Similarity,
+    shape: &FcpSet,
+    cfg: &StageCfg,
+    out: &mut Vec<f32>,
+    buf: &mut Vec<f32>,
+) {
     out.clear();
     let inv = t.inverse();
     let n = CELLS * cfg.cell;
@@ -492,7 +499,8 @@ mod tests {
             let a = i as f32 * 2.4;
             *q = [0.9 * a.cos() * (0.3 + 0.02 * i as f32), 0.9 * a.sin() * (0.3 + 0.025 * i as f32)];
         }
-        let shapes: Vec<FcpSet> = (0..3).map(|k| mean.map(|q| [q[0] * (1.0 + 0.01 * k as f32), q[1]])).collect();
+        let shapes: Vec<FcpSet> =
+            (0..3).map(|k| mean.map(|q| [q[0] * (1.0 + 0.01 * k as f32), q[1]])).collect();
         let pdm = Pdm::train(&shapes, 0.9);
         let t = Similarity { a: 80.0, b: 0.0, tx: 120.0, ty: 120.0 };
         let truth = pdm.mean.iter().map(|&q| t.apply(q)).collect::<Vec<_>>();
@@ -513,7 +521,9 @@ mod tests {
             .collect();
         let cfgs = [StageCfg { step: 1.0 / 12.0, cell: 4 }, StageCfg { step: 1.0 / 16.0, cell: 4 }];
         let c = Cascade::train(std::slice::from_ref(&pyr), &pdm, &examples, &cfgs, 1e-3, None);
-        let err = |s: &FcpSet| s.iter().zip(&truth).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>() / 29.0;
+        let err = |s: &FcpSet| {
+            s.iter().zip(&truth).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>() / 29.0
+        };
         let start = jitter(&truth, &mut Rng::new(99), iod, [0.03, 0.03, 0.04]);
         let out = c.refine(&pyr, &pdm, &start, 2);
         assert!(err(&out) < 0.5 * err(&start), "start {} px, refined {} px", err(&start), err(&out));

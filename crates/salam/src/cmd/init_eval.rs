@@ -59,8 +59,9 @@ pub struct Args {
     /// Frames per clip the refinement trains on (evenly spread).
     #[arg(long, default_value_t = 40)]
     refine_frames: usize,
-    /// Perturbed starts per training frame.
-    #[arg(long, default_value_t = 10)]
+    /// Perturbed starts per training frame (20 against 10: cross-validation
+    /// 3.02 vs 3.09 and 2.56 vs 2.55 % IOD).
+    #[arg(long, default_value_t = 20)]
     starts: usize,
     /// Refinement stages as JSON `[{"step":…,"cell":…},…]` (default: `REFINE_STAGES`).
     #[arg(long, hide = true)]
@@ -76,6 +77,11 @@ pub struct Args {
     /// 2.67 vs 2.81 % IOD).
     #[arg(long, value_delimiter = ',', default_value = "yes")]
     refine_mirrors: Vec<String>,
+    /// Leave the synthetic clips' base photos out of the refinement's
+    /// training (every synthetic clip is drawn from one of them, so with
+    /// them in, a held-out synthetic clip shows a face the model has seen).
+    #[arg(long)]
+    no_bases: bool,
     /// Project the shape onto the shape model after every refinement stage
     /// (with the template fit's ridge constant).
     #[arg(long)]
@@ -242,7 +248,12 @@ struct RefineCfg {
 /// Training starts: per frame `k` starts, the first exact, the rest jittered
 /// by [`JITTER`]; from the mean in the box, or (fit mode) alternately from
 /// the template fit's result and the box (its failures start near the box).
-fn examples(model: &FaceModel, samples: &[&Sample], k: usize, from_box: bool) -> (Vec<Pyramid>, Vec<Example>) {
+fn examples(
+    model: &FaceModel,
+    samples: &[&Sample],
+    k: usize,
+    from_box: bool,
+) -> (Vec<Pyramid>, Vec<Example>) {
     let mut rng = sdm::Rng::new(0x5EED);
     let (mut pyrs, mut ex) = (Vec::new(), Vec::new());
     for (i, s) in samples.iter().enumerate() {
@@ -261,8 +272,13 @@ fn examples(model: &FaceModel, samples: &[&Sample], k: usize, from_box: bool) ->
     (pyrs, ex)
 }
 
-/// Run-time start counts tried beside 1 (with every stage).
-const MULTI_CHOICES: [usize; 2] = [5, 9];
+/// Per probe: the (mean, max) error, `None` when no single face was found.
+type Errors = Vec<Option<(f32, f32)>>;
+
+/// Run-time start counts tried beside 1 (with every stage; 9 was no
+/// better than 5 in either half's cross-validation and costs 0.1 ms a
+/// stage per start).
+const MULTI_CHOICES: [usize; 1] = [5];
 
 /// `model` refining from `starts` starts.
 fn with_starts(model: &FaceModel, starts: usize) -> FaceModel {
@@ -274,7 +290,13 @@ fn with_starts(model: &FaceModel, starts: usize) -> FaceModel {
 }
 
 /// `model` with a refinement cascade trained on `samples`.
-fn with_refine(model: &FaceModel, samples: &[&Sample], stages: &[StageCfg], cfg: RefineCfg, k: usize) -> FaceModel {
+fn with_refine(
+    model: &FaceModel,
+    samples: &[&Sample],
+    stages: &[StageCfg],
+    cfg: RefineCfg,
+    k: usize,
+) -> FaceModel {
     let (pyrs, ex) = examples(model, samples, k, cfg.from_box);
     let project = cfg.project.then_some(model.lambda);
     let c = Cascade::train(&pyrs, &model.pdm, &ex, stages, cfg.lambda, project);
@@ -298,9 +320,9 @@ fn choose_refine(
     k: usize,
 ) -> ((RefineCfg, usize, usize), Vec<String>) {
     // (cfg, stages) → every probe's error over both folds.
-    let mut errs: Vec<Vec<Vec<Option<(f32, f32)>>>> = vec![vec![Vec::new(); stages.len() + 1]; cfgs.len()];
+    let mut errs: Vec<Vec<Errors>> = vec![vec![Vec::new(); stages.len() + 1]; cfgs.len()];
     // (cfg, run-time starts) → the same, all stages.
-    let mut multi: Vec<Vec<Vec<Option<(f32, f32)>>>> = vec![vec![Vec::new(); MULTI_CHOICES.len()]; cfgs.len()];
+    let mut multi: Vec<Vec<Errors>> = vec![vec![Vec::new(); MULTI_CHOICES.len()]; cfgs.len()];
     for fold in 0..2 {
         let train: Vec<&Sample> = per_clip
             .iter()
@@ -318,14 +340,17 @@ fn choose_refine(
             .collect();
         let fold_asm = FaceModel::train(&owned, &shapes, &asm.levels, asm.lambda);
         drop(owned);
-        let mirrored: Vec<Sample> =
-            if cfgs.iter().any(|c| c.mirror) { train.iter().map(|s| s.mirrored()).collect() } else { Vec::new() };
+        let mirrored: Vec<Sample> = if cfgs.iter().any(|c| c.mirror) {
+            train.iter().map(|s| s.mirrored()).collect()
+        } else {
+            Vec::new()
+        };
         for (ci, cfg) in cfgs.iter().enumerate() {
             let m = with_refine(&fold_asm, &with_mirror(&train, &mirrored, cfg.mirror), stages, *cfg, k);
-            for n in 0..=stages.len() {
+            for (n, e) in errs[ci].iter_mut().enumerate() {
                 for (i, (c, p)) in clips.iter().zip(probes).enumerate() {
                     if i % 2 == fold {
-                        errs[ci][n].extend(run_probes_stages(&m, c, p, n));
+                        e.extend(run_probes_stages(&m, c, p, n));
                     }
                 }
             }
@@ -342,8 +367,9 @@ fn choose_refine(
     let mut log = Vec::new();
     let mut best = ((cfgs[0], stages.len(), 1), f32::INFINITY);
     for (ci, cfg) in cfgs.iter().enumerate() {
-        let per: Vec<String> =
-            (0..=stages.len()).map(|n| format!("{:.2}", objective(std::slice::from_ref(&errs[ci][n])))).collect();
+        let per: Vec<String> = (0..=stages.len())
+            .map(|n| format!("{:.2}", objective(std::slice::from_ref(&errs[ci][n]))))
+            .collect();
         let per_multi: Vec<String> = MULTI_CHOICES
             .iter()
             .zip(&multi[ci])
@@ -357,8 +383,8 @@ fn choose_refine(
             per.join("/"),
             per_multi.join(", ")
         ));
-        for n in 1..=stages.len() {
-            let o = objective(std::slice::from_ref(&errs[ci][n]));
+        for (n, e) in errs[ci].iter().enumerate().skip(1) {
+            let o = objective(std::slice::from_ref(e));
             if o < best.1 {
                 best = ((*cfg, n, 1), o);
             }
@@ -473,11 +499,17 @@ impl RefineArgs {
                     o => anyhow::bail!("--refine-mirrors: {o:?} is neither no nor yes"),
                 };
                 let project = args.refine_project;
-                cfgs.extend(args.refine_lambdas.iter().map(|&lambda| RefineCfg { lambda, from_box, project, mirror }));
+                cfgs.extend(args.refine_lambdas.iter().map(|&lambda| RefineCfg {
+                    lambda,
+                    from_box,
+                    project,
+                    mirror,
+                }));
             }
         }
         anyhow::ensure!(!cfgs.is_empty(), "--refine-lambdas/--refine-starts: give at least one value");
-        Ok(RefineArgs { stages, cfgs, extra: bases(&args.data)? })
+        let extra = if args.no_bases { Vec::new() } else { bases(&args.data)? };
+        Ok(RefineArgs { stages, cfgs, extra })
     }
 
     /// `asm` with a cascade whose constants are chosen by cross-validation
@@ -494,7 +526,8 @@ impl RefineArgs {
         let ((cfg, n, starts), log) =
             choose_refine(asm, clips, &per_clip, &self.extra, probes, &self.stages, &self.cfgs, args.starts);
         let train: Vec<&Sample> = per_clip.iter().flatten().chain(self.extra.iter()).collect();
-        let mirrored: Vec<Sample> = if cfg.mirror { train.iter().map(|s| s.mirrored()).collect() } else { Vec::new() };
+        let mirrored: Vec<Sample> =
+            if cfg.mirror { train.iter().map(|s| s.mirrored()).collect() } else { Vec::new() };
         let train = with_mirror(&train, &mirrored, cfg.mirror);
         let model = with_starts(&with_refine(asm, &train, &self.stages[..n], cfg, args.starts), starts);
         let line = format!(
