@@ -1,8 +1,9 @@
 //! The automatic initialisation on frame 1 of every clip in ../shared/data
 //! (whatever the folders hold): one face found, the 29 points fitted within
-//! a loose bound of the reference. The measured, held-out figures are
-//! `salam init-eval`'s (README); this guards against a broken detector,
-//! model or fit. Skips with a reason when ../shared is missing; CI fails.
+//! 3 % IOD of the reference. The shipped model was trained on these very
+//! frames (0.1–0.7 % IOD here), so this guards against a broken detector,
+//! model or fit, not accuracy: the held-out figures are `salam
+//! init-eval`'s (README). Skips with a reason when ../shared is missing; CI fails.
 
 use fap::schema::iod;
 use std::path::Path;
@@ -24,6 +25,6 @@ fn every_clip_frame_1_is_found_and_fitted() {
         let e: f32 =
             p.iter().zip(&r).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum::<f32>() / (29.0 * iod(&r));
         eprintln!("{}: frame 1 auto init {:.2} % IOD", c.name, 100.0 * e);
-        assert!(e < 0.08, "{}: frame 1 auto init {:.1} % IOD from the reference", c.name, 100.0 * e);
+        assert!(e < 0.03, "{}: frame 1 auto init {:.1} % IOD from the reference", c.name, 100.0 * e);
     }
 }
