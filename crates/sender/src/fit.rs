@@ -442,6 +442,10 @@ mod tests {
         let e = FaceModel::from_json(&bad.to_json()).unwrap_err().to_string();
         assert!(e.starts_with("face model: templates"), "{e}");
         assert!(FaceModel::from_json("{}").unwrap_err().to_string().starts_with("face model: "));
+        let mut bad = m.clone();
+        bad.refine.as_mut().expect("the shipped model refines").stages[3].w.truncate(100);
+        let e = FaceModel::from_json(&bad.to_json()).unwrap_err().to_string();
+        assert!(e.starts_with("face model: refine stage"), "{e}");
     }
 
     #[test]

@@ -389,27 +389,20 @@ fn cholesky_solve(a: &mut [f64], b: &mut [f64], n: usize, m: usize) {
         }
     }
     // L y = b, then Lᵀ x = y, for every column at once.
-    for i in 0..n {
-        for k in 0..i {
-            let l = a[i * n + k];
-            if l != 0.0 {
-                for c in 0..m {
-                    b[i * m + c] -= l * b[k * m + c];
-                }
+    let sub = |b: &mut [f64], i: usize, k: usize, l: f64| {
+        if l != 0.0 {
+            for c in 0..m {
+                b[i * m + c] -= l * b[k * m + c];
             }
         }
+    };
+    for i in 0..n {
+        (0..i).for_each(|k| sub(b, i, k, a[i * n + k]));
         let d = a[i * n + i];
         b[i * m..i * m + m].iter_mut().for_each(|v| *v /= d);
     }
     for i in (0..n).rev() {
-        for k in i + 1..n {
-            let l = a[k * n + i];
-            if l != 0.0 {
-                for c in 0..m {
-                    b[i * m + c] -= l * b[k * m + c];
-                }
-            }
-        }
+        (i + 1..n).for_each(|k| sub(b, i, k, a[k * n + i]));
         let d = a[i * n + i];
         b[i * m..i * m + m].iter_mut().for_each(|v| *v /= d);
     }

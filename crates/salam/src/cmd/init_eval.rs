@@ -63,7 +63,7 @@ pub struct Args {
     /// 3.02 vs 3.09 and 2.56 vs 2.55 % IOD).
     #[arg(long, default_value_t = 20)]
     starts: usize,
-    /// Refinement stages as JSON `[{"step":…,"cell":…},…]` (default: `REFINE_STAGES`).
+    /// Refinement stages as JSON `[{"step":…,"cell":…},…]` (default: `refine_stages()`).
     #[arg(long, hide = true)]
     stages: Option<String>,
     /// Refinement start modes tried: `box` (mean in the detector box), `fit`
@@ -92,21 +92,10 @@ pub struct Args {
 /// across, `step` IOD apart (0.67 IOD wide at first, 0.14 at the end).
 /// Measured by the cross-validation on both tuning halves: every added stage
 /// still helped up to 12 (4 stages 3.68/3.24 % IOD, 6: 3.40/2.87, 10 with
-/// mirroring: 3.16/2.67, 12: 3.11/2.56), at 0.1 ms and 120 kB a stage.
-const REFINE_STAGES: [StageCfg; 12] = [
-    StageCfg { step: 1.0 / 12.0, cell: 4 },
-    StageCfg { step: 1.0 / 16.0, cell: 4 },
-    StageCfg { step: 1.0 / 20.0, cell: 4 },
-    StageCfg { step: 1.0 / 24.0, cell: 4 },
-    StageCfg { step: 1.0 / 28.0, cell: 4 },
-    StageCfg { step: 1.0 / 32.0, cell: 4 },
-    StageCfg { step: 1.0 / 36.0, cell: 4 },
-    StageCfg { step: 1.0 / 40.0, cell: 4 },
-    StageCfg { step: 1.0 / 44.0, cell: 4 },
-    StageCfg { step: 1.0 / 48.0, cell: 4 },
-    StageCfg { step: 1.0 / 52.0, cell: 4 },
-    StageCfg { step: 1.0 / 56.0, cell: 4 },
-];
+/// mirroring: 3.16/2.67, 12: 3.11/2.56), at ~145 kB of shipped model a stage.
+fn refine_stages() -> Vec<StageCfg> {
+    (0..12).map(|k| StageCfg { step: 1.0 / (12.0 + 4.0 * k as f32), cell: 4 }).collect()
+}
 
 /// Spread of the training starts around the start they perturb: log-scale,
 /// rotation (rad), shift (IOD) standard deviations.
@@ -482,7 +471,7 @@ impl RefineArgs {
     fn new(args: &Args) -> anyhow::Result<RefineArgs> {
         let stages: Vec<StageCfg> = match &args.stages {
             Some(j) => serde_json::from_str(j).context("--stages")?,
-            None => REFINE_STAGES.to_vec(),
+            None => refine_stages(),
         };
         anyhow::ensure!(!stages.is_empty(), "--stages: give at least one stage");
         let mut cfgs = Vec::new();
