@@ -1,8 +1,11 @@
 //! The automatic initialisation on frame 1 of every clip in ../shared/data
 //! (whatever the folders hold): one face found, the 29 points fitted within
-//! a loose bound of the reference. The measured, held-out figures are
-//! `salam init-eval`'s (README); this guards against a broken detector,
-//! model or fit. Skips with a reason when ../shared is missing; CI fails.
+//! 8 % IOD of the reference. The shipped model was trained on today's
+//! clips (0.1–0.7 % IOD on them), but a clip added later is a face it has
+//! not seen (held out, frame 1 reached 3.4 % on a real face and 7.2 % on an
+//! unseen synthetic one), so the bound is loose: this guards against a
+//! broken detector, model or fit, not accuracy. The held-out figures are
+//! `salam init-eval`'s (README). Skips with a reason when ../shared is missing; CI fails.
 
 use fap::schema::iod;
 use std::path::Path;
