@@ -34,7 +34,10 @@
 //!   above neutral (a closed lid's lash line, a gazing eye's iris rim), an
 //!   upper lid stays above its lower lid (`lid_order`), and the outer brows search and spread
 //!   further sideways (`brow_reach_x`, `brow_spread_x`: head turns
-//!   foreshorten them beyond what the similarity head carries).
+//!   foreshorten them beyond what the similarity head carries);
+//! * a brow or lid sitting on an edge has a prior on its motion *along*
+//!   that edge (`edge_prior`, weighted by the frame-1 patch's edge
+//!   coherence): there the match slides freely (the aperture problem).
 
 use crate::input::Frame;
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
@@ -235,6 +238,18 @@ pub struct Params {
     /// gone, otherwise matches the lower lid's edge (lp_d3 frames 229–247:
     /// 18 % IOD low). Split: A chose it (2.882 → 2.868), B a tie (2.566).
     pub lid_order: bool,
+    /// Extra prior weight, × the frame-1 patch's edge coherence, on a
+    /// point's displacement *along* the edge it sits on (0 = off). Along an
+    /// edge the match is poorly conditioned (the aperture problem): a thin
+    /// brow's tail or a lip line lets the template slide along it with a
+    /// high score, while the image says little about that component (lp_d3's
+    /// far outer brow slid 13 px down its tail in ten frames). Not on the
+    /// lips or inner brows, whose along-edge motion is the expression (a
+    /// smile, a frown). Split (`bench/tuning_split.py --grid '{"edge_prior":
+    /// [3, 6]}'`): A chose 3 (2.798 → 2.746; held-out B 2.447 → 2.42), B
+    /// chose 6 (2.447 → 2.394; held-out A 2.798 → 2.754); 6 is the better
+    /// of the two over all clips.
+    pub edge_prior: f32,
 }
 
 /// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
@@ -296,6 +311,7 @@ impl Default for Params {
             lower_up: 0.08,
             lid_up: 0.04,
             lid_order: true,
+            edge_prior: 6.0,
         }
     }
 }
@@ -407,6 +423,9 @@ struct DefaultState {
     /// The reported canonical x of each tracked point ([`Params::edge_x_smooth`]).
     out_x: Vec<f32>,
     sigma: Vec<[f32; 2]>,
+    /// Per tracked point: the frame-1 edge tangent (unit) and the weight of
+    /// the along-edge prior per canonical px² ([`Params::edge_prior`]).
+    edge: Vec<([f32; 2], f32)>,
     /// Running mean of each point's accepted match score.
     score_avg: Vec<f32>,
     /// The mouth's shape model ([`Params::mouth_model`]).
@@ -530,6 +549,32 @@ impl PaperState {
 
 /// Shi–Tomasi corner strength (smaller structure-tensor eigenvalue) over an
 /// 11×11 window: anchors need texture in both directions.
+/// The edge a point sits on in `f`: the unit tangent (the structure
+/// tensor's weak direction over the template window) and the coherence
+/// `((λ1 − λ2) / (λ1 + λ2))²`, 0 for a blob or flat skin, 1 for a straight edge.
+fn edge_tangent(f: &Frame, at: [f32; 2]) -> ([f32; 2], f32) {
+    let (x, y) = (at[0].round() as isize, at[1].round() as isize);
+    let (mut a, mut b, mut c) = (0f32, 0f32, 0f32);
+    let h = (TSIDE / 2) as isize;
+    for j in -h..=h {
+        for i in -h..=h {
+            let gx = f.at_clamped(x + i + 1, y + j) - f.at_clamped(x + i - 1, y + j);
+            let gy = f.at_clamped(x + i, y + j + 1) - f.at_clamped(x + i, y + j - 1);
+            a += gx * gx;
+            b += gx * gy;
+            c += gy * gy;
+        }
+    }
+    let tr = a + c;
+    if tr <= 1e-6 {
+        return ([1.0, 0.0], 0.0);
+    }
+    let d = ((a - c) * (a - c) + 4.0 * b * b).sqrt();
+    // Dominant gradient at angle θ; the tangent is perpendicular to it.
+    let theta = 0.5 * (2.0 * b).atan2(a - c);
+    ([-theta.sin(), theta.cos()], (d / tr).powi(2))
+}
+
 fn corner_strength(f: &Frame, x: isize, y: isize) -> f32 {
     let (mut gxx, mut gyy, mut gxy) = (0f32, 0f32, 0f32);
     let h = (TSIDE / 2) as isize;
@@ -632,6 +677,23 @@ impl DefaultState {
                 [s[0] * d * p.spread, s[1] * d * p.spread]
             })
             .collect();
+        let edge = TRACKED
+            .iter()
+            .zip(&sigma)
+            .map(|(&id, sg): (&usize, &[f32; 2])| {
+                // Not where the motion along the edge is the expression
+                // itself: the lips (a smile widens the lip line) and the
+                // inner brows (a frown draws them together along the brow);
+                // outer brows and lids move across their edges.
+                let (t, coh) = if matches!(id, 1 | 2 | 3 | 23 | 10 | 28) {
+                    ([1.0, 0.0], 0.0)
+                } else {
+                    edge_tangent(first, init[fcp(id)])
+                };
+                let st2 = (t[0] * sg[0]).powi(2) + (t[1] * sg[1]).powi(2);
+                (t, p.edge_prior * coh / st2.max(1e-6))
+            })
+            .collect();
         let k = anchors.len();
         let lips =
             (init[fcp(4)][1] - init[fcp(1)][1]).max(0.0) + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0);
@@ -648,6 +710,7 @@ impl DefaultState {
             u: TRACKED.iter().map(|&id| init[fcp(id)]).collect(),
             out_x: TRACKED.iter().map(|&id| init[fcp(id)][0]).collect(),
             sigma,
+            edge,
             score_avg: vec![0.9; TRACKED.len()],
             mouth,
             lips,
@@ -833,6 +896,7 @@ impl DefaultState {
             _ => 0.0,
         };
         let sg_in = self.corner_in;
+        let (tan, w_edge) = self.edge[k];
         // Where the lower lip sits with the mouth closed ([`Params::lower_up`]).
         let (closed, sg_up) = if TRACKED[k] == 2 && self.p.lower_up > 0.0 {
             (self.u[0][1] + self.lips, self.p.lower_up * iod(&self.init).max(10.0))
@@ -850,7 +914,9 @@ impl DefaultState {
             let ey = (p[1] - neutral[1]) / sg[1];
             let eu = ((closed - p[1]) / sg_up).max(0.0);
             let (mx, my) = ((p[0] - prev[0]) / sg[0], (p[1] - prev[1]) / sg[1]);
-            s - prior * (ex * ex + ey * ey + eu * eu) - self.p.motion * (mx * mx + my * my)
+            let along = (p[0] - neutral[0]) * tan[0] + (p[1] - neutral[1]) * tan[1];
+            s - prior * (ex * ex + ey * ey + eu * eu + w_edge * along * along)
+                - self.p.motion * (mx * mx + my * my)
         };
         let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
         let mut at = 0;
