@@ -1168,3 +1168,31 @@ impl DefaultState {
         (image, conf)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(f: impl Fn(f32, f32) -> f32) -> Frame {
+        let (w, h) = (48, 48);
+        let data = (0..w * h).map(|i| f((i % w) as f32, (i / w) as f32)).collect();
+        Frame { width: w, height: h, data }
+    }
+
+    #[test]
+    fn edge_tangent_follows_the_edge_and_ignores_blobs() {
+        // A straight edge at 30° through the centre: the tangent lies along
+        // it (either sign) and the coherence is near 1.
+        let (s, c) = (30f32.to_radians().sin(), 30f32.to_radians().cos());
+        // (A soft edge, as a camera images one.)
+        let edge = frame(|x, y| 40.0 + 160.0 / (1.0 + (-((y - 24.0) * c - (x - 24.0) * s)).exp()));
+        let (t, coh) = edge_tangent(&edge, [24.0, 24.0]);
+        assert!((t[0] * c + t[1] * s).abs() > 0.99, "tangent {t:?}");
+        assert!(coh > 0.9, "coherence {coh}");
+        // A round blob: no direction is special.
+        let blob = frame(|x, y| if (x - 24.0).hypot(y - 24.0) < 3.5 { 200.0 } else { 40.0 });
+        assert!(edge_tangent(&blob, [24.0, 24.0]).1 < 0.1);
+        // Flat skin: no edge at all.
+        assert_eq!(edge_tangent(&frame(|_, _| 90.0), [24.0, 24.0]).1, 0.0);
+    }
+}
