@@ -553,18 +553,7 @@ impl PaperState {
 /// tensor's weak direction over the template window) and the coherence
 /// `((λ1 − λ2) / (λ1 + λ2))²`, 0 for a blob or flat skin, 1 for a straight edge.
 fn edge_tangent(f: &Frame, at: [f32; 2]) -> ([f32; 2], f32) {
-    let (x, y) = (at[0].round() as isize, at[1].round() as isize);
-    let (mut a, mut b, mut c) = (0f32, 0f32, 0f32);
-    let h = (TSIDE / 2) as isize;
-    for j in -h..=h {
-        for i in -h..=h {
-            let gx = f.at_clamped(x + i + 1, y + j) - f.at_clamped(x + i - 1, y + j);
-            let gy = f.at_clamped(x + i, y + j + 1) - f.at_clamped(x + i, y + j - 1);
-            a += gx * gx;
-            b += gx * gy;
-            c += gy * gy;
-        }
-    }
+    let [a, b, c] = structure_tensor(f, at[0].round() as isize, at[1].round() as isize);
     let tr = a + c;
     if tr <= 1e-6 {
         return ([1.0, 0.0], 0.0);
@@ -575,18 +564,26 @@ fn edge_tangent(f: &Frame, at: [f32; 2]) -> ([f32; 2], f32) {
     ([-theta.sin(), theta.cos()], (d / tr).powi(2))
 }
 
-fn corner_strength(f: &Frame, x: isize, y: isize) -> f32 {
-    let (mut gxx, mut gyy, mut gxy) = (0f32, 0f32, 0f32);
+/// Sums of gx², gx·gy, gy² (central differences) over the template window
+/// around `(x, y)`: how strongly and in which directions the patch varies.
+fn structure_tensor(f: &Frame, x: isize, y: isize) -> [f32; 3] {
+    let (mut gxx, mut gxy, mut gyy) = (0f32, 0f32, 0f32);
     let h = (TSIDE / 2) as isize;
     for j in -h..=h {
         for i in -h..=h {
             let gx = f.at_clamped(x + i + 1, y + j) - f.at_clamped(x + i - 1, y + j);
             let gy = f.at_clamped(x + i, y + j + 1) - f.at_clamped(x + i, y + j - 1);
             gxx += gx * gx;
-            gyy += gy * gy;
             gxy += gx * gy;
+            gyy += gy * gy;
         }
     }
+    [gxx, gxy, gyy]
+}
+
+/// Shi–Tomasi corner strength: the structure tensor's smaller eigenvalue.
+fn corner_strength(f: &Frame, x: isize, y: isize) -> f32 {
+    let [gxx, gxy, gyy] = structure_tensor(f, x, y);
     let tr = gxx + gyy;
     let det = gxx * gyy - gxy * gxy;
     0.5 * (tr - (tr * tr - 4.0 * det).max(0.0).sqrt())
