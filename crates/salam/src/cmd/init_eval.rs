@@ -91,10 +91,11 @@ pub struct Args {
 /// The refinement's stages, coarse to fine: a patch `2·cell` samples
 /// across, `step` IOD apart (0.67 IOD wide at first, 0.14 at the end).
 /// Measured by the cross-validation on both tuning halves: every added stage
-/// still helped up to 12 (4 stages 3.68/3.24 % IOD, 6: 3.40/2.87, 10 with
-/// mirroring: 3.16/2.67, 12: 3.11/2.56), at ~145 kB of shipped model a stage.
+/// still helped up to 16 (4 stages 3.68/3.24 % IOD, 6: 3.40/2.87, 10 with
+/// mirroring: 3.16/2.67, 12: 3.06/2.56, 16: 2.98/2.43 with ridge 0.03), at
+/// ~145 kB of shipped model a stage.
 fn refine_stages() -> Vec<StageCfg> {
-    (0..12).map(|k| StageCfg { step: 1.0 / (12.0 + 4.0 * k as f32), cell: 4 }).collect()
+    (0..16).map(|k| StageCfg { step: 1.0 / (12.0 + 4.0 * k as f32), cell: 4 }).collect()
 }
 
 /// Spread of the training starts around the start they perturb: log-scale,
