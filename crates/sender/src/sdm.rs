@@ -235,8 +235,8 @@ impl Cascade {
         Ok(())
     }
 
-    /// Refines `shape` (pixels) on `pyr`; `mean` is the shape model's mean
-    /// (the face frame each stage samples in is the similarity from it).
+    /// Refines `shape` (pixels) on `pyr`; each stage samples in the face
+    /// frame given by the similarity from `pdm`'s mean shape.
     /// `stages` limits how many stages run (evaluation of a prefix).
     pub fn refine(&self, pyr: &Pyramid, pdm: &Pdm, shape: &FcpSet, stages: usize) -> FcpSet {
         if self.starts <= 1 {

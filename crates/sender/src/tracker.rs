@@ -35,9 +35,10 @@
 //!   upper lid stays above its lower lid (`lid_order`), and the outer brows search and spread
 //!   further sideways (`brow_reach_x`, `brow_spread_x`: head turns
 //!   foreshorten them beyond what the similarity head carries);
-//! * a brow or lid sitting on an edge has a prior on its motion *along*
-//!   that edge (`edge_prior`, weighted by the frame-1 patch's edge
-//!   coherence): there the match slides freely (the aperture problem).
+//! * an outer brow, a lid or the nose tip sitting on an edge has a prior
+//!   on its motion *along* that edge (`edge_prior`, weighted by the
+//!   frame-1 patch's edge coherence): there the match slides freely (the
+//!   aperture problem). Not the lips or inner brows.
 
 use crate::input::Frame;
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
@@ -245,7 +246,7 @@ pub struct Params {
     /// high score, while the image says little about that component (lp_d3's
     /// far outer brow slid 13 px down its tail in ten frames). Not on the
     /// lips or inner brows, whose along-edge motion is the expression (a
-    /// smile, a frown). Split (`bench/tuning_split.py --grid '{"edge_prior":
+    /// smile, a frown); the outer brows, lids and nose tip have it. Split (`bench/tuning_split.py --grid '{"edge_prior":
     /// [3, 6]}'`): A chose 3 (2.798 → 2.746; held-out B 2.447 → 2.42), B
     /// chose 6 (2.447 → 2.394; held-out A 2.798 → 2.754); 6 is the better
     /// of the two over all clips.
@@ -547,8 +548,6 @@ impl PaperState {
     }
 }
 
-/// Shi–Tomasi corner strength (smaller structure-tensor eigenvalue) over an
-/// 11×11 window: anchors need texture in both directions.
 /// The edge a point sits on in `f`: the unit tangent (the structure
 /// tensor's weak direction over the template window) and the coherence
 /// `((λ1 − λ2) / (λ1 + λ2))²`, 0 for a blob or flat skin, 1 for a straight edge.
@@ -581,7 +580,8 @@ fn structure_tensor(f: &Frame, x: isize, y: isize) -> [f32; 3] {
     [gxx, gxy, gyy]
 }
 
-/// Shi–Tomasi corner strength: the structure tensor's smaller eigenvalue.
+/// Shi–Tomasi corner strength (smaller structure-tensor eigenvalue) over an
+/// 11×11 window: anchors need texture in both directions.
 fn corner_strength(f: &Frame, x: isize, y: isize) -> f32 {
     let [gxx, gxy, gyy] = structure_tensor(f, x, y);
     let tr = gxx + gyy;
@@ -680,8 +680,9 @@ impl DefaultState {
             .map(|(&id, sg): (&usize, &[f32; 2])| {
                 // Not where the motion along the edge is the expression
                 // itself: the lips (a smile widens the lip line) and the
-                // inner brows (a frown draws them together along the brow);
-                // outer brows and lids move across their edges.
+                // inner brows (a frown draws them together along the brow).
+                // Outer brows and lids move across their edges; the nose
+                // tip, rigid, gets the prior too, scaled by its coherence.
                 let (t, coh) = if matches!(id, 1 | 2 | 3 | 23 | 10 | 28) {
                     ([1.0, 0.0], 0.0)
                 } else {
