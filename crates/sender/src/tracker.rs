@@ -251,6 +251,20 @@ pub struct Params {
     /// chose 6 (2.447 → 2.394; held-out A 2.798 → 2.754); 6 is the better
     /// of the two over all clips.
     pub edge_prior: f32,
+    /// A lower lip whose match is doubtful (below [`Params::fallback`], or
+    /// [`Params::drop`] below how well it usually matches) is also searched
+    /// where it sits with the mouth shut: under the upper lip now, one
+    /// frame-1 lip thickness down. A mouth that snaps shut moves the lip
+    /// further in one frame than its search reaches (lp_d9 frames 12→13:
+    /// 27 px), and below the open place lie only look-alikes — the
+    /// mentolabial fold took lp_d9's lip and held it for six frames. Shut is
+    /// where a lost lower lip most often is. No new constant; both halves of
+    /// the tuning split chose it (`bench/tuning_split.py --grid
+    /// '{"lower_recover": [false, true]}'`: A 2.752 → 2.745, B 2.394 →
+    /// 2.366). Searched every frame instead of only when doubtful, the shut
+    /// place's look-alikes (the teeth's edge) take open lips: lp_d13 failed
+    /// frames 7.4 → 24.4 % (won on cost), lp_d10 2.18 → 2.30 % (won on score).
+    pub lower_recover: bool,
 }
 
 /// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
@@ -313,6 +327,7 @@ impl Default for Params {
             lid_up: 0.04,
             lid_order: true,
             edge_prior: 6.0,
+            lower_recover: true,
         }
     }
 }
@@ -1094,7 +1109,18 @@ impl DefaultState {
             // The best match of one template: around the last position, and
             // around neutral too when the point is far from it.
             let look = |t: &Template, sc: &mut Scratch| {
-                let m = self.match_point(frame, k, (c, neutral), rows, t, sc);
+                let mut m = self.match_point(frame, k, (c, neutral), rows, t, sc);
+                if id == 2
+                    && self.p.lower_recover
+                    && (m.1 < self.score_avg[k] - self.p.drop || !(m.1 >= self.p.fallback))
+                {
+                    // TRACKED[0], the upper lip, is matched first.
+                    let shut = [c[0], self.u[0][1] + self.lips];
+                    let m3 = self.match_point(frame, k, (shut, neutral), rows, t, sc);
+                    if m3.2 > m.2 {
+                        m = m3;
+                    }
+                }
                 if far > self.p.reacquire {
                     let m2 = self.match_point(frame, k, (neutral, neutral), rows, t, sc);
                     if m2.2 > m.2 {

@@ -183,3 +183,51 @@ fn rigid_pose_with_a_planar_mouth_recovers_a_shift() {
         );
     }
 }
+
+/// The sample's frame with the jaw dropped by `d` px: every row below the
+/// lips' meeting line taken from `d` rows higher, the gap between the lips
+/// filled with a dark mouth interior.
+fn jaw_dropped(f: &Frame, split: usize, d: usize) -> Frame {
+    let mut data = f.data.clone();
+    for y in split..f.height {
+        for x in 0..f.width {
+            data[y * f.width + x] = if y < split + d { 30.0 } else { f.data[(y - d) * f.width + x] };
+        }
+    }
+    Frame::new(f.width, f.height, data).unwrap()
+}
+
+#[test]
+fn a_mouth_that_snaps_shut_gets_its_lower_lip_back() {
+    // The jaw drops 4 px a frame to 28 px, then the mouth shuts in one
+    // frame: further than the lower lip's search reaches from the open
+    // place. Params::lower_recover looks where a shut lower lip sits.
+    let (f, init) = sample();
+    let split = init[fcp(4)][1].round() as usize;
+    let mut frames: Vec<Frame> = (1..=7).map(|i| jaw_dropped(&f, split, 4 * i)).collect();
+    // The shut frame keeps a noisy ghost of the open lower lip below the
+    // shut one: a doubtful match where the lip was, as a fold or a shadow
+    // below a shut mouth gives.
+    let below = (split + 20) * f.width;
+    let ghost = (0..f.data.len())
+        .map(|i| {
+            let noise = ((i as u32).wrapping_mul(2_654_435_761) >> 24) as f32 / 255.0 - 0.5;
+            if i < below { f.data[i] } else { 0.5 * (frames[6].data[i] + f.data[i]) + 150.0 * noise }
+        })
+        .collect();
+    frames.push(Frame::new(f.width, f.height, ghost).unwrap());
+    let run = |lower_recover: bool| {
+        let p = sender::Params { lower_recover, ..sender::Params::default() };
+        let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+        let tracks: Vec<FcpSet> = frames.iter().map(|g| t.track(g).0).collect();
+        let open = tracks[6][fcp(2)][1] - init[fcp(2)][1];
+        let shut = (tracks[7][fcp(2)][1] - init[fcp(2)][1]).abs();
+        (open, shut)
+    };
+    let (open, shut) = run(true);
+    assert!((open - 28.0).abs() < 2.0, "open lower lip {open} px below neutral");
+    assert!(shut < 1.0, "shut lower lip {shut} px off");
+    // Without it the lip is held at the open place: the test exercises it.
+    let (_, stuck) = run(false);
+    assert!(stuck > 20.0, "without recovery the lower lip is {stuck} px off");
+}
