@@ -1112,7 +1112,7 @@ impl DefaultState {
                 let mut m = self.match_point(frame, k, (c, neutral), rows, t, sc);
                 if id == 2
                     && self.p.lower_recover
-                    && (m.1 < self.score_avg[k] - self.p.drop || !(m.1 >= self.p.fallback))
+                    && (m.1 < self.score_avg[k] - self.p.drop || m.1 < self.p.fallback || m.1.is_nan())
                 {
                     // TRACKED[0], the upper lip, is matched first.
                     let shut = [c[0], self.u[0][1] + self.lips];
