@@ -115,7 +115,14 @@ pub struct Params {
     pub point_steps: usize,
     /// Fit a full affine head map instead of a similarity.
     pub affine: bool,
-    /// Horizontal spread of the mouth corners (fraction of IOD): smiles pull them far out.
+    /// Horizontal spread of the mouth corners moving outward (fraction of
+    /// IOD): smiles pull them far out, and a stretched lip line's end is a
+    /// poorly conditioned match, so a tight prior holds a smiling corner
+    /// inside it (degraded_noise_drift_occluder frames 16–52: ~7 px in).
+    /// Split (`bench/tuning_split.py --grid '{"corner_spread_x": [0.15, 0.2,
+    /// 0.25, 0.35]}'`): A chose 0.25 (2.745 → 2.728; held-out B 2.366 →
+    /// 2.365), B was flat and chose 0.35 (2.366 → 2.365; held-out A 2.745 →
+    /// 2.752). 0.25, up from 0.15.
     pub corner_spread_x: f32,
     /// Vertical search reach of the lower lip, × `radius`.
     pub lower_reach: f32,
@@ -292,7 +299,7 @@ impl Default for Params {
             head_cut: 4.5,
             fallback_neutral: true,
             lower_reach: 2.5,
-            corner_spread_x: 0.15,
+            corner_spread_x: 0.25,
             affine: false,
             anchor_steps: 1,
             anchor_fine: true,
