@@ -272,6 +272,17 @@ pub struct Params {
     /// place's look-alikes (the teeth's edge) take open lips: lp_d13 failed
     /// frames 7.4 → 24.4 % (won on cost), lp_d10 2.18 → 2.30 % (won on score).
     pub lower_recover: bool,
+    /// A mouth corner that no template finds while the mouth is open (the
+    /// lips apart by more than their own thickness) goes to the end of the
+    /// open mouth's dark interior on its side, at the row where that
+    /// interior is widest — where the lips meet — instead of back to
+    /// neutral. A rounded or wide-open mouth's corner looks like nothing
+    /// frame 1 or the kept looks know (lp_d18 frames 67–92: ZNCC 0.2–0.5),
+    /// and it is neither at neutral nor beside it: it is on the cavity's
+    /// side (prototyped on those frames: 3–5 % IOD against neutral's
+    /// 10–13). Teeth between the lips (no dark centre) leave the corner at
+    /// neutral as before.
+    pub cavity_corners: bool,
 }
 
 /// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
@@ -335,6 +346,7 @@ impl Default for Params {
             lid_order: true,
             edge_prior: 6.0,
             lower_recover: true,
+            cavity_corners: true,
         }
     }
 }
@@ -1025,6 +1037,69 @@ impl DefaultState {
         Some(best.1)
     }
 
+    /// Where the open mouth's dark interior ends on one side (`side` −1:
+    /// toward −x, the subject's right corner; +1 the left), at the row
+    /// where it reaches furthest ([`Params::cavity_corners`]); `None` when
+    /// the lips are not apart by more than their thickness or the mouth's
+    /// centre between them is not dark (teeth, a closed mouth). Dark is
+    /// below halfway between the darkest centre pixel and the skin above
+    /// the upper lip: a threshold set by the frame itself, not a constant.
+    fn cavity_end(&self, frame: &Frame, k: usize, side: f32) -> Option<[f32; 2]> {
+        let (up, lo) = (self.u[0], self.u[1]);
+        if lo[1] - up[1] <= 2.0 * self.lips {
+            return None;
+        }
+        let d = iod(&self.init).max(10.0);
+        let map = &self.local[k];
+        // A 3 × 3 mean: a single pixel's noise must not end the walk.
+        let at = |x: f32, y: f32| {
+            let mut v = 0.0;
+            for dy in [-1.0, 0.0, 1.0] {
+                for dx in [-1.0, 0.0, 1.0] {
+                    let q = map.apply([x + dx, y + dy]);
+                    v += frame.bilinear(q[0], q[1]);
+                }
+            }
+            v / 9.0
+        };
+        let xc = 0.5 * (up[0] + lo[0]);
+        // The corners are where the lips meet: not below halfway down the
+        // opening, where the jaw has taken only the lower lip (a wide-open
+        // mouth's dark crescent over the lower lip runs far out there).
+        let mid = 0.5 * (up[1] + lo[1]);
+        let rows = || (up[1].ceil() as i32..=mid.floor() as i32).map(|y| y as f32);
+        let dark = rows().map(|y| at(xc, y)).fold(f32::INFINITY, f32::min);
+        let (mut skin, mut n) = (0.0, 0.0);
+        let mut y = up[1] - 0.15 * d;
+        while y <= up[1] - 0.08 * d {
+            let mut x = xc - 0.07 * d;
+            while x <= xc + 0.07 * d {
+                skin += at(x, y);
+                n += 1.0;
+                x += 1.0;
+            }
+            y += 1.0;
+        }
+        if n == 0.0 || !dark.is_finite() || skin / n <= dark {
+            return None;
+        }
+        let thr = 0.5 * (dark + skin / n);
+        let mut best: Option<[f32; 2]> = None;
+        for y in rows() {
+            if at(xc, y) >= thr {
+                continue;
+            }
+            let mut x = xc;
+            while (x - xc).abs() < 0.6 * d && at(x + 0.5 * side, y) < thr {
+                x += 0.5 * side;
+            }
+            if best.is_none_or(|b| (x - xc).abs() > (b[0] - xc).abs()) {
+                best = Some([x, y]);
+            }
+        }
+        best
+    }
+
     /// Fits the four mouth points to the shape model; a point it rejects
     /// moves to where the model puts it and keeps half its confidence.
     fn constrain_mouth(&mut self, conf: &mut Confidence) {
@@ -1157,6 +1232,12 @@ impl DefaultState {
                     && let Some(y) = self.lash_line(frame, k, neutral)
                 {
                     self.u[k] = [neutral[0], y];
+                }
+                if self.p.cavity_corners
+                    && matches!(id, 3 | 23)
+                    && let Some(q) = self.cavity_end(frame, k, if id == 3 { -1.0 } else { 1.0 })
+                {
+                    self.u[k] = q;
                 }
                 conf[fcp(id)] = 0.25 * m.1.max(0.0);
                 continue;

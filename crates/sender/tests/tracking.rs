@@ -231,3 +231,51 @@ fn a_mouth_that_snaps_shut_gets_its_lower_lip_back() {
     let (_, stuck) = run(false);
     assert!(stuck > 20.0, "without recovery the lower lip is {stuck} px off");
 }
+
+#[test]
+fn a_lost_corner_of_an_open_mouth_goes_to_the_mouths_dark_end() {
+    // The jaw drops as above, but the mouth also rounds: the dark gap
+    // between the lips is only ±`w` px wide and the lips' old corners are
+    // plain skin, so no template finds the corners. Params::cavity_corners
+    // puts them at the dark interior's ends instead of at neutral.
+    let (f, init) = sample();
+    let split = init[fcp(4)][1].round() as usize;
+    let xc = 0.5 * (init[fcp(1)][0] + init[fcp(2)][0]);
+    let w = 20.0;
+    let skin = {
+        let y = (init[fcp(1)][1] - 12.0) as usize;
+        (0..9).map(|i| f.data[y * f.width + xc as usize - 4 + i]).sum::<f32>() / 9.0
+    };
+    let rounded = |d: usize| {
+        let mut g = jaw_dropped(&f, split, d);
+        for y in split - 10..split + d + 10 {
+            for x in 0..f.width {
+                let off = (x as f32 - xc).abs();
+                let gap = y >= split && y < split + d;
+                if off >= w && (gap || off < w + 25.0) {
+                    g.data[y * f.width + x] = skin;
+                }
+            }
+        }
+        g
+    };
+    let run = |cavity_corners: bool| {
+        let p = sender::Params { cavity_corners, ..sender::Params::default() };
+        let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+        let tracks: Vec<FcpSet> = (1..=7).map(|i| t.track(&rounded(4 * i)).0).collect();
+        tracks[6]
+    };
+    let q = run(true);
+    for (id, side) in [(3, -1.0), (23, 1.0)] {
+        let c = q[fcp(id)];
+        assert!(
+            (c[0] - (xc + side * w)).abs() < 2.0,
+            "FCP {id} at {c:?}, the gap ends at x {}",
+            xc + side * w
+        );
+        assert!(c[1] >= split as f32 - 1.0 && c[1] <= split as f32 + 15.0, "FCP {id} at {c:?}");
+    }
+    // Without it the corners stay at neutral, 10 px further out.
+    let n = run(false);
+    assert!((n[fcp(3)][0] - init[fcp(3)][0]).abs() < 2.0, "{:?}", n[fcp(3)]);
+}
