@@ -281,7 +281,12 @@ pub struct Params {
     /// and it is neither at neutral nor beside it: it is on the cavity's
     /// side (prototyped on those frames: 3–5 % IOD against neutral's
     /// 10–13). Teeth between the lips (no dark centre) leave the corner at
-    /// neutral as before.
+    /// neutral as before. Only the upper half of the opening is searched:
+    /// over all of it, a wide-open mouth's dark crescent above the lower
+    /// lip (frames 121–153, teeth and tongue above it) took the corners
+    /// down to it (lp_d18 mouth 4.21 → 5.38 %). Split (`--grid
+    /// '{"cavity_corners": [false, true]}'`): A 2.728 → 2.709, B unchanged
+    /// (no corner is lost in an open mouth there).
     pub cavity_corners: bool,
 }
 
