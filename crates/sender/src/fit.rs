@@ -445,7 +445,11 @@ mod tests {
         let mut bad = m.clone();
         bad.refine.as_mut().expect("the shipped model refines").stages[3].w.truncate(100);
         let e = FaceModel::from_json(&bad.to_json()).unwrap_err().to_string();
-        assert!(e.starts_with("face model: refine stage"), "{e}");
+        assert!(e.starts_with("face model: refine stage 3: "), "{e}");
+        let mut bad = m.clone();
+        bad.refine.as_mut().expect("the shipped model refines").stages[1].cfg.cell = 0;
+        let e = FaceModel::from_json(&bad.to_json()).unwrap_err().to_string();
+        assert!(e.starts_with("face model: refine stage 1: cell 0"), "{e}");
     }
 
     #[test]

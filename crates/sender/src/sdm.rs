@@ -227,9 +227,15 @@ pub struct Example {
 impl Cascade {
     /// Checks the stage sizes after loading a file.
     pub fn check(&self) -> Result<(), String> {
-        for s in &self.stages {
-            if s.w.len() != DIM * OUT || s.cfg.cell == 0 || s.cfg.step <= 0.0 || s.cfg.cell > 16 {
-                return Err(format!("refine stage: {} weights, expected {}", s.w.len(), DIM * OUT));
+        for (i, s) in self.stages.iter().enumerate() {
+            if s.w.len() != DIM * OUT {
+                return Err(format!("refine stage {i}: {} weights, expected {}", s.w.len(), DIM * OUT));
+            }
+            if s.cfg.cell == 0 || s.cfg.cell > 16 || s.cfg.step.is_nan() || s.cfg.step <= 0.0 {
+                return Err(format!(
+                    "refine stage {i}: cell {} (expected 1–16), step {} (expected > 0)",
+                    s.cfg.cell, s.cfg.step
+                ));
             }
         }
         Ok(())
