@@ -396,6 +396,24 @@ impl FaceModel {
         }
     }
 
+    /// [`FaceModel::fit_stages`] for every number of stages `0..=n` at
+    /// once: element `k` is the fit after `k` refinement stages (one
+    /// element, the template fit, without a cascade).
+    pub fn fit_trace(&self, frame: &Frame, b: &FaceBox) -> Vec<FcpSet> {
+        let pyr = Pyramid::new(frame);
+        match &self.refine {
+            Some(c) => {
+                let start = if self.refine_from_box { self.place(b) } else { self.fit_templates(&pyr, b) };
+                if c.starts <= 1 {
+                    c.refine_trace(&pyr, &self.pdm, &start)
+                } else {
+                    (0..=c.stages.len()).map(|k| c.refine(&pyr, &self.pdm, &start, k)).collect()
+                }
+            }
+            None => vec![self.fit_templates(&pyr, b)],
+        }
+    }
+
     /// The template (active shape model) fit alone.
     pub fn fit_templates(&self, pyr: &Pyramid, b: &FaceBox) -> FcpSet {
         let (mut shape, _) = self.pdm.fit(&self.place(b), &[1.0; NUM_FCP], self.lambda);

@@ -276,14 +276,31 @@ impl Cascade {
     }
 
     fn refine_one(&self, pyr: &Pyramid, pdm: &Pdm, shape: &FcpSet, stages: usize) -> FcpSet {
+        let mut s = *shape;
+        self.walk(pyr, pdm, shape, stages, |q| s = *q);
+        s
+    }
+
+    /// One start refined through every stage, the shape after each prefix:
+    /// `[shape, after 1 stage, …, after all]` — what [`Cascade::refine`]
+    /// returns for each `stages` when [`Cascade::starts`] is 1, in one pass
+    /// instead of one per prefix (choosing how many stages to ship).
+    pub fn refine_trace(&self, pyr: &Pyramid, pdm: &Pdm, shape: &FcpSet) -> Vec<FcpSet> {
+        let mut out = vec![*shape];
+        self.walk(pyr, pdm, shape, usize::MAX, |q| out.push(*q));
+        out
+    }
+
+    /// Runs up to `stages` stages from `shape`, handing each stage's result to `seen`.
+    fn walk(&self, pyr: &Pyramid, pdm: &Pdm, shape: &FcpSet, stages: usize, mut seen: impl FnMut(&FcpSet)) {
         let (mut x, mut buf) = (Vec::with_capacity(DIM), Vec::new());
         let mut s = *shape;
         for st in self.stages.iter().take(stages) {
             let t = Similarity::fit(&pdm.mean, &s, &[1.0; NUM_FCP]);
             describe(pyr, &t, &s, &st.cfg, &mut x, &mut buf);
             s = self.constrain(pdm, apply_update(&s, &t, &times(&x, &st.w)));
+            seen(&s);
         }
-        s
     }
 
     fn constrain(&self, pdm: &Pdm, s: FcpSet) -> FcpSet {
@@ -526,6 +543,12 @@ mod tests {
         let start = jitter(&truth, &mut Rng::new(99), iod, [0.03, 0.03, 0.04]);
         let out = c.refine(&pyr, &pdm, &start, 2);
         assert!(err(&out) < 0.5 * err(&start), "start {} px, refined {} px", err(&start), err(&out));
+        // The one-pass trace is every prefix's refinement, bit for bit.
+        let trace = c.refine_trace(&pyr, &pdm, &start);
+        assert_eq!(trace.len(), cfgs.len() + 1);
+        for (k, s) in trace.iter().enumerate() {
+            assert_eq!(*s, c.refine(&pyr, &pdm, &start, k), "after {k} stages");
+        }
         let back: Cascade = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
         assert!(back.check().is_ok());
     }

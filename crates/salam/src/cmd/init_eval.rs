@@ -180,6 +180,22 @@ fn run_probes_stages(model: &FaceModel, c: &Clip, ps: &[Probe], stages: usize) -
         .collect()
 }
 
+/// [`run_probes_stages`] for every number of stages `0..=n` in one pass:
+/// element `k` holds every probe's error after `k` stages.
+fn run_probes_trace(model: &FaceModel, c: &Clip, ps: &[Probe], n: usize) -> Vec<Errors> {
+    let mut out = vec![Vec::with_capacity(ps.len()); n + 1];
+    for p in ps {
+        let fits = p.reference.and_then(|r| {
+            let b = detect::choose(&p.faces, None).ok()?;
+            Some((model.fit_trace(&p.frame, &b), r))
+        });
+        for (k, e) in out.iter_mut().enumerate() {
+            e.push(fits.as_ref().map(|(f, r)| error(&f[k.min(f.len() - 1)], r, &c.reference.unscored)));
+        }
+    }
+    out
+}
+
 /// The synthetic clips' five base photos with their 68 landmarks (mapped
 /// to fcp29 by the schema): more faces for the refinement to learn from.
 fn bases(data: &std::path::Path) -> anyhow::Result<Vec<Sample>> {
@@ -337,10 +353,10 @@ fn choose_refine(
         };
         for (ci, cfg) in cfgs.iter().enumerate() {
             let m = with_refine(&fold_asm, &with_mirror(&train, &mirrored, cfg.mirror), stages, *cfg, k);
-            for (n, e) in errs[ci].iter_mut().enumerate() {
-                for (i, (c, p)) in clips.iter().zip(probes).enumerate() {
-                    if i % 2 == fold {
-                        e.extend(run_probes_stages(&m, c, p, n));
+            for (i, (c, p)) in clips.iter().zip(probes).enumerate() {
+                if i % 2 == fold {
+                    for (e, t) in errs[ci].iter_mut().zip(run_probes_trace(&m, c, p, stages.len())) {
+                        e.extend(t);
                     }
                 }
             }
