@@ -120,9 +120,12 @@ pub struct Params {
     /// poorly conditioned match, so a tight prior holds a smiling corner
     /// inside it (degraded_noise_drift_occluder frames 16–52: ~7 px in).
     /// Split (`bench/tuning_split.py --grid '{"corner_spread_x": [0.15, 0.2,
-    /// 0.25, 0.35]}'`): A chose 0.25 (2.745 → 2.728; held-out B 2.366 →
-    /// 2.365), B was flat and chose 0.35 (2.366 → 2.365; held-out A 2.745 →
-    /// 2.752). 0.25, up from 0.15.
+    /// 0.25, 0.35]}'`): A chose 0.25 (2.745 → 2.728, 0.2 a tie at 2.729;
+    /// held-out B 2.366 → 2.365), B was flat and chose 0.35 (2.366 → 2.365;
+    /// held-out A 2.745 → 2.752). 0.2, up from 0.15: tracked from the
+    /// held-out automatic init (`salam init-eval`'s points) rather than
+    /// `fcp_init.json`, st_aoc's misplaced corners run out further the looser
+    /// the prior (4.14 % at 0.15, 4.33 at 0.2, 4.52 at 0.25).
     pub corner_spread_x: f32,
     /// Vertical search reach of the lower lip, × `radius`.
     pub lower_reach: f32,
@@ -285,7 +288,7 @@ pub struct Params {
     /// over all of it, a wide-open mouth's dark crescent above the lower
     /// lip (frames 121–153, teeth and tongue above it) took the corners
     /// down to it (lp_d18 mouth 4.21 → 5.38 %). Split (`--grid
-    /// '{"cavity_corners": [false, true]}'`): A 2.728 → 2.709, B unchanged
+    /// '{"cavity_corners": [false, true]}'`): A 2.729 → 2.713, B unchanged
     /// (no corner is lost in an open mouth there).
     pub cavity_corners: bool,
 }
@@ -315,7 +318,7 @@ impl Default for Params {
             head_cut: 4.5,
             fallback_neutral: true,
             lower_reach: 2.5,
-            corner_spread_x: 0.25,
+            corner_spread_x: 0.2,
             affine: false,
             anchor_steps: 1,
             anchor_fine: true,
