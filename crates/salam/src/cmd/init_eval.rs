@@ -49,6 +49,12 @@ pub struct Args {
     /// Skip the tracking comparison (it tracks every held-out clip twice).
     #[arg(long)]
     no_tracking: bool,
+    /// Write each held-out clip's automatic frame-1 points to
+    /// `DIR/<clip>.json` (fcp29): the start a user's call gets, so tracker
+    /// constants can be checked from it too (`salam track SEQ --init
+    /// DIR/<clip>.json`), not only from the reference's `fcp_init.json`.
+    #[arg(long, value_name = "DIR")]
+    save_inits: Option<PathBuf>,
     /// Report the template fit alone (no refinement cascade).
     #[arg(long)]
     no_refine: bool,
@@ -591,16 +597,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for c in &hc {
             let ps = &probes_of[&c.name];
             let e = run_probes(&model, c, ps);
+            let auto_init = detect::choose(&ps[0].faces, None).ok().map(|b| model.fit(&ps[0].frame, &b));
+            if let (Some(dir), Some(p)) = (&args.save_inits, &auto_init) {
+                std::fs::create_dir_all(dir).with_context(|| format!("--save-inits {}", dir.display()))?;
+                let file = dir.join(format!("{}.json", c.name));
+                std::fs::write(&file, sender::init::to_fcp29_json(p))
+                    .with_context(|| format!("writing {}", file.display()))?;
+            }
             let track = if args.no_tracking {
                 "– | –".to_string()
             } else {
-                let auto = ps[0].faces.len();
-                match detect::choose(&ps[0].faces, None) {
-                    Ok(b) => {
-                        let p = model.fit(&ps[0].frame, &b);
-                        format!("{:.2} | {:.2}", tracking_nme(c, Some(&p))?, tracking_nme(c, None)?)
-                    }
-                    Err(_) => format!("({auto} faces) | {:.2}", tracking_nme(c, None)?),
+                match &auto_init {
+                    Some(p) => format!("{:.2} | {:.2}", tracking_nme(c, Some(p))?, tracking_nme(c, None)?),
+                    None => format!("({} faces) | {:.2}", ps[0].faces.len(), tracking_nme(c, None)?),
                 }
             };
             let tag = if c.kind == "real" { " (real)" } else { "" };
