@@ -388,10 +388,7 @@ impl FaceModel {
     pub fn fit_stages(&self, frame: &Frame, b: &FaceBox, stages: usize) -> FcpSet {
         let pyr = Pyramid::new(frame);
         match &self.refine {
-            Some(c) => {
-                let start = if self.refine_from_box { self.place(b) } else { self.fit_templates(&pyr, b) };
-                c.refine(&pyr, &self.pdm, &start, stages)
-            }
+            Some(c) => c.refine(&pyr, &self.pdm, &self.refine_start(&pyr, b), stages),
             None => self.fit_templates(&pyr, b),
         }
     }
@@ -403,7 +400,7 @@ impl FaceModel {
         let pyr = Pyramid::new(frame);
         match &self.refine {
             Some(c) => {
-                let start = if self.refine_from_box { self.place(b) } else { self.fit_templates(&pyr, b) };
+                let start = self.refine_start(&pyr, b);
                 if c.starts <= 1 {
                     c.refine_trace(&pyr, &self.pdm, &start)
                 } else {
@@ -412,6 +409,11 @@ impl FaceModel {
             }
             None => vec![self.fit_templates(&pyr, b)],
         }
+    }
+
+    /// Where the refinement cascade starts ([`FaceModel::refine_from_box`]).
+    fn refine_start(&self, pyr: &Pyramid, b: &FaceBox) -> FcpSet {
+        if self.refine_from_box { self.place(b) } else { self.fit_templates(pyr, b) }
     }
 
     /// The template (active shape model) fit alone.

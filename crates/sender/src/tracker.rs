@@ -1051,7 +1051,9 @@ impl DefaultState {
     /// the lips are not apart by more than their thickness or the mouth's
     /// centre between them is not dark (teeth, a closed mouth). Dark is
     /// below halfway between the darkest centre pixel and the skin above
-    /// the upper lip: a threshold set by the frame itself, not a constant.
+    /// the upper lip, so the threshold comes from the frame; the skin
+    /// sample's box (0.08–0.15 IOD above the upper lip, ±0.07 across) and
+    /// the walk's 0.6 IOD bound are geometric choices, not tuned.
     fn cavity_end(&self, frame: &Frame, k: usize, side: f32) -> Option<[f32; 2]> {
         let (up, lo) = (self.u[0], self.u[1]);
         if lo[1] - up[1] <= 2.0 * self.lips {
@@ -1075,8 +1077,9 @@ impl DefaultState {
         // opening, where the jaw has taken only the lower lip (a wide-open
         // mouth's dark crescent over the lower lip runs far out there).
         let mid = 0.5 * (up[1] + lo[1]);
-        let rows = || (up[1].ceil() as i32..=mid.floor() as i32).map(|y| y as f32);
-        let dark = rows().map(|y| at(xc, y)).fold(f32::INFINITY, f32::min);
+        let centre: Vec<(f32, f32)> =
+            (up[1].ceil() as i32..=mid.floor() as i32).map(|y| (y as f32, at(xc, y as f32))).collect();
+        let dark = centre.iter().map(|c| c.1).fold(f32::INFINITY, f32::min);
         let (mut skin, mut n) = (0.0, 0.0);
         let mut y = up[1] - 0.15 * d;
         while y <= up[1] - 0.08 * d {
@@ -1093,8 +1096,8 @@ impl DefaultState {
         }
         let thr = 0.5 * (dark + skin / n);
         let mut best: Option<[f32; 2]> = None;
-        for y in rows() {
-            if at(xc, y) >= thr {
+        for &(y, v) in &centre {
+            if v >= thr {
                 continue;
             }
             let mut x = xc;

@@ -172,21 +172,16 @@ fn probes(c: &Clip) -> anyhow::Result<Vec<Probe>> {
 
 /// Per probe: the (mean, max) error, or `None` when no single face was found.
 fn run_probes(model: &FaceModel, c: &Clip, ps: &[Probe]) -> Vec<Option<(f32, f32)>> {
-    run_probes_stages(model, c, ps, usize::MAX)
-}
-
-/// [`run_probes`] with at most `stages` refinement stages.
-fn run_probes_stages(model: &FaceModel, c: &Clip, ps: &[Probe], stages: usize) -> Vec<Option<(f32, f32)>> {
     ps.iter()
         .map(|p| {
             let r = p.reference?;
             let b = detect::choose(&p.faces, None).ok()?;
-            Some(error(&model.fit_stages(&p.frame, &b, stages), &r, &c.reference.unscored))
+            Some(error(&model.fit(&p.frame, &b), &r, &c.reference.unscored))
         })
         .collect()
 }
 
-/// [`run_probes_stages`] for every number of stages `0..=n` in one pass:
+/// [`run_probes`] after every number of refinement stages `0..=n`, in one pass:
 /// element `k` holds every probe's error after `k` stages.
 fn run_probes_trace(model: &FaceModel, c: &Clip, ps: &[Probe], n: usize) -> Vec<Errors> {
     let mut out = vec![Vec::with_capacity(ps.len()); n + 1];
@@ -597,7 +592,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for c in &hc {
             let ps = &probes_of[&c.name];
             let e = run_probes(&model, c, ps);
-            let auto_init = detect::choose(&ps[0].faces, None).ok().map(|b| model.fit(&ps[0].frame, &b));
+            // The automatic frame-1 points, when the tracking columns or --save-inits want them.
+            let wanted = !args.no_tracking || args.save_inits.is_some();
+            let auto_init = detect::choose(&ps[0].faces, None)
+                .ok()
+                .filter(|_| wanted)
+                .map(|b| model.fit(&ps[0].frame, &b));
             if let (Some(dir), Some(p)) = (&args.save_inits, &auto_init) {
                 std::fs::create_dir_all(dir).with_context(|| format!("--save-inits {}", dir.display()))?;
                 let file = dir.join(format!("{}.json", c.name));
