@@ -222,6 +222,20 @@ pub struct Params {
     /// A point whose frame-1 template match scores below this (but above
     /// [`Params::fallback`]) has its look kept as a key template.
     pub bank_capture: f32,
+    /// A look is kept as a key template only where frame 1's template
+    /// found the point with at least this score (and below
+    /// [`Params::bank_capture`]). A weak match is often a wrong one, and a
+    /// look kept there is the wrong place's look: later, when frame 1's
+    /// template fails, it finds that place again with a high score and
+    /// holds the point on it (lp_d18 frames 195–200: the pressed mouth's
+    /// corner accepted at ZNCC 0.53–0.56 on the cheek's crease 14 px above
+    /// the lip line and kept there; from frame 201 that key template won at
+    /// 0.96 on the crease). Split (`bench/tuning_split.py --grid
+    /// '{"bank_floor": [0, 0.7, 0.75, 0.8, 0.85]}'`): both halves chose
+    /// 0.8 (A 2.713 → 2.693, B 2.365 → 2.353); 0.7 and 0.75 gain little
+    /// (A 2.707 / 2.709) or lose (B 2.377 / 2.372), 0.85 keeps too few
+    /// looks (lp_d14's shut lids: failed frames 2.3 → 6.7 %).
+    pub bank_floor: f32,
     /// With [`Params::depth`], carry the mouth (and the jaw that follows
     /// it) by the planar similarity of the same anchors instead of the 3-D
     /// pose: the anchors all sit between the brows and the nose, and the
@@ -348,6 +362,7 @@ impl Default for Params {
             lid_profile: false,
             bank: 4,
             bank_capture: 0.9,
+            bank_floor: 0.8,
             flat_mouth: true,
             lower_up: 0.08,
             lid_up: 0.04,
@@ -1270,7 +1285,7 @@ impl DefaultState {
             if let Some(j) = won {
                 self.bank[k][j].1 = self.frame_no;
             }
-            if self.p.bank > 0 && won.is_none() && s < self.p.bank_capture {
+            if self.p.bank > 0 && won.is_none() && s < self.p.bank_capture && s >= self.p.bank_floor {
                 self.capture(frame, k);
             }
         }

@@ -279,3 +279,64 @@ fn a_lost_corner_of_an_open_mouth_goes_to_the_mouths_dark_end() {
     let n = run(false);
     assert!((n[fcp(3)][0] - init[fcp(3)][0]).abs() < 2.0, "{:?}", n[fcp(3)]);
 }
+
+#[test]
+fn a_weak_match_leaves_no_key_template_behind() {
+    // A noise pattern covers the left mouth corner: first 55 % of it over
+    // the corner (frame 1's template still finds the corner, weakly, at
+    // ZNCC ~0.76), then alone and 4 px outward (frame 1's template finds nothing). A
+    // look kept from the weak frames is half the pattern: it follows the
+    // pattern out. Params::bank_floor keeps no look from a weak match, so
+    // the lost corner falls back to neutral.
+    let (f, init) = sample();
+    let c = init[fcp(23)];
+    let (cx, cy) = (c[0].round() as isize, c[1].round() as isize);
+    let r = 16isize;
+    let at = |x: isize, y: isize| f.data[(y as usize) * f.width + x as usize];
+    let (mut m, mut q, mut n) = (0.0, 0.0, 0.0);
+    for y in cy - r..=cy + r {
+        for x in cx - r..=cx + r {
+            m += at(x, y);
+            q += at(x, y) * at(x, y);
+            n += 1.0;
+        }
+    }
+    let (mean, sd) = (m / n, (q / n - (m / n) * (m / n)).max(1.0).sqrt());
+    // Uniform noise of the patch's own spread (σ of U(−½, ½) is 1/√12).
+    let noise = |x: isize, y: isize| {
+        // A hash with a finaliser (murmur3's): no pattern along x or y.
+        // In 2 × 2 blocks, so resampling does not blur it away.
+        let (x, y) = (x.div_euclid(2), y.div_euclid(2));
+        let mut h = (x as u32).wrapping_mul(0x9E37_79B9) ^ (y as u32).wrapping_mul(0x85EB_CA6B);
+        h ^= h >> 16;
+        h = h.wrapping_mul(0x85EB_CA6B);
+        h ^= h >> 13;
+        h = h.wrapping_mul(0xC2B2_AE35);
+        h ^= h >> 16;
+        ((h >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * sd * 12f32.sqrt()
+    };
+    let blend = |a: f32, shift: isize| {
+        let mut g = f.data.clone();
+        for y in cy - r..=cy + r {
+            for x in cx - r..=cx + r {
+                let v = a * at(x, y) + (1.0 - a) * (mean + noise(x - shift, y));
+                g[(y as usize) * f.width + x as usize] = v;
+            }
+        }
+        Frame::new(f.width, f.height, g).unwrap()
+    };
+    let mut frames: Vec<Frame> = (0..4).map(|_| blend(0.45, 0)).collect();
+    frames.extend((0..4).map(|_| blend(0.0, 4)));
+    let run = |bank_floor: f32| {
+        let p = sender::Params { bank_floor, ..sender::Params::default() };
+        let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+        let tracks: Vec<FcpSet> = frames.iter().map(|g| t.track(g).0).collect();
+        tracks[7][fcp(23)][0] - c[0]
+    };
+    let off = run(sender::Params::default().bank_floor);
+    assert!(off.abs() < 0.5, "corner {off} px off neutral with the floor");
+    // Without it the kept looks follow the pattern (measured: +2.1 px, the
+    // weak frames having taken the corner 2 px in first).
+    let followed = run(0.0);
+    assert!(followed > 1.5, "without the floor the corner is {followed} px out");
+}
