@@ -28,6 +28,9 @@ pub struct Template {
     zero_mean: bool,
     /// False when the patch is flat (no texture): its scores mean nothing.
     pub textured: bool,
+    /// The pixels that take part (1) or not (0), with their count, for a
+    /// template that must ignore part of its window ([`Template::masked`]).
+    mask: Option<Box<([f32; TN], f32)>>,
 }
 
 impl Template {
@@ -44,7 +47,35 @@ impl Template {
         if e > 1e-6 {
             v.iter_mut().for_each(|x| *x /= e);
         }
-        Template { v, zero_mean, textured }
+        Template { v, zero_mean, textured, mask: None }
+    }
+
+    /// A ZNCC template over the pixels of `patch` where `keep` is true
+    /// only: the others (an open mouth's interior in frame 1, which a
+    /// closed mouth no longer shows) count neither in the template nor in
+    /// the window it is compared with — the window's mean and energy are
+    /// taken over the kept pixels too. All kept: the same as [`Template::new`].
+    pub fn masked(patch: &[f32], keep: &[bool]) -> Template {
+        let n = keep[..TN].iter().filter(|&&k| k).count();
+        if n == TN {
+            return Template::new(patch, true);
+        }
+        let mut m = [0f32; TN];
+        for (w, &k) in m.iter_mut().zip(keep) {
+            *w = if k { 1.0 } else { 0.0 };
+        }
+        let cnt = n.max(1) as f32;
+        let mean = patch[..TN].iter().zip(&m).map(|(p, w)| p * w).sum::<f32>() / cnt;
+        let mut v = [0f32; TN];
+        for ((o, p), w) in v.iter_mut().zip(patch).zip(&m) {
+            *o = (p - mean) * w;
+        }
+        let e = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        let textured = n >= TN / 4 && e > 0.5 * cnt.sqrt();
+        if e > 1e-6 {
+            v.iter_mut().for_each(|x| *x /= e);
+        }
+        Template { v, zero_mean: true, textured, mask: Some(Box::new((m, cnt))) }
     }
 
     /// Cuts the template around a (sub-pixel) canonical point of `frame` seen
@@ -138,6 +169,10 @@ pub fn search_rect(
             sq[(y + 1) * iw + x + 1] = sq[y * iw + x + 1] + rq;
         }
     }
+    if let Some(mask) = &t.mask {
+        masked_scores(patch, sxp, (nx, ny, nxp), t, mask, scores);
+        return (nx, ny);
+    }
     for dy in 0..ny {
         for bx in (0..nxp).step_by(LANES) {
             let mut acc = [0f32; LANES];
@@ -165,6 +200,44 @@ pub fn search_rect(
         }
     }
     (nx, ny)
+}
+
+/// [`search_rect`]'s scores for a masked template: the window's mean and
+/// energy over the kept pixels, so three dot products per offset instead of
+/// one (only the few masked templates pay for it).
+fn masked_scores(
+    patch: &[f32],
+    sxp: usize,
+    (nx, ny, nxp): (usize, usize, usize),
+    t: &Template,
+    (m, cnt): &([f32; TN], f32),
+    scores: &mut [f32],
+) {
+    for dy in 0..ny {
+        for bx in (0..nxp).step_by(LANES) {
+            let (mut acc, mut s1, mut s2) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+            for ty in 0..TSIDE {
+                let row = &patch[(dy + ty) * sxp + bx..(dy + ty) * sxp + bx + LANES + TSIDE - 1];
+                for cx in 0..TSIDE {
+                    let (tv, w) = (t.v[ty * TSIDE + cx], m[ty * TSIDE + cx]);
+                    let src: &[f32; LANES] = row[cx..cx + LANES].try_into().unwrap_or(&[0.0; LANES]);
+                    for l in 0..LANES {
+                        acc[l] += tv * src[l];
+                        s1[l] += w * src[l];
+                        s2[l] += w * src[l] * src[l];
+                    }
+                }
+            }
+            for l in 0..LANES {
+                let dx = bx + l;
+                if dx >= nx {
+                    break;
+                }
+                let var = f64::from(s2[l]) - f64::from(s1[l]) * f64::from(s1[l]) / f64::from(*cnt);
+                scores[dy * nx + dx] = if var > 1e-3 { acc[l] / (var.sqrt() as f32) } else { 0.0 };
+            }
+        }
+    }
 }
 
 /// The best entry of the last square search: `(dx, dy, score)`, offsets in −r..=r.
@@ -244,17 +317,20 @@ fn refine_with(
             sample_patch(frame, map, p, S, patch);
         }
         let inner = |i: usize, j: usize| patch[(j + 1) * S + i + 1];
+        // Weights: all 1, or a masked template's mask.
+        let w = |k: usize| t.mask.as_ref().map_or(1.0, |m| m.0[k]);
+        let cnt = t.mask.as_ref().map_or(TN as f32, |m| m.1);
         let mut mean = 0f32;
         for j in 0..TSIDE {
             for i in 0..TSIDE {
-                mean += inner(i, j);
+                mean += w(j * TSIDE + i) * inner(i, j);
             }
         }
-        mean /= TN as f32;
+        mean /= cnt;
         let mut e = 0f32;
         for j in 0..TSIDE {
             for i in 0..TSIDE {
-                e += (inner(i, j) - mean).powi(2);
+                e += w(j * TSIDE + i) * (inner(i, j) - mean).powi(2);
             }
         }
         let e = e.sqrt();
@@ -270,9 +346,10 @@ fn refine_with(
             for i in 0..TSIDE {
                 let k = j * TSIDE + i;
                 let c = (j + 1) * S + i + 1;
-                n[k] = (patch[c] - mean) / e;
-                gx[k] = 0.5 * (patch[c + 1] - patch[c - 1]) / e;
-                gy[k] = 0.5 * (patch[c + S] - patch[c - S]) / e;
+                let wk = w(k);
+                n[k] = wk * (patch[c] - mean) / e;
+                gx[k] = wk * 0.5 * (patch[c + 1] - patch[c - 1]) / e;
+                gy[k] = wk * 0.5 * (patch[c + S] - patch[c - S]) / e;
                 nt += n[k] * t.v[k];
                 ngx += n[k] * gx[k];
                 ngy += n[k] * gy[k];
@@ -286,11 +363,11 @@ fn refine_with(
         }
         // d n / d shift = (g − mean g) − n (n·g): the exact Jacobian of the
         // normalised patch, so a perfect match is a fixed point.
-        let (mgx, mgy) = (gxs / TN as f32, gys / TN as f32);
+        let (mgx, mgy) = (gxs / cnt, gys / cnt);
         let (mut h11, mut h12, mut h22, mut b1, mut b2) = (0f32, 0f32, 0f32, 0f32, 0f32);
         for k in 0..TN {
-            let jx = gx[k] - mgx - n[k] * ngx;
-            let jy = gy[k] - mgy - n[k] * ngy;
+            let jx = gx[k] - w(k) * mgx - n[k] * ngx;
+            let jy = gy[k] - w(k) * mgy - n[k] * ngy;
             let r = n[k] - t.v[k];
             h11 += jx * jx;
             h12 += jx * jy;
@@ -316,6 +393,7 @@ fn refine_with(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::warp::sample_patch_fine;
 
     fn textured(w: usize, h: usize) -> Frame {
         let data = (0..w * h)
@@ -336,6 +414,54 @@ mod tests {
         let (dx, dy, sc) = best(&s.scores, n);
         assert_eq!((dx, dy), (3, -2));
         assert!((sc - 1.0).abs() < 1e-4, "{sc}");
+    }
+
+    /// `f` with rows `y0..y1`, columns `cx ± 8`, overwritten
+    /// by a pattern that has nothing to do with the template.
+    fn scribbled(f: &Frame, cx: usize, (y0, y1): (usize, usize)) -> Frame {
+        let mut g = f.clone();
+        for y in y0..y1 {
+            for x in cx - 8..=cx + 8 {
+                g.data[y * f.width + x] = if (x * 7 + y * 3) % 5 < 2 { 20.0 } else { 230.0 };
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn a_masked_template_ignores_what_it_leaves_out() {
+        let f = textured(80, 80);
+        let mut patch = [0f32; TN];
+        sample_patch_fine(&f, &Affine::IDENTITY, [40.0, 40.0], TSIDE, &mut patch);
+        // Leave out the window's bottom four rows (y 42..=45), then scribble
+        // over them (and below) in the frame searched.
+        let keep: Vec<bool> = (0..TN).map(|k| k / TSIDE < 7).collect();
+        let masked = Template::masked(&patch, &keep);
+        let plain = Template::new(&patch, true);
+        let g = scribbled(&f, 40, (42, 52));
+        let mut s = Scratch::default();
+        let n = search(&g, &Affine::IDENTITY, [38.0, 41.0], 5, &masked, &mut s);
+        let (dx, dy, sc) = best(&s.scores, n);
+        assert_eq!((dx, dy), (2, -1));
+        assert!((sc - 1.0).abs() < 1e-3, "masked score {sc}");
+        let n = search(&g, &Affine::IDENTITY, [40.0, 40.0], 0, &plain, &mut s);
+        assert!(best(&s.scores, n).2 < 0.9, "the plain template sees the scribble");
+        // Refinement from half a pixel off comes back to the point.
+        let (q, sc) = refine(&g, &Affine::IDENTITY, [40.4, 39.6], &masked, 4, true, &mut s);
+        assert!((q[0] - 40.0).abs() < 0.05 && (q[1] - 40.0).abs() < 0.05, "refined to {q:?}");
+        assert!(sc > 0.999, "refined score {sc}");
+    }
+
+    #[test]
+    fn a_mask_that_keeps_everything_is_the_plain_template() {
+        let f = textured(80, 80);
+        let mut patch = [0f32; TN];
+        sample_patch_fine(&f, &Affine::IDENTITY, [37.3, 41.6], TSIDE, &mut patch);
+        let (a, b) = (Template::masked(&patch, &[true; TN]), Template::new(&patch, true));
+        let (mut sa, mut sb) = (Scratch::default(), Scratch::default());
+        let n = search(&f, &Affine::IDENTITY, [40.0, 40.0], 6, &a, &mut sa);
+        search(&f, &Affine::IDENTITY, [40.0, 40.0], 6, &b, &mut sb);
+        assert_eq!(sa.scores[..n * n], sb.scores[..n * n]);
     }
 
     #[test]

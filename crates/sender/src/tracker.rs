@@ -45,7 +45,7 @@ use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine
 use crate::pose::{Pose, depth_at, fcp_depths};
 use crate::scale::Resampler;
 use crate::shape::MouthModel;
-use crate::warp::Affine;
+use crate::warp::{Affine, sample_patch_fine};
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
 
 /// Tracker mode.
@@ -236,6 +236,20 @@ pub struct Params {
     /// (A 2.707 / 2.709) or lose (B 2.377 / 2.372), 0.85 keeps too few
     /// looks (lp_d14's shut lids: failed frames 2.3 → 6.7 %).
     pub bank_floor: f32,
+    /// When frame 1 shows the mouth open — its inner lips apart by more
+    /// than both lips' thickness — the four mouth points' frame-1 templates
+    /// leave out the pixels inside the opening (between the curves through
+    /// the corners and the inner lip middles, 4 and 5), matched by ZNCC
+    /// over the rest only ([`Template::masked`]). The interior — dark
+    /// cavity, teeth — is gone once the mouth closes, and a corner template
+    /// that holds a wide dark blob slides out along the lip line to where
+    /// its dark half covers the most lip (st_aoc, open in frame 1: corner
+    /// 23 sat 4–5 % IOD outside dlib's in nearly every frame). Not for a
+    /// mouth barely open: there the lens between the inner lips is the lip
+    /// line itself, the corner's best feature, and an automatic init's
+    /// inner lips can be several px apart on a closed mouth (lp_d13's:
+    /// 18 px against the reference's 8, both lips 35 px thick).
+    pub mask_interior: bool,
     /// With [`Params::depth`], carry the mouth (and the jaw that follows
     /// it) by the planar similarity of the same anchors instead of the 3-D
     /// pose: the anchors all sit between the brows and the nose, and the
@@ -363,6 +377,7 @@ impl Default for Params {
             bank: 4,
             bank_capture: 0.9,
             bank_floor: 0.8,
+            mask_interior: true,
             flat_mouth: true,
             lower_up: 0.08,
             lid_up: 0.04,
@@ -699,6 +714,45 @@ fn pick_anchors(f: &Frame, init: &FcpSet, n: usize) -> Vec<[f32; 2]> {
     out
 }
 
+/// Both lips' frame-1 thickness (px): upper lip top to its inner edge plus
+/// lower lip inner edge to its bottom.
+fn both_lips(init: &FcpSet) -> f32 {
+    (init[fcp(4)][1] - init[fcp(1)][1]).max(0.0) + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)
+}
+
+/// Whether `q` lies inside frame 1's mouth opening: between the corners,
+/// below the parabola through the corners and the upper lip's inner middle
+/// (4) and above the one through the lower lip's (5).
+fn in_opening(init: &FcpSet, q: [f32; 2]) -> bool {
+    let (r, l) = (init[fcp(3)], init[fcp(23)]);
+    if q[0] <= r[0] || q[0] >= l[0] {
+        return false;
+    }
+    // The parabola through r, m and l, at q's x (Lagrange form).
+    let curve = |m: [f32; 2]| {
+        let (x, x0, x1, x2) = (q[0], r[0], m[0], l[0]);
+        if (x0 - x1).abs() < 1e-3 || (x1 - x2).abs() < 1e-3 {
+            return 0.5 * (r[1] + l[1]);
+        }
+        r[1] * (x - x1) * (x - x2) / ((x0 - x1) * (x0 - x2))
+            + m[1] * (x - x0) * (x - x2) / ((x1 - x0) * (x1 - x2))
+            + l[1] * (x - x0) * (x - x1) / ((x2 - x0) * (x2 - x1))
+    };
+    q[1] > curve(init[fcp(4)]) && q[1] < curve(init[fcp(5)])
+}
+
+/// A mouth point's frame-1 template without the open mouth's interior
+/// ([`Params::mask_interior`]).
+fn interior_masked(first: &Frame, init: &FcpSet, c: [f32; 2]) -> Template {
+    let mut patch = [0f32; TSIDE * TSIDE];
+    sample_patch_fine(first, &Affine::IDENTITY, c, TSIDE, &mut patch);
+    let h = (TSIDE / 2) as f32;
+    let keep: Vec<bool> = (0..TSIDE * TSIDE)
+        .map(|k| !in_opening(init, [c[0] - h + (k % TSIDE) as f32, c[1] - h + (k / TSIDE) as f32]))
+        .collect();
+    Template::masked(&patch, &keep)
+}
+
 impl DefaultState {
     fn new(first: &Frame, init: &FcpSet, p: Params, mouth: Option<MouthModel>) -> DefaultState {
         let d = iod(init).max(10.0);
@@ -722,8 +776,18 @@ impl DefaultState {
             })
             .filter(|a| a.t.textured)
             .collect::<Vec<_>>();
-        let templates =
-            TRACKED.iter().map(|&id| Template::cut(first, &Affine::IDENTITY, init[fcp(id)], true)).collect();
+        let lips = both_lips(init);
+        let open = p.mask_interior && init[fcp(5)][1] - init[fcp(4)][1] > lips;
+        let templates = TRACKED
+            .iter()
+            .map(|&id| {
+                if open && MOUTH.contains(&id) {
+                    interior_masked(first, init, init[fcp(id)])
+                } else {
+                    Template::cut(first, &Affine::IDENTITY, init[fcp(id)], true)
+                }
+            })
+            .collect();
         let sigma = TRACKED
             .iter()
             .map(|&id| {
@@ -750,8 +814,6 @@ impl DefaultState {
             })
             .collect();
         let k = anchors.len();
-        let lips =
-            (init[fcp(4)][1] - init[fcp(1)][1]).max(0.0) + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0);
         DefaultState {
             p,
             init: *init,
