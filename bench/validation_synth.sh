@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Three synthetic sequences kept out of ../shared and out of every tuning
+# Five synthetic sequences kept out of ../shared and out of every tuning
 # run: a check of the tracker on expressions, faces and head motion it was
-# not chosen on (bench/TRACKING.md, "The 3-D head pose on by default").
+# not chosen on (bench/TRACKING.md, "The 3-D head pose on by default"); the
+# last two open the mouth wide in frame 1 and smile later, which no shared
+# clip does (bench/TRACKING.md, `mask_interior`).
 #   bash bench/validation_synth.sh [OUT]          # default OUT=/tmp/salam-val
 #   python3 bench/compare_trackers.py --no-build --data OUT --methods default,live --regions
 set -euo pipefail
@@ -21,4 +23,8 @@ gen v_anger_winkl london_021 101 110 'anger@10:15/25/15,wink_l@60,browraise_l@80
 gen v_pucker_jaw london_043 102 105 'pucker@10:12/20/12,jaw@55:10/15/10,wink_r@90,fear@110:12/20/12' 4 2 0.02 14 &
 gen v_smile_sad london_005 103 115 'smile@10:15/25/15*1.2,sadness@65:15/20/15,surprise@110:12/20/12' 6 3 0.03 10 &
 wait
-echo "wrote $out/synth/{v_anger_winkl,v_pucker_jaw,v_smile_sad}"
+open_start='jaw@1:0/45/15*1.2,smile@75:12/20/12,jaw@110:8/10/8'
+gen v_open_011 london_011 201 110 "$open_start" 3 1.5 0.01 10 &
+gen v_open_134 london_134 202 105 "$open_start" 3 1.5 0.01 10 &
+wait
+echo "wrote $out/synth/{v_anger_winkl,v_pucker_jaw,v_smile_sad,v_open_011,v_open_134}"

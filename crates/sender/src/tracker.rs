@@ -248,7 +248,17 @@ pub struct Params {
     /// mouth barely open: there the lens between the inner lips is the lip
     /// line itself, the corner's best feature, and an automatic init's
     /// inner lips can be several px apart on a closed mouth (lp_d13's:
-    /// 18 px against the reference's 8, both lips 35 px thick).
+    /// 18 px against the reference's 8, both lips 35 px thick). Split
+    /// (`--grid '{"mask_interior": [false, true]}'`): A 2.693 → 2.671
+    /// (st_aoc's mouth 3.28 → 3.00), B unchanged (none of its clips opens
+    /// in frame 1). Off by default: on the two synthetic faces
+    /// `bench/validation_synth.sh` makes open in frame 1 it loses
+    /// (v_open_011 0.41 → 0.50 %, failed frames 1.9 → 17.6 %; v_open_134
+    /// 0.55 → 0.47 but 0 → 5.7 %), and what it does there is shift the
+    /// closed mouth's corner ~5 px inward — the masked corner template has
+    /// lost the lip line, its horizontal cue — which is also what helped
+    /// st_aoc, whose plain template sat outward. One real clip is not
+    /// enough to tell a fix from a lucky bias.
     pub mask_interior: bool,
     /// With [`Params::depth`], carry the mouth (and the jaw that follows
     /// it) by the planar similarity of the same anchors instead of the 3-D
@@ -377,7 +387,7 @@ impl Default for Params {
             bank: 4,
             bank_capture: 0.9,
             bank_floor: 0.8,
-            mask_interior: true,
+            mask_interior: false,
             flat_mouth: true,
             lower_up: 0.08,
             lid_up: 0.04,
