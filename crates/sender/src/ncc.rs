@@ -14,6 +14,8 @@ pub const TSIDE: usize = 11;
 /// Template half side.
 pub const THALF: usize = TSIDE / 2;
 const TN: usize = TSIDE * TSIDE;
+/// The weights of an unmasked template.
+static ONES: [f32; TN] = [1.0; TN];
 /// Largest search radius supported (offsets −R..=R).
 pub const MAX_RADIUS: usize = 24;
 const MAX_SIDE: usize = 2 * MAX_RADIUS + TSIDE;
@@ -317,9 +319,10 @@ fn refine_with(
             sample_patch(frame, map, p, S, patch);
         }
         let inner = |i: usize, j: usize| patch[(j + 1) * S + i + 1];
-        // Weights: all 1, or a masked template's mask.
-        let w = |k: usize| t.mask.as_ref().map_or(1.0, |m| m.0[k]);
-        let cnt = t.mask.as_ref().map_or(TN as f32, |m| m.1);
+        // Weights: all 1, or a masked template's mask (a plain array, so
+        // the loops below stay branch-free).
+        let (wts, cnt) = t.mask.as_ref().map_or((&ONES, TN as f32), |m| (&m.0, m.1));
+        let w = |k: usize| wts[k];
         let mut mean = 0f32;
         for j in 0..TSIDE {
             for i in 0..TSIDE {
