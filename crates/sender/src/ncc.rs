@@ -153,6 +153,11 @@ pub fn search_rect(
     let Scratch { patch, sum, sq, scores } = scratch;
     let shifted = [centre[0] + (sxp / 2) as f32 - (sx / 2) as f32, centre[1]];
     sample_rect(frame, map, shifted, sxp, sy, &mut patch[..sxp * sy]);
+    if let Some(mask) = &t.mask {
+        // Its window sums are over the kept pixels, not the integral images'.
+        masked_scores(patch, sxp, (nx, ny, nxp), t, mask, scores);
+        return (nx, ny);
+    }
     // Integral images of the patch for window sums (f64: no cancellation).
     let iw = sx + 1;
     for x in 0..iw {
@@ -170,10 +175,6 @@ pub fn search_rect(
             sum[(y + 1) * iw + x + 1] = sum[y * iw + x + 1] + rs;
             sq[(y + 1) * iw + x + 1] = sq[y * iw + x + 1] + rq;
         }
-    }
-    if let Some(mask) = &t.mask {
-        masked_scores(patch, sxp, (nx, ny, nxp), t, mask, scores);
-        return (nx, ny);
     }
     for dy in 0..ny {
         for bx in (0..nxp).step_by(LANES) {
@@ -455,6 +456,8 @@ mod tests {
         assert!(sc > 0.999, "refined score {sc}");
     }
 
+    /// The shortcut of [`Template::masked`]: a mask that keeps every pixel
+    /// gives the plain template (and its fast search), not the masked path.
     #[test]
     fn a_mask_that_keeps_everything_is_the_plain_template() {
         let f = textured(80, 80);

@@ -234,7 +234,7 @@ pub struct Params {
     /// '{"bank_floor": [0, 0.7, 0.75, 0.8, 0.85]}'`): both halves chose
     /// 0.8 (A 2.713 → 2.693, B 2.365 → 2.353); 0.7 and 0.75 gain little
     /// (A 2.707 / 2.709) or lose (B 2.377 / 2.372), 0.85 keeps too few
-    /// looks (lp_d14's shut lids: failed frames 2.3 → 6.7 %).
+    /// looks (lp_d14's eyes 2.28 → 2.42 %, failed frames 2.3 → 6.7 %).
     pub bank_floor: f32,
     /// When frame 1 shows the mouth open — its inner lips apart by more
     /// than both lips' thickness — the four mouth points' frame-1 templates
