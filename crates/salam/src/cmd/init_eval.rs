@@ -55,6 +55,11 @@ pub struct Args {
     /// DIR/<clip>.json`), not only from the reference's `fcp_init.json`.
     #[arg(long, value_name = "DIR")]
     save_inits: Option<PathBuf>,
+    /// Write each half's model to `DIR/half_<H>.json` (trained and tuned on
+    /// half H only), so a tracker experiment can use a model that has
+    /// never seen the clips it is scored on.
+    #[arg(long, value_name = "DIR")]
+    save_models: Option<PathBuf>,
     /// Report the template fit alone (no refinement cascade).
     #[arg(long)]
     no_refine: bool,
@@ -584,6 +589,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let (m, line) = r.apply(&args, &model, &tc, &tp)?;
             model = m;
             println!("{line}\n");
+        }
+        if let Some(dir) = &args.save_models {
+            std::fs::create_dir_all(dir).with_context(|| format!("--save-models {}", dir.display()))?;
+            let file = dir.join(format!("half_{tune}.json"));
+            std::fs::write(&file, model.to_json()).with_context(|| format!("writing {}", file.display()))?;
         }
         println!(
             "| clip | frame 1 mean % IOD | frame 1 max | 20 random: mean | max | track NME from auto init | from fcp_init.json |"
