@@ -21,6 +21,7 @@ import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import compare_trackers as ct  # noqa: E402
+import numpy as np  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -47,8 +48,8 @@ def main():
     args = ap.parse_args()
     ibug, regions = ct.load_schema()
     kinds = ["real", "synth"] if args.kind == "all" else [args.kind]
-    print("| clip | " + " | ".join(g for g, _ in GROUPS) + " |")
-    print("|---|" + "---|" * len(GROUPS))
+    print("| clip | frame-1 error of the start | " + " | ".join(g for g, _ in GROUPS) + " |")
+    print("|---|---|" + "---|" * len(GROUPS))
     for kind in kinds:
         folder = os.path.join(args.data, kind)
         for name in sorted(os.listdir(folder)):
@@ -62,7 +63,11 @@ def main():
                 start = json.load(f)
             with open(os.path.join(seq, "fcp_init.json")) as f:
                 given = json.load(f)["points"]
-            cells = []
+            # The automatic start's own error on frame 1 (scored points).
+            pts = [i for i in ct.TRACKED if i not in unscored]
+            a, r0 = ct.fcp_map(start["points"]), ref[0]
+            iod = np.hypot(*(r0[8] - r0[26]))
+            cells = [f"{100.0 * np.hypot(*(a[pts] - r0[pts]).T).mean() / iod:.2f}"]
             for _, ids in GROUPS:
                 mixed = json.loads(json.dumps(start))
                 for i in ids:
