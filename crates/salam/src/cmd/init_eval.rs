@@ -67,7 +67,9 @@ pub struct Args {
     /// to these in the cross-validation of both halves).
     #[arg(long, value_delimiter = ',', default_value = "0.01,0.03")]
     refine_lambdas: Vec<f32>,
-    /// Frames per clip the refinement trains on (evenly spread).
+    /// Frames per clip the refinement trains on (evenly spread). 20 and 80
+    /// both did worse on the held-out real clips (frame-1 mean 2.52 and
+    /// 2.52 against 2.38 % IOD over both halves).
     #[arg(long, default_value_t = 40)]
     refine_frames: usize,
     /// Perturbed starts per training frame (20 against 10: cross-validation
