@@ -18,8 +18,15 @@ frames 2..N, `reference_unreliable` points left out). With
 references of the tuning half only (bench/train_mouth_model.py), and used
 on both halves, so the held-out half is also unseen by the model.
 
+With --inits DIR (the automatic frame-1 points of `salam init-eval
+--no-tracking --save-inits DIR`, each from the half model that never saw
+the clip) every clip is also tracked from its automatic start, and the
+objective adds those runs' real and synthetic means: a constant is then
+chosen only if it also survives a misplaced start, as a user's call has.
+
     python3 bench/tuning_split.py --grid '{"depth": [0, 0.5, 1]}' [--data ../shared/data] [--bin target/release/salam]
     python3 bench/tuning_split.py --train-mouth-model --grid '{"mouth_model": [false, true]}'
+    python3 bench/tuning_split.py --inits /tmp/inits --grid '{"lower_tol": [0.04, 0.08, 0.15]}'
 """
 
 import argparse
@@ -54,17 +61,30 @@ def split(data):
     return halves
 
 
-def run_clip(args, ibug, regions, clip, params):
+def run_clip(args, ibug, regions, clip, params, init=None):
     kind, name, seq = clip
     extra = ["--mouth-model", args.model_file] if args.model_file else []
+    if init:
+        extra += ["--init", init]
     frames, _ = ct.track_salam(args.bin, seq, "default", json.dumps(params) if params else None, extra)
     ref = ct.load_reference(seq, ibug)
     s = ct.score(frames, ref, regions, ct.load_unscored(seq))
-    return name, kind, s
+    # The automatic start is its own group: the objective averages it apart.
+    return name, kind + (" auto" if init else ""), s
+
+
+def auto_init(args, name):
+    """DIR/<clip>.json from --inits, or None."""
+    if not args.inits:
+        return None
+    p = os.path.join(args.inits, name + ".json")
+    return p if os.path.isfile(p) else None
 
 
 def evaluate(args, ibug, regions, clips, params, pool):
     futs = [pool.submit(run_clip, args, ibug, regions, c, params) for c in clips]
+    futs += [pool.submit(run_clip, args, ibug, regions, c, params, auto_init(args, c[1]))
+             for c in clips if auto_init(args, c[1])]
     return [f.result() for f in futs]
 
 
@@ -111,10 +131,11 @@ def choose(args, ibug, regions, clips, grid, pool):
 def table(rows):
     out = ["| clip | mean NME | final | frames > 10 % | mouth | eyes | brows | nose |",
            "|---|---|---|---|---|---|---|---|"]
-    for name, kind, s in sorted(rows, key=lambda r: (r[1], r[0])):
+    for name, kind, s in sorted(rows, key=lambda r: (r[1].split()[0], r[0], r[1])):
         r = s.get("regions", {})
         reg = " | ".join(f"{r[k]:.2f}" if k in r else "–" for k in ("mouth", "eye", "brow", "nose"))
-        tag = " (real)" if kind == "real" else ""
+        tag = {"real": " (real)", "synth": "", "real auto": " (real, automatic start)",
+               "synth auto": " (automatic start)"}[kind]
         out.append(f"| {name}{tag} | {s['mean']:.2f} | {s['final']:.2f} | {s['fail']:.1f} % | {reg} |")
     return "\n".join(out)
 
@@ -129,6 +150,8 @@ def main():
     ap.add_argument("--passes", type=int, default=1,
                     help="coordinate-descent passes over the grid (stops early when a pass changes nothing)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--inits", help="also track every clip from DIR/<clip>.json (salam init-eval --save-inits DIR) "
+                    "and add those runs to the objective")
     ap.add_argument("--train-mouth-model", action="store_true",
                     help="train the mouth's shape model on the tuning half's references")
     args = ap.parse_args()
