@@ -156,7 +156,12 @@ pub struct Params {
     pub open_step: f32,
     /// Horizontal spread of a mouth corner moving inward (fraction of IOD):
     /// an opening narrows the mouth a little, and the corner's template
-    /// slides along the dark lip line further than the corner moves.
+    /// slides along the dark lip line further than the corner moves
+    /// (lp_d18 frames 201–210: 29 px inward at a match of 0.8). Chosen by
+    /// the split from both starts (`bench/tuning_split.py --inits`, grid
+    /// 0.04–0.085): A chose 0.06, B 0.05 (6.411 against 6.413 at 0.06, a
+    /// tie); held out, B 6.510 → 6.417 and A 7.135 → 7.032. 0.06 has the
+    /// lower sum over both halves (13.441 against 13.443). It was 0.1.
     pub corner_spread_in: f32,
     /// The lower lip takes the lowest local peak whose cost is within this
     /// of the best (0 = plain best).
@@ -376,7 +381,7 @@ impl Default for Params {
             lid_down: 0.04,
             close_step: 0.35,
             open_step: 10.0,
-            corner_spread_in: 0.1,
+            corner_spread_in: 0.06,
             lower_tol: 0.08,
             close_reach: 1.0,
             edge_x_smooth: 0.3,
