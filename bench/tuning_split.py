@@ -83,8 +83,8 @@ def auto_init(args, name):
 
 def evaluate(args, ibug, regions, clips, params, pool):
     futs = [pool.submit(run_clip, args, ibug, regions, c, params) for c in clips]
-    futs += [pool.submit(run_clip, args, ibug, regions, c, params, auto_init(args, c[1]))
-             for c in clips if auto_init(args, c[1])]
+    starts = [(c, auto_init(args, c[1])) for c in clips]
+    futs += [pool.submit(run_clip, args, ibug, regions, c, params, p) for c, p in starts if p]
     return [f.result() for f in futs]
 
 

@@ -285,9 +285,8 @@ fn a_weak_match_leaves_no_key_template_behind() {
     // A noise pattern covers the left mouth corner: first blended 55 : 45
     // with the corner (frame 1's template still finds the corner, weakly,
     // at ZNCC ~0.76), then alone and 4 px outward (frame 1's template finds
-    // nothing). A
-    // look kept from the weak frames is half the pattern: it follows the
-    // pattern out. Params::bank_floor keeps no look from a weak match, so
+    // nothing). A look kept from the weak frames is half the pattern: it
+    // follows the pattern out. Params::bank_floor keeps no look from a weak match, so
     // the lost corner falls back to neutral.
     let (f, init) = sample();
     let c = init[fcp(23)];
