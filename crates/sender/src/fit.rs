@@ -154,20 +154,30 @@ impl Sample {
     /// flipped and renamed (right eye ↔ left eye), box flipped. Faces are
     /// nearly symmetric, so this doubles the appearance the model learns from.
     pub fn mirrored(&self) -> Sample {
-        let (w, h) = (self.frame.width, self.frame.height);
-        let mut data = Vec::with_capacity(w * h);
-        for row in self.frame.data.chunks_exact(w) {
-            data.extend(row.iter().rev());
-        }
-        let m = fcp_mirror();
-        let flip = |q: [f32; 2]| [w as f32 - 1.0 - q[0], q[1]];
-        let mut points = self.points;
-        for (i, p) in points.iter_mut().enumerate() {
-            *p = flip(self.points[m[i]]);
-        }
+        let w = self.frame.width;
         let face = self.face.map(|b| FaceBox { x: w as f32 - b.x - b.size, ..b });
-        Sample { frame: Frame { width: w, height: h, data }, points, face }
+        Sample { frame: mirror_frame(&self.frame), points: mirror_points(&self.points, w), face }
     }
+}
+
+/// `f` flipped left-right (training on mirror images; test-time flip experiments).
+pub fn mirror_frame(f: &Frame) -> Frame {
+    let mut data = Vec::with_capacity(f.data.len());
+    for row in f.data.chunks_exact(f.width.max(1)) {
+        data.extend(row.iter().rev());
+    }
+    Frame { width: f.width, height: f.height, data }
+}
+
+/// Points on a `width`-wide frame as seen in its mirror image: flipped and
+/// renamed (the right eye's points become the left eye's). Its own inverse.
+pub fn mirror_points(p: &FcpSet, width: usize) -> FcpSet {
+    let m = fcp_mirror();
+    let mut out = *p;
+    for (i, q) in out.iter_mut().enumerate() {
+        *q = [width as f32 - 1.0 - p[m[i]][0], p[m[i]][1]];
+    }
+    out
 }
 
 /// Luma pyramid: level `l` is `2^l` times smaller (box filter), so a patch
