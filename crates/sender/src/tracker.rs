@@ -92,7 +92,14 @@ pub struct Params {
     /// (chosen together on half A of the split, 2.847 → 2.798, and better
     /// on held-out B, 2.508 → 2.447): the 3-D pose keeps more anchors.
     pub head_cut: f32,
-    /// Spread of the nose tip around its head-predicted position (fraction of IOD).
+    /// Spread of the nose tip around its head-predicted position (fraction
+    /// of IOD). The tip is rigid, and its patch — smooth skin under soft
+    /// light — has little texture: its own match slides sideways while the
+    /// 3-D pose, fitted to 40 anchors, knows where it is (lp_d9 frames
+    /// 85–123: 8 % IOD off at 0.1). Split from both starts
+    /// (`bench/tuning_split.py --inits`, grids 0.03–0.14 then 0.01–0.03):
+    /// both halves chose the tightest, 0.01 (A 7.028 → 7.002, B 6.413 →
+    /// 6.355); held out, B 6.417 → 6.357 and A 7.032 → 7.010. It was 0.1.
     pub nose_spread: f32,
     /// Weight of the penalty on motion since the previous frame (per σ²).
     pub motion: f32,
@@ -372,7 +379,7 @@ impl Default for Params {
             drop: 0.2,
             lip_gap: 0.6,
             motion: 0.0,
-            nose_spread: 0.1,
+            nose_spread: 0.01,
             upper_reach: 1.5,
             corner_reach: 1.0,
             corner_couple: 0.3,
