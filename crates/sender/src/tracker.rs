@@ -32,9 +32,10 @@
 //!   the upper lip (`close_reach`: clips that start with the mouth open);
 //! * lower lids drop at most `lid_down` below and rise at most `lid_up`
 //!   above neutral (a closed lid's lash line, a gazing eye's iris rim), an
-//!   upper lid stays above its lower lid (`lid_order`), and the outer brows search and spread
-//!   further sideways (`brow_reach_x`, `brow_spread_x`: head turns
-//!   foreshorten them beyond what the similarity head carries);
+//!   upper lid stays above its lower lid (`lid_order`), and the outer brows search
+//!   further sideways (`brow_reach_x`: head turns foreshorten them) but are
+//!   held tightly to their pose-predicted column (`brow_spread_x`: a brow
+//!   moves up and down, and a thin brow's tail lets a match slide along it);
 //! * an outer brow, a lid or the nose tip sitting on an edge has a prior
 //!   on its motion *along* that edge (`edge_prior`, weighted by the
 //!   frame-1 patch's edge coherence): there the match slides freely (the
@@ -149,7 +150,15 @@ pub struct Params {
     /// Horizontal search reach of the outer brows, × `radius`: a head turn
     /// foreshortens the far brow beyond what the similarity head carries.
     pub brow_reach_x: f32,
-    /// Horizontal spread of the outer brows (fraction of IOD).
+    /// Horizontal spread of the outer brows (fraction of IOD). Brows move
+    /// up and down on the face; sideways, an outer brow goes where the 3-D
+    /// pose carries it, while its match slides along the thin tail (st_aoc
+    /// tracked from its automatic start: the misplaced outer brows drifted
+    /// sideways). Split from both starts (`bench/tuning_split.py --inits`,
+    /// grids 0.04–0.12 then 0.01–0.04): A chose 0.03 (7.002 → 6.829), B
+    /// 0.01 (6.355 → 6.317); held out, B 6.357 → 6.337 with A's 0.03 and A
+    /// 7.010 → 6.885 with B's 0.01. 0.03 has the lower sum over both halves
+    /// (13.165 against 13.200). It was 0.12.
     pub brow_spread_x: f32,
     /// Lower lids drop at most this far below neutral (fraction of IOD): a
     /// closed lid's lash line looks like the lower lid's edge a little lower.
@@ -384,7 +393,7 @@ impl Default for Params {
             corner_reach: 1.0,
             corner_couple: 0.3,
             brow_reach_x: 2.0,
-            brow_spread_x: 0.12,
+            brow_spread_x: 0.03,
             lid_down: 0.04,
             close_step: 0.35,
             open_step: 10.0,
