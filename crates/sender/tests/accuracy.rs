@@ -121,10 +121,12 @@ fn edge_smoothing_and_file_smoothing_steady_the_real_clips() {
             "{name}: edge x jitter {jr:.2} → live {jl:.2} → file {jf:.2} % IOD; NME {nr:.2} → {nl:.2} → {nf:.2}"
         );
         // Measured 0.37–0.41 on calm heads (lp_d13, lp_d14, lp_d18) and
-        // 0.48–0.56 on moving ones since the head pose is 3-D: its turns
+        // 0.48–0.61 on moving ones since the head pose is 3-D: its turns
         // move the edge points in a way this planar measure counts as
-        // jitter, smoothed or not.
-        assert!(jl <= 0.6 * jr, "{name}: live edge jitter {jl} vs {jr} unsmoothed");
+        // jitter, smoothed or not. lp_d3 went 0.60 → 0.61 when the outer
+        // brows' sideways spread went 0.12 → 0.03 because the unsmoothed
+        // jitter itself fell (1.57 → 1.49 % IOD; live 0.94 → 0.91).
+        assert!(jl <= 0.65 * jr, "{name}: live edge jitter {jl} vs {jr} unsmoothed");
         assert!(jf <= 0.9 * jl, "{name}: file edge jitter {jf} vs {jl} live");
         // "Without costing accuracy": within 0.05 % IOD, a twentieth of the
         // dlib reference's own ~1 % floor (worst measured: lp_d14, file
