@@ -67,9 +67,8 @@ def main():
         subprocess.run(["node", os.path.join(HERE, "public_landmarker.mjs"), os.path.abspath(args.modules),
                         os.path.join(tmp, "index.json"), out], check=True)
         found = json.load(open(out))
-    print("| clip | frame 1 mean % IOD (29 FCPs) | frame 1 max | frame 1, 13 tracked | "
-          + ("every %d-th frame: mean (29) | max | missed |" % args.every if args.every else "")
-          )
+    every = f" every {args.every}-th frame: mean (29) | max | missed |" if args.every else ""
+    print("| clip | frame 1 mean % IOD (29 FCPs) | frame 1 max | frame 1, 13 tracked |" + every)
     print("|---|---|---|---|" + ("---|---|---|" if args.every else ""))
     for clip in clips:
         ref = json.load(open(os.path.join(real, clip, "landmarks_ref.json")))["frames"]
@@ -85,18 +84,18 @@ def main():
                 continue
             iod = np.linalg.norm(np.subtract(r[36], r[45]))
             a, b = fcps(pts, schema), fcps(r, schema)
-            e = {i: 100 * np.linalg.norm(a[i] - b[i]) / iod for i in ids}
-            rows[int(k)] = e
+            rows[int(k)] = {i: 100 * np.linalg.norm(a[i] - b[i]) / iod for i in ids}
         f1 = rows.get(1)
-        cell = (lambda e: f"{np.mean(list(e.values())):.2f} | {max(e.values()):.1f} | "
-                f"{np.mean([e[i] for i in ids13]):.2f}") if f1 else (lambda e: "no face | – | –")
-        line = f"| {clip} | {cell(f1)} |"
+        if f1:
+            first = f"{np.mean(list(f1.values())):.2f} | {max(f1.values()):.1f} | {np.mean([f1[i] for i in ids13]):.2f}"
+        else:
+            first = "no face | – | –"
+        line = f"| {clip} | {first} |"
         if args.every:
-            allv = [np.mean(list(e.values())) for e in rows.values()]
-            mx = max(max(e.values()) for e in rows.values()) if rows else float("nan")
-            line += f" {np.mean(allv):.2f} | {mx:.1f} | {missed} |"
+            means = [np.mean(list(e.values())) for e in rows.values()]
+            worst = max((max(e.values()) for e in rows.values()), default=float("nan"))
+            line += f" {np.mean(means):.2f} | {worst:.1f} | {missed} |"
         print(line)
-
 
 if __name__ == "__main__":
     main()

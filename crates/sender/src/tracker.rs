@@ -152,9 +152,11 @@ pub struct Params {
     pub brow_reach_x: f32,
     /// Horizontal spread of the outer brows (fraction of IOD). Brows move
     /// up and down on the face; sideways, an outer brow goes where the 3-D
-    /// pose carries it, while its match slides along the thin tail (st_aoc
-    /// tracked from its automatic start: the misplaced outer brows drifted
-    /// sideways). Split from both starts (`bench/tuning_split.py --inits`,
+    /// pose carries it, while its match slides along the thin tail (st_aoc's
+    /// right outer brow from `fcp_init.json`: 3–6 % IOD sideways at 0.12 in
+    /// frames 20–79). Where the pose itself is off, the tight spread holds
+    /// the brow off with it (st_aoc frames 40–59: 7–8 % IOD at 0.03, five
+    /// more failed frames). Split from both starts (`bench/tuning_split.py --inits`,
     /// grids 0.04–0.12 then 0.01–0.04): A chose 0.03 (7.002 → 6.829), B
     /// 0.01 (6.355 → 6.317); held out, B 6.357 → 6.337 with A's 0.03 and A
     /// 7.010 → 6.885 with B's 0.01. 0.03 has the lower sum over both halves
