@@ -23,6 +23,7 @@ pub mod reinit;
 pub mod scale;
 pub mod sdm;
 pub mod shape;
+pub mod simd;
 pub mod smooth;
 pub mod tracker;
 pub mod warp;

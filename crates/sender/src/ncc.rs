@@ -158,51 +158,93 @@ pub fn search_rect(
         masked_scores(patch, sxp, (nx, ny, nxp), t, mask, scores);
         return (nx, ny);
     }
+    // Raw dot products first, offset rows ROWS at a time: each tap's
+    // multiply-add then feeds ROWS independent accumulators instead of one
+    // serial chain (the loop was bound by the add's latency, not its
+    // width). Every score still sums its 121 products in the same order.
+    let mut dy = 0;
+    while dy < ny {
+        let rows = if dy + ROWS <= ny { ROWS } else { 1 };
+        for bx in (0..nxp).step_by(LANES) {
+            let n = (nx - bx).min(LANES);
+            if rows == ROWS {
+                for (r, a) in dot_rows::<ROWS>(patch, sxp, dy, bx, &t.v).iter().enumerate() {
+                    scores[(dy + r) * nx + bx..][..n].copy_from_slice(&a[..n]);
+                }
+            } else {
+                let [a] = dot_rows::<1>(patch, sxp, dy, bx, &t.v);
+                scores[dy * nx + bx..][..n].copy_from_slice(&a[..n]);
+            }
+        }
+        dy += rows;
+    }
     // Integral images of the patch for window sums (f64: no cancellation).
     let iw = sx + 1;
-    for x in 0..iw {
-        sum[x] = 0.0;
-        sq[x] = 0.0;
-    }
+    sum[..iw].fill(0.0);
+    sq[..iw].fill(0.0);
     for y in 0..sy {
+        let (done, rest) = sum.split_at_mut((y + 1) * iw);
+        let (above, row) = (&done[y * iw..], &mut rest[..iw]);
+        let (qdone, qrest) = sq.split_at_mut((y + 1) * iw);
+        let (qabove, qrow) = (&qdone[y * iw..], &mut qrest[..iw]);
+        let src = &patch[y * sxp..y * sxp + sx];
         let (mut rs, mut rq) = (0f64, 0f64);
-        sum[(y + 1) * iw] = 0.0;
-        sq[(y + 1) * iw] = 0.0;
+        row[0] = 0.0;
+        qrow[0] = 0.0;
         for x in 0..sx {
-            let v = f64::from(patch[y * sxp + x]);
+            let v = f64::from(src[x]);
             rs += v;
             rq += v * v;
-            sum[(y + 1) * iw + x + 1] = sum[y * iw + x + 1] + rs;
-            sq[(y + 1) * iw + x + 1] = sq[y * iw + x + 1] + rq;
+            row[x + 1] = above[x + 1] + rs;
+            qrow[x + 1] = qabove[x + 1] + rq;
         }
     }
+    // Normalise each dot product by its window's energy.
     for dy in 0..ny {
-        for bx in (0..nxp).step_by(LANES) {
-            let mut acc = [0f32; LANES];
-            for ty in 0..TSIDE {
-                let row = &patch[(dy + ty) * sxp + bx..(dy + ty) * sxp + bx + LANES + TSIDE - 1];
-                let trow = &t.v[ty * TSIDE..(ty + 1) * TSIDE];
-                for (cx, &tv) in trow.iter().enumerate() {
-                    let src: &[f32; LANES] = row[cx..cx + LANES].try_into().unwrap_or(&[0.0; LANES]);
-                    for (a, &s) in acc.iter_mut().zip(src) {
-                        *a += tv * s;
-                    }
-                }
-            }
-            for (l, &a) in acc.iter().enumerate() {
-                let dx = bx + l;
-                if dx >= nx {
-                    break;
-                }
-                let (y0, x0, y1, x1) = (dy, dx, dy + TSIDE, dx + TSIDE);
-                let s = sum[y1 * iw + x1] - sum[y0 * iw + x1] - sum[y1 * iw + x0] + sum[y0 * iw + x0];
-                let q = sq[y1 * iw + x1] - sq[y0 * iw + x1] - sq[y1 * iw + x0] + sq[y0 * iw + x0];
-                let var = if t.zero_mean { q - s * s / TN as f64 } else { q };
-                scores[dy * nx + dx] = if var > 1e-3 { a / (var.sqrt() as f32) } else { 0.0 };
-            }
+        let (top, bot) = (&sum[dy * iw..], &sum[(dy + TSIDE) * iw..]);
+        let (qtop, qbot) = (&sq[dy * iw..], &sq[(dy + TSIDE) * iw..]);
+        for (dx, out) in scores[dy * nx..(dy + 1) * nx].iter_mut().enumerate() {
+            let x1 = dx + TSIDE;
+            let s = bot[x1] - top[x1] - bot[dx] + top[dx];
+            let q = qbot[x1] - qtop[x1] - qbot[dx] + qtop[dx];
+            let var = if t.zero_mean { q - s * s / TN as f64 } else { q };
+            *out = if var > 1e-3 { *out / (var.sqrt() as f32) } else { 0.0 };
         }
     }
     (nx, ny)
+}
+
+/// Rows of search offsets [`search_rect`] scores together.
+const ROWS: usize = 4;
+
+/// The template's dot products with the windows at offsets `bx..bx+LANES`
+/// of patch rows `dy..dy+R` (row length `sxp`): `R` rows of `LANES` sums,
+/// each over the 121 taps in row-major order.
+#[inline(always)]
+fn dot_rows<const R: usize>(
+    patch: &[f32],
+    sxp: usize,
+    dy: usize,
+    bx: usize,
+    tv: &[f32; TN],
+) -> [[f32; LANES]; R] {
+    let mut acc = [[0f32; LANES]; R];
+    for ty in 0..TSIDE {
+        let trow = &tv[ty * TSIDE..(ty + 1) * TSIDE];
+        let rows: [&[f32]; R] = std::array::from_fn(|r| {
+            let k = (dy + r + ty) * sxp + bx;
+            &patch[k..k + LANES + TSIDE - 1]
+        });
+        for (cx, &w) in trow.iter().enumerate() {
+            for (a, row) in acc.iter_mut().zip(&rows) {
+                let src: &[f32; LANES] = row[cx..cx + LANES].try_into().unwrap_or(&[0.0; LANES]);
+                for (v, &s) in a.iter_mut().zip(src) {
+                    *v += w * s;
+                }
+            }
+        }
+    }
+    acc
 }
 
 /// [`search_rect`]'s scores for a masked template: the window's mean and
@@ -346,6 +388,8 @@ fn refine_with(
         let mut n = [0f32; TN];
         let mut gx = [0f32; TN];
         let mut gy = [0f32; TN];
+        // Element-wise first (the divisions vectorise), then the sums in
+        // their original order.
         for j in 0..TSIDE {
             for i in 0..TSIDE {
                 let k = j * TSIDE + i;
@@ -354,12 +398,14 @@ fn refine_with(
                 n[k] = wk * (patch[c] - mean) / e;
                 gx[k] = wk * 0.5 * (patch[c + 1] - patch[c - 1]) / e;
                 gy[k] = wk * 0.5 * (patch[c + S] - patch[c - S]) / e;
-                nt += n[k] * t.v[k];
-                ngx += n[k] * gx[k];
-                ngy += n[k] * gy[k];
-                gxs += gx[k];
-                gys += gy[k];
             }
+        }
+        for k in 0..TN {
+            nt += n[k] * t.v[k];
+            ngx += n[k] * gx[k];
+            ngy += n[k] * gy[k];
+            gxs += gx[k];
+            gys += gy[k];
         }
         score = nt;
         if it == iters {

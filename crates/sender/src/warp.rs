@@ -273,15 +273,9 @@ pub fn sample_patch_fine(frame: &Frame, map: &Affine, centre: [f32; 2], side: us
                 let wx = table[((x & 0xffff) >> 6) as usize];
                 let wy = table[((y & 0xffff) >> 6) as usize];
                 let base = ((y >> 16) as usize - 1) * wu + (x >> 16) as usize - 1;
-                let mut col = [0f32; 4];
-                for (r, &wyr) in wy.iter().enumerate() {
-                    if let Some(row) = d.get(base + r * wu..base + r * wu + 4) {
-                        for (c, &p) in col.iter_mut().zip(row) {
-                            *c += wyr * p;
-                        }
-                    }
-                }
-                *v = (col[0] * wx[0] + col[1] * wx[1]) + (col[2] * wx[2] + col[3] * wx[3]);
+                // Inside the frame by the corner test above, so the 4×4
+                // block is always there.
+                *v = d.get(base..).and_then(|b| crate::simd::sample4x4(b, wu, &wx, &wy)).unwrap_or(0.0);
                 x += ax;
                 y += ay;
             }
