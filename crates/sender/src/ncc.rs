@@ -106,6 +106,9 @@ pub struct Scratch {
     sq: Vec<f64>,
     /// Scores of the last search, `(2R+1)²`, row-major by offset y then x.
     pub scores: Vec<f32>,
+    /// Room for a caller's per-offset values (the tracker's prior-weighted
+    /// costs), as long as `scores`.
+    pub costs: Vec<f32>,
 }
 
 impl Default for Scratch {
@@ -115,6 +118,7 @@ impl Default for Scratch {
             sum: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
             sq: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
             scores: vec![0.0; (2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)],
+            costs: vec![0.0; (2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)],
         }
     }
 }
@@ -150,7 +154,7 @@ pub fn search_rect(
     // Rows padded to whole blocks of LANES offsets; column 0 stays at offset −rx.
     let nxp = nx.div_ceil(LANES) * LANES;
     let sxp = nxp + TSIDE - 1;
-    let Scratch { patch, sum, sq, scores } = scratch;
+    let Scratch { patch, sum, sq, scores, .. } = scratch;
     let shifted = [centre[0] + (sxp / 2) as f32 - (sx / 2) as f32, centre[1]];
     sample_rect(frame, map, shifted, sxp, sy, &mut patch[..sxp * sy]);
     if let Some(mask) = &t.mask {
@@ -158,26 +162,7 @@ pub fn search_rect(
         masked_scores(patch, sxp, (nx, ny, nxp), t, mask, scores);
         return (nx, ny);
     }
-    // Raw dot products first, offset rows ROWS at a time: each tap's
-    // multiply-add then feeds ROWS independent accumulators instead of one
-    // serial chain (the loop was bound by the add's latency, not its
-    // width). Every score still sums its 121 products in the same order.
-    let mut dy = 0;
-    while dy < ny {
-        let rows = if dy + ROWS <= ny { ROWS } else { 1 };
-        for bx in (0..nxp).step_by(LANES) {
-            let n = (nx - bx).min(LANES);
-            if rows == ROWS {
-                for (r, a) in dot_rows::<ROWS>(patch, sxp, dy, bx, &t.v).iter().enumerate() {
-                    scores[(dy + r) * nx + bx..][..n].copy_from_slice(&a[..n]);
-                }
-            } else {
-                let [a] = dot_rows::<1>(patch, sxp, dy, bx, &t.v);
-                scores[dy * nx + bx..][..n].copy_from_slice(&a[..n]);
-            }
-        }
-        dy += rows;
-    }
+    dot_products(patch, sxp, (nx, ny, nxp), &t.v, scores);
     // Integral images of the patch for window sums (f64: no cancellation).
     let iw = sx + 1;
     sum[..iw].fill(0.0);
@@ -212,6 +197,63 @@ pub fn search_rect(
         }
     }
     (nx, ny)
+}
+
+/// The template's raw dot product with the window at every offset, into
+/// `scores` (row length `nx`). With AVX (checked at run time; the same
+/// code, compiled for 8-wide registers, and no fused multiply-add, so the
+/// same sums) where the machine has it.
+fn dot_products(patch: &[f32], sxp: usize, dims: (usize, usize, usize), tv: &[f32; TN], scores: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX, checked on the line above.
+        unsafe { dot_products_avx(patch, sxp, dims, tv, scores) };
+        return;
+    }
+    dot_products_any(patch, sxp, dims, tv, scores);
+}
+
+/// [`dot_products_any`] compiled with AVX enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn dot_products_avx(
+    patch: &[f32],
+    sxp: usize,
+    dims: (usize, usize, usize),
+    tv: &[f32; TN],
+    scores: &mut [f32],
+) {
+    dot_products_any(patch, sxp, dims, tv, scores);
+}
+
+/// [`dot_products`] for any CPU: offset rows ROWS at a time, so each tap's
+/// multiply-add feeds ROWS independent accumulators instead of one serial
+/// chain (the loop was bound by the add's latency, not its width). Every
+/// score sums its 121 products in the same order.
+#[inline(always)]
+fn dot_products_any(
+    patch: &[f32],
+    sxp: usize,
+    (nx, ny, nxp): (usize, usize, usize),
+    tv: &[f32; TN],
+    scores: &mut [f32],
+) {
+    let mut dy = 0;
+    while dy < ny {
+        let rows = if dy + ROWS <= ny { ROWS } else { 1 };
+        for bx in (0..nxp).step_by(LANES) {
+            let n = (nx - bx).min(LANES);
+            if rows == ROWS {
+                for (r, a) in dot_rows::<ROWS>(patch, sxp, dy, bx, tv).iter().enumerate() {
+                    scores[(dy + r) * nx + bx..][..n].copy_from_slice(&a[..n]);
+                }
+            } else {
+                let [a] = dot_rows::<1>(patch, sxp, dy, bx, tv);
+                scores[dy * nx + bx..][..n].copy_from_slice(&a[..n]);
+            }
+        }
+        dy += rows;
+    }
 }
 
 /// Rows of search offsets [`search_rect`] scores together.

@@ -1068,10 +1068,32 @@ impl DefaultState {
             s - prior * (ex * ex + ey * ey + eu * eu + w_edge * along * along)
                 - self.p.motion * (mx * mx + my * my)
         };
+        // Every offset's cost, row by row: `cost_at`'s arithmetic, with the
+        // row's terms computed once, in a loop the compiler vectorises.
+        for (r, (row, costs)) in
+            sc.scores[..nx * ny].chunks_exact(nx).zip(sc.costs.chunks_exact_mut(nx)).enumerate()
+        {
+            let y = c[1] + (r as isize - ry) as f32;
+            if y < min_y || y > max_y {
+                costs.fill(f32::NEG_INFINITY);
+                continue;
+            }
+            let ey = (y - neutral[1]) / sg[1];
+            let eu = ((closed - y) / sg_up).max(0.0);
+            let my = (y - prev[1]) / sg[1];
+            for (x, (cost, &s)) in costs.iter_mut().zip(row).enumerate() {
+                let px = c[0] + (x as isize - rx) as f32;
+                let ex = (px - neutral[0]) / if (px - neutral[0]) * inward > 0.0 { sg_in } else { sg[0] };
+                let mx = (px - prev[0]) / sg[0];
+                let along = (px - neutral[0]) * tan[0] + (y - neutral[1]) * tan[1];
+                *cost = s
+                    - prior * (ex * ex + ey * ey + eu * eu + w_edge * along * along)
+                    - self.p.motion * (mx * mx + my * my);
+            }
+        }
         let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
         let mut at = 0;
-        for (idx, &s) in sc.scores[..nx * ny].iter().enumerate() {
-            let cost = cost_at(idx, s);
+        for (idx, (&s, &cost)) in sc.scores[..nx * ny].iter().zip(&sc.costs).enumerate() {
             if cost > best.2 {
                 best = (pos(idx), s, cost);
                 at = idx;
