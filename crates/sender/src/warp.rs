@@ -340,7 +340,11 @@ pub fn sample_rect(frame: &Frame, map: &Affine, centre: [f32; 2], sx: usize, sy:
         for j in 0..sy {
             let mut x = ((o[0] + j as f32 * ey[0]) * ONE) as i64;
             let mut y = ((o[1] + j as f32 * ey[1]) * ONE) as i64;
-            for v in &mut out[j * sx..(j + 1) * sx] {
+            let row = &mut out[j * sx..(j + 1) * sx];
+            let done = crate::simd::bilinear_row(d, w, (x, y), (ax, ay), row);
+            x += done as i64 * ax;
+            y += done as i64 * ay;
+            for v in &mut row[done..] {
                 let (xi, yi) = ((x >> 16) as usize, (y >> 16) as usize);
                 let fx = (x & 0xffff) as f32 * (1.0 / ONE);
                 let fy = (y & 0xffff) as f32 * (1.0 / ONE);
