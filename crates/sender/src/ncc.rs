@@ -163,39 +163,7 @@ pub fn search_rect(
         return (nx, ny);
     }
     dot_products(patch, sxp, (nx, ny, nxp), &t.v, scores);
-    // Integral images of the patch for window sums (f64: no cancellation).
-    let iw = sx + 1;
-    sum[..iw].fill(0.0);
-    sq[..iw].fill(0.0);
-    for y in 0..sy {
-        let (done, rest) = sum.split_at_mut((y + 1) * iw);
-        let (above, row) = (&done[y * iw..], &mut rest[..iw]);
-        let (qdone, qrest) = sq.split_at_mut((y + 1) * iw);
-        let (qabove, qrow) = (&qdone[y * iw..], &mut qrest[..iw]);
-        let src = &patch[y * sxp..y * sxp + sx];
-        let (mut rs, mut rq) = (0f64, 0f64);
-        row[0] = 0.0;
-        qrow[0] = 0.0;
-        for x in 0..sx {
-            let v = f64::from(src[x]);
-            rs += v;
-            rq += v * v;
-            row[x + 1] = above[x + 1] + rs;
-            qrow[x + 1] = qabove[x + 1] + rq;
-        }
-    }
-    // Normalise each dot product by its window's energy.
-    for dy in 0..ny {
-        let (top, bot) = (&sum[dy * iw..], &sum[(dy + TSIDE) * iw..]);
-        let (qtop, qbot) = (&sq[dy * iw..], &sq[(dy + TSIDE) * iw..]);
-        for (dx, out) in scores[dy * nx..(dy + 1) * nx].iter_mut().enumerate() {
-            let x1 = dx + TSIDE;
-            let s = bot[x1] - top[x1] - bot[dx] + top[dx];
-            let q = qbot[x1] - qtop[x1] - qbot[dx] + qtop[dx];
-            let var = if t.zero_mean { q - s * s / TN as f64 } else { q };
-            *out = if var > 1e-3 { *out / (var.sqrt() as f32) } else { 0.0 };
-        }
-    }
+    normalise(patch, sxp, (sx, sy), (nx, ny), t.zero_mean, (sum, sq), scores);
     (nx, ny)
 }
 
@@ -253,6 +221,115 @@ fn dot_products_any(
             }
         }
         dy += rows;
+    }
+}
+
+/// Divides each raw dot product in `scores` by its window's energy (and
+/// removes its mean for ZNCC), from integral images of the patch. With AVX
+/// where the machine has it, as [`dot_products`].
+fn normalise(
+    patch: &[f32],
+    sxp: usize,
+    size: (usize, usize),
+    n: (usize, usize),
+    zero_mean: bool,
+    integral: (&mut [f64], &mut [f64]),
+    scores: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX, checked on the line above.
+        unsafe { normalise_avx(patch, sxp, size, n, zero_mean, integral, scores) };
+        return;
+    }
+    normalise_any(patch, sxp, size, n, zero_mean, integral, scores);
+}
+
+/// [`normalise_any`] compiled with AVX enabled (its square roots then run
+/// four at a time; IEEE square roots are exact, so the same values).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn normalise_avx(
+    patch: &[f32],
+    sxp: usize,
+    size: (usize, usize),
+    n: (usize, usize),
+    zero_mean: bool,
+    integral: (&mut [f64], &mut [f64]),
+    scores: &mut [f32],
+) {
+    normalise_any(patch, sxp, size, n, zero_mean, integral, scores);
+}
+
+/// [`normalise`] for any CPU.
+#[inline(always)]
+fn normalise_any(
+    patch: &[f32],
+    sxp: usize,
+    (sx, sy): (usize, usize),
+    (nx, ny): (usize, usize),
+    zero_mean: bool,
+    (sum, sq): (&mut [f64], &mut [f64]),
+    scores: &mut [f32],
+) {
+    // Integral images of the patch for window sums (f64: no cancellation).
+    let iw = sx + 1;
+    sum[..iw].fill(0.0);
+    sq[..iw].fill(0.0);
+    // Two rows per pass: their running row sums are independent chains,
+    // which the serial f64 adds need to overlap (the same additions).
+    let mut y = 0;
+    while y + 2 <= sy {
+        let (done, rest) = sum.split_at_mut((y + 1) * iw);
+        let (row0, rest) = rest.split_at_mut(iw);
+        let (above, row1) = (&done[y * iw..], &mut rest[..iw]);
+        let (qdone, qrest) = sq.split_at_mut((y + 1) * iw);
+        let (qrow0, qrest) = qrest.split_at_mut(iw);
+        let (qabove, qrow1) = (&qdone[y * iw..], &mut qrest[..iw]);
+        let (src0, src1) = (&patch[y * sxp..y * sxp + sx], &patch[(y + 1) * sxp..(y + 1) * sxp + sx]);
+        let (mut rs0, mut rq0, mut rs1, mut rq1) = (0f64, 0f64, 0f64, 0f64);
+        (row0[0], qrow0[0], row1[0], qrow1[0]) = (0.0, 0.0, 0.0, 0.0);
+        for x in 0..sx {
+            let (v0, v1) = (f64::from(src0[x]), f64::from(src1[x]));
+            rs0 += v0;
+            rq0 += v0 * v0;
+            rs1 += v1;
+            rq1 += v1 * v1;
+            let (a, q) = (above[x + 1] + rs0, qabove[x + 1] + rq0);
+            row0[x + 1] = a;
+            qrow0[x + 1] = q;
+            row1[x + 1] = a + rs1;
+            qrow1[x + 1] = q + rq1;
+        }
+        y += 2;
+    }
+    if y < sy {
+        let (done, rest) = sum.split_at_mut((y + 1) * iw);
+        let (above, row) = (&done[y * iw..], &mut rest[..iw]);
+        let (qdone, qrest) = sq.split_at_mut((y + 1) * iw);
+        let (qabove, qrow) = (&qdone[y * iw..], &mut qrest[..iw]);
+        let src = &patch[y * sxp..y * sxp + sx];
+        let (mut rs, mut rq) = (0f64, 0f64);
+        row[0] = 0.0;
+        qrow[0] = 0.0;
+        for x in 0..sx {
+            let v = f64::from(src[x]);
+            rs += v;
+            rq += v * v;
+            row[x + 1] = above[x + 1] + rs;
+            qrow[x + 1] = qabove[x + 1] + rq;
+        }
+    }
+    for dy in 0..ny {
+        let (top, bot) = (&sum[dy * iw..], &sum[(dy + TSIDE) * iw..]);
+        let (qtop, qbot) = (&sq[dy * iw..], &sq[(dy + TSIDE) * iw..]);
+        for (dx, out) in scores[dy * nx..(dy + 1) * nx].iter_mut().enumerate() {
+            let x1 = dx + TSIDE;
+            let s = bot[x1] - top[x1] - bot[dx] + top[dx];
+            let q = qbot[x1] - qtop[x1] - qbot[dx] + qtop[dx];
+            let var = if zero_mean { q - s * s / TN as f64 } else { q };
+            *out = if var > 1e-3 { *out / (var.sqrt() as f32) } else { 0.0 };
+        }
     }
 }
 
