@@ -196,6 +196,19 @@ pub struct Params {
     /// relative to the head is slow. The search itself still starts from
     /// the raw match.
     pub edge_x_smooth: f32,
+    /// Share of the way the reported lower lip's x is pulled to the upper
+    /// lip's x plus their frame-1 offset (the search still starts from the
+    /// lower lip's own match). The lower lip's lowest point lies on a
+    /// horizontal edge whose x its own match barely fixes — on st_aoc it
+    /// slid 2–4 % IOD sideways for the whole clip — while the upper lip's
+    /// cupid's bow fixes its x, and the jaw rarely moves sideways. Split
+    /// from both starts (`bench/tuning_split.py --inits`, grid 0–1 by
+    /// 0.25): A chose 0.75 (6.829 → 6.718), B 0.5 (6.336 → 6.297); held
+    /// out, B 6.337 → 6.303 and A 6.835 → 6.720. 0.5, the smaller choice.
+    /// Applied to the state instead, the shift fed back into the next
+    /// search and lp_d10's lower lip jumped onto the teeth (mouth 2.22 →
+    /// 2.37 at 0.5, 2.66 at 0.75).
+    pub lower_x_follow: f32,
     /// Scale of the generic face depth the head pose uses
     /// ([`crate::pose::fcp_depth`]): 1 = anthropometric means, 0 = a flat
     /// face (the planar similarity or affine map of `affine`). 1.5 chosen
@@ -403,6 +416,7 @@ impl Default for Params {
             lower_tol: 0.08,
             close_reach: 1.0,
             edge_x_smooth: 0.3,
+            lower_x_follow: 0.5,
             depth: 1.5,
             face_iod: 0.0,
             mouth_model: false,
@@ -534,6 +548,9 @@ struct DefaultState {
     edge: Vec<([f32; 2], f32)>,
     /// Running mean of each point's accepted match score.
     score_avg: Vec<f32>,
+    /// Share of the way the reported lower-lip x goes to the upper lip's
+    /// ([`Params::lower_x_follow`]).
+    lower_x_weight: f32,
     /// The mouth's shape model ([`Params::mouth_model`]).
     mouth: Option<MouthModel>,
     /// Both lips' frame-1 thickness (canonical px): the closed mouth's
@@ -862,6 +879,7 @@ impl DefaultState {
             sigma,
             edge,
             score_avg: vec![0.9; TRACKED.len()],
+            lower_x_weight: p.lower_x_follow.clamp(0.0, 1.0),
             mouth,
             lips,
             lip_gap: p.lip_gap * lips,
@@ -1413,6 +1431,14 @@ impl DefaultState {
             let x = &mut self.out_x[k];
             *x = if EDGE_POINTS.contains(&id) { *x + a * (self.u[k][0] - *x) } else { self.u[k][0] };
             canon[fcp(id)] = [*x, self.u[k][1]];
+        }
+        if self.lower_x_weight > 0.0 {
+            // Reported position only: the search still starts from the raw
+            // match (TRACKED[0] is the upper lip, matched first).
+            let off = self.init[fcp(2)][0] - self.init[fcp(1)][0];
+            let w = self.lower_x_weight;
+            let x = canon[fcp(2)][0];
+            canon[fcp(2)][0] = x + w * (canon[fcp(1)][0] + off - x);
         }
         // The one rule for untracked points, shared with the decoder's synthesis.
         fap::mapping::derive_untracked(&self.init, &mut canon);

@@ -340,3 +340,35 @@ fn a_weak_match_leaves_no_key_template_behind() {
     let followed = run(0.0);
     assert!(followed > 1.5, "without the floor the corner is {followed} px out");
 }
+
+#[test]
+fn the_lower_lips_reported_x_goes_half_way_to_the_upper_lips() {
+    // The lower lip (and the skin below it, to the chin) slides 3 px
+    // sideways while the upper lip stays: the lower lip's own match
+    // follows, and the reported x goes `lower_x_follow` of the way back
+    // to the upper lip's x plus their frame-1 offset. `edge_x_smooth` 1
+    // so the report is the frame's own position.
+    let (f, init) = sample();
+    let d = (init[fcp(27)][0] - init[fcp(9)][0]).abs();
+    let top = ((init[fcp(5)][1] + init[fcp(2)][1]) / 2.0).round() as usize;
+    let (x0, x1) = ((init[fcp(2)][0] - 0.2 * d) as usize, (init[fcp(2)][0] + 0.2 * d) as usize);
+    let slid = shifted(&f, 3.0, 0.0);
+    let mut data = f.data.clone();
+    for y in top..(init[fcp(2)][1] + 0.25 * d) as usize {
+        for x in x0..x1 {
+            data[y * f.width + x] = slid.data[y * f.width + x];
+        }
+    }
+    let g = Frame::new(f.width, f.height, data).unwrap();
+    let run = |lower_x_follow: f32| {
+        let p = sender::Params { lower_x_follow, edge_x_smooth: 1.0, ..sender::Params::default() };
+        let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+        let out = t.track(&g).0;
+        (out[fcp(2)][0] - init[fcp(2)][0], out[fcp(1)][0] - init[fcp(1)][0])
+    };
+    let (own, upper) = run(0.0);
+    assert!((own - 3.0).abs() < 0.5, "the lower lip's own match moved {own} px");
+    assert!(upper.abs() < 0.5, "the upper lip moved {upper} px");
+    let (half, _) = run(0.5);
+    assert!((half - 0.5 * (own + upper)).abs() < 0.05, "reported {half} px, own {own}, upper {upper}");
+}
