@@ -163,7 +163,8 @@ pub fn search_rect(
         return (nx, ny);
     }
     dot_products(patch, sxp, (nx, ny, nxp), &t.v, scores);
-    normalise(patch, sxp, (sx, sy), (nx, ny), t.zero_mean, (sum, sq), scores);
+    let w = Windows { patch, sxp, size: (sx, sy), n: (nx, ny), zero_mean: t.zero_mean };
+    normalise(w, (sum, sq), scores);
     (nx, ny)
 }
 
@@ -224,54 +225,44 @@ fn dot_products_any(
     }
 }
 
+/// A search patch and the windows [`normalise`] scores in it.
+#[derive(Clone, Copy)]
+struct Windows<'a> {
+    patch: &'a [f32],
+    /// Patch row length (padded).
+    sxp: usize,
+    /// Patch size actually sampled.
+    size: (usize, usize),
+    /// Offsets per row and rows of offsets.
+    n: (usize, usize),
+    zero_mean: bool,
+}
+
 /// Divides each raw dot product in `scores` by its window's energy (and
 /// removes its mean for ZNCC), from integral images of the patch. With AVX
 /// where the machine has it, as [`dot_products`].
-fn normalise(
-    patch: &[f32],
-    sxp: usize,
-    size: (usize, usize),
-    n: (usize, usize),
-    zero_mean: bool,
-    integral: (&mut [f64], &mut [f64]),
-    scores: &mut [f32],
-) {
+fn normalise(w: Windows, integral: (&mut [f64], &mut [f64]), scores: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the CPU has AVX, checked on the line above.
-        unsafe { normalise_avx(patch, sxp, size, n, zero_mean, integral, scores) };
+        unsafe { normalise_avx(w, integral, scores) };
         return;
     }
-    normalise_any(patch, sxp, size, n, zero_mean, integral, scores);
+    normalise_any(w, integral, scores);
 }
 
 /// [`normalise_any`] compiled with AVX enabled (its square roots then run
 /// four at a time; IEEE square roots are exact, so the same values).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-fn normalise_avx(
-    patch: &[f32],
-    sxp: usize,
-    size: (usize, usize),
-    n: (usize, usize),
-    zero_mean: bool,
-    integral: (&mut [f64], &mut [f64]),
-    scores: &mut [f32],
-) {
-    normalise_any(patch, sxp, size, n, zero_mean, integral, scores);
+fn normalise_avx(w: Windows, integral: (&mut [f64], &mut [f64]), scores: &mut [f32]) {
+    normalise_any(w, integral, scores);
 }
 
 /// [`normalise`] for any CPU.
 #[inline(always)]
-fn normalise_any(
-    patch: &[f32],
-    sxp: usize,
-    (sx, sy): (usize, usize),
-    (nx, ny): (usize, usize),
-    zero_mean: bool,
-    (sum, sq): (&mut [f64], &mut [f64]),
-    scores: &mut [f32],
-) {
+fn normalise_any(w: Windows, (sum, sq): (&mut [f64], &mut [f64]), scores: &mut [f32]) {
+    let Windows { patch, sxp, size: (sx, sy), n: (nx, ny), zero_mean } = w;
     // Integral images of the patch for window sums (f64: no cancellation).
     let iw = sx + 1;
     sum[..iw].fill(0.0);
