@@ -626,6 +626,37 @@ mod tests {
         assert_eq!(sa.scores[..n * n], sb.scores[..n * n]);
     }
 
+    /// The dispatching [`dot_products`] and [`normalise`] (AVX where the
+    /// CPU has it) give exactly the portable code's scores.
+    #[test]
+    fn the_avx_search_is_the_portable_search_bit_for_bit() {
+        let f = textured(80, 80);
+        let t = Template::cut(&f, &Affine::IDENTITY, [40.3, 39.6], true);
+        let rot = Affine { a: 0.99, b: -0.12, c: 0.12, d: 0.99, tx: 5.1, ty: -4.7 };
+        for (rx, ry) in [(3, 3), (6, 6), (6, 15), (0, 2)] {
+            let (sx, sy) = (2 * rx + TSIDE, 2 * ry + TSIDE);
+            let (nx, ny) = (2 * rx + 1, 2 * ry + 1);
+            let nxp = nx.div_ceil(LANES) * LANES;
+            let sxp = nxp + TSIDE - 1;
+            let mut patch = vec![0f32; sxp * sy];
+            sample_rect(&f, &rot, [40.0, 40.0], sxp, sy, &mut patch);
+            let mut s = Scratch::default();
+            let mut got = vec![0f32; nx * ny];
+            dot_products(&patch, sxp, (nx, ny, nxp), &t.v, &mut got);
+            let w = Windows { patch: &patch, sxp, size: (sx, sy), n: (nx, ny), zero_mean: true };
+            normalise(w, (&mut s.sum, &mut s.sq), &mut got);
+            let mut want = vec![0f32; nx * ny];
+            dot_products_any(&patch, sxp, (nx, ny, nxp), &t.v, &mut want);
+            normalise_any(w, (&mut s.sum, &mut s.sq), &mut want);
+            assert_eq!(
+                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "radius {rx}×{ry}"
+            );
+            assert!(got.iter().any(|&v| v > 0.5), "the scores are not all zero");
+        }
+    }
+
     #[test]
     fn parabola_vertex() {
         assert_eq!(parabola(1.0, 2.0, 1.0), 0.0);

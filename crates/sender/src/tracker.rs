@@ -548,9 +548,6 @@ struct DefaultState {
     edge: Vec<([f32; 2], f32)>,
     /// Running mean of each point's accepted match score.
     score_avg: Vec<f32>,
-    /// Share of the way the reported lower-lip x goes to the upper lip's
-    /// ([`Params::lower_x_follow`]).
-    lower_x_weight: f32,
     /// The mouth's shape model ([`Params::mouth_model`]).
     mouth: Option<MouthModel>,
     /// Both lips' frame-1 thickness (canonical px): the closed mouth's
@@ -879,7 +876,6 @@ impl DefaultState {
             sigma,
             edge,
             score_avg: vec![0.9; TRACKED.len()],
-            lower_x_weight: p.lower_x_follow.clamp(0.0, 1.0),
             mouth,
             lips,
             lip_gap: p.lip_gap * lips,
@@ -1073,21 +1069,9 @@ impl DefaultState {
         };
         let pos =
             |idx: usize| [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
-        let cost_at = |idx: usize, s: f32| {
-            let p = pos(idx);
-            if p[1] < min_y || p[1] > max_y {
-                return f32::NEG_INFINITY;
-            }
-            let ex = (p[0] - neutral[0]) / if (p[0] - neutral[0]) * inward > 0.0 { sg_in } else { sg[0] };
-            let ey = (p[1] - neutral[1]) / sg[1];
-            let eu = ((closed - p[1]) / sg_up).max(0.0);
-            let (mx, my) = ((p[0] - prev[0]) / sg[0], (p[1] - prev[1]) / sg[1]);
-            let along = (p[0] - neutral[0]) * tan[0] + (p[1] - neutral[1]) * tan[1];
-            s - prior * (ex * ex + ey * ey + eu * eu + w_edge * along * along)
-                - self.p.motion * (mx * mx + my * my)
-        };
-        // Every offset's cost, row by row: `cost_at`'s arithmetic, with the
-        // row's terms computed once, in a loop the compiler vectorises.
+        // Every offset's cost — its score less the prior's and the motion's
+        // penalties; −∞ outside rows min_y..=max_y — row by row, the row's
+        // terms computed once, in a loop the compiler vectorises.
         for (r, (row, costs)) in
             sc.scores[..nx * ny].chunks_exact(nx).zip(sc.costs.chunks_exact_mut(nx)).enumerate()
         {
@@ -1139,7 +1123,7 @@ impl DefaultState {
                 ]
                 .iter()
                 .all(|&j| sc.scores[j] <= s);
-                let cost = cost_at(idx, s);
+                let cost = sc.costs[idx];
                 if peak && cost >= floor && pos(idx)[1] > best.0[1] {
                     best = (pos(idx), s, cost);
                     at = idx;
@@ -1432,11 +1416,11 @@ impl DefaultState {
             *x = if EDGE_POINTS.contains(&id) { *x + a * (self.u[k][0] - *x) } else { self.u[k][0] };
             canon[fcp(id)] = [*x, self.u[k][1]];
         }
-        if self.lower_x_weight > 0.0 {
+        let w = self.p.lower_x_follow.clamp(0.0, 1.0);
+        if w > 0.0 {
             // Reported position only: the search still starts from the raw
             // match (TRACKED[0] is the upper lip, matched first).
             let off = self.init[fcp(2)][0] - self.init[fcp(1)][0];
-            let w = self.lower_x_weight;
             let x = canon[fcp(2)][0];
             canon[fcp(2)][0] = x + w * (canon[fcp(1)][0] + off - x);
         }
