@@ -297,13 +297,25 @@ pub struct Params {
     /// enough to tell a fix from a lucky bias.
     pub mask_interior: bool,
     /// With [`Params::depth`], carry the mouth (and the jaw that follows
-    /// it) by the planar similarity of the same anchors instead of the 3-D
-    /// pose: the anchors all sit between the brows and the nose, and the
+    /// it) by the planar similarity of the same anchors, blended with the 3-D
+    /// pose ([`Params::flat_share`]), instead of the pose alone: the anchors all sit between the brows and the nose, and the
     /// pose's small pitch errors grow with depth and distance below them.
     /// On with `head_cut` 4.5: without it the looser pose fit's pitch
     /// takes st_aoc's lower lip 11.7 % IOD off (half B alone chose 4.5
     /// without it, 2.426, which fails on held-out A: 3.057).
     pub flat_mouth: bool,
+    /// The planar head's share in the mouth's map ([`Params::flat_mouth`]):
+    /// the lower points go where this blend of the planar map and the 3-D
+    /// pose's puts them (1 = planar only). Neither model is right below
+    /// the anchors — the pose's pitch errs, the plane ignores the mouth's
+    /// depth — and their errors differ, so a blend of the two is steadier
+    /// than either. Split from both starts (`bench/tuning_split.py --inits`,
+    /// grid 0.5, 0.75, 1): A chose 0.75 (6.724 → 6.678), B 0.5 (6.297 →
+    /// 6.030, 0.75: 6.282); held out, A's 0.75 on B 6.297 → 6.282, B's 0.5
+    /// on A 6.724 → 6.761. 0.75 is better than 1 on both halves, 0.5 is
+    /// not; on the re-encoded and mirrored copies (`bench/perturb.py`) real
+    /// mean 2.165 → 2.124 and 2.268 → 2.145. It was 1.
+    pub flat_share: f32,
     /// Spread (fraction of IOD; 0 = off) of the lower lip above where it
     /// sits when the mouth is closed — the upper lip's place now plus both
     /// lips' frame-1 thickness — penalised like the displacement prior. A
@@ -367,6 +379,23 @@ pub struct Params {
     pub cavity_corners: bool,
 }
 
+/// The map `(1 − w)·a + w·b`: each point goes to that blend of where the
+/// two maps put it ([`Params::flat_share`]).
+fn mix(a: &Affine, b: &Affine, w: f32) -> Affine {
+    if w >= 1.0 {
+        return *b;
+    }
+    let l = |x: f32, y: f32| x + w * (y - x);
+    Affine {
+        a: l(a.a, b.a),
+        b: l(a.b, b.b),
+        c: l(a.c, b.c),
+        d: l(a.d, b.d),
+        tx: l(a.tx, b.tx),
+        ty: l(a.ty, b.ty),
+    }
+}
+
 /// The mouth and the jaw that follows it ([`Params::flat_mouth`]).
 fn is_lower(id: usize) -> bool {
     matches!(id, 1..=5 | 12..=20 | 23)
@@ -426,6 +455,7 @@ impl Default for Params {
             bank_floor: 0.8,
             mask_interior: false,
             flat_mouth: true,
+            flat_share: 0.75,
             lower_up: 0.08,
             lid_up: 0.04,
             lid_order: true,
@@ -1298,7 +1328,7 @@ impl DefaultState {
         let head_conf = self.update_head(frame, sc);
         for (l, id) in self.local.iter_mut().zip(TRACKED) {
             *l = match self.flat {
-                Some(m) if is_lower(id) => m,
+                Some(m) if is_lower(id) => mix(&self.head.local(self.depth[fcp(id)]), &m, self.p.flat_share),
                 _ => self.head.local(self.depth[fcp(id)]),
             };
         }
@@ -1427,7 +1457,9 @@ impl DefaultState {
         // The one rule for untracked points, shared with the decoder's synthesis.
         fap::mapping::derive_untracked(&self.init, &mut canon);
         let image = std::array::from_fn(|i| match self.flat {
-            Some(m) if is_lower(i + 1) => m.apply(canon[i]),
+            Some(m) if is_lower(i + 1) => {
+                mix(&self.head.local(self.depth[i]), &m, self.p.flat_share).apply(canon[i])
+            }
             _ => self.head.apply(canon[i], self.depth[i]),
         });
         (image, conf)
@@ -1442,6 +1474,22 @@ mod tests {
         let (w, h) = (48, 48);
         let data = (0..w * h).map(|i| f((i % w) as f32, (i / w) as f32)).collect();
         Frame { width: w, height: h, data }
+    }
+
+    #[test]
+    fn the_blended_map_puts_every_point_at_the_blend_of_its_two_images() {
+        let a = Affine { a: 1.02, b: -0.05, c: 0.04, d: 0.97, tx: 3.0, ty: -2.0 };
+        let b = Affine { a: 0.99, b: 0.02, c: -0.01, d: 1.01, tx: -1.5, ty: 4.0 };
+        for w in [0.0, 0.25, 0.75, 1.0] {
+            let m = mix(&a, &b, w);
+            for p in [[0.0, 0.0], [120.0, 340.0], [-50.0, 75.5]] {
+                let (pa, pb, pm) = (a.apply(p), b.apply(p), m.apply(p));
+                for i in 0..2 {
+                    let want = pa[i] + w * (pb[i] - pa[i]);
+                    assert!((pm[i] - want).abs() < 1e-3, "w {w} p {p:?}: {pm:?} vs {want}");
+                }
+            }
+        }
     }
 
     #[test]
