@@ -27,6 +27,12 @@ chosen only if it also survives a misplaced start, as a user's call has.
     python3 bench/tuning_split.py --grid '{"depth": [0, 0.5, 1]}' [--data ../shared/data] [--bin target/release/salam]
     python3 bench/tuning_split.py --train-mouth-model --grid '{"mouth_model": [false, true]}'
     python3 bench/tuning_split.py --inits /tmp/inits --grid '{"lower_tol": [0.04, 0.08, 0.15]}'
+    python3 bench/tuning_split.py --inits /tmp/inits --copies /tmp/perturbed --grid '{"close_step": [0.25, 0.35, 0.5]}'
+
+With --copies DIR (bench/perturb.py's output) each clip's re-encoded and
+mirrored copies are scored with it, in its half and in its kind's mean:
+the objective then averages over three looks at each face, so a value
+that won on one lucky peak choice of one clip counts for less.
 """
 
 import argparse
@@ -49,7 +55,7 @@ def fnv1a(name):
     return h
 
 
-def split(data):
+def split(data, copies=None):
     halves = {"A": [], "B": []}
     for kind in ("synth", "real"):
         d = os.path.join(data, kind)
@@ -57,7 +63,14 @@ def split(data):
             continue
         names = [n for n in os.listdir(d) if os.path.isdir(os.path.join(d, n, "frames"))]
         for i, n in enumerate(sorted(names, key=fnv1a)):
-            halves["AB"[i % 2]].append((kind, n, os.path.join(d, n)))
+            half = halves["AB"[i % 2]]
+            half.append((kind, n, os.path.join(d, n)))
+            # A clip's changed copies (bench/perturb.py) go where it goes:
+            # split apart, they would let a half choose on the other's faces.
+            for suffix in ("_reenc", "_mirror"):
+                c = os.path.join(copies or "", kind, n + suffix)
+                if copies and os.path.isdir(os.path.join(c, "frames")):
+                    half.append((kind, n + suffix, c))
     return halves
 
 
@@ -152,13 +165,15 @@ def main():
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--inits", help="also track every clip from DIR/<clip>.json (salam init-eval --save-inits DIR) "
                     "and add those runs to the objective")
+    ap.add_argument("--copies", help="bench/perturb.py's output: each clip's re-encoded and mirrored copies join "
+                    "its half and its kind's mean (scored from fcp_init.json only)")
     ap.add_argument("--train-mouth-model", action="store_true",
                     help="train the mouth's shape model on the tuning half's references")
     args = ap.parse_args()
     args.model_file = None
     grid = json.loads(args.grid)
     ibug, regions = ct.load_schema()
-    halves = split(args.data)
+    halves = split(args.data, args.copies)
     with cf.ThreadPoolExecutor(args.jobs) as pool:
         for tune, held in (("A", "B"), ("B", "A")):
             if args.train_mouth_model:

@@ -83,7 +83,14 @@ pub struct Params {
     pub anchors: usize,
     /// Weight of the displacement prior (score units per σ²).
     pub prior: f32,
-    /// Below this ZNCC the match is discarded for the head-predicted position.
+    /// Below this ZNCC the match is discarded for the head-predicted
+    /// position (and the key templates are tried). 0.6, was 0.5.
+    ///
+    /// One of five constants chosen together by the split with the changed
+    /// copies (`bench/tuning_split.py --inits --copies`, 2026-12-21; with
+    /// `drop` 0.25, `corner_couple` 0.4, `head_cut` 5.5, `lip_gap` 0.7):
+    /// half A chose them (6.688 → 6.387), and held-out B improved (6.328 →
+    /// 5.984); B's own choice did less on held-out A (6.683 → 6.561).
     pub fallback: f32,
     /// Re-search around the neutral position beyond this many σ from it.
     pub reacquire: f32,
@@ -92,6 +99,7 @@ pub struct Params {
     /// Tukey cutoff of the head fit, in px. 4.5 with [`Params::flat_mouth`]
     /// (chosen together on half A of the split, 2.847 → 2.798, and better
     /// on held-out B, 2.508 → 2.447): the 3-D pose keeps more anchors.
+    /// 5.5 since [`Params::fallback`]'s run.
     pub head_cut: f32,
     /// Spread of the nose tip around its head-predicted position (fraction
     /// of IOD). The tip is rigid, and its patch — smooth skin under soft
@@ -104,9 +112,11 @@ pub struct Params {
     pub nose_spread: f32,
     /// Weight of the penalty on motion since the previous frame (per σ²).
     pub motion: f32,
-    /// Lower lip kept this share of the two lips' thickness below the upper lip.
+    /// Lower lip kept this share of the two lips' thickness below the upper
+    /// lip. 0.7 since [`Params::fallback`]'s run (was 0.6).
     pub lip_gap: f32,
     /// A match this far below the point's running mean score is held back.
+    /// 0.25 since [`Params::fallback`]'s run (was 0.2).
     pub drop: f32,
     /// Prior weight of the mouth corners, × `prior`.
     pub corner_prior: f32,
@@ -145,7 +155,8 @@ pub struct Params {
     /// head-relative position (false).
     pub fallback_neutral: bool,
     /// Mouth corners follow this share of the two lips' summed vertical
-    /// displacement (a wide opening drags them down faster than their search reaches).
+    /// displacement (a wide opening drags them down faster than their search
+    /// reaches). 0.4 since [`Params::fallback`]'s run (was 0.3).
     pub corner_couple: f32,
     /// Horizontal search reach of the outer brows, × `radius`: a head turn
     /// foreshortens the far brow beyond what the similarity head carries.
@@ -415,10 +426,10 @@ impl Default for Params {
             fine_radius: 3,
             anchors: 40,
             prior: 0.03,
-            fallback: 0.5,
+            fallback: 0.6,
             reacquire: 1.0,
             spread: 1.0,
-            head_cut: 4.5,
+            head_cut: 5.5,
             fallback_neutral: true,
             lower_reach: 2.5,
             corner_spread_x: 0.2,
@@ -429,13 +440,13 @@ impl Default for Params {
             coarse_below: 0.6,
             corner_prior: 3.0,
             upper_prior: 3.0,
-            drop: 0.2,
-            lip_gap: 0.6,
+            drop: 0.25,
+            lip_gap: 0.7,
             motion: 0.0,
             nose_spread: 0.01,
             upper_reach: 1.5,
             corner_reach: 1.0,
-            corner_couple: 0.3,
+            corner_couple: 0.4,
             brow_reach_x: 2.0,
             brow_spread_x: 0.03,
             lid_down: 0.04,

@@ -217,7 +217,10 @@ fn a_mouth_that_snaps_shut_gets_its_lower_lip_back() {
         .collect();
     frames.push(Frame::new(f.width, f.height, ghost).unwrap());
     let run = |lower_recover: bool| {
-        let p = sender::Params { lower_recover, ..sender::Params::default() };
+        // The ghost's match must be doubtful, not lost: with a `fallback`
+        // above its score the lip would go to neutral (here: shut) with or
+        // without recovery. These two bars make it so on this ghost.
+        let p = sender::Params { lower_recover, fallback: 0.5, drop: 0.2, ..sender::Params::default() };
         let mut t = Tracker::with_params(Method::Default, &f, &init, p);
         let tracks: Vec<FcpSet> = frames.iter().map(|g| t.track(g).0).collect();
         let open = tracks[6][fcp(2)][1] - init[fcp(2)][1];
