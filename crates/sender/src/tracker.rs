@@ -308,10 +308,11 @@ pub struct Params {
     /// enough to tell a fix from a lucky bias.
     pub mask_interior: bool,
     /// With [`Params::depth`], carry the mouth (and the jaw that follows
-    /// it) by the planar similarity of the same anchors, blended with the 3-D
-    /// pose ([`Params::flat_share`]), instead of the pose alone: the anchors all sit between the brows and the nose, and the
-    /// pose's small pitch errors grow with depth and distance below them.
-    /// On with `head_cut` 4.5: without it the looser pose fit's pitch
+    /// it) by the planar similarity of the same anchors, blended with the
+    /// 3-D pose ([`Params::flat_share`]), instead of the pose alone: the
+    /// anchors all sit between the brows and the nose, and the pose's
+    /// small pitch errors grow with depth and distance below them. On
+    /// with `head_cut` 4.5 (5.5 now): without it the looser pose fit's pitch
     /// takes st_aoc's lower lip 11.7 % IOD off (half B alone chose 4.5
     /// without it, 2.426, which fails on held-out A: 3.057).
     pub flat_mouth: bool,
