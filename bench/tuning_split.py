@@ -67,9 +67,9 @@ def split(data, copies=None):
             half.append((kind, n, os.path.join(d, n)))
             # A clip's changed copies (bench/perturb.py) go where it goes:
             # split apart, they would let a half choose on the other's faces.
-            for suffix in ("_reenc", "_mirror"):
-                c = os.path.join(copies or "", kind, n + suffix)
-                if copies and os.path.isdir(os.path.join(c, "frames")):
+            for suffix in ("_reenc", "_mirror") if copies else ():
+                c = os.path.join(copies, kind, n + suffix)
+                if os.path.isdir(os.path.join(c, "frames")):
                     half.append((kind, n + suffix, c))
     return halves
 

@@ -96,10 +96,11 @@ pub struct Params {
     pub reacquire: f32,
     /// Scales every point's anatomical spread.
     pub spread: f32,
-    /// Tukey cutoff of the head fit, in px. 4.5 with [`Params::flat_mouth`]
-    /// (chosen together on half A of the split, 2.847 → 2.798, and better
-    /// on held-out B, 2.508 → 2.447): the 3-D pose keeps more anchors.
-    /// 5.5 since [`Params::fallback`]'s run.
+    /// Tukey cutoff of the head fit, in px: 5.5, chosen in
+    /// [`Params::fallback`]'s run. It was 4.5, chosen with
+    /// [`Params::flat_mouth`] (together on half A of the split, 2.847 →
+    /// 2.798, and better on held-out B, 2.508 → 2.447): the 3-D pose
+    /// keeps more anchors.
     pub head_cut: f32,
     /// Spread of the nose tip around its head-predicted position (fraction
     /// of IOD). The tip is rigid, and its patch — smooth skin under soft
@@ -394,6 +395,7 @@ pub struct Params {
 /// The map `(1 − w)·a + w·b`: each point goes to that blend of where the
 /// two maps put it ([`Params::flat_share`]).
 fn mix(a: &Affine, b: &Affine, w: f32) -> Affine {
+    // Exactly `b` at 1: the planar map alone, bit for bit as before the blend.
     if w >= 1.0 {
         return *b;
     }
@@ -1166,7 +1168,7 @@ impl DefaultState {
                 .iter()
                 .all(|&j| sc.scores[j] <= s);
                 let cost = sc.costs[idx];
-                if peak && cost >= floor && pos(idx)[1] > best.0[1] {
+                if peak && cost >= floor {
                     best = (pos(idx), s, cost);
                     at = idx;
                 }
