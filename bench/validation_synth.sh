@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Five synthetic sequences kept out of ../shared and out of every tuning
+# Seven synthetic sequences kept out of ../shared and out of every tuning
 # run: a check of the tracker on expressions, faces and head motion it was
 # not chosen on (bench/TRACKING.md, "The 3-D head pose on by default"); the
-# last two open the mouth wide in frame 1 and smile later, which no shared
-# clip does (bench/TRACKING.md, `mask_interior`).
+# next two open the mouth wide in frame 1 and smile later, which no shared
+# clip does (bench/TRACKING.md, `mask_interior`); the last two smile broadly
+# (1.3x synth_face's smile, held for a second), where the corners stretch
+# into a look no frame-1 template knows (bench/TRACKING.md, session 4).
 #   bash bench/validation_synth.sh [OUT]          # default OUT=/tmp/salam-val
 #   python3 bench/compare_trackers.py --no-build --data OUT --methods default,live --regions
 set -euo pipefail
@@ -27,4 +29,8 @@ open_start='jaw@1:0/45/15*1.2,smile@75:12/20/12,jaw@110:8/10/8'
 gen v_open_011 london_011 201 110 "$open_start" 3 1.5 0.01 10 &
 gen v_open_134 london_134 202 105 "$open_start" 3 1.5 0.01 10 &
 wait
-echo "wrote $out/synth/{v_anger_winkl,v_pucker_jaw,v_smile_sad,v_open_011,v_open_134}"
+broad='smile@5:15/30/15*1.3,jaw@60:8/10/8*0.5,smile@100:10/20/10*0.9'
+gen v_broad_021 london_021 301 108 "$broad" 3 2 0.02 10 &
+gen v_broad_134 london_134 302 116 "$broad" 3 2 0.02 10 &
+wait
+echo "wrote $out/synth/{v_anger_winkl,v_pucker_jaw,v_smile_sad,v_open_011,v_open_134,v_broad_021,v_broad_134}"
