@@ -13,6 +13,10 @@ of that is luck, with no new footage:
   the frame-1 points flipped and their left/right ids swapped. The same
   motions on a face the constants never saw; and any left/right bias in
   the code (a sign, a side tried first) shows as a difference.
+- with `--scale S` also `NAME_sS` (e.g. `_s70`): every frame resized by S
+  (area filter), the points with it: a smaller face (a lower-resolution
+  camera, a user further back), where any constant in pixels rather than
+  face units shows.
 
 The copies keep each clip's layout (frames/, fcp_init.json, the references,
 meta.json with `reference_unreliable` ids swapped too), so every bench tool
@@ -67,7 +71,12 @@ def mirror_ibug(frame, width):
     return [[width - 1 - frame[j][0], frame[j][1]] for j in IBUG_MIRROR]
 
 
-def copy_clip(src, dst, mirror, swap):
+def scale_pt(v, s):
+    """A pixel-centre coordinate under a resize by s."""
+    return [(v[0] + 0.5) * s - 0.5, (v[1] + 0.5) * s - 0.5]
+
+
+def copy_clip(src, dst, mirror, swap, scale=1.0):
     names = sorted(n for n in os.listdir(os.path.join(src, "frames")) if n.lower().endswith((".jpg", ".jpeg", ".png")))
     os.makedirs(os.path.join(dst, "frames"), exist_ok=True)
     width = None
@@ -75,6 +84,8 @@ def copy_clip(src, dst, mirror, swap):
         img = cv2.imread(os.path.join(src, "frames", n), cv2.IMREAD_GRAYSCALE)
         if img is None:
             raise SystemExit(f"perturb: cannot read {os.path.join(src, 'frames', n)}")
+        if scale != 1.0:
+            img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         width = img.shape[1]
         if mirror:
             img = np.ascontiguousarray(img[:, ::-1])
@@ -85,29 +96,54 @@ def copy_clip(src, dst, mirror, swap):
         path = os.path.join(src, name)
         if name == "frames" or not os.path.isfile(path):
             continue
-        if not mirror or not name.endswith(".json"):
+        if not name.endswith(".json") or (not mirror and scale == 1.0):
             shutil.copy(path, os.path.join(dst, name))
             continue
         with open(path) as f:
             doc = json.load(f)
-        if name == "meta.json":
-            bad = doc.get("reference_unreliable", {}).get("points")
-            if bad is not None:
-                doc["reference_unreliable"]["points"] = [swap[int(i)] for i in bad]
-        elif doc.get("schema") == "fcp29" and "points" in doc:
-            doc["points"] = mirror_fcp(doc["points"], width, swap)
-        elif doc.get("schema") == "fcp29" and "frames" in doc:
-            doc["frames"] = [mirror_fcp(m, width, swap) for m in doc["frames"]]
-        elif doc.get("schema") == "ibug68" and "frames" in doc:
-            doc["frames"] = [mirror_ibug(m, width) for m in doc["frames"]]
+        if scale != 1.0:
+            doc = scale_doc(doc, scale)
+        if mirror:
+            doc = mirror_doc(doc, name, width, swap)
         with open(os.path.join(dst, name), "w") as f:
             json.dump(doc, f)
+
+
+def mirror_doc(doc, name, width, swap):
+    """A clip's JSON file for the mirrored copy: points flipped, left/right ids swapped."""
+    if name == "meta.json":
+        bad = doc.get("reference_unreliable", {}).get("points")
+        if bad is not None:
+            doc["reference_unreliable"]["points"] = [swap[int(i)] for i in bad]
+    elif doc.get("schema") == "fcp29" and "points" in doc:
+        doc["points"] = mirror_fcp(doc["points"], width, swap)
+    elif doc.get("schema") == "fcp29" and "frames" in doc:
+        doc["frames"] = [mirror_fcp(m, width, swap) for m in doc["frames"]]
+    elif doc.get("schema") == "ibug68" and "frames" in doc:
+        doc["frames"] = [mirror_ibug(m, width) for m in doc["frames"]]
+    return doc
+
+
+def scale_doc(doc, s):
+    """A points or references file with every coordinate resized by s."""
+    if doc.get("schema") == "fcp29" and "points" in doc:
+        doc["points"] = {k: scale_pt(v, s) for k, v in doc["points"].items()}
+    elif doc.get("schema") == "fcp29" and "frames" in doc:
+        doc["frames"] = [{k: scale_pt(v, s) for k, v in m.items()} for m in doc["frames"]]
+    elif doc.get("schema") == "ibug68" and "frames" in doc:
+        doc["frames"] = [None if m is None else [scale_pt(v, s) for v in m] for m in doc["frames"]]
+    else:
+        for key in ("width", "height"):
+            if isinstance(doc.get(key), (int, float)):
+                doc[key] = round(doc[key] * s)
+    return doc
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("out")
     ap.add_argument("--data", default=os.path.join(ROOT, "..", "shared", "data"))
+    ap.add_argument("--scale", type=float, help="also write NAME_sS copies resized by this factor")
     a = ap.parse_args()
     swap = fcp_mirror_ids()
     for kind in ("synth", "real"):
@@ -120,7 +156,10 @@ def main():
                 continue
             for suffix, mirror in (("reenc", False), ("mirror", True)):
                 copy_clip(src, os.path.join(a.out, kind, f"{n}_{suffix}"), mirror, swap)
-            print(f"{kind}/{n}: _reenc, _mirror")
+            if a.scale:
+                tag = f"s{round(a.scale * 100)}"
+                copy_clip(src, os.path.join(a.out, kind, f"{n}_{tag}"), False, swap, a.scale)
+            print(f"{kind}/{n}: _reenc, _mirror" + (f", _{tag}" if a.scale else ""))
 
 
 if __name__ == "__main__":

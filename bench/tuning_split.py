@@ -30,7 +30,7 @@ chosen only if it also survives a misplaced start, as a user's call has.
     python3 bench/tuning_split.py --inits /tmp/inits --copies /tmp/perturbed --grid '{"close_step": [0.25, 0.35, 0.5]}'
 
 With --copies DIR (bench/perturb.py's output) each clip's re-encoded and
-mirrored copies are scored with it, in its half and in its kind's mean:
+mirrored copies (and resized ones, `perturb.py --scale`) are scored with it, in its half and in its kind's mean:
 the objective then averages over three looks at each face, so a value
 that won on one lucky peak choice of one clip counts for less.
 """
@@ -55,6 +55,23 @@ def fnv1a(name):
     return h
 
 
+def copy_suffixes(copies, kind, name):
+    """The suffixes of `name`'s copies under `copies`: _reenc, _mirror and
+    any resized _sNN (bench/perturb.py --scale)."""
+    d = os.path.join(copies, kind) if copies else None
+    if not d or not os.path.isdir(d):
+        return []
+    out = []
+    for c in sorted(os.listdir(d)):
+        rest = c[len(name) :] if c.startswith(name + "_") else ""
+        tag = rest[1:]
+        if (tag in ("reenc", "mirror") or (tag[:1] == "s" and tag[1:].isdigit())) and os.path.isdir(
+            os.path.join(d, c, "frames")
+        ):
+            out.append(rest)
+    return out
+
+
 def split(data, copies=None):
     halves = {"A": [], "B": []}
     for kind in ("synth", "real"):
@@ -67,10 +84,8 @@ def split(data, copies=None):
             half.append((kind, n, os.path.join(d, n)))
             # A clip's changed copies (bench/perturb.py) go where it goes:
             # split apart, they would let a half choose on the other's faces.
-            for suffix in ("_reenc", "_mirror") if copies else ():
-                c = os.path.join(copies, kind, n + suffix)
-                if os.path.isdir(os.path.join(c, "frames")):
-                    half.append((kind, n + suffix, c))
+            for suffix in copy_suffixes(copies, kind, n):
+                half.append((kind, n + suffix, os.path.join(copies, kind, n + suffix)))
     return halves
 
 

@@ -390,6 +390,19 @@ pub struct Params {
     /// '{"cavity_corners": [false, true]}'`): A 2.729 → 2.713, B unchanged
     /// (no corner is lost in an open mouth there).
     pub cavity_corners: bool,
+    /// A lip middle (1, 2) that no template finds holds its last place
+    /// instead of going to neutral like the other points: the lower lip's
+    /// neutral is frame 1's mouth, usually shut, and a wide-open lower lip
+    /// sent there is out of its search's reach for as long as the mouth
+    /// stays open (lp_d18 at 0.7× size, `bench/perturb.py --scale 0.7`:
+    /// frame 68's stretched lip matched at 0.57, the lip went 47 → 8 % IOD
+    /// from neutral and stayed shut to frame ~95; that copy 2.43 → 1.88 %).
+    /// Nothing changes on the clips at full size. Both halves of the split
+    /// chose it with the re-encoded, mirrored and 0.7× copies in their
+    /// objectives (`bench/tuning_split.py --inits /tmp/inits --copies
+    /// /tmp/pert70 --grid '{"lip_hold": [false, true]}'`, run under the
+    /// name `lower_hold`: A 6.418 → 6.386, B 5.998 → 5.990).
+    pub lip_hold: bool,
 }
 
 /// The map `(1 − w)·a + w·b`: each point goes to that blend of where the
@@ -476,6 +489,7 @@ impl Default for Params {
             edge_prior: 6.0,
             lower_recover: true,
             cavity_corners: true,
+            lip_hold: true,
         }
     }
 }
@@ -1413,7 +1427,7 @@ impl DefaultState {
                 }
             }
             if m.1 < self.p.fallback || !m.1.is_finite() {
-                if self.p.fallback_neutral {
+                if self.p.fallback_neutral && !(matches!(id, 1 | 2) && self.p.lip_hold) {
                     self.u[k] = neutral;
                 }
                 if self.p.lid_profile

@@ -236,6 +236,45 @@ fn a_mouth_that_snaps_shut_gets_its_lower_lip_back() {
 }
 
 #[test]
+fn a_wide_open_lower_lip_that_loses_its_look_stays_open() {
+    // The jaw drops 4 px a frame to 28 px and stays there while the lower
+    // lip and the chin under it turn to plain skin (a look no template
+    // finds, the kept looks included): the lip is
+    // held where it was (Params::lip_hold), not sent to its neutral place —
+    // frame 1's shut mouth, out of its search's reach from there.
+    let (f, init) = sample();
+    let split = init[fcp(4)][1].round() as usize;
+    let lip = (init[fcp(2)][1] + 28.0).round() as usize;
+    let (x0, x1) = (init[fcp(3)][0] as usize, init[fcp(23)][0] as usize);
+    let skin = f.data[(init[fcp(1)][1] as usize - 12) * f.width + init[fcp(1)][0] as usize];
+    let mut plain = jaw_dropped(&f, split, 28);
+    for y in lip - 6..=lip + 30 {
+        for x in x0 - 10..=x1 + 10 {
+            plain.data[y * f.width + x] = skin;
+        }
+    }
+    let run = |lip_hold: bool| {
+        let p = sender::Params { lip_hold, ..sender::Params::default() };
+        let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+        let mut last = init;
+        for i in 1..=7 {
+            last = t.track(&jaw_dropped(&f, split, 4 * i)).0;
+        }
+        let open = last[fcp(2)][1] - init[fcp(2)][1];
+        for _ in 0..3 {
+            last = t.track(&plain).0;
+        }
+        (open, last[fcp(2)][1] - init[fcp(2)][1])
+    };
+    let (open, held) = run(true);
+    assert!((open - 28.0).abs() < 2.0, "open lower lip {open} px below neutral");
+    assert!((held - open).abs() < 2.0, "lost lower lip {held} px below neutral, was {open}");
+    // Going to neutral instead shuts it: the test exercises the hold.
+    let (_, shut) = run(false);
+    assert!(shut < 8.0, "without the hold the lost lower lip is {shut} px below neutral");
+}
+
+#[test]
 fn a_lost_corner_of_an_open_mouth_goes_to_the_mouths_dark_end() {
     // The jaw drops as above, but the mouth also rounds: the dark gap
     // between the lips is only ±`w` px wide and the lips' old corners are
