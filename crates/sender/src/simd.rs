@@ -127,6 +127,199 @@ unsafe fn bilinear_row_avx2(d: &[f32], w: usize, start: (i64, i64), step: (i64, 
     }
 }
 
+/// Whether every 4×4 block of `count` samples along a 16.16 row — start
+/// `start`, step `step`, block `((y/2¹⁶ − 1)·w + x/2¹⁶ − 1 ..)` as in
+/// [`lanczos_rows`] — lies inside `len` floats, with positions and indices
+/// in `i32`. The positions are linear, so the row's ends bound them all.
+fn lanczos_fits(len: usize, w: usize, start: (i64, i64), step: (i64, i64), count: usize) -> bool {
+    if count == 0 {
+        return false;
+    }
+    let last = (start.0 + (count as i64 - 1) * step.0, start.1 + (count as i64 - 1) * step.1);
+    let fits = |v: i64| (1 << 16..i32::MAX as i64).contains(&v);
+    if ![start.0, start.1, last.0, last.1].into_iter().all(fits) {
+        return false;
+    }
+    // The block's last float: row y/2¹⁶ + 2, column x/2¹⁶ + 2.
+    let max_k = ((start.1.max(last.1) >> 16) + 2) * w as i64 + (start.0.max(last.0) >> 16) + 2;
+    max_k < (len as i64).min(i32::MAX as i64)
+}
+
+/// Samples of the 4×4 tabulated kernel on rows of a patch in 16.16 fixed
+/// point — row `j` starts at `starts[j]` and steps by `step`, `out.len() /
+/// starts.len()` samples a row, row after row in `out` — with AVX where the
+/// CPU has it: each sample at `(x, y)` is [`sample4x4_scalar`] of the block
+/// whose top-left float is `(y/2¹⁶ − 1)·w + x/2¹⁶ − 1`, with weights
+/// `table[(x mod 2¹⁶) / 2⁶]` across and the same of `y` down, bit for bit.
+/// Two samples share a register (one per half) and eight are finished
+/// together, across row ends, so the vertical pass runs at twice and the
+/// horizontal sums at four times the scalar width. Returns false, having
+/// written nothing, on other CPUs, when `out` is not whole rows, or when a
+/// block is not inside `d`, or for more than [`LANCZOS_MAX`] samples (the
+/// caller samples then). `table` needs 1024 entries.
+pub fn lanczos_rows(
+    d: &[f32],
+    w: usize,
+    table: &[[f32; 4]],
+    starts: &[(i64, i64)],
+    step: (i64, i64),
+    out: &mut [f32],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if table.len() >= 1024
+        && !starts.is_empty()
+        && out.len().is_multiple_of(starts.len())
+        && out.len() <= LANCZOS_MAX
+        && starts.iter().all(|&s| lanczos_fits(d.len(), w, s, step, out.len() / starts.len()))
+        && std::arch::is_x86_feature_detected!("avx")
+    {
+        // SAFETY: AVX is present (checked above); every block read lies
+        // inside `d` (`lanczos_fits`, row by row), and every table index
+        // is below 1024.
+        unsafe { lanczos_rows_avx(d, w, table, starts, step, out) };
+        return true;
+    }
+    false
+}
+
+/// Most samples [`lanczos_rows`] takes in one call (its index tables live
+/// on the stack): the tracker's patches are 13 × 13 at most.
+pub const LANCZOS_MAX: usize = 256;
+
+/// Where one sample of [`lanczos_rows`] reads: its block's first float and
+/// the first floats of its rows of the table across and down.
+#[derive(Clone, Copy)]
+struct Taps {
+    block: u32,
+    wx: u32,
+    wy: u32,
+}
+
+/// The horizontal products `col[c]·wx[c]` of two samples, `a` in the low
+/// half and `b` in the high, before they are summed ([`lanczos_rows`]).
+/// Safety: the CPU has AVX, and both samples' blocks (rows `w` apart) and
+/// table rows are inside the buffers at `p` and `t`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn lanczos_pair(
+    p: *const f32,
+    t: *const f32,
+    w: usize,
+    a: Taps,
+    b: Taps,
+) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    // SAFETY: in bounds by this function's contract.
+    unsafe {
+        let two = |pa: *const f32, pb: *const f32| {
+            _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(_mm_loadu_ps(pa)), _mm_loadu_ps(pb))
+        };
+        let wy = two(t.add(a.wy as usize), t.add(b.wy as usize));
+        let wx = two(t.add(a.wx as usize), t.add(b.wx as usize));
+        let (pa, pb) = (p.add(a.block as usize), p.add(b.block as usize));
+        // The vertical pass, rows added in order from zero.
+        let mut acc = _mm256_setzero_ps();
+        acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_permute_ps::<0x00>(wy), two(pa, pb)));
+        acc = _mm256_add_ps(acc, _mm256_mul_ps(_mm256_permute_ps::<0x55>(wy), two(pa.add(w), pb.add(w))));
+        acc = _mm256_add_ps(
+            acc,
+            _mm256_mul_ps(_mm256_permute_ps::<0xaa>(wy), two(pa.add(2 * w), pb.add(2 * w))),
+        );
+        acc = _mm256_add_ps(
+            acc,
+            _mm256_mul_ps(_mm256_permute_ps::<0xff>(wy), two(pa.add(3 * w), pb.add(3 * w))),
+        );
+        _mm256_mul_ps(acc, wx)
+    }
+}
+
+/// [`lanczos_rows`]'s AVX loop. Safety: the CPU has AVX, `table` has 1024
+/// entries, `out` is whole rows of `starts` and at most [`LANCZOS_MAX`]
+/// long, and every row passes [`lanczos_fits`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn lanczos_rows_avx(
+    d: &[f32],
+    w: usize,
+    table: &[[f32; 4]],
+    starts: &[(i64, i64)],
+    step: (i64, i64),
+    out: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let (p, t) = (d.as_ptr(), table.as_ptr().cast::<f32>());
+    let side = out.len() / starts.len();
+    // Every sample's reads first, row after row, four at a time in 32-bit
+    // lanes (a row's last four may run past its end: the next row, or
+    // nothing, takes those slots); then the samples eight at a time
+    // regardless of where rows end.
+    // Not zeroed (that would cost more than filling them): every slot read
+    // below is written first.
+    const M: usize = LANCZOS_MAX + 4;
+    let mut slots = std::mem::MaybeUninit::<[u32; 3 * M]>::uninit();
+    let (block, tx, ty) = {
+        let s = slots.as_mut_ptr().cast::<u32>();
+        // SAFETY: three disjoint runs of M inside `slots`.
+        unsafe { (s, s.add(M), s.add(2 * M)) }
+    };
+    let (sx, sy) = (_mm_set1_epi32(step.0 as i32), _mm_set1_epi32(step.1 as i32));
+    let lanes = _mm_setr_epi32(0, 1, 2, 3);
+    let (sx4, sy4) = (_mm_slli_epi32(sx, 2), _mm_slli_epi32(sy, 2));
+    let (wv, one, rows) = (_mm_set1_epi32(w as i32), _mm_set1_epi32(1), _mm_set1_epi32(0xffc));
+    for (j, &(x, y)) in starts.iter().enumerate() {
+        // Inside the image and below 2³¹ by `lanczos_fits` (the overhang
+        // wraps harmlessly: its slots are overwritten or never read).
+        let mut xs = _mm_add_epi32(_mm_set1_epi32(x as i32), _mm_mullo_epi32(lanes, sx));
+        let mut ys = _mm_add_epi32(_mm_set1_epi32(y as i32), _mm_mullo_epi32(lanes, sy));
+        let mut k = j * side;
+        while k < (j + 1) * side {
+            let b = _mm_add_epi32(
+                _mm_mullo_epi32(_mm_sub_epi32(_mm_srai_epi32::<16>(ys), one), wv),
+                _mm_sub_epi32(_mm_srai_epi32::<16>(xs), one),
+            );
+            // Table row × 4: fraction bits 6–15 to bits 2–11.
+            let (rx, ry) =
+                (_mm_and_si128(_mm_srli_epi32::<4>(xs), rows), _mm_and_si128(_mm_srli_epi32::<4>(ys), rows));
+            // SAFETY: k + 4 ≤ side · rows + 3 < M.
+            unsafe {
+                _mm_storeu_si128(block.add(k).cast(), b);
+                _mm_storeu_si128(tx.add(k).cast(), rx);
+                _mm_storeu_si128(ty.add(k).cast(), ry);
+            }
+            xs = _mm_add_epi32(xs, sx4);
+            ys = _mm_add_epi32(ys, sy4);
+            k += 4;
+        }
+    }
+    // SAFETY: k < out.len(): written above.
+    let taps = |k: usize| unsafe { Taps { block: *block.add(k), wx: *tx.add(k), wy: *ty.add(k) } };
+    let done = out.len() / 8 * 8;
+    let mut chunks = out.chunks_exact_mut(8);
+    for (c, chunk) in (&mut chunks).enumerate() {
+        let q: [Taps; 8] = std::array::from_fn(|i| taps(8 * c + i));
+        // Pairs (0, 4), (1, 5), (2, 6), (3, 7): two horizontal adds give
+        // each sample's `(m₀ + m₁) + (m₂ + m₃)`, the scalar order, in place.
+        // SAFETY: in bounds by this function's contract.
+        unsafe {
+            let m0 = lanczos_pair(p, t, w, q[0], q[4]);
+            let m1 = lanczos_pair(p, t, w, q[1], q[5]);
+            let m2 = lanczos_pair(p, t, w, q[2], q[6]);
+            let m3 = lanczos_pair(p, t, w, q[3], q[7]);
+            let v = _mm256_hadd_ps(_mm256_hadd_ps(m0, m1), _mm256_hadd_ps(m2, m3));
+            _mm256_storeu_ps(chunk.as_mut_ptr(), v);
+        }
+    }
+    for (k, v) in chunks.into_remainder().iter_mut().enumerate() {
+        let a = taps(done + k);
+        // SAFETY: in bounds by this function's contract.
+        unsafe {
+            let m = lanczos_pair(p, t, w, a, a);
+            let h = _mm256_hadd_ps(m, m);
+            *v = _mm256_cvtss_f32(_mm256_hadd_ps(h, h));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -195,6 +388,60 @@ mod tests {
         if std::arch::is_x86_feature_detected!("avx2") {
             assert_eq!(bilinear_row(&d, w, (10 << 16, 46 << 16), (1 << 16, 0), &mut out), 16);
         }
+    }
+
+    #[test]
+    fn lanczos_rows_is_the_scalar_sample_bit_for_bit() {
+        let (w, h) = (64usize, 48usize);
+        let d: Vec<f32> =
+            (0..w * h).map(|k| ((k * 61 % 251) as f32) * 1.003 + ((k % 7) as f32) * 0.37).collect();
+        // A table of awkward weights (mixed signs), 1025 rows as the warp's.
+        let table: Vec<[f32; 4]> = (0..1025)
+            .map(|k| {
+                let t = k as f32 / 1024.0;
+                [-0.07 * t - 1e-3, 1.0 - 0.9 * t, 0.95 * t + 0.013, -0.03 * (1.0 - t) * t]
+            })
+            .collect();
+        let want_at = |x: i64, y: i64| {
+            let (wx, wy) = (&table[((x & 0xffff) >> 6) as usize], &table[((y & 0xffff) >> 6) as usize]);
+            let base = ((y >> 16) as usize - 1) * w + (x >> 16) as usize - 1;
+            sample4x4_scalar(&d[base..], w, wx, wy)
+        };
+        // Rotated and scaled patches both ways, of sides that leave
+        // remainders past the chunks of eight (the tracker's 11 and 13: one).
+        let patches = [
+            ((10.3, 5.7), (0.98, 0.17), 13),
+            ((50.9, 30.2), (-1.02, 0.05), 11),
+            ((3.0, 40.5), (0.7, -0.71), 4),
+            ((20.25, 20.75), (1.0, 0.0), 9),
+            ((25.6, 12.1), (0.93, -0.31), 6),
+            ((40.5, 31.9), (1.0, 0.0), 13),
+        ];
+        for ((x0, y0), (ax, ay), n) in patches {
+            let fix = |v: f64| (v * 65536.0) as i64;
+            let step = (fix(ax), fix(ay));
+            // Rows go down the patch's other axis, perpendicular to the row.
+            let starts: Vec<(i64, i64)> =
+                (0..n).map(|j| (fix(x0 - j as f64 * ay), fix(y0 + j as f64 * ax))).collect();
+            let mut out = vec![f32::NAN; n * n];
+            let done = lanczos_rows(&d, w, &table, &starts, step, &mut out);
+            for (k, &v) in out.iter().enumerate() {
+                let (s, i) = (starts[k / n], (k % n) as i64);
+                let want = want_at(s.0 + i * step.0, s.1 + i * step.1);
+                if done {
+                    assert_eq!(v.to_bits(), want.to_bits(), "patch at ({x0}, {y0}), sample {k}");
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx") {
+                assert!(done, "the vector path ran");
+            }
+        }
+        // A patch whose last row's blocks run past the buffer: nothing done.
+        let mut out = [0f32; 13 * 2];
+        let starts = [((50 << 16) + 3000, (44 << 16) + 100), ((50 << 16) + 3000, (45 << 16) + 100)];
+        assert!(!lanczos_rows(&d, w, &table, &starts, (1 << 16, 0), &mut out));
+        assert!(!lanczos_rows(&d, w, &table, &starts, (1 << 16, 0), &mut out[..25]), "not whole rows");
     }
 
     #[test]

@@ -266,9 +266,20 @@ pub fn sample_patch_fine(frame: &Frame, map: &Affine, centre: [f32; 2], side: us
         const ONE: f32 = 65536.0;
         let wu = frame.width;
         let (ax, ay) = ((ex[0] * ONE) as i64, (ex[1] * ONE) as i64);
+        let start =
+            |j: usize| (((o[0] + j as f32 * ey[0]) * ONE) as i64, ((o[1] + j as f32 * ey[1]) * ONE) as i64);
+        // The whole patch eight samples at a time where the CPU can (the
+        // same sums bit for bit).
+        let mut starts = [(0i64, 0i64); 16];
+        if side <= starts.len() {
+            starts.iter_mut().enumerate().take(side).for_each(|(j, s)| *s = start(j));
+            let out = &mut out[..side * side];
+            if crate::simd::lanczos_rows(d, wu, table, &starts[..side], (ax, ay), out) {
+                return;
+            }
+        }
         for j in 0..side {
-            let mut x = ((o[0] + j as f32 * ey[0]) * ONE) as i64;
-            let mut y = ((o[1] + j as f32 * ey[1]) * ONE) as i64;
+            let (mut x, mut y) = start(j);
             for v in &mut out[j * side..(j + 1) * side] {
                 let wx = table[((x & 0xffff) >> 6) as usize];
                 let wy = table[((y & 0xffff) >> 6) as usize];
