@@ -14,8 +14,6 @@ pub const TSIDE: usize = 11;
 /// Template half side.
 pub const THALF: usize = TSIDE / 2;
 const TN: usize = TSIDE * TSIDE;
-/// The weights of an unmasked template.
-static ONES: [f32; TN] = [1.0; TN];
 /// Largest search radius supported (offsets −R..=R).
 pub const MAX_RADIUS: usize = 24;
 const MAX_SIDE: usize = 2 * MAX_RADIUS + TSIDE;
@@ -450,6 +448,77 @@ pub fn peak_offset(scores: &[f32], nx: usize, ny: usize, dx: isize, dy: isize) -
     [ox, oy]
 }
 
+/// One Gauss–Newton step's sums of [`refine_with`] on a `(TSIDE + 2)²`
+/// patch (its border gives the gradients) against template values `tv`,
+/// with pixel weights `w` summing to `cnt`: the normal equations `[h11,
+/// h12, h22, b1, b2]` (zeros unless `step`: the score alone) and the score
+/// `n·t`; `None` for a flat patch. Every
+/// sum is a serial chain in pixel order, as ever; the independent chains
+/// run side by side ([`crate::simd::serial_sums`]).
+#[inline(always)]
+fn gauss_newton(
+    patch: &[f32],
+    tv: &[f32; TN],
+    w: impl Fn(usize) -> f32,
+    cnt: f32,
+    step: bool,
+) -> Option<([f32; 5], f32)> {
+    const S: usize = TSIDE + 2;
+    let inner = |i: usize, j: usize| patch[(j + 1) * S + i + 1];
+    let mut mean = 0f32;
+    for j in 0..TSIDE {
+        for i in 0..TSIDE {
+            mean += w(j * TSIDE + i) * inner(i, j);
+        }
+    }
+    mean /= cnt;
+    let mut e = 0f32;
+    for j in 0..TSIDE {
+        for i in 0..TSIDE {
+            e += w(j * TSIDE + i) * (inner(i, j) - mean).powi(2);
+        }
+    }
+    let e = e.sqrt();
+    if e < 1e-3 {
+        return None;
+    }
+    // Normalised patch n, its gradient g (canonical axes), and n·t:
+    // element-wise first (the divisions vectorise), then the sums in
+    // their original order.
+    let mut n = [0f32; TN];
+    let mut gx = [0f32; TN];
+    let mut gy = [0f32; TN];
+    for j in 0..TSIDE {
+        for i in 0..TSIDE {
+            let k = j * TSIDE + i;
+            let c = (j + 1) * S + i + 1;
+            let wk = w(k);
+            n[k] = wk * (patch[c] - mean) / e;
+            gx[k] = wk * 0.5 * (patch[c + 1] - patch[c - 1]) / e;
+            gy[k] = wk * 0.5 * (patch[c + S] - patch[c - S]) / e;
+        }
+    }
+    let nt_k: [f32; TN] = std::array::from_fn(|k| n[k] * tv[k]);
+    let ngx_k: [f32; TN] = std::array::from_fn(|k| n[k] * gx[k]);
+    let ngy_k: [f32; TN] = std::array::from_fn(|k| n[k] * gy[k]);
+    let [nt, ngx, ngy, gxs, gys] = crate::simd::serial_sums([&nt_k, &ngx_k, &ngy_k, &gx, &gy]);
+    if !step {
+        return Some(([0.0; 5], nt));
+    }
+    // d n / d shift = (g − mean g) − n (n·g): the exact Jacobian of the
+    // normalised patch, so a perfect match is a fixed point.
+    let (mgx, mgy) = (gxs / cnt, gys / cnt);
+    let jx: [f32; TN] = std::array::from_fn(|k| gx[k] - w(k) * mgx - n[k] * ngx);
+    let jy: [f32; TN] = std::array::from_fn(|k| gy[k] - w(k) * mgy - n[k] * ngy);
+    let r: [f32; TN] = std::array::from_fn(|k| n[k] - tv[k]);
+    let t0: [f32; TN] = std::array::from_fn(|k| jx[k] * jx[k]);
+    let t1: [f32; TN] = std::array::from_fn(|k| jx[k] * jy[k]);
+    let t2: [f32; TN] = std::array::from_fn(|k| jy[k] * jy[k]);
+    let t3: [f32; TN] = std::array::from_fn(|k| jx[k] * r[k]);
+    let t4: [f32; TN] = std::array::from_fn(|k| jy[k] * r[k]);
+    Some((crate::simd::serial_sums([&t0, &t1, &t2, &t3, &t4]), nt))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn refine_with(
     frame: &Frame,
@@ -471,69 +540,16 @@ fn refine_with(
         } else {
             sample_patch(frame, map, p, S, patch);
         }
-        let inner = |i: usize, j: usize| patch[(j + 1) * S + i + 1];
-        // Weights: all 1, or a masked template's mask (a plain array, so
-        // the loops below stay branch-free).
-        let (wts, cnt) = t.mask.as_ref().map_or((&ONES, TN as f32), |m| (&m.0, m.1));
-        let w = |k: usize| wts[k];
-        let mut mean = 0f32;
-        for j in 0..TSIDE {
-            for i in 0..TSIDE {
-                mean += w(j * TSIDE + i) * inner(i, j);
-            }
-        }
-        mean /= cnt;
-        let mut e = 0f32;
-        for j in 0..TSIDE {
-            for i in 0..TSIDE {
-                e += w(j * TSIDE + i) * (inner(i, j) - mean).powi(2);
-            }
-        }
-        let e = e.sqrt();
-        if e < 1e-3 {
-            break;
-        }
-        // Normalised patch n, its gradient g (canonical axes), and n·t.
-        let (mut nt, mut ngx, mut ngy, mut gxs, mut gys) = (0f32, 0f32, 0f32, 0f32, 0f32);
-        let mut n = [0f32; TN];
-        let mut gx = [0f32; TN];
-        let mut gy = [0f32; TN];
-        // Element-wise first (the divisions vectorise), then the sums in
-        // their original order.
-        for j in 0..TSIDE {
-            for i in 0..TSIDE {
-                let k = j * TSIDE + i;
-                let c = (j + 1) * S + i + 1;
-                let wk = w(k);
-                n[k] = wk * (patch[c] - mean) / e;
-                gx[k] = wk * 0.5 * (patch[c + 1] - patch[c - 1]) / e;
-                gy[k] = wk * 0.5 * (patch[c + S] - patch[c - S]) / e;
-            }
-        }
-        for k in 0..TN {
-            nt += n[k] * t.v[k];
-            ngx += n[k] * gx[k];
-            ngy += n[k] * gy[k];
-            gxs += gx[k];
-            gys += gy[k];
-        }
+        // Weights: all 1 (the compiler drops the multiplications by the
+        // constant: `1·x` is `x` exactly), or a masked template's mask.
+        let step = match &t.mask {
+            None => gauss_newton(patch, &t.v, |_| 1.0, TN as f32, it < iters),
+            Some(m) => gauss_newton(patch, &t.v, |k| m.0[k], m.1, it < iters),
+        };
+        let Some(([h11, h12, h22, b1, b2], nt)) = step else { break };
         score = nt;
         if it == iters {
             break;
-        }
-        // d n / d shift = (g − mean g) − n (n·g): the exact Jacobian of the
-        // normalised patch, so a perfect match is a fixed point.
-        let (mgx, mgy) = (gxs / cnt, gys / cnt);
-        let (mut h11, mut h12, mut h22, mut b1, mut b2) = (0f32, 0f32, 0f32, 0f32, 0f32);
-        for k in 0..TN {
-            let jx = gx[k] - w(k) * mgx - n[k] * ngx;
-            let jy = gy[k] - w(k) * mgy - n[k] * ngy;
-            let r = n[k] - t.v[k];
-            h11 += jx * jx;
-            h12 += jx * jy;
-            h22 += jy * jy;
-            b1 += jx * r;
-            b2 += jy * r;
         }
         let det = h11 * h22 - h12 * h12;
         if det.abs() < 1e-12 {

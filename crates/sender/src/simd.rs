@@ -320,6 +320,80 @@ unsafe fn lanczos_rows_avx(
     }
 }
 
+/// The sums `Σₖ cols[c][k]`, each a serial chain in order k = 0, 1, … from
+/// zero — exactly `cols[c].iter().fold(0.0, |s, v| s + v)` — for up to 8
+/// columns of equal length, with AVX where the CPU has it: lane `c` of one
+/// register carries chain `c`, and an 8 × 8 transpose puts term `k` of
+/// every column in lanes, so each step of all the chains is one vector add
+/// (the chains are latency-bound, one add at a time, in scalar code).
+pub fn serial_sums<const C: usize>(cols: [&[f32]; C]) -> [f32; C] {
+    let n = cols.first().map_or(0, |c| c.len());
+    let mut acc = [0f32; C];
+    let mut k = 0;
+    #[cfg(target_arch = "x86_64")]
+    if C <= 8 && cols.iter().all(|c| c.len() == n) && std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: AVX is present (checked above); every column has `n` floats.
+        k = unsafe { serial_sums_avx(&cols, n, &mut acc) };
+    }
+    for (a, c) in acc.iter_mut().zip(&cols) {
+        for &v in &c[k..] {
+            *a += v;
+        }
+    }
+    acc
+}
+
+/// [`serial_sums`]'s AVX loop over the whole blocks of 8 terms; leaves the
+/// partial sums in `acc` and returns how many terms it took. Safety: the
+/// CPU has AVX, `C ≤ 8`, and every column has at least `n` floats.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn serial_sums_avx<const C: usize>(cols: &[&[f32]; C], n: usize, acc: &mut [f32; C]) -> usize {
+    use std::arch::x86_64::*;
+    let mut sum = _mm256_setzero_ps();
+    let mut k = 0;
+    while k + 8 <= n {
+        // SAFETY: k + 8 ≤ n floats in every column.
+        let r: [__m256; 8] = std::array::from_fn(|c| {
+            if c < C { unsafe { _mm256_loadu_ps(cols[c].as_ptr().add(k)) } } else { _mm256_setzero_ps() }
+        });
+        // The transpose: column j of the result holds term k + j of every chain.
+        let t = [
+            _mm256_unpacklo_ps(r[0], r[1]),
+            _mm256_unpackhi_ps(r[0], r[1]),
+            _mm256_unpacklo_ps(r[2], r[3]),
+            _mm256_unpackhi_ps(r[2], r[3]),
+            _mm256_unpacklo_ps(r[4], r[5]),
+            _mm256_unpackhi_ps(r[4], r[5]),
+            _mm256_unpacklo_ps(r[6], r[7]),
+            _mm256_unpackhi_ps(r[6], r[7]),
+        ];
+        let u = [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xee>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xee>(t[1], t[3]),
+            _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+            _mm256_shuffle_ps::<0xee>(t[4], t[6]),
+            _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+            _mm256_shuffle_ps::<0xee>(t[5], t[7]),
+        ];
+        // Terms k .. k + 3 from the low halves, k + 4 .. k + 7 from the high.
+        for i in 0..4 {
+            sum = _mm256_add_ps(sum, _mm256_permute2f128_ps::<0x20>(u[i], u[i + 4]));
+        }
+        for i in 0..4 {
+            sum = _mm256_add_ps(sum, _mm256_permute2f128_ps::<0x31>(u[i], u[i + 4]));
+        }
+        k += 8;
+    }
+    let mut lanes = [0f32; 8];
+    // SAFETY: `lanes` has 8 floats.
+    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), sum) };
+    acc.copy_from_slice(&lanes[..C]);
+    k
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -442,6 +516,26 @@ mod tests {
         let starts = [((50 << 16) + 3000, (44 << 16) + 100), ((50 << 16) + 3000, (45 << 16) + 100)];
         assert!(!lanczos_rows(&d, w, &table, &starts, (1 << 16, 0), &mut out));
         assert!(!lanczos_rows(&d, w, &table, &starts, (1 << 16, 0), &mut out[..25]), "not whole rows");
+    }
+
+    #[test]
+    fn serial_sums_are_the_scalar_chains_bit_for_bit() {
+        // Mixed signs and magnitudes: any reassociation shows in the low bits.
+        let col = |c: usize, n: usize| -> Vec<f32> {
+            (0..n).map(|k| ((k * 37 + c * 11) % 23) as f32 * 1.7f32.powi((k % 9) as i32 - 4) - 7.3).collect()
+        };
+        for n in [0, 1, 7, 8, 9, 121, 128] {
+            let cols: Vec<Vec<f32>> = (0..8).map(|c| col(c, n)).collect();
+            let want = |c: usize| cols[c].iter().fold(0f32, |s, v| s + v).to_bits();
+            let five = serial_sums::<5>(std::array::from_fn(|c| cols[c].as_slice()));
+            let eight = serial_sums::<8>(std::array::from_fn(|c| cols[c].as_slice()));
+            for c in 0..8 {
+                assert_eq!(eight[c].to_bits(), want(c), "n {n} column {c} of 8");
+                if c < 5 {
+                    assert_eq!(five[c].to_bits(), want(c), "n {n} column {c} of 5");
+                }
+            }
+        }
     }
 
     #[test]
