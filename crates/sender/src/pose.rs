@@ -182,7 +182,36 @@ impl Pose {
         cut: f32,
         weights: &mut Vec<f32>,
     ) -> Option<Pose> {
-        let sim = Affine::fit_robust(src, dst, w0, cut, false, weights).map(|m| Pose::from_affine(&m));
+        Pose::fit_robust_and_similarity(src, z, dst, w0, cut, weights).0
+    }
+
+    /// [`Pose::fit_robust`] and the robust similarity it starts from
+    /// ([`Affine::fit_robust`] of the same points and cutoff, planar), for
+    /// a caller that needs both: the similarity is fitted once.
+    pub fn fit_robust_and_similarity(
+        src: &[[f32; 2]],
+        z: &[f32],
+        dst: &[[f32; 2]],
+        w0: &[f32],
+        cut: f32,
+        weights: &mut Vec<f32>,
+    ) -> (Option<Pose>, Option<Affine>) {
+        let sim = Affine::fit_robust(src, dst, w0, cut, false, weights);
+        (Pose::fit_robust_from(src, z, dst, w0, cut, sim, weights), sim)
+    }
+
+    /// [`Pose::fit_robust`] given its robust similarity `sim`, whose
+    /// weights are in `weights`.
+    fn fit_robust_from(
+        src: &[[f32; 2]],
+        z: &[f32],
+        dst: &[[f32; 2]],
+        w0: &[f32],
+        cut: f32,
+        sim: Option<Affine>,
+        weights: &mut Vec<f32>,
+    ) -> Option<Pose> {
+        let sim = sim.map(|m| Pose::from_affine(&m));
         let reweight = |m: &Pose, w: &mut Vec<f32>| -> f64 {
             w.clear();
             let mut cost = 0f64;

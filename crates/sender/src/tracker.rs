@@ -615,7 +615,6 @@ struct DefaultState {
     w: Vec<f32>,
     /// The planar head of this frame's fine fit ([`Params::flat_mouth`]).
     flat: Option<Affine>,
-    flat_w: Vec<f32>,
     quarter: Frame,
 }
 
@@ -934,7 +933,6 @@ impl DefaultState {
             w0: Vec::with_capacity(k),
             w: Vec::with_capacity(k),
             flat: None,
-            flat_w: Vec::with_capacity(k),
             quarter,
         }
     }
@@ -1004,20 +1002,21 @@ impl DefaultState {
         }
         let cut = self.p.head_cut * (1 << COARSE) as f32;
         if self.src.len() >= 3
-            && let Some(m) = self.fit_head(cut)
+            && let (Some(m), _) = self.fit_head(cut)
         {
             self.head = m;
         }
     }
 
     /// The robust head fit of the anchor matches in `src`/`dst`: the rigid
-    /// 3-D pose, or with `depth` 0 the planar similarity (affine).
-    fn fit_head(&mut self, cut: f32) -> Option<Pose> {
+    /// 3-D pose, or with `depth` 0 the planar similarity (affine); with the
+    /// pose, also the robust planar similarity it started from.
+    fn fit_head(&mut self, cut: f32) -> (Option<Pose>, Option<Affine>) {
         if self.p.depth > 0.0 {
-            Pose::fit_robust(&self.src, &self.src_z, &self.dst, &self.w0, cut, &mut self.w)
+            Pose::fit_robust_and_similarity(&self.src, &self.src_z, &self.dst, &self.w0, cut, &mut self.w)
         } else {
-            Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, self.p.affine, &mut self.w)
-                .map(|m| Pose::from_affine(&m))
+            let m = Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, self.p.affine, &mut self.w);
+            (m.map(|m| Pose::from_affine(&m)), None)
         }
     }
 
@@ -1046,12 +1045,11 @@ impl DefaultState {
         if self.src.len() < 3 {
             return None;
         }
-        self.head = self.fit_head(self.p.head_cut)?;
-        self.flat = (self.p.flat_mouth && self.p.depth > 0.0)
-            .then(|| {
-                Affine::fit_robust(&self.src, &self.dst, &self.w0, self.p.head_cut, false, &mut self.flat_w)
-            })
-            .flatten();
+        let (head, sim) = self.fit_head(self.p.head_cut);
+        self.head = head?;
+        // The planar head is the similarity the pose fit started from (the
+        // same points, weights and cutoff): not fitted twice.
+        self.flat = if self.p.flat_mouth && self.p.depth > 0.0 { sim } else { None };
         let kept: f32 = self.w.iter().zip(&self.w0).map(|(w, w0)| if *w0 > 0.0 { w / w0 } else { 0.0 }).sum();
         Some((kept / self.anchors.len().max(1) as f32).clamp(0.0, 1.0))
     }
