@@ -112,9 +112,10 @@ pub struct Scratch {
 impl Default for Scratch {
     fn default() -> Self {
         Scratch {
-            patch: vec![0.0; (MAX_SIDE + LANES) * MAX_SIDE],
-            sum: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
-            sq: vec![0.0; (MAX_SIDE + 1) * (MAX_SIDE + 1)],
+            // Room for [`integral_avx`]'s reads past the last row (4 at a time).
+            patch: vec![0.0; (MAX_SIDE + LANES) * (MAX_SIDE + 4)],
+            sum: vec![0.0; (MAX_SIDE + 1) * integral_width(MAX_SIDE)],
+            sq: vec![0.0; (MAX_SIDE + 1) * integral_width(MAX_SIDE)],
             scores: vec![0.0; (2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)],
             costs: vec![0.0; (2 * MAX_RADIUS + 1) * (2 * MAX_RADIUS + 1)],
         }
@@ -207,19 +208,41 @@ fn dot_products_any(
 ) {
     let mut dy = 0;
     while dy < ny {
-        let rows = if dy + ROWS <= ny { ROWS } else { 1 };
+        // The last rows of offsets as one block too (3, 2 or 1 of them).
+        let rows = (ny - dy).min(ROWS);
         for bx in (0..nxp).step_by(LANES) {
             let n = (nx - bx).min(LANES);
-            if rows == ROWS {
-                for (r, a) in dot_rows::<ROWS>(patch, sxp, dy, bx, tv).iter().enumerate() {
-                    scores[(dy + r) * nx + bx..][..n].copy_from_slice(&a[..n]);
-                }
-            } else {
-                let [a] = dot_rows::<1>(patch, sxp, dy, bx, tv);
-                scores[dy * nx + bx..][..n].copy_from_slice(&a[..n]);
+            match rows {
+                4 => put_rows(dot_rows::<4>(patch, sxp, dy, bx, tv), scores, nx, (dy, bx), n),
+                3 => put_rows(dot_rows::<3>(patch, sxp, dy, bx, tv), scores, nx, (dy, bx), n),
+                2 => put_rows(dot_rows::<2>(patch, sxp, dy, bx, tv), scores, nx, (dy, bx), n),
+                _ => put_rows(dot_rows::<1>(patch, sxp, dy, bx, tv), scores, nx, (dy, bx), n),
             }
         }
         dy += rows;
+    }
+}
+
+/// Writes the first `n` sums of each of `acc`'s rows of offsets (from row
+/// `dy`, column `bx`) into `scores` (row length `nx`).
+#[inline(always)]
+fn put_rows<const R: usize>(
+    acc: [[f32; LANES]; R],
+    scores: &mut [f32],
+    nx: usize,
+    (dy, bx): (usize, usize),
+    n: usize,
+) {
+    for (r, a) in acc.iter().enumerate() {
+        let dst = &mut scores[(dy + r) * nx + bx..][..n];
+        if n == LANES {
+            dst.copy_from_slice(a);
+        } else {
+            // Element by element: a call to `memcpy` for a few floats costs more.
+            for (d, &v) in dst.iter_mut().zip(a) {
+                *d = v;
+            }
+        }
     }
 }
 
@@ -249,24 +272,145 @@ fn normalise(w: Windows, integral: (&mut [f64], &mut [f64]), scores: &mut [f32])
     normalise_any(w, integral, scores);
 }
 
-/// [`normalise_any`] compiled with AVX enabled (its square roots then run
-/// four at a time; IEEE square roots are exact, so the same values).
+/// [`normalise`] with AVX: the integral images four rows at a time
+/// ([`integral_avx`]) and the windows four offsets at a time
+/// ([`windows_avx`]), the same arithmetic lane by lane.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-fn normalise_avx(w: Windows, integral: (&mut [f64], &mut [f64]), scores: &mut [f32]) {
-    normalise_any(w, integral, scores);
+fn normalise_avx(w: Windows, (sum, sq): (&mut [f64], &mut [f64]), scores: &mut [f32]) {
+    let Windows { patch, sxp, size: (sx, sy), n: (nx, ny), zero_mean } = w;
+    let iw = integral_width(sx);
+    integral(patch, sxp, (sx, sy), (&mut *sum, &mut *sq));
+    // The windows of whole blocks of 4 offsets are read.
+    let reads = (ny + TSIDE - 1) * iw + nx.div_ceil(4) * 4 + TSIDE;
+    if nx > 0 && ny > 0 && reads <= sum.len().min(sq.len()) && scores.len() >= nx * ny {
+        // SAFETY: AVX is enabled here; the reads fit (checked above).
+        unsafe { windows_avx((sum, sq), iw, (nx, ny), zero_mean, scores) };
+    } else {
+        windows_any((sum, sq), iw, (nx, ny), zero_mean, scores);
+    }
 }
 
 /// [`normalise`] for any CPU.
-#[inline(always)]
 fn normalise_any(w: Windows, (sum, sq): (&mut [f64], &mut [f64]), scores: &mut [f32]) {
     let Windows { patch, sxp, size: (sx, sy), n: (nx, ny), zero_mean } = w;
     // Integral images of the patch for window sums (f64: no cancellation).
-    let iw = sx + 1;
+    integral_any(patch, sxp, (sx, sy), (&mut *sum, &mut *sq));
+    windows_any((sum, sq), integral_width(sx), (nx, ny), zero_mean, scores);
+}
+
+/// Each window's sum and energy from the integral images (rows of `iw`),
+/// and the raw dot product in `scores` divided by the window's norm (0
+/// for a flat window).
+fn windows_any(
+    (sum, sq): (&[f64], &[f64]),
+    iw: usize,
+    (nx, ny): (usize, usize),
+    zero_mean: bool,
+    scores: &mut [f32],
+) {
+    for dy in 0..ny {
+        let (top, bot) = (&sum[dy * iw..], &sum[(dy + TSIDE) * iw..]);
+        let (qtop, qbot) = (&sq[dy * iw..], &sq[(dy + TSIDE) * iw..]);
+        for (dx, out) in scores[dy * nx..(dy + 1) * nx].iter_mut().enumerate() {
+            let x1 = dx + TSIDE;
+            let s = bot[x1] - top[x1] - bot[dx] + top[dx];
+            let q = qbot[x1] - qtop[x1] - qbot[dx] + qtop[dx];
+            let var = if zero_mean { q - s * s / TN as f64 } else { q };
+            *out = if var > 1e-3 { *out / (var.sqrt() as f32) } else { 0.0 };
+        }
+    }
+}
+
+/// [`windows_any`] four offsets at a time (IEEE square roots and divisions
+/// are exact, so the same values). Safety: the CPU has AVX, `scores` holds
+/// `nx · ny`, and the images hold the windows of whole blocks of 4 offsets:
+/// `(ny + TSIDE − 1)·iw + ⌈nx/4⌉·4 + TSIDE` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn windows_avx(
+    (sum, sq): (&[f64], &[f64]),
+    iw: usize,
+    (nx, ny): (usize, usize),
+    zero_mean: bool,
+    scores: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let (ps, pq) = (sum.as_ptr(), sq.as_ptr());
+    let (tn, floor) = (_mm256_set1_pd(TN as f64), _mm256_set1_pd(1e-3));
+    for dy in 0..ny {
+        for dx in (0..nx).step_by(4) {
+            // SAFETY: inside the images by this function's contract.
+            let (s, q) = unsafe {
+                let at = |p: *const f64, y: usize, x: usize| _mm256_loadu_pd(p.add(y * iw + x));
+                let (y0, y1, x1) = (dy, dy + TSIDE, dx + TSIDE);
+                let s = _mm256_add_pd(
+                    _mm256_sub_pd(_mm256_sub_pd(at(ps, y1, x1), at(ps, y0, x1)), at(ps, y1, dx)),
+                    at(ps, y0, dx),
+                );
+                let q = _mm256_add_pd(
+                    _mm256_sub_pd(_mm256_sub_pd(at(pq, y1, x1), at(pq, y0, x1)), at(pq, y1, dx)),
+                    at(pq, y0, dx),
+                );
+                (s, q)
+            };
+            let var = if zero_mean { _mm256_sub_pd(q, _mm256_div_pd(_mm256_mul_pd(s, s), tn)) } else { q };
+            // `var > 1e-3` (false for NaN), as 32-bit lanes: the low halves.
+            let big = _mm256_castpd_ps(_mm256_cmp_pd::<_CMP_GT_OQ>(var, floor));
+            let big =
+                _mm_shuffle_ps::<0b10_00_10_00>(_mm256_castps256_ps128(big), _mm256_extractf128_ps::<1>(big));
+            let norm = _mm256_cvtpd_ps(_mm256_sqrt_pd(var));
+            let out = &mut scores[dy * nx + dx..(dy + 1) * nx];
+            let n = out.len().min(4);
+            let mut raw = [0f32; 4];
+            raw[..n].copy_from_slice(&out[..n]);
+            // SAFETY: `raw` has 4 floats.
+            unsafe {
+                let v = _mm_and_ps(_mm_div_ps(_mm_loadu_ps(raw.as_ptr()), norm), big);
+                _mm_storeu_ps(raw.as_mut_ptr(), v);
+            }
+            out[..n].copy_from_slice(&raw[..n]);
+        }
+    }
+}
+
+/// Row length of [`integral`]'s images of a patch `sx` wide: one more than
+/// whole blocks of 4 columns, so [`integral_avx`] writes rows whole.
+fn integral_width(sx: usize) -> usize {
+    sx.div_ceil(4) * 4 + 1
+}
+
+/// Integral images of the `sx × sy` patch (row length `sxp`) into `sum` and
+/// `sq` (rows of [`integral_width`]): entry `(y + 1, x + 1)` is entry `(y, x
+/// + 1)` plus row `y`'s running sum to `x` (of the values, or of their
+/// squares), in f64; row and column 0 are zero. With AVX where the machine
+/// has it ([`integral_avx`], the same additions); [`integral_any`] else.
+fn integral(patch: &[f32], sxp: usize, (sx, sy): (usize, usize), (sum, sq): (&mut [f64], &mut [f64])) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let iw = integral_width(sx);
+        // Whole blocks of 4 rows and 4 columns are read.
+        let reads = (sy.div_ceil(4) * 4).saturating_sub(1) * sxp + sx.div_ceil(4) * 4;
+        if sx > 0
+            && sy > 0
+            && reads <= patch.len()
+            && (sy + 1) * iw <= sum.len().min(sq.len())
+            && std::arch::is_x86_feature_detected!("avx")
+        {
+            // SAFETY: AVX is present; the reads and writes fit (checked above).
+            unsafe { integral_avx(patch, sxp, (sx, sy), (sum, sq)) };
+            return;
+        }
+    }
+    integral_any(patch, sxp, (sx, sy), (sum, sq));
+}
+
+/// [`integral`] for any CPU: two rows per pass, their running row sums
+/// being independent chains, which the serial f64 adds need to overlap.
+fn integral_any(patch: &[f32], sxp: usize, (sx, sy): (usize, usize), (sum, sq): (&mut [f64], &mut [f64])) {
+    let iw = integral_width(sx);
     sum[..iw].fill(0.0);
     sq[..iw].fill(0.0);
-    // Two rows per pass: their running row sums are independent chains,
-    // which the serial f64 adds need to overlap (the same additions).
     let mut y = 0;
     while y + 2 <= sy {
         let (done, rest) = sum.split_at_mut((y + 1) * iw);
@@ -309,15 +453,86 @@ fn normalise_any(w: Windows, (sum, sq): (&mut [f64], &mut [f64]), scores: &mut [
             qrow[x + 1] = qabove[x + 1] + rq;
         }
     }
-    for dy in 0..ny {
-        let (top, bot) = (&sum[dy * iw..], &sum[(dy + TSIDE) * iw..]);
-        let (qtop, qbot) = (&sq[dy * iw..], &sq[(dy + TSIDE) * iw..]);
-        for (dx, out) in scores[dy * nx..(dy + 1) * nx].iter_mut().enumerate() {
-            let x1 = dx + TSIDE;
-            let s = bot[x1] - top[x1] - bot[dx] + top[dx];
-            let q = qbot[x1] - qtop[x1] - qbot[dx] + qtop[dx];
-            let var = if zero_mean { q - s * s / TN as f64 } else { q };
-            *out = if var > 1e-3 { *out / (var.sqrt() as f32) } else { 0.0 };
+}
+
+/// [`integral`] with AVX, four rows at a time: their running row sums in
+/// the lanes of one register (each lane the scalar chain of its row, in
+/// column order), four columns of them turned by a 4 × 4 transpose into four
+/// rows' runs, each added to the row above it, as [`integral_any`] does.
+/// Rows past `sy` and columns past `sx` of the last blocks are read but
+/// never stored (rows) or never used (columns: a row's running sum only
+/// flows rightward). Safety: the CPU has AVX, the patch holds whole blocks
+/// of 4 rows and 4 columns, and `sum` and `sq` hold `sy + 1` rows of
+/// [`integral_width`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn integral_avx(
+    patch: &[f32],
+    sxp: usize,
+    (sx, sy): (usize, usize),
+    (sum, sq): (&mut [f64], &mut [f64]),
+) {
+    use std::arch::x86_64::*;
+    let iw = integral_width(sx);
+    let (p, ps, pq) = (patch.as_ptr(), sum.as_mut_ptr(), sq.as_mut_ptr());
+    // SAFETY (every access below): inside the buffers by this function's contract.
+    unsafe {
+        for x in 0..iw {
+            *ps.add(x) = 0.0;
+            *pq.add(x) = 0.0;
+        }
+        for y0 in (0..sy).step_by(4) {
+            let rows = (sy - y0).min(4);
+            for r in 1..=rows {
+                *ps.add((y0 + r) * iw) = 0.0;
+                *pq.add((y0 + r) * iw) = 0.0;
+            }
+            let (mut rs, mut rq) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            for x0 in (0..sx).step_by(4) {
+                let a: [__m128; 4] = [
+                    _mm_loadu_ps(p.add(y0 * sxp + x0)),
+                    _mm_loadu_ps(p.add((y0 + 1) * sxp + x0)),
+                    _mm_loadu_ps(p.add((y0 + 2) * sxp + x0)),
+                    _mm_loadu_ps(p.add((y0 + 3) * sxp + x0)),
+                ];
+                // Columns x0 .. x0 + 3, each across the four rows.
+                let (t0, t1) = (_mm_unpacklo_ps(a[0], a[1]), _mm_unpackhi_ps(a[0], a[1]));
+                let (t2, t3) = (_mm_unpacklo_ps(a[2], a[3]), _mm_unpackhi_ps(a[2], a[3]));
+                let cols = [
+                    _mm_movelh_ps(t0, t2),
+                    _mm_movehl_ps(t2, t0),
+                    _mm_movelh_ps(t1, t3),
+                    _mm_movehl_ps(t3, t1),
+                ];
+                let mut s = [_mm256_setzero_pd(); 4];
+                let mut q = [_mm256_setzero_pd(); 4];
+                for i in 0..4 {
+                    let v = _mm256_cvtps_pd(cols[i]);
+                    rs = _mm256_add_pd(rs, v);
+                    rq = _mm256_add_pd(rq, _mm256_mul_pd(v, v));
+                    (s[i], q[i]) = (rs, rq);
+                }
+                // Back to rows: row r's runs at columns x0 .. x0 + 3.
+                let turn = |m: [__m256d; 4]| {
+                    let (t0, t1) = (_mm256_unpacklo_pd(m[0], m[1]), _mm256_unpackhi_pd(m[0], m[1]));
+                    let (t2, t3) = (_mm256_unpacklo_pd(m[2], m[3]), _mm256_unpackhi_pd(m[2], m[3]));
+                    [
+                        _mm256_permute2f128_pd::<0x20>(t0, t2),
+                        _mm256_permute2f128_pd::<0x20>(t1, t3),
+                        _mm256_permute2f128_pd::<0x31>(t0, t2),
+                        _mm256_permute2f128_pd::<0x31>(t1, t3),
+                    ]
+                };
+                let (s, q) = (turn(s), turn(q));
+                let mut above = _mm256_loadu_pd(ps.add(y0 * iw + x0 + 1));
+                let mut qabove = _mm256_loadu_pd(pq.add(y0 * iw + x0 + 1));
+                for r in 0..rows {
+                    above = _mm256_add_pd(above, s[r]);
+                    qabove = _mm256_add_pd(qabove, q[r]);
+                    _mm256_storeu_pd(ps.add((y0 + r + 1) * iw + x0 + 1), above);
+                    _mm256_storeu_pd(pq.add((y0 + r + 1) * iw + x0 + 1), qabove);
+                }
+            }
         }
     }
 }
@@ -657,19 +872,48 @@ mod tests {
             let mut patch = vec![0f32; sxp * sy];
             sample_rect(&f, &rot, [40.0, 40.0], sxp, sy, &mut patch);
             let mut s = Scratch::default();
-            let mut got = vec![0f32; nx * ny];
-            dot_products(&patch, sxp, (nx, ny, nxp), &t.v, &mut got);
-            let w = Windows { patch: &patch, sxp, size: (sx, sy), n: (nx, ny), zero_mean: true };
-            normalise(w, (&mut s.sum, &mut s.sq), &mut got);
-            let mut want = vec![0f32; nx * ny];
-            dot_products_any(&patch, sxp, (nx, ny, nxp), &t.v, &mut want);
-            normalise_any(w, (&mut s.sum, &mut s.sq), &mut want);
-            assert_eq!(
-                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                "radius {rx}×{ry}"
-            );
-            assert!(got.iter().any(|&v| v > 0.5), "the scores are not all zero");
+            // The patch in a buffer the size of the search's, as there.
+            let mut room = vec![0f32; (MAX_SIDE + LANES) * (MAX_SIDE + 4)];
+            room[..patch.len()].copy_from_slice(&patch);
+            for zero_mean in [true, false] {
+                let mut got = vec![0f32; nx * ny];
+                dot_products(&patch, sxp, (nx, ny, nxp), &t.v, &mut got);
+                let w = Windows { patch: &room, sxp, size: (sx, sy), n: (nx, ny), zero_mean };
+                normalise(w, (&mut s.sum, &mut s.sq), &mut got);
+                let mut want = vec![0f32; nx * ny];
+                dot_products_any(&patch, sxp, (nx, ny, nxp), &t.v, &mut want);
+                normalise_any(w, (&mut s.sum, &mut s.sq), &mut want);
+                assert_eq!(
+                    got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "radius {rx}×{ry}, zero mean {zero_mean}"
+                );
+                assert!(got.iter().any(|&v| v > if zero_mean { 0.5 } else { 0.05 }), "not all zero");
+            }
+        }
+    }
+
+    /// [`integral`] (AVX where the CPU has it) gives exactly the portable
+    /// code's integral images, for patch sizes on and off the blocks of 4.
+    #[test]
+    fn the_avx_integral_is_the_portable_integral_bit_for_bit() {
+        let f = textured(80, 80);
+        let rot = Affine { a: 0.99, b: -0.12, c: 0.12, d: 0.99, tx: 5.1, ty: -4.7 };
+        for (sx, sy) in [(17, 17), (23, 23), (23, 41), (11, 15), (12, 16), (1, 1), (59, 59)] {
+            let sxp = sx + 7;
+            let mut patch = vec![f32::NAN; (MAX_SIDE + LANES) * (MAX_SIDE + 4)];
+            sample_rect(&f, &rot, [40.0, 40.0], sxp, sy, &mut patch[..sxp * sy]);
+            let (mut s, mut t) = (Scratch::default(), Scratch::default());
+            integral(&patch, sxp, (sx, sy), (&mut s.sum, &mut s.sq));
+            integral_any(&patch, sxp, (sx, sy), (&mut t.sum, &mut t.sq));
+            let iw = integral_width(sx);
+            for y in 0..=sy {
+                for x in 0..=sx {
+                    let k = y * iw + x;
+                    assert_eq!(s.sum[k].to_bits(), t.sum[k].to_bits(), "{sx}×{sy}: sum at ({x}, {y})");
+                    assert_eq!(s.sq[k].to_bits(), t.sq[k].to_bits(), "{sx}×{sy}: squares at ({x}, {y})");
+                }
+            }
         }
     }
 
