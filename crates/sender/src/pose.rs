@@ -173,22 +173,10 @@ impl Pose {
     /// the robust similarity's inliers, and the lower robust cost wins. The pose's two extra unknowns (turn and nod) are
     /// kept only when they pay for themselves by Akaike's criterion on the
     /// same inliers; else the similarity stands. Leaves the final weights
-    /// in `weights`.
-    pub fn fit_robust(
-        src: &[[f32; 2]],
-        z: &[f32],
-        dst: &[[f32; 2]],
-        w0: &[f32],
-        cut: f32,
-        weights: &mut Vec<f32>,
-    ) -> Option<Pose> {
-        Pose::fit_robust_and_similarity(src, z, dst, w0, cut, weights).0
-    }
-
-    /// [`Pose::fit_robust`] and the robust similarity it starts from
+    /// in `weights`. Returns the robust similarity it started from too
     /// ([`Affine::fit_robust`] of the same points and cutoff, planar), for
-    /// a caller that needs both: the similarity is fitted once.
-    pub fn fit_robust_and_similarity(
+    /// a caller that needs both: it is fitted once.
+    pub fn fit_robust(
         src: &[[f32; 2]],
         z: &[f32],
         dst: &[[f32; 2]],
@@ -358,7 +346,7 @@ mod tests {
             let dst: Vec<_> = src.iter().zip(&z).map(|(p, &d)| truth.apply(*p, d)).collect();
             let w = vec![1.0; src.len()];
             let mut ws = Vec::new();
-            let fit = Pose::fit_robust(&src, &z, &dst, &w, 3.0, &mut ws).unwrap();
+            let fit = Pose::fit_robust(&src, &z, &dst, &w, 3.0, &mut ws).0.unwrap();
             for (p, &d) in src.iter().zip(&z) {
                 let (a, b) = (fit.apply(*p, d), truth.apply(*p, d));
                 prop_assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 0.05, "{a:?} vs {b:?}");
@@ -374,7 +362,7 @@ mod tests {
         dst[3][1] += 25.0;
         dst[11][0] -= 18.0;
         let mut ws = Vec::new();
-        let fit = Pose::fit_robust(&src, &z, &dst, &vec![1.0; src.len()], 3.0, &mut ws).unwrap();
+        let fit = Pose::fit_robust(&src, &z, &dst, &vec![1.0; src.len()], 3.0, &mut ws).0.unwrap();
         assert_eq!((ws[3], ws[11]), (0.0, 0.0));
         let p = fit.apply(src[19], z[19]);
         let q = truth.apply(src[19], z[19]);

@@ -397,7 +397,8 @@ pub struct Params {
     /// stays open (lp_d18 at 0.7× size, `bench/perturb.py --scale 0.7`:
     /// frame 68's stretched lip matched at 0.57, the lip went 47 → 8 % IOD
     /// from neutral and stayed shut to frame ~95; that copy 2.43 → 1.88 %).
-    /// Nothing changes on the clips at full size. Both halves of the split
+    /// At full size no clip's score moves in the second decimal (two
+    /// clips' tracks move, by ≤ 1.4 px). Both halves of the split
     /// chose it with the re-encoded, mirrored and 0.7× copies in their
     /// objectives (`bench/tuning_split.py --inits /tmp/inits --copies
     /// /tmp/pert70 --grid '{"lip_hold": [false, true]}'`, run under the
@@ -1027,7 +1028,7 @@ impl DefaultState {
     /// pose, also the robust planar similarity it started from.
     fn fit_head(&mut self, cut: f32) -> (Option<Pose>, Option<Affine>) {
         if self.p.depth > 0.0 {
-            Pose::fit_robust_and_similarity(&self.src, &self.src_z, &self.dst, &self.w0, cut, &mut self.w)
+            Pose::fit_robust(&self.src, &self.src_z, &self.dst, &self.w0, cut, &mut self.w)
         } else {
             let m = Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, self.p.affine, &mut self.w);
             (m.map(|m| Pose::from_affine(&m)), None)
