@@ -15,6 +15,7 @@ pub mod eval;
 pub mod fit;
 pub mod init;
 pub mod input;
+pub mod jaw;
 pub mod keyframe;
 pub mod ncc;
 pub mod pdm;
@@ -27,6 +28,7 @@ pub mod simd;
 pub mod smooth;
 pub mod tracker;
 pub mod warp;
+pub mod wide;
 
 use fap::Tracks;
 use std::path::{Path, PathBuf};

@@ -42,12 +42,18 @@
 //!   aperture problem). Not the lips or inner brows.
 
 use crate::input::Frame;
+use crate::jaw::{JAW_LOOK, JAW_REACH, Jaw};
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
 use crate::pose::{Pose, depth_at, fcp_depths};
 use crate::scale::Resampler;
 use crate::shape::MouthModel;
 use crate::warp::{Affine, sample_patch_fine};
+use crate::wide::WideTemplate;
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
+
+/// One template's best match: canonical place, ZNCC score, cost (score less
+/// the priors' penalties), and the lower lip's wide-look score (NaN when not taken).
+type Match = ([f32; 2], f32, f32, f32);
 
 /// Tracker mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -404,6 +410,41 @@ pub struct Params {
     /// /tmp/pert70 --grid '{"lip_hold": [false, true]}'`, run under the
     /// name `lower_hold`: A 6.418 → 6.386, B 5.998 → 5.990).
     pub lip_hold: bool,
+    /// Width (fraction of IOD; height 0.4 of it; 0 = off) of the lower
+    /// lip's wide look ([`crate::wide`]): frame 1's lip, its arc and the
+    /// skin under it, which decides between the 11×11 template's near-best
+    /// peaks when it matches one of them at [`Params::fallback`] or more
+    /// (else the lowest peak is taken, as before), and between the lip's
+    /// searches (around its last place, the jaw's, the shut and the
+    /// neutral one) whose costs are within [`Params::lower_tol`]. Below a
+    /// pressed lower lip the mentolabial fold matches the small template
+    /// within 0.04 of the lip (lp_d18 frames 38–40, 183–200) and the lowest
+    /// peak took it. Not cut when frame 1's mouth is open (inner lips apart
+    /// by more than half both lips' thickness): the look is a shut lip's,
+    /// and a start inside an open mouth (st_aoc's automatic one, lower lip
+    /// 11 % IOD up on the inner edge) would be held there. Offline
+    /// (`bench/wide_lip.py`) 0.3 × 0.12 found the lip best on half A; the
+    /// split (`bench/tuning_split.py --inits /tmp/inits --copies
+    /// /tmp/pertall --grid '{"lower_wide": [0, 0.22, 0.3], "jaw_floor":
+    /// [0, 0.7, 0.8], "jaw_ratio": [2, 3, 4]}'`): A chose 0.22 (6.443 →
+    /// 6.407; off 6.452), B 0.3 (0.22: 5.956, 0.3: 5.949, off 6.030);
+    /// 0.22 has the lower sum.
+    pub lower_wide: f32,
+    /// The chin's look ([`crate::jaw`]) must match at least this for its
+    /// step to move the lower lip's search (0 = no chin): a jaw that
+    /// drops further in one frame than the lip's search reaches left the
+    /// lip on the tongue for 24 frames (lp_d10 frames 95–118 with
+    /// [`Params::lower_wide`] on). Same split: B chose 0.7 (off 6.156 →
+    /// 5.949; 0.8: 5.957), A ties 0 and 0.7 (6.407 both; 0.8 6.497). Under
+    /// 0.7 the chin of a turned head (lp_d3) or a wide-open mouth
+    /// (lp_d18) is followed onto the neck: 0.6 put lp_d18's mouth at 3.82 %.
+    pub jaw_floor: f32,
+    /// The lower lip is searched from once to this many times the chin's
+    /// step further: the lip moves more than the chin (dlib's references:
+    /// the chin's step is 0.27–0.67 of the lip's where the lip moves by
+    /// more than 0.05 IOD, `bench/wide_lip.py`). Same split: B chose 4
+    /// (3: 5.949 → 5.835; 2: 5.972), A flat (6.407 at 2, 3 and 4).
+    pub jaw_ratio: f32,
 }
 
 /// The map `(1 − w)·a + w·b`: each point goes to that blend of where the
@@ -491,6 +532,9 @@ impl Default for Params {
             lower_recover: true,
             cavity_corners: true,
             lip_hold: true,
+            lower_wide: 0.22,
+            jaw_floor: 0.7,
+            jaw_ratio: 4.0,
         }
     }
 }
@@ -592,6 +636,10 @@ struct DefaultState {
     local: Vec<Affine>,
     anchors: Vec<Anchor>,
     templates: Vec<Template>,
+    /// The lower lip's wide look ([`Params::lower_wide`]).
+    wide: Option<WideTemplate>,
+    /// The chin's outline ([`Params::jaw_floor`]).
+    jaw: Option<Jaw>,
     /// Key templates learned per tracked point ([`Params::bank`]), with the
     /// frame each last won, for least-recently-used replacement.
     bank: Vec<Vec<(Template, u64)>>,
@@ -927,6 +975,25 @@ impl DefaultState {
             local: vec![Affine::IDENTITY; TRACKED.len()],
             anchors,
             templates,
+            wide: (p.lower_wide > 0.0 && init[fcp(5)][1] - init[fcp(4)][1] <= 0.5 * lips)
+                .then(|| {
+                    let w = p.lower_wide * d;
+                    WideTemplate::cut(first, &Affine::IDENTITY, init[fcp(2)], [w, 0.4 * w])
+                })
+                .filter(|t| t.textured),
+            jaw: (p.jaw_floor > 0.0)
+                .then(|| {
+                    let opening = init[fcp(5)][1] - init[fcp(4)][1];
+                    Jaw::new(
+                        first,
+                        init[fcp(16)],
+                        opening,
+                        JAW_LOOK.map(|f| f * d),
+                        JAW_REACH * d,
+                        p.jaw_floor,
+                    )
+                })
+                .flatten(),
             bank: vec![Vec::new(); TRACKED.len()],
             frame_no: 0,
             u: TRACKED.iter().map(|&id| init[fcp(id)]).collect(),
@@ -1077,13 +1144,15 @@ impl DefaultState {
         frame: &Frame,
         k: usize,
         (c, neutral): ([f32; 2], [f32; 2]),
-        (min_y, max_y): (f32, f32),
+        (min_y, max_y, grow): (f32, f32, f32),
         t: &Template,
         sc: &mut Scratch,
-    ) -> ([f32; 2], f32, f32) {
+    ) -> Match {
         let ext = reach(&self.p, TRACKED[k]);
         let (rx, mut ry) =
             ((ext[0] * self.p.radius as f32) as usize, (ext[1] * self.p.radius as f32) as usize);
+        // `grow`: rows more each way (the jaw's span, [`Params::jaw_ratio`]).
+        ry = (ry + grow.max(0.0).round() as usize).min(MAX_RADIUS);
         let mut c = c;
         if TRACKED[k] == 2
             && self.p.close_reach > 0.0
@@ -1158,14 +1227,22 @@ impl DefaultState {
                 at = idx;
             }
         }
+        let mut wide = f32::NAN;
         if TRACKED[k] == 2 && best.2.is_finite() && self.p.lower_tol > 0.0 {
             // Inside an open mouth (teeth, tongue, the upper lip's inner
             // edge) lie lower-lip look-alikes; below the real lower lip is
-            // only the chin. Of the near-best local peaks, take the lowest.
+            // only the chin. Of the near-best local peaks, take the lowest —
+            // unless the wide look finds the lip among them: then the one
+            // it matches best (below the lip lie look-alikes too, the
+            // mentolabial fold and the chin's shading, which only a look
+            // wider than the lip's middle tells apart).
             let floor = best.2 - self.p.lower_tol;
+            let score =
+                |q: [f32; 2]| self.wide.as_ref().map_or(f32::NAN, |w| w.score(frame, &self.local[k], q));
+            let (mut lowest, mut widest) = ((best, at), (best, at, score(best.0)));
             for idx in nx..nx * (ny - 1) {
                 let (x, s) = (idx % nx, sc.scores[idx]);
-                if x == 0 || x + 1 == nx || pos(idx)[1] <= best.0[1] {
+                if x == 0 || x + 1 == nx || idx == at {
                     continue;
                 }
                 let peak = [
@@ -1181,17 +1258,47 @@ impl DefaultState {
                 .iter()
                 .all(|&j| sc.scores[j] <= s);
                 let cost = sc.costs[idx];
-                if peak && cost >= floor {
-                    best = (pos(idx), s, cost);
-                    at = idx;
+                if !peak || cost < floor {
+                    continue;
                 }
+                let here = (pos(idx), s, cost);
+                if here.0[1] > lowest.0.0[1] {
+                    lowest = (here, idx);
+                }
+                let w = score(here.0);
+                if w > widest.2 {
+                    widest = (here, idx, w);
+                }
+            }
+            if widest.2 >= self.p.fallback {
+                (best, at, wide) = widest;
+            } else {
+                (best, at) = lowest;
+                wide = score(best.0);
             }
         }
         if best.1.is_finite() {
             let o = peak_offset(&sc.scores, nx, ny, (at % nx) as isize - rx, (at / nx) as isize - ry);
             best.0 = [best.0[0] + o[0], best.0[1] + o[1]];
         }
-        best
+        (best.0, best.1, best.2, wide)
+    }
+
+    /// Of two matches of one point, the better: the higher cost, or for the
+    /// lower lip with its wide look ([`Params::lower_wide`]) the one that
+    /// look prefers when their costs are within [`Params::lower_tol`].
+    fn pick(&self, a: Match, b: Match) -> Match {
+        let close = a.3.is_finite()
+            && b.3.is_finite()
+            && a.3.max(b.3) >= self.p.fallback
+            && (a.2 - b.2).abs() <= self.p.lower_tol;
+        if close {
+            if b.3 > a.3 { b } else { a }
+        } else if b.2 > a.2 {
+            b
+        } else {
+            a
+        }
     }
 
     /// Keeps point `k`'s look at its accepted position this frame as a key
@@ -1360,6 +1467,11 @@ impl DefaultState {
             };
         }
         let mut conf = [head_conf; NUM_FCP];
+        // TRACKED[1] is the lower lip: the chin is seen through its map.
+        let jaw_step = match self.jaw.as_mut() {
+            Some(j) => j.step(frame, &self.local[1]),
+            None => 0.0,
+        };
         let lips0 = self.u[0][1] + self.u[1][1];
         let opening0 = self.u[1][1] - self.u[0][1];
         for (k, &id) in TRACKED.iter().enumerate() {
@@ -1393,23 +1505,35 @@ impl DefaultState {
             // The best match of one template: around the last position, and
             // around neutral too when the point is far from it.
             let look = |t: &Template, sc: &mut Scratch| {
-                let mut m = self.match_point(frame, k, (c, neutral), rows, t, sc);
+                let mut m = self.match_point(frame, k, (c, neutral), (rows.0, rows.1, 0.0), t, sc);
+                if id == 2 && jaw_step.abs() >= 1.0 {
+                    // The jaw moved: the lip moved with it, once to
+                    // `jaw_ratio` times as far; search that span too. (Under
+                    // a pixel the window above already covers it.)
+                    let r = self.p.jaw_ratio.max(1.0);
+                    // Rows from one step on (minus the usual reach) to r
+                    // steps on (plus it); where the window's largest size
+                    // cuts it, the near end is kept.
+                    let ry0 = reach(&self.p, 2)[1] * self.p.radius as f32;
+                    let (near, far) = (c[1] + jaw_step, c[1] + r * jaw_step);
+                    let half = (0.5 * (far - near).abs() + ry0).min(MAX_RADIUS as f32);
+                    let centre = [c[0], near + jaw_step.signum() * (half - ry0)];
+                    let mj =
+                        self.match_point(frame, k, (centre, neutral), (rows.0, rows.1, half - ry0), t, sc);
+                    m = self.pick(m, mj);
+                }
                 if id == 2
                     && self.p.lower_recover
                     && (m.1 < self.score_avg[k] - self.p.drop || m.1 < self.p.fallback || m.1.is_nan())
                 {
                     // TRACKED[0], the upper lip, is matched first.
                     let shut = [c[0], self.u[0][1] + self.lips];
-                    let m3 = self.match_point(frame, k, (shut, neutral), rows, t, sc);
-                    if m3.2 > m.2 {
-                        m = m3;
-                    }
+                    let m3 = self.match_point(frame, k, (shut, neutral), (rows.0, rows.1, 0.0), t, sc);
+                    m = self.pick(m, m3);
                 }
                 if far > self.p.reacquire {
-                    let m2 = self.match_point(frame, k, (neutral, neutral), rows, t, sc);
-                    if m2.2 > m.2 {
-                        return m2;
-                    }
+                    let m2 = self.match_point(frame, k, (neutral, neutral), (rows.0, rows.1, 0.0), t, sc);
+                    m = self.pick(m, m2);
                 }
                 m
             };

@@ -414,3 +414,28 @@ fn the_lower_lips_reported_x_goes_half_way_to_the_upper_lips() {
     let (half, _) = run(0.5);
     assert!((half - 0.5 * (own + upper)).abs() < 0.05, "reported {half} px, own {own}, upper {upper}");
 }
+
+#[test]
+fn a_jaw_that_drops_past_the_lips_reach_takes_the_lower_lip_with_it() {
+    // The jaw drops 20 px in one frame: further than the lower lip's own
+    // search reaches (2.5 × 6 px), within the chin's (0.15 IOD = 18 px here,
+    // and the chin is found again from there on the next frame). Params::
+    // jaw_floor follows the chin and searches the lip as far as the chin
+    // moved and up to jaw_ratio times that.
+    let (f, init) = sample();
+    let split = init[fcp(4)][1].round() as usize;
+    let run = |jaw_floor: f32| {
+        let p = sender::Params { jaw_floor, ..sender::Params::default() };
+        let mut t = Tracker::with_params(Method::Default, &f, &init, p);
+        let mut last = init;
+        for d in [0, 0, 20, 20, 20] {
+            last = t.track(&jaw_dropped(&f, split, d)).0;
+        }
+        last[fcp(2)][1] - init[fcp(2)][1]
+    };
+    let open = run(sender::Params::default().jaw_floor);
+    assert!((open - 20.0).abs() < 2.0, "lower lip {open} px below neutral, the jaw 20");
+    // Without the chin the lip stays behind: the test exercises the jaw.
+    let behind = run(0.0);
+    assert!((behind - 20.0).abs() > 5.0, "without the jaw the lower lip is {behind} px below neutral");
+}

@@ -1,0 +1,131 @@
+//! The jaw's motion, read off the chin's outline: how far the lower lip's
+//! search should move before it looks.
+//!
+//! A jaw that drops between two frames takes the lower lip further than its
+//! search window reaches (lp_d10 frames 94→96: 40 px against a 15 px reach),
+//! and inside the open mouth wait look-alikes (tongue, teeth) that hold the
+//! lost lip until the mouth shuts again. The chin moves with the jaw and has
+//! few look-alikes around it (skin above, the neck's shadow below), so it can
+//! be searched further: its step this frame is where the lip's search starts.
+//! A wider window on the lip itself was tried and lets a smile's lip go to the
+//! chin (bench/TRACKING.md).
+
+use crate::input::Frame;
+use crate::warp::Affine;
+use crate::wide::WideTemplate;
+
+/// The chin's look, (width, height) as fractions of the inter-ocular
+/// distance: the lower lip's wide look's size, whose offline choice it
+/// shares (`bench/wide_lip.py`: tracked this way, the chin stays within
+/// 1–2 % IOD of dlib's on five of the seven real clips).
+pub const JAW_LOOK: [f32; 2] = [0.3, 0.12];
+/// The chin's reach per frame, fraction of IOD: a jaw drops up to ~0.25 IOD
+/// between frames at 25 fps (lp_d10 frames 94→96: 0.26 over two).
+pub const JAW_REACH: f32 = 0.15;
+
+/// The chin's outline, tracked up and down one canonical column.
+#[derive(Debug, Clone)]
+pub struct Jaw {
+    look: WideTemplate,
+    /// Canonical x of the column searched (frame 1's chin).
+    x: f32,
+    /// Canonical y of the chin now.
+    y: f32,
+    /// Search reach up and down, canonical px.
+    reach: f32,
+    /// A match below this is nothing found.
+    floor: f32,
+    /// Highest canonical y the chin may take: frame 1's less frame 1's
+    /// mouth opening (a jaw shuts no further than shut).
+    top: f32,
+}
+
+impl Jaw {
+    /// Cuts frame 1's chin look at `chin` over `size` canonical px; `None`
+    /// where the chin is flat (nothing to follow). `reach` bounds the
+    /// chin's step per frame; matches under `floor` are not trusted.
+    pub fn new(
+        first: &Frame,
+        chin: [f32; 2],
+        opening: f32,
+        size: [f32; 2],
+        reach: f32,
+        floor: f32,
+    ) -> Option<Jaw> {
+        let look = WideTemplate::cut(first, &Affine::IDENTITY, chin, size);
+        let top = chin[1] - opening.max(0.0);
+        look.textured.then_some(Jaw { look, x: chin[0], y: chin[1], reach, floor, top })
+    }
+
+    /// Finds the chin in `frame` seen through `map` (canonical → frame) and
+    /// returns its canonical step down since the last frame: 0 when it is
+    /// not found (it then stays where it was).
+    pub fn step(&mut self, frame: &Frame, map: &Affine) -> f32 {
+        let n = self.reach.ceil() as i32;
+        let at = |dy: i32| self.look.score(frame, map, [self.x, self.y + dy as f32]);
+        // Every other row first, then the two rows beside the best.
+        let mut best = (f32::NEG_INFINITY, 0);
+        let lo = ((self.top - self.y).floor() as i32).clamp(-n, 0);
+        for dy in (lo..=n).step_by(2) {
+            let s = at(dy);
+            if s > best.0 {
+                best = (s, dy);
+            }
+        }
+        for dy in [best.1 - 1, best.1 + 1] {
+            if dy >= lo && dy <= n {
+                let s = at(dy);
+                if s > best.0 {
+                    best = (s, dy);
+                }
+            }
+        }
+        if best.0 < self.floor {
+            return 0.0;
+        }
+        let (up, down) = (at(best.1 - 1), at(best.1 + 1));
+        let o = crate::ncc::parabola(up, best.0, down);
+        let step = best.1 as f32 + o;
+        self.y += step;
+        step
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(chin: f32) -> Frame {
+        let (w, h) = (120, 140);
+        let data = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                // A rounded chin: bright face above a curved edge, the neck's shadow below.
+                let edge = chin - 0.01 * (x - 60.0).powi(2);
+                if y < edge { 190.0 } else { 80.0 }
+            })
+            .collect();
+        Frame::new(w, h, data).expect("frame")
+    }
+
+    #[test]
+    fn a_dropping_chin_is_followed_and_its_step_reported() {
+        let first = frame(90.0);
+        let mut jaw = Jaw::new(&first, [60.0, 90.0], 0.0, [40.0, 16.0], 20.0, 0.6).expect("textured");
+        let s1 = jaw.step(&frame(102.0), &Affine::IDENTITY);
+        assert!((s1 - 12.0).abs() < 0.7, "{s1}");
+        let s2 = jaw.step(&frame(95.0), &Affine::IDENTITY);
+        assert!((s2 + 7.0).abs() < 0.7, "{s2}");
+    }
+
+    #[test]
+    fn a_chin_out_of_reach_or_gone_reports_no_step() {
+        let first = frame(90.0);
+        let mut jaw = Jaw::new(&first, [60.0, 90.0], 0.0, [40.0, 16.0], 5.0, 0.6).expect("textured");
+        let flat = Frame::new(120, 140, vec![128.0; 120 * 140]).expect("frame");
+        assert_eq!(jaw.step(&flat, &Affine::IDENTITY), 0.0);
+        // Still at 90: the next real frame is found from there.
+        let s = jaw.step(&frame(93.0), &Affine::IDENTITY);
+        assert!((s - 3.0).abs() < 0.7, "{s}");
+    }
+}

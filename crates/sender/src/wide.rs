@@ -1,0 +1,130 @@
+//! A wide, coarse look at one point: frame 1's pixels over a rectangle several
+//! times the 11×11 template's width, sampled on a fixed grid, compared by
+//! ZNCC at a few candidate places.
+//!
+//! The 11×11 template sees a lip's outline as "darker above, brighter below",
+//! and so does the mentolabial fold under a pressed lower lip, the chin's
+//! shading, or an open mouth's inner edge: several peaks score alike. Across a
+//! third of the inter-ocular distance the lower lip is an arc with a lip band
+//! above it, which those look-alikes are not. Offline (`bench/wide_lip.py`),
+//! frame 1's lower-lip patch of that width found the lip anywhere in the
+//! opening's range on more frames than the 11×11 one on six of the seven real
+//! clips. It decides between the small template's near-best peaks; it does not
+//! search, so its cost is a few hundred samples per candidate.
+
+use crate::input::Frame;
+use crate::warp::Affine;
+
+/// Grid columns: fixed, so the cost does not grow with the face.
+const COLS: usize = 25;
+/// Grid rows.
+const ROWS: usize = 9;
+const N: usize = COLS * ROWS;
+
+/// Frame 1's look over a `size` rectangle around a point, zero-mean and unit
+/// energy on a [`COLS`] × [`ROWS`] grid.
+#[derive(Debug, Clone)]
+pub struct WideTemplate {
+    v: Vec<f32>,
+    /// Grid offsets from the centre, canonical px.
+    offs: Vec<[f32; 2]>,
+    /// False when the rectangle is flat: its scores mean nothing.
+    pub textured: bool,
+}
+
+/// Samples `frame` through `map` at `centre + offs`, zero-mean, and returns
+/// the values with their energy.
+fn sample(frame: &Frame, map: &Affine, centre: [f32; 2], offs: &[[f32; 2]], out: &mut [f32]) -> f32 {
+    for (o, d) in out.iter_mut().zip(offs) {
+        let q = map.apply([centre[0] + d[0], centre[1] + d[1]]);
+        *o = frame.bilinear(q[0], q[1]);
+    }
+    let mean = out.iter().sum::<f32>() / out.len() as f32;
+    out.iter_mut().for_each(|x| *x -= mean);
+    out.iter().map(|x| x * x).sum::<f32>().sqrt()
+}
+
+impl WideTemplate {
+    /// Cuts the look at canonical `centre` of `frame` seen through `map`,
+    /// over `size` (width, height) canonical px.
+    pub fn cut(frame: &Frame, map: &Affine, centre: [f32; 2], size: [f32; 2]) -> WideTemplate {
+        let step = [size[0] / (COLS - 1) as f32, size[1] / (ROWS - 1) as f32];
+        let offs: Vec<[f32; 2]> = (0..N)
+            .map(|i| {
+                let (c, r) = ((i % COLS) as f32, (i / COLS) as f32);
+                [(c - (COLS - 1) as f32 / 2.0) * step[0], (r - (ROWS - 1) as f32 / 2.0) * step[1]]
+            })
+            .collect();
+        let mut v = vec![0f32; N];
+        let e = sample(frame, map, centre, &offs, &mut v);
+        // The 11×11 template's flatness bound, per sample.
+        let textured = e > 0.5 * (N as f32).sqrt();
+        if e > 1e-6 {
+            v.iter_mut().for_each(|x| *x /= e);
+        }
+        WideTemplate { v, offs, textured }
+    }
+
+    /// ZNCC of the look at canonical `centre` of `frame` (through `map`)
+    /// with frame 1's; −1 where the window is flat.
+    pub fn score(&self, frame: &Frame, map: &Affine, centre: [f32; 2]) -> f32 {
+        let mut w = [0f32; N];
+        let e = sample(frame, map, centre, &self.offs, &mut w);
+        if e <= 1e-6 {
+            return -1.0;
+        }
+        w.iter().zip(&self.v).map(|(a, b)| a * b).sum::<f32>() / e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(f: impl Fn(f32, f32) -> f32) -> Frame {
+        let (w, h) = (120, 100);
+        let data = (0..w * h).map(|i| f((i % w) as f32, (i / w) as f32)).collect();
+        Frame::new(w, h, data).expect("frame")
+    }
+
+    /// A lip-like arc: a dark band whose lower edge bows down in the middle.
+    fn arc(x: f32, y: f32, drop: f32) -> f32 {
+        let edge = 50.0 + drop - 0.004 * (x - 60.0).powi(2);
+        if y < edge && y > edge - 8.0 { 60.0 } else { 180.0 }
+    }
+
+    #[test]
+    fn the_look_scores_one_where_it_was_cut_and_follows_a_shift() {
+        let f1 = frame(|x, y| arc(x, y, 0.0));
+        let t = WideTemplate::cut(&f1, &Affine::IDENTITY, [60.0, 50.0], [40.0, 16.0]);
+        assert!(t.textured);
+        assert!((t.score(&f1, &Affine::IDENTITY, [60.0, 50.0]) - 1.0).abs() < 1e-4);
+        let f2 = frame(|x, y| arc(x, y, 7.0));
+        let at = |y: f32| t.score(&f2, &Affine::IDENTITY, [60.0, y]);
+        assert!(at(57.0) > 0.99, "{}", at(57.0));
+        assert!(at(57.0) > at(50.0) + 0.3);
+    }
+
+    #[test]
+    fn a_straight_edge_scores_below_the_arc_it_is_not() {
+        // The 11×11 window at the arc's bottom sees a near-straight edge; the
+        // wide look sees the bow and prefers the arc over a straight crease.
+        let f1 = frame(|x, y| arc(x, y, 0.0));
+        let t = WideTemplate::cut(&f1, &Affine::IDENTITY, [60.0, 50.0], [60.0, 16.0]);
+        let f2 = frame(|x, y| {
+            let crease = if (y - 80.0).abs() < 3.0 { 70.0 } else { 180.0 };
+            arc(x, y, 0.0).min(crease)
+        });
+        let lip = t.score(&f2, &Affine::IDENTITY, [60.0, 50.0]);
+        let fold = t.score(&f2, &Affine::IDENTITY, [60.0, 83.0]);
+        assert!(lip > fold + 0.3, "lip {lip} fold {fold}");
+    }
+
+    #[test]
+    fn a_flat_window_is_not_textured_and_scores_minus_one() {
+        let f = frame(|_, _| 100.0);
+        let t = WideTemplate::cut(&f, &Affine::IDENTITY, [60.0, 50.0], [40.0, 16.0]);
+        assert!(!t.textured);
+        assert_eq!(t.score(&f, &Affine::IDENTITY, [60.0, 50.0]), -1.0);
+    }
+}
