@@ -64,7 +64,11 @@ def lip_hits(imgs, ref, d, wf, hf):
 
 def chin_track(imgs, ref, d, wf=0.3, hf=0.12):
     w, h = 2 * int(wf * d / 2) + 1, 2 * int(hf * d / 2) + 1
-    cx, cy = (int(round(v)) for v in ref[0][15])
+    # A chin near the frame's edge: the border repeated, as the tracker's
+    # clamped sampling does.
+    pad = int(0.5 * d)
+    imgs = [cv2.copyMakeBorder(i, pad, pad, pad, pad, cv2.BORDER_REPLICATE) for i in imgs]
+    cx, cy = (int(round(v)) + pad for v in ref[0][15])
     t = cut(imgs[0], cx, cy, w, h)
     err, steps, lip = [], [], []
     ry, rx = int(0.15 * d), int(0.05 * d)
@@ -76,7 +80,7 @@ def chin_track(imgs, ref, d, wf=0.3, hf=0.12):
         iy, ix = np.unravel_index(np.argmax(r), r.shape)
         ny, nx = cy - ry + iy, cx - rx + ix
         if ref[f] is not None and ref[f - 1] is not None:
-            err.append(abs(ny - ref[f][15][1]) / d * 100)
+            err.append(abs(ny - pad - ref[f][15][1]) / d * 100)
             steps.append(ny - cy)
             lip.append(ref[f][1][1] - ref[f - 1][1][1])
         cx, cy = nx, ny

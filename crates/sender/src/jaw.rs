@@ -35,6 +35,8 @@ pub struct Jaw {
     reach: f32,
     /// A match below this is nothing found.
     floor: f32,
+    /// Whether the last [`Jaw::step`] found the chin.
+    found: bool,
     /// Highest canonical y the chin may take: frame 1's less frame 1's
     /// mouth opening (a jaw shuts no further than shut).
     top: f32,
@@ -54,7 +56,13 @@ impl Jaw {
     ) -> Option<Jaw> {
         let look = WideTemplate::cut(first, &Affine::IDENTITY, chin, size);
         let top = chin[1] - opening.max(0.0);
-        look.textured.then_some(Jaw { look, x: chin[0], y: chin[1], reach, floor, top })
+        look.textured.then_some(Jaw { look, x: chin[0], y: chin[1], reach, floor, found: false, top })
+    }
+
+    /// The chin's canonical y this frame; `None` when the last
+    /// [`Jaw::step`] did not find it.
+    pub fn y(&self) -> Option<f32> {
+        self.found.then_some(self.y)
     }
 
     /// Finds the chin in `frame` seen through `map` (canonical → frame) and
@@ -63,16 +71,18 @@ impl Jaw {
     pub fn step(&mut self, frame: &Frame, map: &Affine) -> f32 {
         let n = self.reach.ceil() as i32;
         let at = |dy: i32| self.look.score(frame, map, [self.x, self.y + dy as f32]);
-        // Every other row first, then the two rows beside the best.
-        let mut best = (f32::NEG_INFINITY, 0);
+        // Every other row on a quarter of the grid first, then the full
+        // grid at the best and the two rows beside it.
         let lo = ((self.top - self.y).floor() as i32).clamp(-n, 0);
+        let mut first = (f32::NEG_INFINITY, 0);
         for dy in (lo..=n).step_by(2) {
-            let s = at(dy);
-            if s > best.0 {
-                best = (s, dy);
+            let s = self.look.score_coarse(frame, map, [self.x, self.y + dy as f32]);
+            if s > first.0 {
+                first = (s, dy);
             }
         }
-        for dy in [best.1 - 1, best.1 + 1] {
+        let mut best = (at(first.1), first.1);
+        for dy in [first.1 - 1, first.1 + 1] {
             if dy >= lo && dy <= n {
                 let s = at(dy);
                 if s > best.0 {
@@ -80,7 +90,8 @@ impl Jaw {
                 }
             }
         }
-        if best.0 < self.floor {
+        self.found = best.0 >= self.floor;
+        if !self.found {
             return 0.0;
         }
         let (up, down) = (at(best.1 - 1), at(best.1 + 1));

@@ -428,14 +428,19 @@ pub struct Params {
     /// /tmp/pertall --grid '{"lower_wide": [0, 0.22, 0.3], "jaw_floor":
     /// [0, 0.7, 0.8], "jaw_ratio": [2, 3, 4]}'`): A chose 0.22 (6.443 →
     /// 6.407; off 6.452), B 0.3 (0.22: 5.956, 0.3: 5.949, off 6.030);
-    /// 0.22 has the lower sum.
+    /// 0.22 has the lower sum. With [`Params::chin_gap`] in the grid
+    /// (see there) both halves chose 0.22 over off (A 6.452 → 6.429, B
+    /// 5.937 → 5.858).
     pub lower_wide: f32,
     /// The chin's look ([`crate::jaw`]) must match at least this for its
     /// step to move the lower lip's search (0 = no chin): a jaw that
     /// drops further in one frame than the lip's search reaches left the
     /// lip on the tongue for 24 frames (lp_d10 frames 95–118 with
     /// [`Params::lower_wide`] on). Same split: B chose 0.7 (off 6.156 →
-    /// 5.949; 0.8: 5.957), A ties 0 and 0.7 (6.407 both; 0.8 6.497). Under
+    /// 5.949; 0.8: 5.957), A ties 0 and 0.7 (6.407 both; 0.8 6.497). In
+    /// the final split (see [`Params::chin_gap`]) the halves disagree: B
+    /// chose 0.7 (off 6.184 → 5.858), A off (0.7 6.429 → 6.407); on has
+    /// the lower sum over both (12.287 against 12.591), so it is on. Under
     /// 0.7 the chin of a turned head (lp_d3) or a wide-open mouth
     /// (lp_d18) is followed onto the neck: 0.6 put lp_d18's mouth at 3.82 %.
     pub jaw_floor: f32,
@@ -443,8 +448,19 @@ pub struct Params {
     /// step further: the lip moves more than the chin (dlib's references:
     /// the chin's step is 0.27–0.67 of the lip's where the lip moves by
     /// more than 0.05 IOD, `bench/wide_lip.py`). Same split: B chose 4
-    /// (3: 5.949 → 5.835; 2: 5.972), A flat (6.407 at 2, 3 and 4).
+    /// (3: 5.949 → 5.835; 2: 5.972), A flat (6.407 at 2, 3 and 4); in the
+    /// final one B again (3: 5.961 → 5.858).
     pub jaw_ratio: f32,
+    /// The lower lip stays above the chin found this frame by this share of
+    /// frame 1's lip-to-chin distance (0 = no bound; frames where the chin
+    /// is not found are not bounded). With the jaw's far window the wide
+    /// look took a pouting lip onto the chin's bottom edge, whose arc it
+    /// resembles (lp_d9 from its automatic start, frames 218–299: 3.06 →
+    /// 4.00 %). Split (`--grid '{"chin_gap": [0, 0.5], "lower_wide": [0,
+    /// 0.22], "jaw_floor": [0, 0.7], "jaw_ratio": [3, 4]}'`, with
+    /// `--inits` and `--copies`): both halves chose 0.5 (A 6.430 → 6.429,
+    /// B 6.174 → 5.858).
+    pub chin_gap: f32,
 }
 
 /// The map `(1 − w)·a + w·b`: each point goes to that blend of where the
@@ -535,6 +551,7 @@ impl Default for Params {
             lower_wide: 0.22,
             jaw_floor: 0.7,
             jaw_ratio: 4.0,
+            chin_gap: 0.5,
         }
     }
 }
@@ -1472,6 +1489,14 @@ impl DefaultState {
             Some(j) => j.step(frame, &self.local[1]),
             None => 0.0,
         };
+        // The lower lip stays above the chin found this frame by a share of
+        // frame 1's lip-to-chin distance ([`Params::chin_gap`]).
+        let chin_floor = match self.jaw.as_ref().and_then(Jaw::y) {
+            Some(y) if self.p.chin_gap > 0.0 => {
+                y - self.p.chin_gap * (self.init[fcp(16)][1] - self.init[fcp(2)][1])
+            }
+            _ => f32::INFINITY,
+        };
         let lips0 = self.u[0][1] + self.u[1][1];
         let opening0 = self.u[1][1] - self.u[0][1];
         for (k, &id) in TRACKED.iter().enumerate() {
@@ -1491,7 +1516,7 @@ impl DefaultState {
             let (min_y, max_y) = match id {
                 2 => (
                     self.u[0][1] + self.lip_gap.max(opening0 - self.close_step),
-                    self.u[0][1] + opening0 + self.open_step,
+                    (self.u[0][1] + opening0 + self.open_step).min(chin_floor),
                 ),
                 7 | 25 => (neutral[1] - self.lid_up, neutral[1] + self.lid_down),
                 // An upper lid is never below its lower lid (TRACKED lists

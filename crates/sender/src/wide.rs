@@ -28,6 +28,10 @@ pub struct WideTemplate {
     v: Vec<f32>,
     /// Grid offsets from the centre, canonical px.
     offs: Vec<[f32; 2]>,
+    /// Every other column and row of the grid, normalised on its own: a
+    /// quarter of the samples for a search's first pass ([`WideTemplate::score_coarse`]).
+    coarse_v: Vec<f32>,
+    coarse_offs: Vec<[f32; 2]>,
     /// False when the rectangle is flat: its scores mean nothing.
     pub textured: bool,
 }
@@ -35,9 +39,10 @@ pub struct WideTemplate {
 /// Samples `frame` through `map` at `centre + offs`, zero-mean, and returns
 /// the values with their energy.
 fn sample(frame: &Frame, map: &Affine, centre: [f32; 2], offs: &[[f32; 2]], out: &mut [f32]) -> f32 {
+    let c = map.apply(centre);
     for (o, d) in out.iter_mut().zip(offs) {
-        let q = map.apply([centre[0] + d[0], centre[1] + d[1]]);
-        *o = frame.bilinear(q[0], q[1]);
+        let q = map.apply_vec(*d);
+        *o = frame.bilinear(c[0] + q[0], c[1] + q[1]);
     }
     let mean = out.iter().sum::<f32>() / out.len() as f32;
     out.iter_mut().for_each(|x| *x -= mean);
@@ -62,7 +67,29 @@ impl WideTemplate {
         if e > 1e-6 {
             v.iter_mut().for_each(|x| *x /= e);
         }
-        WideTemplate { v, offs, textured }
+        let coarse_offs: Vec<[f32; 2]> = offs
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| (i % COLS) % 2 == 0 && (i / COLS) % 2 == 0)
+            .map(|(_, o)| *o)
+            .collect();
+        let mut coarse_v = vec![0f32; coarse_offs.len()];
+        let ec = sample(frame, map, centre, &coarse_offs, &mut coarse_v);
+        if ec > 1e-6 {
+            coarse_v.iter_mut().for_each(|x| *x /= ec);
+        }
+        WideTemplate { v, offs, coarse_v, coarse_offs, textured }
+    }
+
+    /// As [`WideTemplate::score`] on every other column and row only.
+    pub fn score_coarse(&self, frame: &Frame, map: &Affine, centre: [f32; 2]) -> f32 {
+        let mut w = [0f32; N];
+        let w = &mut w[..self.coarse_offs.len()];
+        let e = sample(frame, map, centre, &self.coarse_offs, w);
+        if e <= 1e-6 {
+            return -1.0;
+        }
+        w.iter().zip(&self.coarse_v).map(|(a, b)| a * b).sum::<f32>() / e
     }
 
     /// ZNCC of the look at canonical `centre` of `frame` (through `map`)
