@@ -70,7 +70,7 @@ impl WideTemplate {
         let coarse_offs: Vec<[f32; 2]> = offs
             .iter()
             .enumerate()
-            .filter(|(i, _)| (i % COLS) % 2 == 0 && (i / COLS) % 2 == 0)
+            .filter(|(i, _)| (i % COLS).is_multiple_of(2) && (i / COLS).is_multiple_of(2))
             .map(|(_, o)| *o)
             .collect();
         let mut coarse_v = vec![0f32; coarse_offs.len()];
