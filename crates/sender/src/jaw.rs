@@ -27,6 +27,8 @@ pub const JAW_REACH: f32 = 0.15;
 #[derive(Debug, Clone)]
 pub struct Jaw {
     look: WideTemplate,
+    /// The look's size, canonical px.
+    size: [f32; 2],
     /// Canonical x of the column searched (frame 1's chin).
     x: f32,
     /// Canonical y of the chin now.
@@ -56,13 +58,20 @@ impl Jaw {
     ) -> Option<Jaw> {
         let look = WideTemplate::cut(first, &Affine::IDENTITY, chin, size);
         let top = chin[1] - opening.max(0.0);
-        look.textured.then_some(Jaw { look, x: chin[0], y: chin[1], reach, floor, found: false, top })
+        look.textured.then_some(Jaw { look, size, x: chin[0], y: chin[1], reach, floor, found: false, top })
     }
 
     /// The chin's canonical y this frame; `None` when the last
     /// [`Jaw::step`] did not find it.
     pub fn y(&self) -> Option<f32> {
         self.found.then_some(self.y)
+    }
+
+    /// The canonical corners of what the next [`Jaw::step`] reads: the
+    /// caller brings it into cache with the rest of the face.
+    pub fn reads(&self) -> [[f32; 2]; 2] {
+        let (hw, hh) = (0.5 * self.size[0], 0.5 * self.size[1] + self.reach + 1.0);
+        [[self.x - hw, self.y - hh], [self.x + hw, self.y + hh]]
     }
 
     /// Finds the chin in `frame` seen through `map` (canonical → frame) and

@@ -439,8 +439,9 @@ pub struct Params {
     /// [`Params::lower_wide`] on). Same split: B chose 0.7 (off 6.156 →
     /// 5.949; 0.8: 5.957), A ties 0 and 0.7 (6.407 both; 0.8 6.497). In
     /// the final split (see [`Params::chin_gap`]) the halves disagree: B
-    /// chose 0.7 (off 6.184 → 5.858), A off (0.7 6.429 → 6.407); on has
-    /// the lower sum over both (12.287 against 12.591), so it is on. Under
+    /// chose 0.7 (off 6.184 → 5.858), A off (0.7 6.429 → 6.407; 6.411
+    /// once the chin's search took a quarter grid first); on has the
+    /// lower sum over both (12.269 against 12.591), so it is on. Under
     /// 0.7 the chin of a turned head (lp_d3) or a wide-open mouth
     /// (lp_d18) is followed onto the neck: 0.6 put lp_d18's mouth at 3.82 %.
     pub jaw_floor: f32,
@@ -1453,7 +1454,9 @@ impl DefaultState {
     fn warm_cache(&self, frame: &Frame) {
         let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
         let tracked = self.u.iter().zip(TRACKED).map(|(&p, id)| (p, self.depth[fcp(id)]));
-        for (p, z) in self.anchors.iter().map(|a| (a.at, a.z)).chain(tracked) {
+        // The chin's search reads below the lower lip's.
+        let chin = self.jaw.iter().flat_map(|j| j.reads()).map(|p| (p, self.depth[fcp(16)]));
+        for (p, z) in self.anchors.iter().map(|a| (a.at, a.z)).chain(tracked).chain(chin) {
             let q = self.head.apply(p, z);
             for i in 0..2 {
                 lo[i] = lo[i].min(q[i]);
