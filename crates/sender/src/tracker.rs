@@ -439,9 +439,10 @@ pub struct Params {
     /// [`Params::lower_wide`] on). Same split: B chose 0.7 (off 6.156 →
     /// 5.949; 0.8: 5.957), A ties 0 and 0.7 (6.407 both; 0.8 6.497). In
     /// the final split (see [`Params::chin_gap`]) the halves disagree: B
-    /// chose 0.7 (off 6.184 → 5.858), A off (0.7 6.429 → 6.407; 6.411
-    /// once the chin's search took a quarter grid first); on has the
-    /// lower sum over both (12.269 against 12.591), so it is on. Under
+    /// chose 0.7 (off 6.184 → 5.858), A off (0.7 6.429 → 6.407); with the
+    /// final code (the chin's quarter-grid first pass, the second search
+    /// only where the span leaves the usual window) A 6.413, B 5.916: on
+    /// has the lower sum over both (12.329 against 12.591), so it is on. Under
     /// 0.7 the chin of a turned head (lp_d3) or a wide-open mouth
     /// (lp_d18) is followed onto the neck: 0.6 put lp_d18's mouth at 3.82 %.
     pub jaw_floor: f32,
@@ -1534,15 +1535,16 @@ impl DefaultState {
             // around neutral too when the point is far from it.
             let look = |t: &Template, sc: &mut Scratch| {
                 let mut m = self.match_point(frame, k, (c, neutral), (rows.0, rows.1, 0.0), t, sc);
-                if id == 2 && jaw_step.abs() >= 1.0 {
+                let r = self.p.jaw_ratio.max(1.0);
+                let ry0 = reach(&self.p, 2)[1] * self.p.radius as f32;
+                if id == 2 && r * jaw_step.abs() > ry0 {
                     // The jaw moved: the lip moved with it, once to
-                    // `jaw_ratio` times as far; search that span too. (Under
-                    // a pixel the window above already covers it.)
-                    let r = self.p.jaw_ratio.max(1.0);
+                    // `jaw_ratio` times as far. Search that span too where
+                    // it leaves the usual window (inside it, the window
+                    // above has already looked).
                     // Rows from one step on (minus the usual reach) to r
                     // steps on (plus it); where the window's largest size
                     // cuts it, the near end is kept.
-                    let ry0 = reach(&self.p, 2)[1] * self.p.radius as f32;
                     let (near, far) = (c[1] + jaw_step, c[1] + r * jaw_step);
                     let half = (0.5 * (far - near).abs() + ry0).min(MAX_RADIUS as f32);
                     let centre = [c[0], near + jaw_step.signum() * (half - ry0)];
