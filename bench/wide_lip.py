@@ -18,10 +18,12 @@ landmarks alone (no tracker involved):
 
     python3 bench/wide_lip.py [--data ../shared/data] [--clips lp_d10,st_aoc]
 
-The sizes were chosen on tuning half A of bench/tuning_split.py (st_aoc,
-lp_d13, lp_d18, lp_d3): 0.3 x 0.12 had the highest mean hit rate there
-(90 %, against 66 % for 0.08 x 0.08); on half B (lp_d10, lp_d14, lp_d9) the
-best sizes were 0.22-0.3 wide.
+Sizes looked at on tuning half A of bench/tuning_split.py (st_aoc, lp_d13,
+lp_d18, lp_d3): 0.3 x 0.12 had the highest mean hit rate there (90 %,
+against 64 % for 0.08 x 0.08); on half B (lp_d10, lp_d14, lp_d9) the best
+were 0.3 x 0.08 (84 %) and 0.4 x 0.12 (83 %), 0.3 x 0.12 82 %. The
+tracker's width (Params::lower_wide 0.22, height 0.4 of it) was then chosen
+by the split itself; the chin keeps 0.3 x 0.12 (sender::jaw::JAW_LOOK).
 """
 
 import argparse

@@ -2,25 +2,29 @@
 //! search should move before it looks.
 //!
 //! A jaw that drops between two frames takes the lower lip further than its
-//! search window reaches (lp_d10 frames 94→96: 40 px against a 15 px reach),
-//! and inside the open mouth wait look-alikes (tongue, teeth) that hold the
-//! lost lip until the mouth shuts again. The chin moves with the jaw and has
-//! few look-alikes around it (skin above, the neck's shadow below), so it can
-//! be searched further: its step this frame is where the lip's search starts.
-//! A wider window on the lip itself was tried and lets a smile's lip go to the
-//! chin (bench/TRACKING.md).
+//! search window reaches (lp_d10 frames 94→96: dlib's lip 26 px in two
+//! frames against a 15 px reach), and inside the open mouth wait look-alikes
+//! (tongue, teeth) that hold the lost lip until the mouth shuts again. The
+//! chin moves with the jaw and has few look-alikes around it (skin above,
+//! the neck's shadow below), so it can be searched further; the tracker
+//! searches the lip a second time over the span the chin's step implies
+//! ([`crate::tracker::Params::jaw_ratio`]). A wider window on the lip itself
+//! was tried and lets a smile's lip go to the chin (bench/TRACKING.md).
 
 use crate::input::Frame;
 use crate::warp::Affine;
 use crate::wide::WideTemplate;
 
 /// The chin's look, (width, height) as fractions of the inter-ocular
-/// distance: the lower lip's wide look's size, whose offline choice it
-/// shares (`bench/wide_lip.py`: tracked this way, the chin stays within
-/// 1–2 % IOD of dlib's on five of the seven real clips).
+/// distance: the size the offline lip test chose on tuning half A
+/// (`bench/wide_lip.py`; tracked with it from dlib's frame-1 chin, no head
+/// map, the chin stays 1.0–2.1 % IOD from dlib's on five of the seven real
+/// clips, lp_d18 4.6, lp_d3 lost in its 40° turn). Not varied since.
 pub const JAW_LOOK: [f32; 2] = [0.3, 0.12];
-/// The chin's reach per frame, fraction of IOD: a jaw drops up to ~0.25 IOD
-/// between frames at 25 fps (lp_d10 frames 94→96: 0.26 over two).
+/// The chin's reach per frame, fraction of IOD: set once and not varied,
+/// above the chin's steps on the real clips (dlib's chin against its nose
+/// tip, 99th percentile 0.04–0.10 IOD a frame on six of them, lp_d10's
+/// largest 0.14; lp_d18's 0.34 are dlib's own jumps).
 pub const JAW_REACH: f32 = 0.15;
 
 /// The chin's outline, tracked up and down one canonical column.
@@ -67,7 +71,8 @@ impl Jaw {
         self.found.then_some(self.y)
     }
 
-    /// The canonical corners of what the next [`Jaw::step`] reads: the
+    /// The canonical corners of what the next [`Jaw::step`] reads (its
+    /// reach, a row more for the parabola, and the look's size): the
     /// caller brings it into cache with the rest of the face.
     pub fn reads(&self) -> [[f32; 2]; 2] {
         let (hw, hh) = (0.5 * self.size[0], 0.5 * self.size[1] + self.reach + 1.0);
@@ -79,9 +84,9 @@ impl Jaw {
     /// not found (it then stays where it was).
     pub fn step(&mut self, frame: &Frame, map: &Affine) -> f32 {
         let n = self.reach.ceil() as i32;
-        let at = |dy: i32| self.look.score(frame, map, [self.x, self.y + dy as f32]);
         // Every other row on a quarter of the grid first, then the full
-        // grid at the best and the two rows beside it.
+        // grid at the best and the two rows beside it, and beside those for
+        // the parabola: five full-grid rows at most, each scored once.
         let lo = ((self.top - self.y).floor() as i32).clamp(-n, 0);
         let mut first = (f32::NEG_INFINITY, 0);
         for dy in (lo..=n).step_by(2) {
@@ -90,6 +95,14 @@ impl Jaw {
                 first = (s, dy);
             }
         }
+        let mut full = [f32::NAN; 5];
+        let mut at = |dy: i32| {
+            let slot = &mut full[(dy - first.1 + 2) as usize];
+            if slot.is_nan() {
+                *slot = self.look.score(frame, map, [self.x, self.y + dy as f32]);
+            }
+            *slot
+        };
         let mut best = (at(first.1), first.1);
         for dy in [first.1 - 1, first.1 + 1] {
             if dy >= lo && dy <= n {

@@ -26,10 +26,14 @@
 //!   (`corner_spread_in`: smiles widen a lot, openings narrow a little);
 //! * the lower lip stays below the upper lip by part of the lips' thickness,
 //!   the mouth closes by at most `close_step` per frame, and of the near-best
-//!   local peaks the lowest wins (`lower_tol`): teeth, tongue and the upper
-//!   lip's inner edge inside an open mouth look like the lower lip, the chin
-//!   below it does not; a lower lip at or above neutral also searches up to
-//!   the upper lip (`close_reach`: clips that start with the mouth open);
+//!   local peaks the lowest wins (`lower_tol`: teeth, tongue and the upper
+//!   lip's inner edge inside an open mouth look like the lower lip) unless
+//!   a wide look at frame 1's lip finds it among them (`lower_wide`: the
+//!   mentolabial fold and the chin's shading below look like it too); a
+//!   lower lip at or above neutral also searches up to the upper lip
+//!   (`close_reach`: clips that start with the mouth open); the chin's step
+//!   (`jaw_floor`, `jaw_ratio`) widens the lip's search after a fast jaw
+//!   drop, and the lip stays above the chin (`chin_gap`);
 //! * lower lids drop at most `lid_down` below and rise at most `lid_up`
 //!   above neutral (a closed lid's lash line, a gazing eye's iris rim), an
 //!   upper lid stays above its lower lid (`lid_order`), and the outer brows search
@@ -1258,7 +1262,8 @@ impl DefaultState {
             let floor = best.2 - self.p.lower_tol;
             let score =
                 |q: [f32; 2]| self.wide.as_ref().map_or(f32::NAN, |w| w.score(frame, &self.local[k], q));
-            let (mut lowest, mut widest) = ((best, at), (best, at, score(best.0)));
+            let first = (best, at, score(best.0));
+            let (mut lowest, mut widest) = ((best, at), first);
             for idx in nx..nx * (ny - 1) {
                 let (x, s) = (idx % nx, sc.scores[idx]);
                 if x == 0 || x + 1 == nx || idx == at {
@@ -1293,7 +1298,7 @@ impl DefaultState {
                 (best, at, wide) = widest;
             } else {
                 (best, at) = lowest;
-                wide = score(best.0);
+                wide = if at == first.1 { first.2 } else { score(best.0) };
             }
         }
         if best.1.is_finite() {
@@ -1501,6 +1506,8 @@ impl DefaultState {
             }
             _ => f32::INFINITY,
         };
+        // The lower lip's usual search reach (rows each way).
+        let lower_ry = reach(&self.p, 2)[1] * self.p.radius as f32;
         let lips0 = self.u[0][1] + self.u[1][1];
         let opening0 = self.u[1][1] - self.u[0][1];
         for (k, &id) in TRACKED.iter().enumerate() {
@@ -1535,16 +1542,14 @@ impl DefaultState {
             // around neutral too when the point is far from it.
             let look = |t: &Template, sc: &mut Scratch| {
                 let mut m = self.match_point(frame, k, (c, neutral), (rows.0, rows.1, 0.0), t, sc);
-                let r = self.p.jaw_ratio.max(1.0);
-                let ry0 = reach(&self.p, 2)[1] * self.p.radius as f32;
+                let (r, ry0) = (self.p.jaw_ratio.max(1.0), lower_ry);
                 if id == 2 && r * jaw_step.abs() > ry0 {
                     // The jaw moved: the lip moved with it, once to
                     // `jaw_ratio` times as far. Search that span too where
                     // it leaves the usual window (inside it, the window
-                    // above has already looked).
-                    // Rows from one step on (minus the usual reach) to r
-                    // steps on (plus it); where the window's largest size
-                    // cuts it, the near end is kept.
+                    // above has already looked): rows from one step on
+                    // (less the usual reach) to r steps on (plus it), the
+                    // far end cut first where the largest window ends.
                     let (near, far) = (c[1] + jaw_step, c[1] + r * jaw_step);
                     let half = (0.5 * (far - near).abs() + ry0).min(MAX_RADIUS as f32);
                     let centre = [c[0], near + jaw_step.signum() * (half - ry0)];

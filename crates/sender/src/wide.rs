@@ -5,12 +5,14 @@
 //! The 11×11 template sees a lip's outline as "darker above, brighter below",
 //! and so does the mentolabial fold under a pressed lower lip, the chin's
 //! shading, or an open mouth's inner edge: several peaks score alike. Across a
-//! third of the inter-ocular distance the lower lip is an arc with a lip band
-//! above it, which those look-alikes are not. Offline (`bench/wide_lip.py`),
-//! frame 1's lower-lip patch of that width found the lip anywhere in the
-//! opening's range on more frames than the 11×11 one on six of the seven real
-//! clips. It decides between the small template's near-best peaks; it does not
-//! search, so its cost is a few hundred samples per candidate.
+//! quarter to a third of the inter-ocular distance the lower lip is an arc
+//! with a lip band above it, which those look-alikes are not. Offline
+//! (`bench/wide_lip.py`), frame 1's lower-lip patch 0.22 IOD wide found the
+//! lip anywhere in the opening's range on more frames than the 11×11 one on
+//! all seven real clips (0.3 wide: six of seven, not lp_d9's broad smile).
+//! It decides between the small template's near-best peaks; it does not
+//! search, so its cost is a few hundred samples per candidate. The grid's
+//! 25 × 9 samples are a density, not tuned.
 
 use crate::input::Frame;
 use crate::warp::Affine;
