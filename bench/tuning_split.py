@@ -30,9 +30,10 @@ chosen only if it also survives a misplaced start, as a user's call has.
     python3 bench/tuning_split.py --inits /tmp/inits --copies /tmp/perturbed --grid '{"close_step": [0.25, 0.35, 0.5]}'
 
 With --copies DIR (bench/perturb.py's output) each clip's re-encoded and
-mirrored copies (and resized ones, `perturb.py --scale`) are scored with it, in its half and in its kind's mean:
-the objective then averages over three looks at each face, so a value
-that won on one lucky peak choice of one clip counts for less.
+mirrored copies (and resized ones, `perturb.py --scale`) are scored with
+it, in its half and in its kind's mean: the objective then averages over
+three to five looks at each face, so a value that won on one lucky peak
+choice of one clip counts for less.
 """
 
 import argparse
