@@ -89,6 +89,41 @@ impl Frame {
         }
     }
 
+    /// Asks the CPU to bring the pixels of the rectangle `centre ± half`
+    /// (frame px, clamped to the frame) into cache, one hint per 64-byte
+    /// line, without waiting for them: the tracker names the next windows
+    /// it will search while it computes on the current one. Only a hint:
+    /// it reads nothing and changes nothing.
+    pub fn prefetch(&self, centre: [f32; 2], half: [f32; 2]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let clamp = |v: f32, n: usize| (v.max(0.0) as usize).min(n);
+            let (x0, x1) =
+                (clamp(centre[0] - half[0], self.width), clamp(centre[0] + half[0] + 2.0, self.width));
+            let (y0, y1) =
+                (clamp(centre[1] - half[1], self.height), clamp(centre[1] + half[1] + 2.0, self.height));
+            if x0 >= x1 {
+                return;
+            }
+            for y in y0..y1 {
+                let row = &self.data[y * self.width + x0..y * self.width + x1];
+                // Every 64-byte line the row touches, from the one its first float is in.
+                let p = row.as_ptr().cast::<i8>();
+                let skew = p as usize % 64;
+                for line in 0..(skew + 4 * row.len()).div_ceil(64) {
+                    // SAFETY: a prefetch is a hint and never faults; the
+                    // address is only computed (wrapping), not dereferenced.
+                    unsafe {
+                        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+                        _mm_prefetch::<_MM_HINT_T0>(p.wrapping_sub(skew).wrapping_add(64 * line));
+                    }
+                }
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (centre, half);
+    }
+
     /// Bilinear sample at sub-pixel coordinates (border clamped): the tracker
     /// keeps positions in floats and cuts templates at sub-pixel offsets.
     #[inline]
@@ -493,6 +528,20 @@ mod tests {
             v.extend((0..bytes).map(|i| ((i + k) % 251) as u8));
         }
         v
+    }
+
+    #[test]
+    fn prefetch_takes_any_rectangle_without_reading_out_of_bounds() {
+        let f = Frame::new(40, 30, vec![1.0; 1200]).unwrap();
+        for (c, half) in [
+            ([20.0, 15.0], [5.0, 5.0]),
+            ([-10.0, -10.0], [4.0, 4.0]),
+            ([39.5, 29.5], [30.0, 30.0]),
+            ([100.0, 5.0], [3.0, 3.0]),
+            ([f32::NAN, 5.0], [3.0, f32::INFINITY]),
+        ] {
+            f.prefetch(c, half);
+        }
     }
 
     #[test]

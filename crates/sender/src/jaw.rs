@@ -88,9 +88,10 @@ impl Jaw {
         // grid at the best and the two rows beside it, and beside those for
         // the parabola: five full-grid rows at most, each scored once.
         let lo = ((self.top - self.y).floor() as i32).clamp(-n, 0);
+        let look = self.look.through(map);
         let mut first = (f32::NEG_INFINITY, 0);
         for dy in (lo..=n).step_by(2) {
-            let s = self.look.score_coarse(frame, map, [self.x, self.y + dy as f32]);
+            let s = look.score_coarse(frame, [self.x, self.y + dy as f32]);
             if s > first.0 {
                 first = (s, dy);
             }
@@ -99,7 +100,7 @@ impl Jaw {
         let mut at = |dy: i32| {
             let slot = &mut full[(dy - first.1 + 2) as usize];
             if slot.is_nan() {
-                *slot = self.look.score(frame, map, [self.x, self.y + dy as f32]);
+                *slot = look.score(frame, [self.x, self.y + dy as f32]);
             }
             *slot
         };

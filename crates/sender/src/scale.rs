@@ -11,8 +11,10 @@
 //! and makes large faces cheaper to track. Measured on the real clips
 //! before building this (frames resized outside the tracker): mean NME
 //! 2.66 → 2.51 % at 130 px, the nose tip on lp_d3 4.19 → 2.17 %. Inside
-//! the tracker the gain did not survive the tuning split, so it is off by
-//! default ([`crate::Params::face_iod`]).
+//! the tracker, with the clips' resized copies in the tuning split, both
+//! halves choose it (140 px), but it is off by default: this pass costs
+//! more than the whole tracker on a 217 px face, and a few clips' failed
+//! frames rise ([`crate::Params::face_iod`]).
 
 use crate::input::Frame;
 

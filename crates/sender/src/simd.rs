@@ -100,7 +100,7 @@ unsafe fn bilinear_row_avx2(d: &[f32], w: usize, start: (i64, i64), step: (i64, 
     let mut ys = _mm256_add_epi32(_mm256_set1_epi32(start.1 as i32), _mm256_mullo_epi32(lanes, sy));
     let (sx8, sy8) = (_mm256_slli_epi32(sx, 3), _mm256_slli_epi32(sy, 3));
     let (frac, one) = (_mm256_set1_epi32(0xffff), _mm256_set1_ps(1.0 / 65536.0));
-    let (wv, w1) = (_mm256_set1_epi32(w as i32), _mm256_set1_epi32(w as i32 + 1));
+    let wv = _mm256_set1_epi32(w as i32);
     let p = d.as_ptr();
     for chunk in out.chunks_exact_mut(8) {
         let k =
@@ -109,22 +109,117 @@ unsafe fn bilinear_row_avx2(d: &[f32], w: usize, start: (i64, i64), step: (i64, 
         let fy = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_and_si256(ys, frac)), one);
         // SAFETY: the indices k, k + 1, k + w, k + w + 1 are in bounds by
         // this function's contract.
-        let (p00, p01, p10, p11) = unsafe {
-            (
-                _mm256_i32gather_ps::<4>(p, k),
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(k, _mm256_set1_epi32(1))),
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(k, wv)),
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(k, w1)),
-            )
-        };
-        let top = _mm256_add_ps(p00, _mm256_mul_ps(fx, _mm256_sub_ps(p01, p00)));
-        let bot = _mm256_add_ps(p10, _mm256_mul_ps(fx, _mm256_sub_ps(p11, p10)));
-        let v = _mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bot, top)));
+        let v = unsafe { blend8(p, k, wv, (fx, fy)) };
         // SAFETY: `chunk` has exactly 8 floats.
         unsafe { _mm256_storeu_ps(chunk.as_mut_ptr(), v) };
         xs = _mm256_add_epi32(xs, sx8);
         ys = _mm256_add_epi32(ys, sy8);
     }
+}
+
+/// Eight bilinear samples: the pixels at `k`, `k + 1`, `k + w`, `k + w + 1`
+/// (`wv` = w in every lane) blended by the fractions `(fx, fy)` — top, then
+/// bottom, then between them, as the scalar formula. Safety: the CPU has
+/// AVX2, and every `k + w + 1` lane indexes inside the buffer at `p`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn blend8(
+    p: *const f32,
+    k: std::arch::x86_64::__m256i,
+    wv: std::arch::x86_64::__m256i,
+    (fx, fy): (std::arch::x86_64::__m256, std::arch::x86_64::__m256),
+) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    // SAFETY: the four corners' indices are in bounds by this function's contract.
+    let (p00, p01, p10, p11) = unsafe {
+        let right = _mm256_add_epi32(k, _mm256_set1_epi32(1));
+        (
+            _mm256_i32gather_ps::<4>(p, k),
+            _mm256_i32gather_ps::<4>(p, right),
+            _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(k, wv)),
+            _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(right, wv)),
+        )
+    };
+    let top = _mm256_add_ps(p00, _mm256_mul_ps(fx, _mm256_sub_ps(p01, p00)));
+    let bot = _mm256_add_ps(p10, _mm256_mul_ps(fx, _mm256_sub_ps(p11, p10)));
+    _mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bot, top)))
+}
+
+/// Bilinear samples at scattered points `(cx + ox[i], cy + oy[i])` of a
+/// `w`×`h` image `d`, as [`crate::input::Frame::bilinear`] computes them
+/// inside the image (floor, fractions, then top, bottom and their blend),
+/// eight at a time with AVX2 gathers; stops at the first eight with a
+/// point whose 2×2 neighbourhood is not inside and returns how many it
+/// wrote (a multiple of 8: the caller samples the rest, and everything on
+/// other CPUs). The wide look's grid ([`crate::wide`]) goes through the
+/// head map, so its points are not a row this could step along.
+pub fn bilinear_points(
+    d: &[f32],
+    (w, h): (usize, usize),
+    c: [f32; 2],
+    ox: &[f32],
+    oy: &[f32],
+    out: &mut [f32],
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        let n = out.len().min(ox.len()).min(oy.len()) / 8 * 8;
+        // Every index below w·h ≤ d.len(), and w·h in i32.
+        if n == 0 || w < 2 || h < 2 || d.len() < w * h || w * h > i32::MAX as usize {
+            return 0;
+        }
+        // SAFETY: AVX2 is present (checked above); the kernel gathers only
+        // from lanes it has checked inside the image, whose indices are
+        // below w·h ≤ d.len().
+        return unsafe { bilinear_points_avx2(d, (w, h), c, &ox[..n], &oy[..n], &mut out[..n]) };
+    }
+    0
+}
+
+/// [`bilinear_points`]' AVX2 loop. Safety: the CPU has AVX2, `d.len() ≥ w·h`,
+/// `w·h < 2³¹`, and the three slices are as long, a multiple of 8.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn bilinear_points_avx2(
+    d: &[f32],
+    (w, h): (usize, usize),
+    c: [f32; 2],
+    ox: &[f32],
+    oy: &[f32],
+    out: &mut [f32],
+) -> usize {
+    use std::arch::x86_64::*;
+    let (cx, cy) = (_mm256_set1_ps(c[0]), _mm256_set1_ps(c[1]));
+    let zero = _mm256_setzero_ps();
+    // x0 + 1 < w ⇔ x0 < w − 1 (integers, exact in f32 below 2²⁴).
+    let (xmax, ymax) = (_mm256_set1_ps((w - 1) as f32), _mm256_set1_ps((h - 1) as f32));
+    let wv = _mm256_set1_epi32(w as i32);
+    let p = d.as_ptr();
+    let mut done = 0;
+    for ((xo, yo), dst) in ox.chunks_exact(8).zip(oy.chunks_exact(8)).zip(out.chunks_exact_mut(8)) {
+        // SAFETY: each chunk has exactly 8 floats.
+        let (x, y) = unsafe {
+            (_mm256_add_ps(cx, _mm256_loadu_ps(xo.as_ptr())), _mm256_add_ps(cy, _mm256_loadu_ps(yo.as_ptr())))
+        };
+        let (x0, y0) = (_mm256_floor_ps(x), _mm256_floor_ps(y));
+        // Ordered compares: a NaN lane is outside (the scalar path's).
+        let ok = _mm256_and_ps(
+            _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(x0, zero), _mm256_cmp_ps::<_CMP_GE_OQ>(y0, zero)),
+            _mm256_and_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(x0, xmax), _mm256_cmp_ps::<_CMP_LT_OQ>(y0, ymax)),
+        );
+        if _mm256_movemask_ps(ok) != 0xff {
+            break;
+        }
+        let (fx, fy) = (_mm256_sub_ps(x, x0), _mm256_sub_ps(y, y0));
+        let k = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_cvttps_epi32(y0), wv), _mm256_cvttps_epi32(x0));
+        // SAFETY: every lane is inside (checked above), so k + w + 1 < w·h.
+        let v = unsafe { blend8(p, k, wv, (fx, fy)) };
+        // SAFETY: `dst` has exactly 8 floats.
+        unsafe { _mm256_storeu_ps(dst.as_mut_ptr(), v) };
+        done += 8;
+    }
+    done
 }
 
 /// Whether every 4×4 block of `count` samples along a 16.16 row — start
@@ -423,6 +518,42 @@ mod tests {
         let top = d[k] + fx * (d[k + 1] - d[k]);
         let bot = d[k + w] + fx * (d[k + w + 1] - d[k + w]);
         top + fy * (bot - top)
+    }
+
+    #[test]
+    fn bilinear_points_are_the_frames_bilinear_bit_for_bit() {
+        let (w, h) = (64usize, 48usize);
+        let d: Vec<f32> =
+            (0..w * h).map(|k| ((k * 61 % 251) as f32) * 1.003 + ((k % 7) as f32) * 0.37).collect();
+        let frame = crate::input::Frame::new(w, h, d.clone()).expect("frame");
+        // A rotated, scaled grid with negative offsets and exact integers.
+        let n = 45;
+        let ox: Vec<f32> = (0..n).map(|i| (i % 9) as f32 * 2.3 - 9.0 + 0.01 * i as f32).collect();
+        let oy: Vec<f32> = (0..n).map(|i| (i / 9) as f32 * 1.7 - 4.0 - 0.4 * (i % 9) as f32).collect();
+        for c in [[30.25, 20.5], [10.0, 8.0], [31.0 + 1e-6, 24.999]] {
+            let mut out = vec![f32::NAN; n];
+            let done = bilinear_points(&d, (w, h), c, &ox, &oy, &mut out);
+            assert_eq!(done % 8, 0);
+            for i in 0..done {
+                let want = frame.bilinear(c[0] + ox[i], c[1] + oy[i]);
+                assert_eq!(out[i].to_bits(), want.to_bits(), "centre {c:?}, point {i}");
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                assert_eq!(done, n / 8 * 8, "the vector path ran at {c:?}");
+            }
+        }
+        // Points past the left or bottom edge: the vector path stops at
+        // the first eight holding one, for the caller's clamped samples.
+        let mut out = vec![0f32; n];
+        assert_eq!(bilinear_points(&d, (w, h), [2.0, 20.0], &ox, &oy, &mut out), 0);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // Grid row 4 (points 36..) lies below the last row from y 45.5.
+            assert_eq!(bilinear_points(&d, (w, h), [30.0, 45.5], &ox, &oy, &mut out), 32);
+        }
+        // A buffer shorter than the image: nothing read.
+        assert_eq!(bilinear_points(&d[..w * h - 1], (w, h), [30.0, 20.0], &ox, &oy, &mut out), 0);
     }
 
     #[test]

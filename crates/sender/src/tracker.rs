@@ -243,10 +243,20 @@ pub struct Params {
     pub depth: f32,
     /// Faces larger than this inter-ocular distance (px) are tracked in
     /// frames scaled down to it ([`crate::scale`]); 0 = never scale (the
-    /// default). On the tuning split half A chose 130 and half B 100, but
-    /// neither gain held on the other half (B at 130: 2.625 vs 2.620
-    /// unscaled; A at 100: 3.234 vs 3.262), and the resampling pass costs
-    /// ~300 µs per frame on a face that fills a 640×490 frame.
+    /// default). First split (no copies): half A chose 130 and half B 100,
+    /// and neither gain held on the other half. Re-run 2026-12-21 (session
+    /// 6) with each clip's re-encoded, mirrored, 0.7× and 1.4× copies in
+    /// the objective (`bench/tuning_split.py --inits /tmp/inits --copies
+    /// /tmp/pertall --grid '{"face_iod": [0, 140, 160, 180]}'`): both halves
+    /// chose 140 (A 6.413 → 6.109, B 5.916 → 5.801), the 1.4× copies'
+    /// real mean 2.43 → 1.93 % (lp_d13_s140's failed frames 33 → 13 %),
+    /// the originals' 1.99 → 1.95 — but the originals' failed frames rise
+    /// (lp_d3 6.7 → 19.4 %, lp_d13 4.0 → 9.0, st_aoc 5.5 → 10.1: the brows
+    /// and corners take more single excursions), and the area resampling
+    /// pass makes lp_d13 (217 px) 2.5× slower (~430 → ~1,080 µs a frame,
+    /// half of it the resample; an AVX2 horizontal pass was tried, no
+    /// faster: its gathers took the scalar loop's time). Off until the
+    /// scale can go into the head map instead of a resampled frame.
     pub face_iod: f32,
     /// Constrain the four mouth points by the mouth's shape model
     /// ([`crate::shape`]): a point the model rejects is put where the
@@ -645,6 +655,13 @@ struct Anchor {
     at_coarse: [f32; 2],
 }
 
+/// How many windows are named to the CPU before the first search
+/// ([`DefaultState::ahead`]); then one more per anchor, one for the chin,
+/// two per point. A speed knob only (the tracks do not depend on it),
+/// timed on lp_d13 alone: 2, 4 and 8 alike (`speed` example, interleaved
+/// runs, medians 554–560 µs); no hints and no warm-up pass ~18 % slower.
+const AHEAD: usize = 4;
+
 /// Pyramid level of the coarse head search: ¼ resolution, so a ±6 px search
 /// there reaches ±24 px of head motion per frame.
 const COARSE: u32 = 2;
@@ -661,6 +678,10 @@ struct DefaultState {
     templates: Vec<Template>,
     /// The lower lip's wide look ([`Params::lower_wide`]).
     wide: Option<WideTemplate>,
+    /// This frame's windows in the order they are read ([`DefaultState::plan_reads`]).
+    reads: Vec<([f32; 2], [f32; 2])>,
+    /// The first of `reads` not yet named to the CPU.
+    read_at: usize,
     /// The chin's outline ([`Params::jaw_floor`]).
     jaw: Option<Jaw>,
     /// Key templates learned per tracked point ([`Params::bank`]), with the
@@ -1004,6 +1025,8 @@ impl DefaultState {
                     WideTemplate::cut(first, &Affine::IDENTITY, init[fcp(2)], [w, 0.4 * w])
                 })
                 .filter(|t| t.textured),
+            reads: Vec::new(),
+            read_at: 0,
             jaw: (p.jaw_floor > 0.0)
                 .then(|| {
                     let opening = init[fcp(5)][1] - init[fcp(4)][1];
@@ -1132,7 +1155,9 @@ impl DefaultState {
         self.src_z.clear();
         self.dst.clear();
         self.w0.clear();
-        for a in &self.anchors {
+        for i in 0..self.anchors.len() {
+            self.ahead(frame, 1);
+            let a = &self.anchors[i];
             let prev = self.head.local(a.z);
             let n = search(frame, &prev, a.at, radius, &a.t, sc);
             let (dx, dy, s) = best(&sc.scores, n);
@@ -1260,8 +1285,8 @@ impl DefaultState {
             // mentolabial fold and the chin's shading, which only a look
             // wider than the lip's middle tells apart).
             let floor = best.2 - self.p.lower_tol;
-            let score =
-                |q: [f32; 2]| self.wide.as_ref().map_or(f32::NAN, |w| w.score(frame, &self.local[k], q));
+            let look = self.wide.as_ref().map(|w| w.through(&self.local[k]));
+            let score = |q: [f32; 2]| look.as_ref().map_or(f32::NAN, |w| w.score(frame, q));
             let first = (best, at, score(best.0));
             let (mut lowest, mut widest) = ((best, at), first);
             for idx in nx..nx * (ny - 1) {
@@ -1453,37 +1478,61 @@ impl DefaultState {
         }
     }
 
-    /// Reads the face region once, row by row, before the random-access
-    /// work: a fresh frame is not in cache, and streaming it in sequentially
-    /// (which the prefetcher follows) costs a fraction of taking the same
-    /// misses one patch pixel at a time.
-    fn warm_cache(&self, frame: &Frame) {
-        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-        let tracked = self.u.iter().zip(TRACKED).map(|(&p, id)| (p, self.depth[fcp(id)]));
-        // The chin's search reads below the lower lip's.
-        let chin = self.jaw.iter().flat_map(|j| j.reads()).map(|p| (p, self.depth[fcp(16)]));
-        for (p, z) in self.anchors.iter().map(|a| (a.at, a.z)).chain(tracked).chain(chin) {
-            let q = self.head.apply(p, z);
-            for i in 0..2 {
-                lo[i] = lo[i].min(q[i]);
-                hi[i] = hi[i].max(q[i]);
+    /// Lists, in the order this frame's searches will read them, the
+    /// windows they read (frame px, centre and half size, from last frame's
+    /// head): the anchors', the chin's, then the points' (last place and
+    /// neutral). A fresh frame is not in cache; [`DefaultState::ahead`]
+    /// names the next few to the CPU while it works on the current one, so
+    /// their misses overlap the arithmetic instead of stalling it.
+    fn plan_reads(&mut self) {
+        self.reads.clear();
+        self.read_at = 0;
+        let ma = (self.p.fine_radius + TSIDE / 2 + 3) as f32;
+        for a in &self.anchors {
+            self.reads.push((self.head.apply(a.at, a.z), [ma, ma]));
+        }
+        if let Some(j) = &self.jaw {
+            let [lo, hi] = j.reads();
+            let z = self.depth[fcp(16)];
+            let (a, b) = (self.head.apply(lo, z), self.head.apply(hi, z));
+            let half = [0.5 * (b[0] - a[0]).abs() + 3.0, 0.5 * (b[1] - a[1]).abs() + 3.0];
+            self.reads.push(([0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])], half));
+        }
+        for (k, &id) in TRACKED.iter().enumerate() {
+            let ext = reach(&self.p, id);
+            let mut half = [
+                ext[0] * self.p.radius as f32 + (TSIDE / 2 + 3) as f32,
+                ext[1] * self.p.radius as f32 + (TSIDE / 2 + 3) as f32,
+            ];
+            if id == 2 {
+                // The lower lip's wide look and the jaw's second search.
+                half = [
+                    half[0].max(0.5 * self.p.lower_wide * iod(&self.init) + 3.0),
+                    (MAX_RADIUS + TSIDE) as f32,
+                ];
+            }
+            let z = self.depth[fcp(id)];
+            let (last, neutral) = (self.head.apply(self.u[k], z), self.head.apply(self.init[fcp(id)], z));
+            self.reads.push((last, half));
+            // The neutral search's window, unless it is the same one.
+            if (neutral[0] - last[0]).abs() > 2.0 || (neutral[1] - last[1]).abs() > 2.0 {
+                self.reads.push((neutral, half));
             }
         }
-        let m = (self.p.radius as f32 * self.p.lower_reach.max(1.0)) + TSIDE as f32 + 4.0;
-        let x0 = ((lo[0] - m).max(0.0) as usize).min(frame.width);
-        let x1 = ((hi[0] + m).max(0.0) as usize).min(frame.width);
-        let y0 = ((lo[1] - m).max(0.0) as usize).min(frame.height);
-        let y1 = ((hi[1] + m).max(0.0) as usize).min(frame.height);
-        let mut acc = 0f32;
-        for y in y0..y1 {
-            // One read per 64-byte line is enough to bring it in.
-            acc += frame.data[y * frame.width + x0..y * frame.width + x1].iter().step_by(16).sum::<f32>();
+    }
+
+    /// Names the next `n` windows of [`DefaultState::plan_reads`] to the CPU.
+    fn ahead(&mut self, frame: &Frame, n: usize) {
+        let end = (self.read_at + n).min(self.reads.len());
+        for &(c, half) in &self.reads[self.read_at..end] {
+            frame.prefetch(c, half);
         }
-        std::hint::black_box(acc);
+        self.read_at = end;
     }
 
     fn track(&mut self, frame: &Frame, sc: &mut Scratch) -> (FcpSet, Confidence) {
-        self.warm_cache(frame);
+        self.plan_reads();
+        self.ahead(frame, AHEAD);
         self.frame_no += 1;
         let head_conf = self.update_head(frame, sc);
         for (l, id) in self.local.iter_mut().zip(TRACKED) {
@@ -1494,6 +1543,7 @@ impl DefaultState {
         }
         let mut conf = [head_conf; NUM_FCP];
         // TRACKED[1] is the lower lip: the chin is seen through its map.
+        self.ahead(frame, 1);
         let jaw_step = match self.jaw.as_mut() {
             Some(j) => j.step(frame, &self.local[1]),
             None => 0.0,
@@ -1511,6 +1561,8 @@ impl DefaultState {
         let lips0 = self.u[0][1] + self.u[1][1];
         let opening0 = self.u[1][1] - self.u[0][1];
         for (k, &id) in TRACKED.iter().enumerate() {
+            // The point and the one after it (its neutral window, or the next point).
+            self.ahead(frame, 2);
             let mut neutral = self.init[fcp(id)];
             let mut c = self.u[k];
             if matches!(id, 3 | 23) {

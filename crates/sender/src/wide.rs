@@ -22,33 +22,63 @@ const COLS: usize = 25;
 /// Grid rows.
 const ROWS: usize = 9;
 const N: usize = COLS * ROWS;
+/// Every other column and row of the grid.
+const NC: usize = COLS.div_ceil(2) * ROWS.div_ceil(2);
 
 /// Frame 1's look over a `size` rectangle around a point, zero-mean and unit
 /// energy on a [`COLS`] × [`ROWS`] grid.
 #[derive(Debug, Clone)]
 pub struct WideTemplate {
-    v: Vec<f32>,
+    v: [f32; N],
     /// Grid offsets from the centre, canonical px.
-    offs: Vec<[f32; 2]>,
+    offs: [[f32; 2]; N],
     /// Every other column and row of the grid, normalised on its own: a
-    /// quarter of the samples for a search's first pass ([`WideTemplate::score_coarse`]).
-    coarse_v: Vec<f32>,
-    coarse_offs: Vec<[f32; 2]>,
+    /// quarter of the samples for a search's first pass ([`Look::score_coarse`]).
+    coarse_v: [f32; NC],
+    coarse_offs: [[f32; 2]; NC],
     /// False when the rectangle is flat: its scores mean nothing.
     pub textured: bool,
 }
 
-/// Samples `frame` through `map` at `centre + offs`, zero-mean, and returns
-/// the values with their energy.
-fn sample(frame: &Frame, map: &Affine, centre: [f32; 2], offs: &[[f32; 2]], out: &mut [f32]) -> f32 {
-    let c = map.apply(centre);
-    for (o, d) in out.iter_mut().zip(offs) {
-        let q = map.apply_vec(*d);
-        *o = frame.bilinear(c[0] + q[0], c[1] + q[1]);
+/// A [`WideTemplate`]'s grid seen through one map: the offsets mapped once
+/// for all the places a frame's search scores (the chin's rows, the lip's
+/// peaks), not once a sample.
+#[derive(Debug, Clone)]
+pub struct Look<'a> {
+    t: &'a WideTemplate,
+    map: Affine,
+    xs: [f32; N],
+    ys: [f32; N],
+    coarse_xs: [f32; NC],
+    coarse_ys: [f32; NC],
+}
+
+/// The grid offsets through `map`, split into x and y.
+fn mapped<const K: usize>(map: &Affine, offs: &[[f32; 2]; K]) -> ([f32; K], [f32; K]) {
+    let q: [[f32; 2]; K] = std::array::from_fn(|i| map.apply_vec(offs[i]));
+    (std::array::from_fn(|i| q[i][0]), std::array::from_fn(|i| q[i][1]))
+}
+
+/// Samples `frame` at `c + (xs, ys)` (frame px), zero-mean, and returns the
+/// values with their energy.
+fn sample(frame: &Frame, c: [f32; 2], xs: &[f32], ys: &[f32], out: &mut [f32]) -> f32 {
+    let done = crate::simd::bilinear_points(&frame.data, (frame.width, frame.height), c, xs, ys, out);
+    for ((o, x), y) in out.iter_mut().zip(xs).zip(ys).skip(done) {
+        *o = frame.bilinear(c[0] + x, c[1] + y);
     }
     let mean = out.iter().sum::<f32>() / out.len() as f32;
     out.iter_mut().for_each(|x| *x -= mean);
     out.iter().map(|x| x * x).sum::<f32>().sqrt()
+}
+
+/// ZNCC of the samples at `c + (xs, ys)` with the unit-energy `v`; −1 where
+/// the window is flat.
+fn zncc(frame: &Frame, c: [f32; 2], xs: &[f32], ys: &[f32], v: &[f32], out: &mut [f32]) -> f32 {
+    let e = sample(frame, c, xs, ys, out);
+    if e <= 1e-6 {
+        return -1.0;
+    }
+    out.iter().zip(v).map(|(a, b)| a * b).sum::<f32>() / e
 }
 
 impl WideTemplate {
@@ -56,53 +86,53 @@ impl WideTemplate {
     /// over `size` (width, height) canonical px.
     pub fn cut(frame: &Frame, map: &Affine, centre: [f32; 2], size: [f32; 2]) -> WideTemplate {
         let step = [size[0] / (COLS - 1) as f32, size[1] / (ROWS - 1) as f32];
-        let offs: Vec<[f32; 2]> = (0..N)
-            .map(|i| {
-                let (c, r) = ((i % COLS) as f32, (i / COLS) as f32);
-                [(c - (COLS - 1) as f32 / 2.0) * step[0], (r - (ROWS - 1) as f32 / 2.0) * step[1]]
-            })
-            .collect();
-        let mut v = vec![0f32; N];
-        let e = sample(frame, map, centre, &offs, &mut v);
+        let offs: [[f32; 2]; N] = std::array::from_fn(|i| {
+            let (c, r) = ((i % COLS) as f32, (i / COLS) as f32);
+            [(c - (COLS - 1) as f32 / 2.0) * step[0], (r - (ROWS - 1) as f32 / 2.0) * step[1]]
+        });
+        let mut coarse_offs = [[0f32; 2]; NC];
+        let kept = (0..N).filter(|i| (i % COLS).is_multiple_of(2) && (i / COLS).is_multiple_of(2));
+        for (o, i) in coarse_offs.iter_mut().zip(kept) {
+            *o = offs[i];
+        }
+        let c = map.apply(centre);
+        let mut v = [0f32; N];
+        let (xs, ys) = mapped(map, &offs);
+        let e = sample(frame, c, &xs, &ys, &mut v);
         // The 11×11 template's flatness bound, per sample.
         let textured = e > 0.5 * (N as f32).sqrt();
         if e > 1e-6 {
             v.iter_mut().for_each(|x| *x /= e);
         }
-        let coarse_offs: Vec<[f32; 2]> = offs
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| (i % COLS).is_multiple_of(2) && (i / COLS).is_multiple_of(2))
-            .map(|(_, o)| *o)
-            .collect();
-        let mut coarse_v = vec![0f32; coarse_offs.len()];
-        let ec = sample(frame, map, centre, &coarse_offs, &mut coarse_v);
+        let mut coarse_v = [0f32; NC];
+        let (xs, ys) = mapped(map, &coarse_offs);
+        let ec = sample(frame, c, &xs, &ys, &mut coarse_v);
         if ec > 1e-6 {
             coarse_v.iter_mut().for_each(|x| *x /= ec);
         }
         WideTemplate { v, offs, coarse_v, coarse_offs, textured }
     }
 
-    /// As [`WideTemplate::score`] on every other column and row only.
-    pub fn score_coarse(&self, frame: &Frame, map: &Affine, centre: [f32; 2]) -> f32 {
+    /// The look through `map` (canonical → frame), ready to score.
+    pub fn through(&self, map: &Affine) -> Look<'_> {
+        let (xs, ys) = mapped(map, &self.offs);
+        let (coarse_xs, coarse_ys) = mapped(map, &self.coarse_offs);
+        Look { t: self, map: *map, xs, ys, coarse_xs, coarse_ys }
+    }
+}
+
+impl Look<'_> {
+    /// ZNCC of the look at canonical `centre` with frame 1's; −1 where the
+    /// window is flat.
+    pub fn score(&self, frame: &Frame, centre: [f32; 2]) -> f32 {
         let mut w = [0f32; N];
-        let w = &mut w[..self.coarse_offs.len()];
-        let e = sample(frame, map, centre, &self.coarse_offs, w);
-        if e <= 1e-6 {
-            return -1.0;
-        }
-        w.iter().zip(&self.coarse_v).map(|(a, b)| a * b).sum::<f32>() / e
+        zncc(frame, self.map.apply(centre), &self.xs, &self.ys, &self.t.v, &mut w)
     }
 
-    /// ZNCC of the look at canonical `centre` of `frame` (through `map`)
-    /// with frame 1's; −1 where the window is flat.
-    pub fn score(&self, frame: &Frame, map: &Affine, centre: [f32; 2]) -> f32 {
-        let mut w = [0f32; N];
-        let e = sample(frame, map, centre, &self.offs, &mut w);
-        if e <= 1e-6 {
-            return -1.0;
-        }
-        w.iter().zip(&self.v).map(|(a, b)| a * b).sum::<f32>() / e
+    /// As [`Look::score`] on every other column and row only.
+    pub fn score_coarse(&self, frame: &Frame, centre: [f32; 2]) -> f32 {
+        let mut w = [0f32; NC];
+        zncc(frame, self.map.apply(centre), &self.coarse_xs, &self.coarse_ys, &self.t.coarse_v, &mut w)
     }
 }
 
@@ -127,9 +157,9 @@ mod tests {
         let f1 = frame(|x, y| arc(x, y, 0.0));
         let t = WideTemplate::cut(&f1, &Affine::IDENTITY, [60.0, 50.0], [40.0, 16.0]);
         assert!(t.textured);
-        assert!((t.score(&f1, &Affine::IDENTITY, [60.0, 50.0]) - 1.0).abs() < 1e-4);
+        assert!((t.through(&Affine::IDENTITY).score(&f1, [60.0, 50.0]) - 1.0).abs() < 1e-4);
         let f2 = frame(|x, y| arc(x, y, 7.0));
-        let at = |y: f32| t.score(&f2, &Affine::IDENTITY, [60.0, y]);
+        let at = |y: f32| t.through(&Affine::IDENTITY).score(&f2, [60.0, y]);
         assert!(at(57.0) > 0.99, "{}", at(57.0));
         assert!(at(57.0) > at(50.0) + 0.3);
     }
@@ -144,8 +174,8 @@ mod tests {
             let crease = if (y - 80.0).abs() < 3.0 { 70.0 } else { 180.0 };
             arc(x, y, 0.0).min(crease)
         });
-        let lip = t.score(&f2, &Affine::IDENTITY, [60.0, 50.0]);
-        let fold = t.score(&f2, &Affine::IDENTITY, [60.0, 83.0]);
+        let lip = t.through(&Affine::IDENTITY).score(&f2, [60.0, 50.0]);
+        let fold = t.through(&Affine::IDENTITY).score(&f2, [60.0, 83.0]);
         assert!(lip > fold + 0.3, "lip {lip} fold {fold}");
     }
 
@@ -154,6 +184,6 @@ mod tests {
         let f = frame(|_, _| 100.0);
         let t = WideTemplate::cut(&f, &Affine::IDENTITY, [60.0, 50.0], [40.0, 16.0]);
         assert!(!t.textured);
-        assert_eq!(t.score(&f, &Affine::IDENTITY, [60.0, 50.0]), -1.0);
+        assert_eq!(t.through(&Affine::IDENTITY).score(&f, [60.0, 50.0]), -1.0);
     }
 }
