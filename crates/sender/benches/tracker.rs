@@ -2,6 +2,12 @@
 //! 640×490 frame, 29 points out, for both methods. Target: ≥ 2,000 frames/s
 //! on one core for the default method.
 //!
+//! Two cases per clip: `default` cycles 60 decoded frames (75 MB, more than
+//! the last-level cache), so every frame arrives cold from memory — the
+//! worst case; `default_fresh` copies the next frame into one buffer before
+//! each call (not timed), so it arrives as `salam track` and `salam send`
+//! hand it over, just written by the decoding thread.
+//!
 //! `cargo bench -p sender --bench tracker`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -33,6 +39,22 @@ fn bench_clip(
     frames: &[sender::input::Frame],
     init: &fap::FcpSet,
 ) {
+    g.bench_function(format!("{clip}/default_fresh"), |b| {
+        let mut t = Tracker::new(Method::Default, &frames[0], init);
+        let mut k = 1;
+        let mut fresh = frames[1].clone();
+        b.iter_custom(|iters| {
+            let mut timed = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                fresh.clone_from(&frames[k]);
+                k = if k + 1 < frames.len() { k + 1 } else { 1 };
+                let start = std::time::Instant::now();
+                std::hint::black_box(t.track(&fresh));
+                timed += start.elapsed();
+            }
+            timed
+        });
+    });
     for (name, method) in [("default", Method::Default), ("paper", Method::Paper)] {
         g.bench_function(format!("{clip}/{name}"), |b| {
             let mut t = Tracker::new(method, &frames[0], init);

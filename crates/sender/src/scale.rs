@@ -1,165 +1,104 @@
-//! Face-size normalisation: the default tracker works on frames scaled so
-//! that the face has one inter-ocular distance whatever the camera gives.
+//! Face-size normalisation by octaves: a face larger than
+//! [`crate::Params::face_iod`] between the outer eye corners is tracked in
+//! frames halved (2×2 box) until it is not.
 //!
 //! The tracker's 11×11 templates (the seed paper's), its search radii and
-//! its robust cutoffs are in pixels. On a face 100–120 px between the outer
-//! eye corners (the synthetic clips, Cohn–Kanade footage) an 11×11 window
-//! holds a lip corner with its surroundings; on a phone camera's 200 px face
-//! it holds a patch of skin with a bit of edge, which matches almost as well
-//! anywhere along that edge. Scaling the frame down to a fixed face size —
-//! never up — gives every face the same anatomical templates and reaches,
-//! and makes large faces cheaper to track. Measured on the real clips
-//! before building this (frames resized outside the tracker): mean NME
-//! 2.66 → 2.51 % at 130 px, the nose tip on lp_d3 4.19 → 2.17 %. Inside
-//! the tracker, with the clips' resized copies in the tuning split, both
-//! halves choose it (140 px), but it is off by default: this pass costs
-//! more than the whole tracker on a 217 px face, and a few clips' failed
-//! frames rise ([`crate::Params::face_iod`]).
+//! its robust cutoffs are in pixels. On a face 100–190 px between the outer
+//! eye corners (the synthetic clips, most real ones) an 11×11 window holds
+//! a lip corner with its surroundings; on a 250–300 px face (a phone held
+//! close, HD video) it holds a patch of skin with a bit of edge, which
+//! matches almost as well anywhere along that edge: the shared clips' 1.4×
+//! copies (`bench/perturb.py --scale 1.4`, faces 190–300 px) lose a third
+//! of their frames to points over 10 % IOD.
+//!
+//! Why halving and not an exact scale to one face size (tried first, with
+//! an area resampler): an exact target shrinks the faces that already
+//! track well — lp_d3's 185 px to 140, its failed frames 6.7 → 19.4 % —
+//! and the resampling pass cost more than the tracker itself (lp_d13 2.5×
+//! slower). Halving keeps every face that tracks well at its own
+//! resolution, lands a large one between `face_iod / 2` and `face_iod`,
+//! and is a 2×2 mean over the face's rectangle only, which also leaves the
+//! tracker a quarter of the pixels to fetch.
 
 use crate::input::Frame;
 
-/// Area (box-filter) resampling by one fixed factor, with the filter taps
-/// computed once: each output pixel is the mean of the input it covers, so
-/// downscaling does not alias.
+/// The halved frames a large face is tracked in, and the mapping of
+/// points between them and the camera's frame.
 #[derive(Debug, Clone)]
-pub struct Resampler {
-    /// Output pixels per input pixel (≤ 1).
-    pub s: f32,
-    cols: Taps,
-    rows: Taps,
-    tmp: Vec<f32>,
+pub struct Octaves {
+    /// Level 1 (half) … level k; the tracker reads the last.
+    levels: Vec<Frame>,
+    /// The rectangle of the last level to compute for the next frame,
+    /// `[x0, x1, y0, y1]`.
+    roi: [usize; 4],
 }
 
-#[derive(Debug, Clone)]
-struct Taps {
-    /// Input size.
-    len: usize,
-    /// Output size.
-    n: usize,
-    /// Taps per output pixel.
-    k: usize,
-    /// First input index per output pixel.
-    start: Vec<usize>,
-    /// `k` weights per output pixel (summing to 1).
-    w: Vec<f32>,
+/// How many halvings bring a face of `iod` px to at most `limit` (0 when
+/// `limit` is 0 or the face is already that small; at most 4).
+pub fn halvings(iod: f32, limit: f32) -> u32 {
+    let (mut d, mut k) = (iod, 0);
+    while limit > 0.0 && d > limit && k < 4 {
+        d /= 2.0;
+        k += 1;
+    }
+    k
 }
 
-impl Taps {
-    fn new(len: usize, s: f32) -> Taps {
-        let n = ((len as f32 * s).round() as usize).max(1);
-        let inv = len as f64 / n as f64; // input pixels per output pixel
-        // Taps a footprint of `inv` input pixels can touch; at least four,
-        // so the usual factors share one unrolled loop.
-        let k = (inv.ceil() as usize + 1).max(4);
-        let mut start = Vec::with_capacity(n);
-        let mut w = vec![0f32; n * k];
+impl Octaves {
+    /// `first` halved `k` ≥ 1 times, whole (the tracker learns its
+    /// templates and anchors there).
+    pub fn new(first: &Frame, k: u32) -> Octaves {
+        let mut levels: Vec<Frame> = Vec::new();
+        for _ in 0..k.max(1) {
+            let mut out = Frame { width: 0, height: 0, data: Vec::new() };
+            levels.last().unwrap_or(first).half_into(&mut out);
+            levels.push(out);
+        }
+        let last = &levels[levels.len() - 1];
+        let roi = [0, last.width, 0, last.height];
+        Octaves { levels, roi }
+    }
+
+    /// The frame the tracker reads: the last level.
+    pub fn small(&self) -> &Frame {
+        &self.levels[self.levels.len() - 1]
+    }
+
+    /// Halves `frame` into the levels, computing only the rectangle set by
+    /// [`Octaves::set_roi`] (the face: the tracker reads nothing else);
+    /// returns the last level.
+    pub fn shrink(&mut self, frame: &Frame) -> &Frame {
+        let n = self.levels.len();
         for j in 0..n {
-            let (a, b) = (j as f64 * inv, (j as f64 + 1.0) * inv);
-            let i0 = (a.floor() as usize).min(len - 1);
-            start.push(i0);
-            for t in 0..k {
-                let i = i0 + t;
-                if i >= len {
-                    break;
-                }
-                let overlap = (b.min(i as f64 + 1.0) - a.max(i as f64)).max(0.0);
-                w[j * k + t] = (overlap / inv) as f32;
-            }
+            // The last level's rectangle at level j (one pixel more at the
+            // far edges, so odd sizes lose nothing).
+            let up = 1usize << (n - 1 - j);
+            let [x0, x1, y0, y1] = self.roi;
+            let r = [x0 * up, x1 * up + up, y0 * up, y1 * up + up];
+            let (done, rest) = self.levels.split_at_mut(j);
+            let src = done.last().unwrap_or(frame);
+            src.half_roi_into(&mut rest[0], r[0], r[1], r[2], r[3]);
         }
-        Taps { len, n, k, start, w }
-    }
-}
-
-impl Resampler {
-    /// A resampler of `width`×`height` frames by the factor `s` (0 < s ≤ 1).
-    pub fn new(width: usize, height: usize, s: f32) -> Resampler {
-        let s = s.clamp(1e-3, 1.0);
-        Resampler { s, cols: Taps::new(width, s), rows: Taps::new(height, s), tmp: Vec::new() }
+        self.small()
     }
 
-    /// Scales `src` into `out` (resized as needed).
-    pub fn resize(&mut self, src: &Frame, out: &mut Frame) {
-        let (w, h) = (self.cols.n, self.rows.n);
-        self.resize_roi(src, out, [0, w, 0, h]);
+    /// Where the next frame's pixels are needed, in the last level's
+    /// coordinates `[x0, x1, y0, y1]` (clamped when used).
+    pub fn set_roi(&mut self, roi: [usize; 4]) {
+        self.roi = roi;
     }
 
-    /// As [`Resampler::resize`], computing only the output rectangle
-    /// `[x0, x1, y0, y1]` (the face: the tracker reads nothing else, and
-    /// the pass is memory-bound); `out` keeps stale values elsewhere.
-    /// Rows first: each output row is a weighted sum of input row spans,
-    /// which vectorises; the gathering horizontal pass then runs on the
-    /// fewer output rows.
-    pub fn resize_roi(&mut self, src: &Frame, out: &mut Frame, [x0, x1, y0, y1]: [usize; 4]) {
-        let (cw, rh) = (&self.cols, &self.rows);
-        let (w, h, sw) = (cw.n, rh.n, src.width);
-        if out.width != w || out.height != h {
-            out.width = w;
-            out.height = h;
-            out.data.clear();
-            out.data.resize(w * h, 0.0);
-        }
-        let (x1, y1) = (x1.min(w), y1.min(h));
-        let (x0, y0) = (x0.min(x1), y0.min(y1));
-        if x0 == x1 || y0 == y1 {
-            return;
-        }
-        // Input columns the output columns x0..x1 read.
-        let c0 = cw.start[x0];
-        let c1 = (cw.start[x1 - 1] + cw.k).min(sw);
-        let span = c1 - c0;
-        // Padded by the taps that run past the last input column (weight 0).
-        self.tmp.clear();
-        self.tmp.resize(span + cw.k, 0.0);
-        for j in y0..y1 {
-            self.tmp.fill(0.0);
-            let i0 = rh.start[j];
-            for t in 0..rh.k {
-                let (i, wt) = (i0 + t, rh.w[j * rh.k + t]);
-                if i >= src.height || wt == 0.0 {
-                    continue;
-                }
-                for (o, v) in self.tmp.iter_mut().zip(&src.data[i * sw + c0..i * sw + c1]) {
-                    *o += wt * v;
-                }
-            }
-            let orow = &mut out.data[j * w + x0..j * w + x1];
-            if cw.k == 4 {
-                // The common case (factors 1/3..1/2 and beyond): a fixed
-                // four-tap dot product the compiler unrolls; `tmp` is padded.
-                let tmp = &self.tmp;
-                let starts = &cw.start[x0..x1];
-                for ((o, &i0), t) in orow.iter_mut().zip(starts).zip(cw.w[x0 * 4..x1 * 4].chunks_exact(4)) {
-                    if let Some(v) = tmp.get(i0 - c0..).and_then(|v| v.first_chunk::<4>()) {
-                        *o = (v[0] * t[0] + v[1] * t[1]) + (v[2] * t[2] + v[3] * t[3]);
-                    }
-                }
-                continue;
-            }
-            for (jj, o) in orow.iter_mut().enumerate() {
-                let x = x0 + jj;
-                let i0 = cw.start[x] - c0;
-                let taps = &cw.w[x * cw.k..(x + 1) * cw.k];
-                *o = self.tmp[i0..i0 + cw.k].iter().zip(taps).map(|(v, t)| v * t).sum();
-            }
-        }
-    }
-
-    /// A point of the input frame in the output frame (pixel centres at integers).
+    /// A point of the camera's frame in the last level (pixel centres at
+    /// integers: level pixel `i` covers `2i, 2i + 1`, centre `2i + 0.5`).
     pub fn to_small(&self, p: [f32; 2]) -> [f32; 2] {
-        let (sx, sy) = self.factors();
-        [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5]
+        let s = (1u32 << self.levels.len()) as f32;
+        [(p[0] + 0.5) / s - 0.5, (p[1] + 0.5) / s - 0.5]
     }
 
-    /// A point of the output frame back in the input frame.
+    /// A point of the last level back in the camera's frame.
     pub fn to_full(&self, p: [f32; 2]) -> [f32; 2] {
-        let (sx, sy) = self.factors();
-        [(p[0] + 0.5) / sx - 0.5, (p[1] + 0.5) / sy - 0.5]
-    }
-
-    /// The exact factors per axis (the output sizes are rounded).
-    fn factors(&self) -> (f32, f32) {
-        let f = |t: &Taps| t.n as f32 / t.len as f32;
-        (f(&self.cols), f(&self.rows))
+        let s = (1u32 << self.levels.len()) as f32;
+        [(p[0] + 0.5) * s - 0.5, (p[1] + 0.5) * s - 0.5]
     }
 }
 
@@ -172,57 +111,72 @@ mod tests {
     }
 
     #[test]
-    fn a_flat_frame_stays_flat_and_means_are_kept() {
-        let mut r = Resampler::new(640, 490, 130.0 / 217.0);
-        let mut out = Frame { width: 0, height: 0, data: Vec::new() };
-        r.resize(&frame(640, 490, |_, _| 77.0), &mut out);
-        assert_eq!((out.width, out.height), (383, 294));
-        assert!(out.data.iter().all(|v| (v - 77.0).abs() < 1e-3));
-        // Area filtering keeps the mean of any pattern.
-        let src = frame(640, 490, |x, y| ((x * 7 + y * 13) % 255) as f32);
-        r.resize(&src, &mut out);
-        let mean = |f: &Frame| f.data.iter().map(|&v| f64::from(v)).sum::<f64>() / f.data.len() as f64;
-        assert!((mean(&src) - mean(&out)).abs() < 0.5, "{} vs {}", mean(&src), mean(&out));
-    }
-
-    #[test]
-    fn a_factor_of_one_half_is_the_two_by_two_box() {
-        let src = frame(64, 48, |x, y| (x * 3 + y * 5) as f32);
-        let mut half = Frame { width: 0, height: 0, data: Vec::new() };
-        src.half_into(&mut half);
-        let mut out = half.clone();
-        Resampler::new(64, 48, 0.5).resize(&src, &mut out);
-        assert_eq!((out.width, out.height), (half.width, half.height));
-        for (a, b) in out.data.iter().zip(&half.data) {
-            assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+    fn halvings_bring_the_face_under_the_limit_and_never_enlarge() {
+        assert_eq!(halvings(217.0, 200.0), 1);
+        assert_eq!(halvings(185.0, 200.0), 0);
+        assert_eq!(halvings(900.0, 200.0), 3);
+        assert_eq!(halvings(217.0, 0.0), 0);
+        for d in [50.0f32, 150.0, 201.0, 399.0, 401.0, 1000.0] {
+            let k = halvings(d, 200.0);
+            assert!(d / (1u32 << k) as f32 <= 200.0 || k == 4);
+            assert!(k == 0 || d / (1u32 << k) as f32 > 100.0, "{d}: halved once too often");
         }
     }
 
     #[test]
-    fn points_map_there_and_back() {
-        let r = Resampler::new(512, 512, 0.7);
-        let p = [123.25, 301.5];
-        let q = r.to_full(r.to_small(p));
-        assert!((p[0] - q[0]).abs() < 1e-3 && (p[1] - q[1]).abs() < 1e-3);
-        // A bright dot lands where to_small says.
+    fn the_face_rectangle_is_the_whole_frames_pyramid_there() {
+        // Odd sizes, two levels: inside the rectangle every value is the
+        // whole-frame pyramid's, bit for bit.
+        let src = frame(203, 157, |x, y| ((x * 7 + y * 13) % 255) as f32 + 0.25 * (x % 3) as f32);
+        let whole = Octaves::new(&src, 2);
+        let mut o = Octaves::new(&frame(203, 157, |_, _| 0.0), 2);
+        o.set_roi([10, 30, 5, 25]);
+        let small = o.shrink(&src).clone();
+        let full = whole.small();
+        assert_eq!((small.width, small.height), (full.width, full.height));
+        for y in 5..25 {
+            for x in 10..30 {
+                assert_eq!(small.data[y * small.width + x], full.data[y * full.width + x], "({x}, {y})");
+            }
+        }
+        // Outside it, the stale (here zero) values stay.
+        assert_eq!(small.data[0], 0.0);
+    }
+
+    #[test]
+    fn the_sse_row_is_the_scalar_formula() {
+        let r0: Vec<f32> = (0..46).map(|i| (i as f32 * 1.37).sin() * 100.0).collect();
+        let r1: Vec<f32> = (0..46).map(|i| (i as f32 * 0.71).cos() * 80.0 + 3.0).collect();
+        let mut out = vec![0f32; 23];
+        crate::simd::half_row(&r0, &r1, &mut out);
+        for (j, &o) in out.iter().enumerate() {
+            let want = 0.25 * ((r0[2 * j] + r0[2 * j + 1]) + (r1[2 * j] + r1[2 * j + 1]));
+            assert_eq!(o.to_bits(), want.to_bits(), "lane {j}");
+        }
+    }
+
+    #[test]
+    fn points_map_there_and_back_and_a_dot_lands_where_to_small_says() {
         let src =
             frame(
                 512,
                 512,
-                |x, y| if (200..202).contains(&x) && (100..102).contains(&y) { 255.0 } else { 0.0 },
+                |x, y| if (200..204).contains(&x) && (100..104).contains(&y) { 255.0 } else { 0.0 },
             );
-        let mut out = Frame { width: 0, height: 0, data: Vec::new() };
-        let mut rr = r.clone();
-        rr.resize(&src, &mut out);
+        let o = Octaves::new(&src, 2);
+        let p = [123.25, 301.5];
+        let q = o.to_full(o.to_small(p));
+        assert!((p[0] - q[0]).abs() < 1e-3 && (p[1] - q[1]).abs() < 1e-3);
+        let out = o.small();
         let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
         for (i, &v) in out.data.iter().enumerate() {
             sx += v * (i % out.width) as f32;
             sy += v * (i / out.width) as f32;
             sw += v;
         }
-        let c = r.to_small([200.5, 100.5]);
+        let c = o.to_small([201.5, 101.5]);
         assert!(
-            (sx / sw - c[0]).abs() < 0.3 && (sy / sw - c[1]).abs() < 0.3,
+            (sx / sw - c[0]).abs() < 1e-3 && (sy / sw - c[1]).abs() < 1e-3,
             "{:?} vs {c:?}",
             (sx / sw, sy / sw)
         );

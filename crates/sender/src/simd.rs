@@ -9,6 +9,71 @@
 //! multiply-add, no reordered sums): results are bit-identical, which the
 //! tests check.
 
+/// One output row of a 2×2 box filter: `out[i] = 0.25 · ((r0[2i] +
+/// r0[2i+1]) + (r1[2i] + r1[2i+1]))`, [`crate::input::Frame::half_into`]'s
+/// formula, four outputs at a time with SSE (x86-64's baseline). Reads
+/// `2 · out.len()` values of each row.
+pub fn half_row(r0: &[f32], r1: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    assert!(r0.len() >= 2 * n && r1.len() >= 2 * n, "half_row: rows shorter than twice the output");
+    let mut i = 0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present; the lengths are asserted above.
+            i = unsafe { half_row_avx2(r0, r1, out) };
+        }
+        // SAFETY: lanes 2i .. 2i + 8 of both rows and i .. i + 4 of `out`
+        // are within the lengths asserted above while i + 4 ≤ n.
+        unsafe {
+            let q = _mm_set1_ps(0.25);
+            while i + 4 <= n {
+                let pair = |r: &[f32]| {
+                    let (lo, hi) =
+                        (_mm_loadu_ps(r.as_ptr().add(2 * i)), _mm_loadu_ps(r.as_ptr().add(2 * i + 4)));
+                    // Even lanes plus odd lanes: r[2i] + r[2i+1], in that order.
+                    _mm_add_ps(_mm_shuffle_ps(lo, hi, 0b10_00_10_00), _mm_shuffle_ps(lo, hi, 0b11_01_11_01))
+                };
+                let v = _mm_mul_ps(q, _mm_add_ps(pair(r0), pair(r1)));
+                _mm_storeu_ps(out.as_mut_ptr().add(i), v);
+                i += 4;
+            }
+        }
+    }
+    for j in i..n {
+        out[j] = 0.25 * ((r0[2 * j] + r0[2 * j + 1]) + (r1[2 * j] + r1[2 * j + 1]));
+    }
+}
+
+/// [`half_row`]'s formula eight outputs at a time; returns how many it wrote.
+/// Callers ensure `r0` and `r1` hold at least `2 · out.len()` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn half_row_avx2(r0: &[f32], r1: &[f32], out: &mut [f32]) -> usize {
+    use std::arch::x86_64::*;
+    let (n, mut i) = (out.len(), 0);
+    let q = _mm256_set1_ps(0.25);
+    // Within each 128-bit half, shuffling 16 inputs (a = 0..8, b = 8..16)
+    // gives the pairs of outputs 0, 1, 4, 5 | 2, 3, 6, 7; the 64-bit
+    // permute puts them in order. Lane by lane the arithmetic is the
+    // scalar formula's.
+    let pair = |r: &[f32], i: usize| {
+        // SAFETY: 2i + 16 ≤ 2n ≤ r.len() while i + 8 ≤ n.
+        let (a, b) =
+            unsafe { (_mm256_loadu_ps(r.as_ptr().add(2 * i)), _mm256_loadu_ps(r.as_ptr().add(2 * i + 8))) };
+        _mm256_add_ps(_mm256_shuffle_ps(a, b, 0b10_00_10_00), _mm256_shuffle_ps(a, b, 0b11_01_11_01))
+    };
+    while i + 8 <= n {
+        let v = _mm256_mul_ps(q, _mm256_add_ps(pair(r0, i), pair(r1, i)));
+        let v = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(v), 0b11_01_10_00));
+        // SAFETY: i + 8 ≤ n = out.len().
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(i), v) };
+        i += 8;
+    }
+    i
+}
+
 /// One sample of a 4×4 separable kernel: the vertical pass
 /// `col = Σ_r wy[r] · block[r·stride .. r·stride + 4]` (rows added in order
 /// r = 0..3 starting from zero), then `(col₀wx₀ + col₁wx₁) + (col₂wx₂ +

@@ -49,7 +49,7 @@ use crate::input::Frame;
 use crate::jaw::{JAW_LOOK, JAW_REACH, Jaw};
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
 use crate::pose::{Pose, depth_at, fcp_depths};
-use crate::scale::Resampler;
+use crate::scale::{Octaves, halvings};
 use crate::shape::MouthModel;
 use crate::warp::{Affine, sample_patch_fine};
 use crate::wide::WideTemplate;
@@ -242,21 +242,18 @@ pub struct Params {
     /// perspective at phone distance exaggerates the depth effect.
     pub depth: f32,
     /// Faces larger than this inter-ocular distance (px) are tracked in
-    /// frames scaled down to it ([`crate::scale`]); 0 = never scale (the
-    /// default). First split (no copies): half A chose 130 and half B 100,
-    /// and neither gain held on the other half. Re-run 2026-12-21 (session
-    /// 6) with each clip's re-encoded, mirrored, 0.7× and 1.4× copies in
-    /// the objective (`bench/tuning_split.py --inits /tmp/inits --copies
-    /// /tmp/pertall --grid '{"face_iod": [0, 140, 160, 180]}'`): both halves
-    /// chose 140 (A 6.413 → 6.109, B 5.916 → 5.801), the 1.4× copies'
-    /// real mean 2.43 → 1.93 % (lp_d13_s140's failed frames 33 → 13 %),
-    /// the originals' 1.99 → 1.95 — but the originals' failed frames rise
-    /// (lp_d3 6.7 → 19.4 %, lp_d13 4.0 → 9.0, st_aoc 5.5 → 10.1: the brows
-    /// and corners take more single excursions), and the area resampling
-    /// pass makes lp_d13 (217 px) 2.5× slower (~430 → ~1,080 µs a frame,
-    /// half of it the resample; an AVX2 horizontal pass was tried, no
-    /// faster: its gathers took the scalar loop's time). Off until the
-    /// scale can go into the head map instead of a resampled frame.
+    /// frames halved (2×2 box) until they are not ([`crate::scale`]); 0 =
+    /// never. 200: on the tuning split with every clip's re-encoded,
+    /// mirrored, 0.7× and 1.4× copies and automatic starts
+    /// (`bench/tuning_split.py --inits /tmp/inits --copies /tmp/pertall
+    /// --grid '{"face_iod": [0, 170, 200, 240]}'`, 2026-12-21 session 7)
+    /// half A chose 200 (6.413 → 6.243) and half B 170 (5.916 → 5.761);
+    /// held out, A's 200 gives B 5.790 and B's 170 gives A 6.286, both
+    /// better than off; 200 has the lower sum over both halves (12.033 vs
+    /// 12.047) and leaves lp_d3 (185 px) at full size. An exact scale to
+    /// one face size (an area resampler, 140 px, session 6) also won on
+    /// both halves but shrank faces that track well (lp_d3's failed frames
+    /// 6.7 → 19.4 %) and cost more than the tracker itself.
     pub face_iod: f32,
     /// Constrain the four mouth points by the mouth's shape model
     /// ([`crate::shape`]): a point the model rejects is put where the
@@ -548,7 +545,7 @@ impl Default for Params {
             edge_x_smooth: 0.3,
             lower_x_follow: 0.5,
             depth: 1.5,
-            face_iod: 0.0,
+            face_iod: 200.0,
             mouth_model: false,
             lid_profile: false,
             bank: 4,
@@ -605,16 +602,8 @@ fn reach(p: &Params, id: usize) -> [f32; 2] {
 pub struct Tracker {
     inner: Inner,
     scratch: Scratch,
-    /// Set when the face is tracked in scaled frames ([`Params::face_iod`]).
-    scaled: Option<Scaled>,
-}
-
-/// The scaled frames a large face is tracked in.
-struct Scaled {
-    resampler: Resampler,
-    small: Frame,
-    /// The scaled frame's rectangle to compute next, `[x0, x1, y0, y1]`.
-    roi: [usize; 4],
+    /// Set when the face is tracked in halved frames ([`Params::face_iod`]).
+    scaled: Option<Octaves>,
 }
 
 /// Where the tracker will read in the next frame: the points' box with a
@@ -748,15 +737,13 @@ impl Tracker {
     ) -> Tracker {
         let mouth = p.mouth_model.then(|| model.unwrap_or_else(MouthModel::builtin));
         let d = iod(init);
-        if method == Method::Default && p.face_iod > 0.0 && d > p.face_iod {
-            let mut r = Resampler::new(first.width, first.height, p.face_iod / d);
-            let mut small = Frame { width: 0, height: 0, data: Vec::new() };
-            r.resize(first, &mut small);
-            let init = init.map(|q| r.to_small(q));
-            let inner = Inner::Default(Box::new(DefaultState::new(&small, &init, p, mouth)));
-            let roi = face_roi(&init, &small);
-            let scaled = Some(Scaled { resampler: r, small, roi });
-            return Tracker { inner, scratch: Scratch::default(), scaled };
+        let k = halvings(d, p.face_iod);
+        if method == Method::Default && k > 0 {
+            let mut o = Octaves::new(first, k);
+            let init = init.map(|q| o.to_small(q));
+            let inner = Inner::Default(Box::new(DefaultState::new(o.small(), &init, p, mouth)));
+            o.set_roi(face_roi(&init, o.small()));
+            return Tracker { inner, scratch: Scratch::default(), scaled: Some(o) };
         }
         let inner = match method {
             Method::Paper => {
@@ -774,11 +761,11 @@ impl Tracker {
 
     /// Tracks one new frame; returns all 29 points and their confidence.
     pub fn track(&mut self, frame: &Frame) -> (FcpSet, Confidence) {
-        let Some(sc) = &mut self.scaled else { return self.inner.track(frame, &mut self.scratch) };
-        sc.resampler.resize_roi(frame, &mut sc.small, sc.roi);
-        let (p, c) = self.inner.track(&sc.small, &mut self.scratch);
-        sc.roi = face_roi(&p, &sc.small);
-        (p.map(|q| sc.resampler.to_full(q)), c)
+        let Some(o) = &mut self.scaled else { return self.inner.track(frame, &mut self.scratch) };
+        let (p, c) = self.inner.track(o.shrink(frame), &mut self.scratch);
+        let roi = face_roi(&p, o.small());
+        o.set_roi(roi);
+        (p.map(|q| o.to_full(q)), c)
     }
 }
 

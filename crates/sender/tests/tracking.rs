@@ -439,3 +439,42 @@ fn a_jaw_that_drops_past_the_lips_reach_takes_the_lower_lip_with_it() {
     let behind = run(0.0);
     assert!((behind - 20.0).abs() > 5.0, "without the jaw the lower lip is {behind} px below neutral");
 }
+
+/// `f` at twice the size, each pixel repeated 2×2: the 2×2 box of the
+/// result is `f` again, bit for bit.
+fn doubled(f: &Frame) -> Frame {
+    let w = 2 * f.width;
+    let data = (0..w * 2 * f.height).map(|i| f.data[(i / w / 2) * f.width + (i % w) / 2]).collect();
+    Frame::new(w, 2 * f.height, data).unwrap()
+}
+
+#[test]
+fn a_face_twice_the_size_is_tracked_one_octave_down() {
+    // The sample's face (120 px between the eye corners) doubled is over
+    // `face_iod`: it is tracked in frames halved back to the sample, so
+    // every point is the sample's own track mapped up (pixel i's centre
+    // 2i + 0.5), on every frame.
+    let seq = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
+    let frames: Vec<Frame> = FrameSource::open(seq).unwrap().take(12).map(|f| f.unwrap()).collect();
+    let init = load_init(&seq.join("fcp_init.json"), frames[0].width, frames[0].height).unwrap();
+    let init2 = init.map(|q| [2.0 * q[0] + 0.5, 2.0 * q[1] + 0.5]);
+    let worst = |face_iod: f32| {
+        let p = sender::Params { face_iod, ..sender::Params::default() };
+        let mut small = Tracker::with_params(Method::Default, &frames[0], &init, p);
+        let mut big = Tracker::with_params(Method::Default, &doubled(&frames[0]), &init2, p);
+        let mut e = 0f32;
+        for f in &frames[1..] {
+            let (a, _) = small.track(f);
+            let (b, _) = big.track(&doubled(f));
+            for (a, b) in a.iter().zip(&b) {
+                e = e.max((2.0 * a[0] + 0.5 - b[0]).abs()).max((2.0 * a[1] + 0.5 - b[1]).abs());
+            }
+        }
+        e
+    };
+    let e = worst(200.0);
+    assert!(e < 1e-3, "the doubled face's points are {e} px off the sample's, doubled");
+    // Tracked at full size instead, the doubled face gives other points:
+    // the comparison above can fail.
+    assert!(worst(0.0) > 0.01, "without halving the tracks would not differ");
+}
