@@ -56,18 +56,25 @@ impl Frame {
         }
     }
 
+    /// Makes this a `w`×`h` frame, keeping its values when the size is
+    /// already that (the region passes below rely on it: what they do not
+    /// compute stays from the last frame).
+    fn reshape(&mut self, w: usize, h: usize) {
+        if self.width != w || self.height != h {
+            self.width = w;
+            self.height = h;
+            self.data.clear();
+            self.data.resize(w * h, 0.0);
+        }
+    }
+
     /// As [`Frame::half_into`], computed only inside the half-resolution
     /// rectangle `x0..x1` × `y0..y1` (bit-identical there): a large face is
     /// tracked one octave down ([`crate::scale`]) and only the face is
     /// read. `out` keeps stale values elsewhere.
     pub fn half_roi_into(&self, out: &mut Frame, x0: usize, x1: usize, y0: usize, y1: usize) {
         let (w, h) = ((self.width / 2).max(1), (self.height / 2).max(1));
-        if out.width != w || out.height != h {
-            out.width = w;
-            out.height = h;
-            out.data.clear();
-            out.data.resize(w * h, 0.0);
-        }
+        out.reshape(w, h);
         if self.width < 2 || self.height < 2 {
             out.data.fill(self.data[0]);
             return;
@@ -76,10 +83,6 @@ impl Frame {
         let x0 = x0.min(x1);
         let sw = self.width;
         for y in y0.min(y1)..y1 {
-            // The rows two output rows on, named to the CPU now: the pass is
-            // a wait on memory otherwise (a fresh camera frame is cold).
-            let half_width = (x1 - x0) as f32;
-            self.prefetch([(2 * x0) as f32 + half_width, (2 * y + 32) as f32], [half_width, 0.0]);
             let r0 = &self.data[2 * y * sw + 2 * x0..2 * y * sw + 2 * x1];
             let r1 = &self.data[(2 * y + 1) * sw + 2 * x0..(2 * y + 1) * sw + 2 * x1];
             crate::simd::half_row(r0, r1, &mut out.data[y * w + x0..y * w + x1]);
@@ -92,12 +95,7 @@ impl Frame {
     /// and this pass is memory-bound. `out` keeps stale values elsewhere.
     pub fn quarter_roi_into(&self, out: &mut Frame, x0: usize, x1: usize, y0: usize, y1: usize) {
         let (w, h) = ((self.width / 4).max(1), (self.height / 4).max(1));
-        if out.width != w || out.height != h {
-            out.width = w;
-            out.height = h;
-            out.data.clear();
-            out.data.resize(w * h, 0.0);
-        }
+        out.reshape(w, h);
         if self.width < 4 || self.height < 4 {
             out.data.fill(self.data[0]);
             return;
