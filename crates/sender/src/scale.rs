@@ -8,8 +8,9 @@
 //! a lip corner with its surroundings; on a 250–300 px face (a phone held
 //! close, HD video) it holds a patch of skin with a bit of edge, which
 //! matches almost as well anywhere along that edge: the shared clips' 1.4×
-//! copies (`bench/perturb.py --scale 1.4`, faces 190–300 px) lose a third
-//! of their frames to points over 10 % IOD.
+//! copies (`bench/perturb.py --scale 1.4`, faces 190–300 px) lost up to a
+//! third of their frames to points over 10 % IOD (lp_d13's 304 px copy
+//! 33 %, st_aoc's 237 px 31 %; 5 % and 8.5 % halved).
 //!
 //! Why halving and not an exact scale to one face size (tried first, with
 //! an area resampler): an exact target shrinks the faces that already
