@@ -4,9 +4,9 @@
 //!
 //! Two cases per clip: `default` cycles 60 decoded frames (75 MB, more than
 //! the last-level cache), so every frame arrives cold from memory — the
-//! worst case; `default_fresh` copies the next frame into one buffer before
+//! worst case; `default_fresh` makes a fresh copy of the next frame before
 //! each call (not timed), so it arrives as `salam track` and `salam send`
-//! hand it over, just written by the decoding thread.
+//! hand it over: a new buffer, just written by the decoding thread.
 //!
 //! `cargo bench -p sender --bench tracker`
 

@@ -38,29 +38,15 @@ impl Frame {
     /// pyramid costs no allocation per frame). Pixel `i` of the result covers
     /// pixels `2i, 2i+1` here, so its centre is at `2i + 0.5`.
     pub fn half_into(&self, out: &mut Frame) {
-        let (w, h) = ((self.width / 2).max(1), (self.height / 2).max(1));
-        out.width = w;
-        out.height = h;
-        out.data.resize(w * h, 0.0);
-        let sw = self.width;
-        if self.width < 2 || self.height < 2 {
-            out.data.fill(self.data[0]);
-            return;
-        }
-        for (y, orow) in out.data.chunks_exact_mut(w).enumerate() {
-            let r0 = &self.data[2 * y * sw..2 * y * sw + 2 * w];
-            let r1 = &self.data[(2 * y + 1) * sw..(2 * y + 1) * sw + 2 * w];
-            for ((o, a), b) in orow.iter_mut().zip(r0.chunks_exact(2)).zip(r1.chunks_exact(2)) {
-                *o = 0.25 * ((a[0] + a[1]) + (b[0] + b[1]));
-            }
-        }
+        self.half_roi_into(out, 0, usize::MAX, 0, usize::MAX);
     }
 
-    /// Makes this a `w`×`h` frame, keeping its values when the size is
-    /// already that (the region passes below rely on it: what they do not
-    /// compute stays from the last frame).
+    /// Makes this a `w`×`h` frame, keeping its values when it already is
+    /// one (the region passes below rely on it: what they do not compute
+    /// stays from the last frame). The length is checked too: a caller may
+    /// hand in a frame with its size set and no data yet.
     fn reshape(&mut self, w: usize, h: usize) {
-        if self.width != w || self.height != h {
+        if self.width != w || self.height != h || self.data.len() != w * h {
             self.width = w;
             self.height = h;
             self.data.clear();

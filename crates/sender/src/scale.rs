@@ -145,7 +145,9 @@ mod tests {
     }
 
     #[test]
-    fn the_sse_row_is_the_scalar_formula() {
+    fn the_vector_row_is_the_scalar_formula() {
+        // 23 outputs: two AVX2 blocks of eight (where the CPU has AVX2),
+        // one SSE block of four, three scalar.
         let r0: Vec<f32> = (0..46).map(|i| (i as f32 * 1.37).sin() * 100.0).collect();
         let r1: Vec<f32> = (0..46).map(|i| (i as f32 * 0.71).cos() * 80.0 + 3.0).collect();
         let mut out = vec![0f32; 23];
