@@ -231,22 +231,86 @@ fn is_image(p: &Path) -> bool {
     )
 }
 
-/// Decodes one image file to luma `f32` (gray or colour, 8 or 16 bit).
+/// BT.601 luma weights (Y′ = 0.299 R′ + 0.587 G′ + 0.114 B′): the Y′ a
+/// JPEG stores, what a y4m camera pipe carries and what the references were
+/// found on (OpenCV's IMREAD_GRAYSCALE). Rec. 709 weights (the `image`
+/// crate's `to_luma`) weigh red 30 % less, so a lip or a flushed cheek has
+/// another contrast than the tracker was tuned on.
+pub const BT601: [f32; 3] = [0.299, 0.587, 0.114];
+
+/// BT.601 luma of one 8-bit RGB pixel, 0..=255 as `f32`.
+#[inline]
+pub fn luma601(r: u8, g: u8, b: u8) -> f32 {
+    BT601[0] * f32::from(r) + BT601[1] * f32::from(g) + BT601[2] * f32::from(b)
+}
+
+/// Decodes one image file to BT.601 luma `f32` (gray or colour, 8 or 16 bit).
+///
+/// A JPEG's luma is its own Y′ plane, decoded without the colour
+/// conversion (the chroma planes are skipped, which is also faster): the
+/// grey and the colour copy of a frame then give the tracker the same
+/// values. Other colour images are weighed with [`BT601`]. A JPEG cut short
+/// (no end-of-image marker) still decodes — the decoder fills the rest —
+/// but is logged as a warning naming the file, since its lower part is
+/// made up.
 pub fn decode_image(path: &Path) -> Result<Frame, InputError> {
     let bytes =
         std::fs::read(path).map_err(|e| InputError::Unreadable { path: path.into(), msg: e.to_string() })?;
+    let corrupt = |msg: String| InputError::Corrupt { path: path.into(), msg };
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        if !jpeg_has_end(&bytes) {
+            tracing::warn!(
+                "{}: JPEG is truncated ({} bytes, no end-of-image marker); its missing part is filled in",
+                path.display(),
+                bytes.len()
+            );
+        }
+        if let Some(f) = jpeg_luma(&bytes) {
+            return Ok(f);
+        }
+    }
     let img = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| InputError::Corrupt { path: path.into(), msg: e.to_string() })?
+        .map_err(|e| corrupt(e.to_string()))?
         .decode()
-        .map_err(|e| InputError::Corrupt { path: path.into(), msg: e.to_string() })?;
+        .map_err(|e| corrupt(e.to_string()))?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let data: Vec<f32> = match &img {
         image::DynamicImage::ImageLuma8(g) => g.as_raw().iter().map(|&v| f32::from(v)).collect(),
         image::DynamicImage::ImageLuma16(g) => g.as_raw().iter().map(|&v| f32::from(v) / 257.0).collect(),
-        other => other.to_luma32f().into_raw().into_iter().map(|v| v * 255.0).collect(),
+        image::DynamicImage::ImageRgb8(c) => c.pixels().map(|p| luma601(p[0], p[1], p[2])).collect(),
+        image::DynamicImage::ImageRgba8(c) => c.pixels().map(|p| luma601(p[0], p[1], p[2])).collect(),
+        other => other
+            .to_rgb32f()
+            .pixels()
+            .map(|p| 255.0 * (BT601[0] * p[0] + BT601[1] * p[1] + BT601[2] * p[2]))
+            .collect(),
     };
-    Frame::new(w, h, data).ok_or_else(|| InputError::Corrupt { path: path.into(), msg: "empty image".into() })
+    Frame::new(w, h, data).ok_or_else(|| corrupt("empty image".into()))
+}
+
+/// Whether a JPEG ends with its end-of-image marker (trailing padding
+/// after it, which some cameras write, is allowed).
+fn jpeg_has_end(bytes: &[u8]) -> bool {
+    let tail = &bytes[bytes.len().saturating_sub(4096)..];
+    tail.windows(2).any(|w| w == [0xFF, 0xD9])
+}
+
+/// A JPEG's Y′ plane (grey JPEGs: their one plane), or `None` when the
+/// decoder cannot give luma directly (CMYK, YCCK), so the caller converts.
+fn jpeg_luma(bytes: &[u8]) -> Option<Frame> {
+    use zune_core::bytestream::ZCursor;
+    use zune_core::colorspace::ColorSpace;
+    use zune_core::options::DecoderOptions;
+    let opts = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::Luma);
+    let mut dec = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(bytes), opts);
+    dec.decode_headers().ok()?;
+    if !matches!(dec.input_colorspace()?, ColorSpace::YCbCr | ColorSpace::Luma) {
+        return None;
+    }
+    let luma = dec.decode().ok()?;
+    let (w, h) = dec.dimensions()?;
+    Frame::new(w, h, luma.into_iter().map(f32::from).collect())
 }
 
 /// Largest y4m frame accepted, in pixels (8K UHD is 33.2 M): a header is
@@ -579,6 +643,20 @@ mod tests {
         let mut src = FrameSource::from_y4m(Box::new(std::io::Cursor::new(data)), "cam.y4m".into()).unwrap();
         let e = src.next().unwrap().unwrap_err().to_string();
         assert!(e.contains("cam.y4m: corrupt frame: frame 1: truncated"), "{e}");
+    }
+
+    #[test]
+    fn a_jpeg_without_its_end_marker_is_seen_as_cut() {
+        assert!(jpeg_has_end(&[0xFF, 0xD8, 1, 2, 0xFF, 0xD9]));
+        assert!(jpeg_has_end(&[0xFF, 0xD8, 1, 2, 0xFF, 0xD9, 0, 0]), "padding after the end is fine");
+        assert!(!jpeg_has_end(&[0xFF, 0xD8, 1, 2, 3, 4]));
+    }
+
+    #[test]
+    fn colour_is_weighed_as_bt601() {
+        assert!((luma601(255, 0, 0) - 76.245).abs() < 1e-3);
+        assert!((luma601(0, 255, 0) - 149.685).abs() < 1e-3);
+        assert!((luma601(10, 10, 10) - 10.0).abs() < 1e-4);
     }
 
     #[test]

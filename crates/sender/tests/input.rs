@@ -112,3 +112,85 @@ fn bundled_sample_is_tracked_accurately() {
     assert_eq!(c.len(), t.frames.len());
     assert!(c.iter().flatten().all(|v| (0.0..=1.0).contains(v)));
 }
+
+/// The bundled sample: grey JPEG frames with `fcp_init.json` and ground truth.
+const SAMPLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam");
+
+/// A colour copy of the sample whose BT.601 luma is the grey frame's: the
+/// same picture a colour camera gives a tracker that weighs R, G, B as
+/// BT.601 does. Skin-like chroma (Cb −10, Cr +16), clamped at the ends.
+fn colour_copy(dir: &Path, frames: usize, jpeg: Option<u8>) {
+    std::fs::copy(format!("{SAMPLE}/fcp_init.json"), dir.join("fcp_init.json")).unwrap();
+    std::fs::copy(format!("{SAMPLE}/meta.json"), dir.join("meta.json")).unwrap();
+    for k in 1..=frames {
+        let g = image::open(format!("{SAMPLE}/frames/{k:06}.jpg")).unwrap().to_luma8();
+        let (cb, cr) = (-10.0f32, 16.0f32);
+        let rgb = image::RgbImage::from_fn(g.width(), g.height(), |x, y| {
+            let v = f32::from(g.get_pixel(x, y)[0]);
+            let c = |f: f32| f.round().clamp(0.0, 255.0) as u8;
+            image::Rgb([c(v + 1.402 * cr), c(v - 0.344_136 * cb - 0.714_136 * cr), c(v + 1.772 * cb)])
+        });
+        match jpeg {
+            None => rgb.save(dir.join(format!("frames/{k:06}.png"))).unwrap(),
+            Some(q) => {
+                let f = std::fs::File::create(dir.join(format!("frames/{k:06}.jpg"))).unwrap();
+                image::codecs::jpeg::JpegEncoder::new_with_quality(f, q).encode_image(&rgb).unwrap();
+            }
+        }
+    }
+}
+
+/// Largest distance between two tracks' points over every frame, % IOD.
+fn max_gap(a: &[fap::FcpSet], b: &[fap::FcpSet]) -> f32 {
+    let iod = fap::schema::iod(&a[0]);
+    let mut worst = 0.0f32;
+    for (p, q) in a.iter().zip(b) {
+        for (u, v) in p.iter().zip(q.iter()) {
+            worst = worst.max(((u[0] - v[0]).powi(2) + (u[1] - v[1]).powi(2)).sqrt());
+        }
+    }
+    100.0 * worst / iod
+}
+
+/// A colour camera and a grey one give the tracker the same frames: the
+/// tracker reads BT.601 luma (a JPEG's own Y′ plane), so a grey clip and
+/// its colour copy track within 0.05 % IOD. With the `image` crate's
+/// Rec. 709 luma the copy's skin-toned frames are 10–20 levels off and
+/// the tracks part (the test fails).
+#[test]
+fn a_grey_clip_and_its_colour_copy_track_alike() {
+    let n = 40;
+    let grey_dir = tmpdir("grey");
+    std::fs::copy(format!("{SAMPLE}/fcp_init.json"), grey_dir.join("fcp_init.json")).unwrap();
+    std::fs::copy(format!("{SAMPLE}/meta.json"), grey_dir.join("meta.json")).unwrap();
+    for k in 1..=n {
+        let name = format!("frames/{k:06}.jpg");
+        std::fs::copy(format!("{SAMPLE}/{name}"), grey_dir.join(&name)).unwrap();
+    }
+    let opts = TrackOptions::default();
+    let grey = track_sequence(&grey_dir, &opts, &mut |_, _| {}).unwrap().frames;
+    for (tag, jpeg) in [("png", None), ("jpeg", Some(95))] {
+        let d = tmpdir(&format!("colour-{tag}"));
+        colour_copy(&d, n, jpeg);
+        // The frames themselves: the copy's luma is the grey frame's.
+        let a = FrameSource::open(&grey_dir).unwrap().next().unwrap().unwrap();
+        let b = FrameSource::open(&d).unwrap().next().unwrap().unwrap();
+        let diff = a.data.iter().zip(&b.data).map(|(x, y)| (x - y).abs()).sum::<f32>() / a.data.len() as f32;
+        assert!(diff < 1.5, "{tag}: mean luma difference {diff} levels");
+        let colour = track_sequence(&d, &opts, &mut |_, _| {}).unwrap().frames;
+        let gap = max_gap(&grey, &colour);
+        eprintln!("{tag}: mean luma difference {diff:.3} levels, largest track gap {gap:.4} % IOD");
+        assert!(gap <= 0.05, "{tag}: colour copy tracks {gap} % IOD from the grey clip");
+    }
+}
+
+/// A JPEG cut short still decodes (the decoder fills the rest), and the
+/// end-of-image check that warns about it sees the cut: the frame is kept.
+#[test]
+fn a_truncated_jpeg_still_decodes() {
+    let d = tmpdir("cut");
+    let bytes = std::fs::read(format!("{SAMPLE}/frames/000001.jpg")).unwrap();
+    std::fs::write(d.join("frames/000001.jpg"), &bytes[..5000.min(bytes.len() / 2)]).unwrap();
+    let f = sender::input::decode_image(&d.join("frames/000001.jpg")).unwrap();
+    assert!(f.width > 0 && f.height > 0);
+}
