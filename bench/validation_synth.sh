@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Seven synthetic sequences kept out of ../shared and out of every tuning
 # run: a check of the tracker on expressions, faces and head motion it was
-# not chosen on (bench/TRACKING.md, "The 3-D head pose on by default"); the
+# not chosen on (docs/tracking-log.md, "The 3-D head pose on by default"); the
 # next two open the mouth wide in frame 1 and smile later, which no shared
-# clip does (bench/TRACKING.md, `mask_interior`); the last two smile broadly
+# clip does (docs/tracking-log.md, `mask_interior`); the last two smile broadly
 # (1.3x synth_face's smile, held for a second), where the corners stretch
-# into a look no frame-1 template knows (bench/TRACKING.md, session 4).
+# into a look no frame-1 template knows (docs/tracking-log.md, "Tried on 2026-12-21, none kept").
 #   bash bench/validation_synth.sh [OUT]          # default OUT=/tmp/salam-val
 #   python3 bench/compare_trackers.py --no-build --data OUT --methods default,live --regions
 set -euo pipefail
