@@ -6,7 +6,9 @@ subcommand there wastes their first hour. So every command in a code span
 or block is checked against the tree and the built binary:
 
   salam SUB [SUB2] --flag …        SUB exists (`salam SUB --help` exits 0) and
-                                   each --flag appears in that --help
+                                   each --flag appears in that --help (or, for
+                                   a hidden flag, `salam SUB --flag --help` is
+                                   not a usage error)
   cargo … -p CRATE [--test|--bench|--example NAME] [-- salam args]
                                    CRATE is a workspace package and NAME one of
                                    its targets; `cargo run -p salam -- ARGS` is
@@ -20,6 +22,7 @@ measurement (a number in %, kbit/s, frames/s, ms or µs) must carry a date
 settings, not measurements, says so with <!-- check_docs: no measurements -->.
 
 Usage: python3 bench/check_docs.py [FILE.md …]   (default: README.md docs/*.md)
+       python3 bench/check_docs.py --self-test   (the checker catches stale commands)
 The binary is $SALAM_BIN, else target/debug/salam. Exit 0: all commands parse;
 1: each stale command is listed as FILE:LINE: command: reason; 2: no binary.
 """
@@ -112,6 +115,19 @@ def commands(snippet):
     return out
 
 
+def salam_accepts(words, flag):
+    """Whether clap accepts FLAG, hidden ones included: a known flag with
+    --help after it prints the help (exit 0), an unknown one is a usage error."""
+    key = (tuple(words), flag)
+    if key not in _help_cache:
+        ok = False
+        for form in (flag, flag + "=x"):
+            r = subprocess.run([salam_bin(), *words, form, "--help"], capture_output=True, text=True)
+            ok = ok or r.returncode == 0
+        _help_cache[key] = ok
+    return _help_cache[key]
+
+
 def flags(tokens):
     return [t.split("=", 1)[0] for t in tokens if re.fullmatch(r"--[a-z][a-z0-9-]*(=.*)?", t)]
 
@@ -136,7 +152,11 @@ def check_salam(args):
     if words == ["bench"] and len(args) > 1 and not args[1].startswith("-"):
         return [f"no subcommand `salam bench {args[1]}`"]
     text = salam_help(words)
-    return [f"`salam {' '.join(words)}` has no {f}" for f in flags(args[len(words):]) if f != "--help" and not has_flag(text, f)]
+    return [
+        f"`salam {' '.join(words)}` has no {f}"
+        for f in flags(args[len(words):])
+        if f != "--help" and not has_flag(text, f) and not salam_accepts(words, f)
+    ]
 
 
 def packages():
@@ -240,10 +260,52 @@ def check_file(path):
     return problems, count
 
 
+SELF_TEST = """# Example
+
+Measured 2026-12-25: 3 ms with `salam track x --out t.json --live`.
+
+```
+salam send clip.salam --server ws://h:1 --room R --no-such-flag
+salam no-such-command --out x
+cargo test -p salam --test no_such_test
+python3 bench/perturb.py /tmp/p --no-such-flag
+```
+
+# Undated
+
+It took 4 ms.
+"""
+
+
+def self_test():
+    """The checker must catch what it is for: a removed flag, a removed
+    subcommand, a missing test target, a script's missing flag and an
+    undated measurement; and pass the valid command beside them."""
+    import tempfile
+
+    with tempfile.NamedTemporaryFile("w", suffix=".md", delete=False) as f:
+        f.write(SELF_TEST)
+    try:
+        problems, _ = check_file(f.name)
+    finally:
+        os.unlink(f.name)
+    want = ["has no --no-such-flag", "no subcommand `salam no-such-command`", "no test `no_such_test`", "`bench/perturb.py` has no --no-such-flag", 'section "# Undated"']
+    missed = [w for w in want if not any(w in p for p in problems)]
+    extra = [p for p in problems if not any(w in p for w in want)]
+    for m in missed:
+        print(f"check_docs self-test: not caught: {m}")
+    for e in extra:
+        print(f"check_docs self-test: wrongly reported: {e}")
+    print(f"check_docs self-test: {len(want) - len(missed)} of {len(want)} stale cases caught", file=sys.stderr)
+    return 1 if missed or extra else 0
+
+
 def main(argv):
     if not os.access(salam_bin(), os.X_OK):
         print(f"check_docs: no salam binary at {salam_bin()} (build it, or set SALAM_BIN)", file=sys.stderr)
         return 2
+    if argv == ["--self-test"]:
+        return self_test()
     files = argv or [os.path.join(ROOT, "README.md"), *sorted(glob.glob(os.path.join(ROOT, "docs/*.md")))]
     problems, count = [], 0
     for f in files:
