@@ -69,7 +69,8 @@ fn stale_names(doc: &str, root: &Path) -> Vec<String> {
         let mut parts = span.split("::");
         let (Some(krate), Some(module)) = (parts.next(), parts.next()) else { continue };
         let dir = krate.replace('_', "-");
-        let is_module = !module.is_empty() && module.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+        let is_module = !module.is_empty()
+            && module.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
         if !crates.contains(&dir) || !is_module {
             continue;
         }
@@ -89,7 +90,8 @@ fn dependency_rules(doc: &str) -> BTreeMap<String, BTreeSet<String>> {
     let mut rules = BTreeMap::new();
     for line in block.lines().skip(2) {
         let Some((name, deps)) = line.trim().split_once(char::is_whitespace) else { continue };
-        let allowed = deps.split(',').map(str::trim).filter(|d| !d.is_empty() && *d != "—").map(String::from).collect();
+        let allowed =
+            deps.split(',').map(str::trim).filter(|d| !d.is_empty() && *d != "—").map(String::from).collect();
         rules.insert(name.to_string(), allowed);
     }
     rules
@@ -113,12 +115,18 @@ fn workspace_deps(manifest: &str, crates: &BTreeSet<String>) -> BTreeSet<String>
 }
 
 /// Each crate's dependencies outside its row, and crates with no row.
-fn dependency_violations(rules: &BTreeMap<String, BTreeSet<String>>, deps: &BTreeMap<String, BTreeSet<String>>) -> Vec<String> {
+fn dependency_violations(
+    rules: &BTreeMap<String, BTreeSet<String>>,
+    deps: &BTreeMap<String, BTreeSet<String>>,
+) -> Vec<String> {
     let mut out = Vec::new();
     for (krate, used) in deps {
         match rules.get(krate) {
             None => out.push(format!("crates/{krate} has no row in the dependency rules")),
-            Some(allowed) => out.extend(used.difference(allowed).map(|d| format!("crates/{krate} depends on {d}, which its row does not allow"))),
+            Some(allowed) => out.extend(
+                used.difference(allowed)
+                    .map(|d| format!("crates/{krate} depends on {d}, which its row does not allow")),
+            ),
         }
     }
     out
@@ -138,7 +146,8 @@ fn every_name_in_the_architecture_exists() {
 fn every_crate_is_in_the_architecture() {
     let doc = architecture();
     let named: BTreeSet<&str> = code_spans(&doc).into_iter().collect();
-    let missing: Vec<String> = crate_dirs(&root()).into_iter().filter(|c| !named.contains(format!("crates/{c}").as_str())).collect();
+    let missing: Vec<String> =
+        crate_dirs(&root()).into_iter().filter(|c| !named.contains(format!("crates/{c}").as_str())).collect();
     assert!(missing.is_empty(), "docs/ARCHITECTURE.md does not name `crates/…` for: {missing:?}");
 }
 
@@ -149,7 +158,8 @@ fn dependencies_follow_the_architecture() {
     let deps: BTreeMap<String, BTreeSet<String>> = crates
         .iter()
         .map(|c| {
-            let manifest = fs::read_to_string(root.join("crates").join(c).join("Cargo.toml")).expect("a crate's Cargo.toml is readable");
+            let manifest = fs::read_to_string(root.join("crates").join(c).join("Cargo.toml"))
+                .expect("a crate's Cargo.toml is readable");
             (c.clone(), workspace_deps(&manifest, &crates))
         })
         .collect();
@@ -187,5 +197,11 @@ fn a_dependency_outside_the_rules_is_reported() {
         ("server".to_string(), BTreeSet::new()),
     ]);
     let bad = dependency_violations(&rules, &deps);
-    assert_eq!(bad, ["crates/sender depends on server, which its row does not allow", "crates/server has no row in the dependency rules"]);
+    assert_eq!(
+        bad,
+        [
+            "crates/sender depends on server, which its row does not allow",
+            "crates/server has no row in the dependency rules"
+        ]
+    );
 }
