@@ -16,6 +16,9 @@ or block is checked against the tree and the built binary:
   python3 bench/X.py --flag …      the script exists and each --flag is in it
   bash bench/X.sh / bench/X.sh     the script exists
 
+Paths quoted in code (crates/…, web/…, docs/…, ../shared/… and the other
+top-level folders) and relative link targets must exist too.
+
 And every section of README.md and docs/*.md that quotes a
 measurement (a number in %, kbit/s, frames/s, ms or µs) must carry a date
 (YYYY-MM-DD) in itself or in a section above it. A section whose numbers are
@@ -245,9 +248,38 @@ def undated_sections(text, only=None):
     return out
 
 
+REPO_PATH = re.compile(r"(?:\.\./shared/|(?:crates|web|proto|tests|bench|fuzz|docker|data|docs)/)[A-Za-z0-9_./-]*")
+
+
+def stale_paths(path, text):
+    """Repository (and ../shared) paths quoted in code, and relative link
+    targets, that do not exist. Globs and placeholders are not paths."""
+    out = []
+    shared = os.path.isdir(os.path.join(ROOT, "../shared"))
+    for line, snippet in snippets(text):
+        for m in REPO_PATH.finditer(snippet):
+            start = m.start()
+            if start and (snippet[start - 1].isalnum() or snippet[start - 1] in "/._-"):
+                continue  # the tail of a longer path (/tmp/x/docs/…)
+            p = m.group(0).rstrip(".,;:")
+            if p.startswith("../shared") and not shared:
+                continue
+            if not os.path.exists(os.path.join(ROOT, p)):
+                out.append((line, p))
+    for m in re.finditer(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):
+        target = m.group(1)
+        if re.match(r"[a-z]+:", target):
+            continue
+        if not os.path.exists(os.path.normpath(os.path.join(os.path.dirname(path), target))):
+            out.append((text.count("\n", 0, m.start()) + 1, target))
+    return out
+
+
 def check_file(path):
     problems, count = [], 0
     text = open(path, encoding="utf-8").read()
+    for line, p in stale_paths(path, text):
+        problems.append(f"{os.path.relpath(path, ROOT)}:{line}: `{p}`: no such file or folder")
     for line, snippet in snippets(text):
         for tokens in commands(snippet):
             reasons = check_command(tokens)
@@ -262,7 +294,8 @@ def check_file(path):
 
 SELF_TEST = """# Example
 
-Measured 2026-12-25: 3 ms with `salam track x --out t.json --live`.
+Measured 2026-12-25: 3 ms with `salam track x --out t.json --live`, in
+`crates/fap/src/codec.rs`, not `crates/fap/src/no_such.rs`; see [the map](../docs/no_such.md).
 
 ```
 salam send clip.salam --server ws://h:1 --room R --no-such-flag
@@ -283,13 +316,13 @@ def self_test():
     undated measurement; and pass the valid command beside them."""
     import tempfile
 
-    with tempfile.NamedTemporaryFile("w", suffix=".md", delete=False) as f:
+    with tempfile.NamedTemporaryFile("w", suffix=".md", dir=os.path.join(ROOT, "bench"), delete=False) as f:
         f.write(SELF_TEST)
     try:
         problems, _ = check_file(f.name)
     finally:
         os.unlink(f.name)
-    want = ["has no --no-such-flag", "no subcommand `salam no-such-command`", "no test `no_such_test`", "`bench/perturb.py` has no --no-such-flag", 'section "# Undated"']
+    want = ["`crates/fap/src/no_such.rs`: no such", "`../docs/no_such.md`: no such", "has no --no-such-flag", "no subcommand `salam no-such-command`", "no test `no_such_test`", "`bench/perturb.py` has no --no-such-flag", 'section "# Undated"']
     missed = [w for w in want if not any(w in p for p in problems)]
     extra = [p for p in problems if not any(w in p for w in want)]
     for m in missed:
