@@ -333,12 +333,40 @@ struct Y4mStream {
     extra: usize,
     index: usize,
     buf: Vec<u8>,
+    /// How the chroma planes after the luma are laid out.
+    chroma: Chroma,
+    /// Whether Y′CbCr spans 0..=255 (`XCOLORRANGE=FULL`) rather than the
+    /// video range 16..=235 that cameras and ffmpeg write by default.
+    full_range: bool,
+    /// Frame 1 in colour, kept for the keyframe: a live call's photo is
+    /// the camera's first picture, and a pipe cannot be read twice.
+    first_colour: Option<image::RgbImage>,
+}
+
+/// The chroma layout of a y4m stream.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Chroma {
+    /// No chroma (mono, mono16).
+    None,
+    /// Cb and Cr subsampled by `sx` across and `sy` down.
+    Planes { sx: usize, sy: usize },
 }
 
 impl Y4mStream {
     fn open(reader: Box<dyn BufRead>, name: PathBuf) -> Result<(Y4mStream, Option<f64>), InputError> {
-        let mut s =
-            Y4mStream { reader, name, width: 0, height: 0, bps: 1, extra: 0, index: 0, buf: Vec::new() };
+        let mut s = Y4mStream {
+            reader,
+            name,
+            width: 0,
+            height: 0,
+            bps: 1,
+            extra: 0,
+            index: 0,
+            buf: Vec::new(),
+            chroma: Chroma::None,
+            full_range: false,
+            first_colour: None,
+        };
         let header = s.read_line()?.ok_or_else(|| InputError::NoFrames(s.name.clone()))?;
         let bad = |msg: String| InputError::Y4m { path: s.name.clone(), msg };
         let mut tokens = header.split_ascii_whitespace();
@@ -370,6 +398,7 @@ impl Y4mStream {
                     }
                 }
                 Some('C') => colour = v.to_string(),
+                Some('X') if v.eq_ignore_ascii_case("COLORRANGE=FULL") => s.full_range = true,
                 _ => {}
             }
         }
@@ -386,6 +415,12 @@ impl Y4mStream {
         }
         let (w, h) = (s.width, s.height);
         let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+        s.chroma = match colour.as_str() {
+            "420jpeg" | "420paldv" | "420mpeg2" | "420" => Chroma::Planes { sx: 2, sy: 2 },
+            "422" => Chroma::Planes { sx: 2, sy: 1 },
+            "444" | "444alpha" => Chroma::Planes { sx: 1, sy: 1 },
+            _ => Chroma::None,
+        };
         s.extra = match colour.as_str() {
             "420jpeg" | "420paldv" | "420mpeg2" | "420" => 2 * cw * ch,
             "422" => 2 * cw * h,
@@ -399,7 +434,7 @@ impl Y4mStream {
             other => {
                 return Err(bad(format!(
                     "unsupported y4m colour space C{other} (use 8-bit 420, 422, 444, mono or mono16, \
-                     e.g. ffmpeg -pix_fmt gray)"
+                     e.g. ffmpeg -pix_fmt yuv420p)"
                 )));
             }
         };
@@ -439,6 +474,9 @@ impl Y4mStream {
             path: self.name.clone(),
             msg: format!("frame {}: truncated ({e})", self.index),
         })?;
+        if self.index == 1 && self.bps == 1 {
+            self.first_colour = self.colour();
+        }
         let data = if self.bps == 1 {
             self.buf[..luma].iter().map(|&v| f32::from(v)).collect()
         } else {
@@ -449,6 +487,40 @@ impl Y4mStream {
         };
         Ok(Frame::new(self.width, self.height, data))
     }
+}
+
+impl Y4mStream {
+    /// The frame in `buf` as RGB (BT.601 matrix, video or full range,
+    /// chroma taken at the nearest sample); `None` for mono streams.
+    fn colour(&self) -> Option<image::RgbImage> {
+        let Chroma::Planes { sx, sy } = self.chroma else { return None };
+        let (w, h) = (self.width, self.height);
+        let (cw, ch) = (w.div_ceil(sx), h.div_ceil(sy));
+        let (y, rest) = self.buf.split_at(w * h);
+        let (cb, cr) = (&rest[..cw * ch], &rest[cw * ch..2 * cw * ch]);
+        let full = self.full_range;
+        Some(image::RgbImage::from_fn(w as u32, h as u32, |x, yy| {
+            let (x, yy) = (x as usize, yy as usize);
+            let c = (yy / sy) * cw + x / sx;
+            ycbcr_to_rgb(y[yy * w + x], cb[c], cr[c], full)
+        }))
+    }
+}
+
+/// One BT.601 Y′CbCr sample as RGB: `full` for 0..=255 luma and chroma
+/// (JPEG's convention), else the video range (Y′ 16..=235, C 16..=240).
+pub fn ycbcr_to_rgb(y: u8, cb: u8, cr: u8, full: bool) -> image::Rgb<u8> {
+    let (y, cb, cr) = if full {
+        (f32::from(y), f32::from(cb) - 128.0, f32::from(cr) - 128.0)
+    } else {
+        (
+            (f32::from(y) - 16.0) * 255.0 / 219.0,
+            (f32::from(cb) - 128.0) * 255.0 / 224.0,
+            (f32::from(cr) - 128.0) * 255.0 / 224.0,
+        )
+    };
+    let c = |v: f32| v.round().clamp(0.0, 255.0) as u8;
+    image::Rgb([c(y + 1.402 * cr), c(y - 0.344_136 * cb - 0.714_136 * cr), c(y + 1.772 * cb)])
 }
 
 fn truncate(s: &str) -> String {
@@ -465,7 +537,8 @@ enum Kind {
 
 /// An iterator of luma frames from a folder, a `.y4m` file, or `-` (y4m on
 /// stdin, for live pipelines such as
-/// `ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt gray - | salam track - …`).
+/// `ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt yuv420p - | salam track - …`:
+/// colour, so the keyframe is too).
 pub struct FrameSource {
     kind: Kind,
     width: usize,
@@ -537,6 +610,18 @@ impl FrameSource {
     /// The folder or file frames come from, for messages.
     pub fn name(&self) -> &Path {
         &self.name
+    }
+
+    /// Frame 1 in colour, for the keyframe (the photo texture mode
+    /// warps): the first file decoded again as RGB, or a y4m stream's
+    /// first frame once it has been read. `None` before that, for mono
+    /// streams, or when the file cannot be read again; a grey image gives
+    /// grey RGB.
+    pub fn first_colour(&self) -> Option<image::RgbImage> {
+        match &self.kind {
+            Kind::Dir { paths, .. } => image::open(paths.first()?).ok().map(|i| i.to_rgb8()),
+            Kind::Y4m(s) => s.first_colour.clone(),
+        }
     }
 }
 
@@ -643,6 +728,26 @@ mod tests {
         let mut src = FrameSource::from_y4m(Box::new(std::io::Cursor::new(data)), "cam.y4m".into()).unwrap();
         let e = src.next().unwrap().unwrap_err().to_string();
         assert!(e.contains("cam.y4m: corrupt frame: frame 1: truncated"), "{e}");
+    }
+
+    #[test]
+    fn a_y4m_camera_keeps_frame_one_in_colour() {
+        // 2x2 frame, 4:2:0: one chroma sample, a red (video range: Y 81, Cb 90, Cr 240).
+        let mut data = b"YUV4MPEG2 W2 H2 F25:1 C420jpeg\nFRAME\n".to_vec();
+        data.extend_from_slice(&[81, 81, 81, 81, 90, 240]);
+        data.extend_from_slice(b"FRAME\n");
+        data.extend_from_slice(&[16, 16, 16, 16, 128, 128]);
+        let mut src = FrameSource::from_y4m(Box::new(std::io::Cursor::new(data)), "cam.y4m".into()).unwrap();
+        assert!(src.first_colour().is_none(), "nothing read yet");
+        let _ = src.next().unwrap().unwrap();
+        let _ = src.next().unwrap().unwrap();
+        let rgb = src.first_colour().unwrap();
+        let p = rgb.get_pixel(1, 1);
+        assert!(p[0] > 240 && p[1] < 15 && p[2] < 15, "frame 1 is red, not frame 2's black: {p:?}");
+        let mono = y4m("YUV4MPEG2 W4 H3 F25:1 Cmono", 1, 12);
+        let mut src = FrameSource::from_y4m(Box::new(std::io::Cursor::new(mono)), "m.y4m".into()).unwrap();
+        let _ = src.next();
+        assert!(src.first_colour().is_none());
     }
 
     #[test]

@@ -9,7 +9,7 @@ SEQ is a sequence folder (frames/ + fcp_init.json), a folder of PNG/JPEG frames
 (sorted by name; 8/16-bit, gray or colour), a .y4m file, or - for y4m on stdin.
 A live camera is a pipeline:
 
-  ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt gray - \\
+  ffmpeg -f v4l2 -i /dev/video0 -f yuv4mpegpipe -pix_fmt yuv420p - \\
     | salam track - --init face.json --out t.json
 
 The frame rate comes from the y4m header or meta.json, else --fps.
