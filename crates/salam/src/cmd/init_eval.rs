@@ -95,6 +95,13 @@ pub struct Args {
     /// them in, a held-out synthetic clip shows a face the model has seen).
     #[arg(long)]
     no_bases: bool,
+    /// Leave the London Set photos (`DATA/faces/london`: 99 people,
+    /// neutral and smiling, dlib's 68 points through the schema) out of the
+    /// refinement's training. They are people no clip shows (the five that
+    /// are synthetic bases are left out with `--no-bases` too), so the
+    /// held-out tables stay by identity.
+    #[arg(long)]
+    no_london: bool,
     /// Project the shape onto the shape model after every refinement stage
     /// (with the template fit's ridge constant).
     #[arg(long)]
@@ -223,6 +230,47 @@ fn bases(data: &std::path::Path) -> anyhow::Result<Vec<Sample>> {
         }
         let frame = sender::input::decode_image(&png)?;
         let points = sender::init::load_init(&json, frame.width, frame.height)?;
+        let face = box_of(&detect::detect(&frame), &points);
+        out.push(Sample { frame, points, face });
+    }
+    Ok(out)
+}
+
+/// London Set ids the synthetic clips are drawn from (`synth/bases`).
+fn base_ids(data: &std::path::Path) -> Vec<String> {
+    let Ok(rd) = std::fs::read_dir(data.join("synth/bases")) else { return Vec::new() };
+    rd.filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("london_")?.get(..3).map(str::to_string))
+        .collect()
+}
+
+/// The London Set photos, neutral and smiling, with dlib's 68 points
+/// mapped to fcp29 by the schema (the references' own convention; the
+/// hand-placed template is not in the FCP layout): 99 faces and 99 broad
+/// smiles no clip shows. `skip` lists ids left out.
+fn london(data: &std::path::Path, skip: &[String]) -> anyhow::Result<Vec<Sample>> {
+    let dir = data.join("faces/london");
+    let Ok(rd) = std::fs::read_dir(&dir) else { return Ok(Vec::new()) };
+    let mut jsons: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .filter(|p| {
+            !p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| skip.iter().any(|id| n.starts_with(id.as_str())))
+        })
+        .collect();
+    jsons.sort();
+    let mut out = Vec::new();
+    for json in jsons {
+        let jpg = json.with_extension("jpg");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json)?)
+            .with_context(|| format!("{}: not JSON", json.display()))?;
+        let Some(pts) = v.get("dlib68") else { continue };
+        let pts: Vec<[f32; 2]> =
+            serde_json::from_value(pts.clone()).with_context(|| format!("{}: dlib68", json.display()))?;
+        let Ok(pts) = <[[f32; 2]; 68]>::try_from(pts) else { continue };
+        let frame = sender::input::decode_image(&jpg)?;
+        let points = fap::schema::Schema::get().from_ibug68(&pts);
         let face = box_of(&detect::detect(&frame), &points);
         out.push(Sample { frame, points, face });
     }
@@ -522,7 +570,13 @@ impl RefineArgs {
             }
         }
         anyhow::ensure!(!cfgs.is_empty(), "--refine-lambdas/--refine-starts: give at least one value");
-        let extra = if args.no_bases { Vec::new() } else { bases(&args.data)? };
+        let mut extra = if args.no_bases { Vec::new() } else { bases(&args.data)? };
+        if !args.no_london {
+            let skip = if args.no_bases { base_ids(&args.data) } else { Vec::new() };
+            let faces = london(&args.data, &skip)?;
+            eprintln!("init-eval: {} London Set photos in the refinement's training", faces.len());
+            extra.extend(faces);
+        }
         Ok(RefineArgs { stages, cfgs, extra })
     }
 
