@@ -1,6 +1,10 @@
 // The packet envelope (proto/SPEC.md §4) and the `.salam` container (§3),
-// formats 1 (a postcard enum) and 2 (a tag byte, 2 B per typical frame
-// packet, times from the header's epoch, keep-alives, keyframe pieces).
+// formats 1 (a postcard enum), 2 (a tag byte, 2 B per typical frame
+// packet, times from the header's epoch, keep-alives, keyframe pieces) and 3
+// (2 plus the voice: audio packets and the header's audio format; a message
+// may hold audio packets before its last packet). Formats 2 and 3 share
+// every layout but the header's, so their packets say `format: 2` and a
+// header says its `version`.
 // The only module that knows envelope layouts: the two cannot be confused,
 // since format-1 packets start with byte 0–2 and format-2 ones with ≥ 0x10.
 // Packets come out as one shape for both (`format` says which), so the
@@ -9,7 +13,10 @@
 import { Reader, DecodeError } from './postcard.js';
 
 /** Envelope format versions this module reads. */
-export const FORMAT_VERSIONS = [1, 2];
+export const FORMAT_VERSIONS = [1, 2, 3];
+
+/** Largest Opus packet (RFC 6716 §3.4). */
+const MAX_AUDIO = 1275;
 
 /** The keyframe image of format 2 is at most this big. */
 const MAX_KEYFRAME = 1 << 20;
@@ -82,14 +89,17 @@ function parsePacketV2(bytes) {
   switch (tag) {
     case 0x10: {
       const version = r.u8();
-      if (version !== 2) throw new DecodeError(1, `stream header of envelope format ${version}, this reader needs format 2`);
+      if (version !== 2 && version !== 3) {
+        throw new DecodeError(1, `stream header of envelope format ${version}, this reader needs format 2 or 3`);
+      }
       const fps = r.f32();
       const width = r.u16();
       const height = r.u16();
       const epochUs = r.u64();
       const codec = r.bytes();
+      const audio = version === 3 ? r.option(() => parseAudioFormat(r)) : null;
       done(r, 'stream header');
-      return { type: 'header', format: 2, version, fps, width, height, epochUs, codec, keyframeJpeg: null };
+      return { type: 'header', format: 2, version, fps, width, height, epochUs, codec, audio, keyframeJpeg: null };
     }
     case 0x11: {
       const total = r.u32();
@@ -101,6 +111,11 @@ function parsePacketV2(bytes) {
     }
     default:
   }
+  if ((tag & 0xe0) === 0x20) {
+    const p = parseAudio(r, tag);
+    done(r, 'audio packet');
+    return p;
+  }
   if ((tag & 0xe0) === 0x40 || (tag & 0xe0) === 0x60) {
     const n = r.u32();
     done(r, tag < 0x60 ? 'keep-alive' : 'end');
@@ -109,6 +124,69 @@ function parsePacketV2(bytes) {
       : { type: 'end', format: 2, seq: tag & 0x1f, frames: n };
   }
   throw new DecodeError(0, `unknown packet type 0x${tag.toString(16).padStart(2, '0')}`);
+}
+
+/** The header's audio format (§4.1), checked as the Rust reader checks it. */
+function parseAudioFormat(r) {
+  const at = r.pos;
+  const codec = r.u8();
+  const sampleRate = r.u32();
+  const channels = r.u8();
+  const frameUs = r.u32();
+  const ok = codec === 1 && [8000, 12000, 16000, 24000, 48000].includes(sampleRate) && (channels === 1 || channels === 2)
+    && frameUs >= 2500 && frameUs <= 120000 && (sampleRate * frameUs) % 1e6 === 0;
+  if (!ok) throw new DecodeError(at, `unsupported audio format ${JSON.stringify({ codec, sampleRate, channels, frameUs })}`);
+  return { codec, sampleRate, channels, frameUs, frameSamples: (sampleRate * frameUs) / 1e6 };
+}
+
+/** An audio packet (§4.6) after its tag byte; `r` is left after its Opus bytes. */
+function parseAudio(r, tag) {
+  const at = r.pos;
+  const high = r.u32();
+  if (high >= 2 ** 27) throw new DecodeError(at, 'audio frame number exceeds 32 bits');
+  const index = high * 32 + (tag & 0x1f);
+  const lenAt = r.pos;
+  const len = r.u32();
+  if (len === 0 || len > MAX_AUDIO) throw new DecodeError(lenAt, `audio packet of ${len} bytes (1..=${MAX_AUDIO})`);
+  if (r.pos + len > r.b.length) throw new DecodeError(r.pos, 'packet ends inside the audio data');
+  const data = r.b.subarray(r.pos, r.pos + len);
+  r.pos += len;
+  return { type: 'audio', format: 2, index, data };
+}
+
+/**
+ * One websocket message (§4.7): one or more packets, every one but the last
+ * an audio packet (which says its own length).
+ */
+export function parseMessage(bytes) {
+  if (!bytes.length) throw new DecodeError(0, 'empty message');
+  const out = [];
+  let pos = 0;
+  while (pos < bytes.length) {
+    if ((bytes[pos] & 0xe0) === 0x20) {
+      const r = new Reader(bytes, pos + 1);
+      try {
+        out.push(parseAudio(r, bytes[pos]));
+      } catch (e) {
+        throw new DecodeError(e.offset ?? pos, e.message);
+      }
+      pos = r.pos;
+    } else {
+      const rest = bytes.subarray(pos);
+      try {
+        out.push(parsePacket(rest));
+      } catch (e) {
+        throw new DecodeError(pos + (e.offset ?? 0), e.message);
+      }
+      break;
+    }
+  }
+  return out;
+}
+
+/** Time of audio frame `index` of a stream (µs since the Unix epoch), or null without audio. */
+export function audioTimeUs(header, index) {
+  return header.audio ? header.epochUs + index * header.audio.frameUs : null;
 }
 
 /**
@@ -164,7 +242,7 @@ export function readContainer(bytes) {
   }
   if (bytes.length < 6) throw new DecodeError(5, 'file ends before the version byte');
   const format = bytes[5];
-  if (format !== 1 && format !== 2) throw new DecodeError(5, `container version ${format}, expected 1 or 2`);
+  if (format < 1 || format > 3) throw new DecodeError(5, `container version ${format}, expected 1, 2 or 3`);
   const out = [];
   const r = new Reader(bytes, 6);
   while (r.pos < bytes.length) {
@@ -180,7 +258,9 @@ export function readContainer(bytes) {
     const body = bytes.subarray(r.pos, r.pos + len);
     try {
       const p = parsePacket(body);
-      if (p.format !== format) throw new DecodeError(0, `envelope format ${p.format} packet in a format ${format} file`);
+      if ((p.format === 1) !== (format === 1)) {
+        throw new DecodeError(0, `envelope format ${p.format} packet in a format ${format} file`);
+      }
       out.push(p);
     } catch (e) {
       throw new DecodeError(r.pos + (e.offset ?? 0), `bad packet envelope: ${e.message}`);
@@ -190,9 +270,15 @@ export function readContainer(bytes) {
   return out;
 }
 
-/** Splits a relay → client binary message: 4-byte big-endian stream id, then one packet. */
+/**
+ * Splits a relay → client binary message: 4-byte big-endian stream id, then
+ * the publisher's packets (§4.7: audio packets, then one more). `packet` is
+ * the last of `packets`.
+ */
 export function parseRelayMessage(bytes) {
   if (bytes.length < 4) throw new DecodeError(0, 'relay message shorter than its stream id');
   const id = ((bytes[0] << 24) | (bytes[1] << 16) | (bytes[2] << 8) | bytes[3]) >>> 0;
-  return { id, packet: parsePacket(bytes.subarray(4)) };
+  const body = bytes.subarray(4);
+  const packets = body.length && body[0] < 0x10 ? [parsePacket(body)] : parseMessage(body);
+  return { id, packet: packets.at(-1), packets };
 }

@@ -161,8 +161,12 @@ function onBinary(buf) {
     return; // not a packet we understand: skip it, keep the call going
   }
   const s = stream(msg.id);
-  const p = msg.packet;
   s.bytes.push([performance.now(), buf.byteLength - 4]);
+  for (const p of msg.packets) onPacket(s, p);
+}
+
+function onPacket(s, p) {
+  if (p.type === 'audio') return; // the voice: not played by this page yet
   if (p.type === 'header') onHeader(s, p);
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);

@@ -4,7 +4,7 @@
 //! keyframe request to the publisher.
 
 use fap::codec::{DecodedFrame, Decoder};
-use fap::packet::{Packet, StreamHeader};
+use fap::packet::{AudioPacket, Packet, StreamHeader};
 
 /// One stream's decoding and resync state.
 #[derive(Default)]
@@ -23,6 +23,8 @@ pub struct Step {
     pub frames: Vec<DecodedFrame>,
     /// Ask the publisher for an I-frame (a packet could not be decoded).
     pub ask_keyframe: bool,
+    /// The voice it carried (the caller decodes it; it needs no face state).
+    pub audio: Option<AudioPacket>,
 }
 
 impl Follower {
@@ -54,6 +56,7 @@ impl Follower {
             }
             Packet::KeepAlive { seq, next } => self.decoder.as_mut().map(|d| (seq, d.hold_until(seq, next))),
             Packet::Keyframe(_) => None,
+            Packet::Audio(a) => return Step { audio: Some(a), ..Step::default() },
             Packet::End { seq, frames } => {
                 // The frames since the last packet held still to the end.
                 self.ended = true;
@@ -64,12 +67,12 @@ impl Follower {
             None => Step::default(),
             Some((_, Ok(frames))) => {
                 self.waiting_intra = false;
-                Step { frames, ask_keyframe: false }
+                Step { frames, ..Step::default() }
             }
             Some((seq, Err(e))) => {
                 tracing::warn!("packet #{seq}: {e}; asking for an I-frame");
                 self.waiting_intra = true;
-                Step { frames: Vec::new(), ask_keyframe: true }
+                Step { ask_keyframe: true, ..Step::default() }
             }
         }
     }

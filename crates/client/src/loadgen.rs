@@ -271,6 +271,7 @@ pub fn header() -> Packet {
         height: 480,
         epoch_us: now_us(),
         codec: vec![0; 64],
+        audio: None,
     })
 }
 

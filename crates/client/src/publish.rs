@@ -20,6 +20,8 @@ use tokio_tungstenite::tungstenite::{self, Message};
 pub struct PublishStats {
     /// Packets sent (all connections).
     pub packets: u64,
+    /// Websocket messages they went in (audio shares messages, §4.7).
+    pub messages: u64,
     /// Bytes sent.
     pub bytes: u64,
     /// Reconnections after a lost connection.
@@ -109,33 +111,50 @@ impl Publisher {
             };
             let Some(p) = item else { continue };
             let Some(p) = p else { break };
-            match &p {
-                Packet::Header(_) => {
-                    header = Some(p.encode());
-                    need_intra = false;
+            // Audio packets say their own length, so they share a message with
+            // whatever the producer queued right behind them (§4.7 of the spec):
+            // the voice and face of one batching window pay the headers once.
+            let mut parts = vec![p];
+            while matches!(parts.last(), Some(Packet::Audio(_))) {
+                match rx.try_recv() {
+                    Ok(q) => parts.push(q),
+                    Err(_) => break,
                 }
-                Packet::Frame(f) => {
-                    if need_intra && !f.is_intra() {
-                        st.skipped += 1;
-                        continue;
-                    }
-                    need_intra = false;
-                }
-                // Useless to a receiver until the I-frame.
-                Packet::KeepAlive { .. } if need_intra => continue,
-                _ => {}
             }
-            let bytes = p.encode();
-            let is_end = matches!(p, Packet::End { .. });
+            let mut kept = Vec::with_capacity(parts.len());
+            for p in parts {
+                match &p {
+                    Packet::Header(_) => {
+                        header = Some(p.encode());
+                        need_intra = false;
+                    }
+                    Packet::Frame(f) => {
+                        if need_intra && !f.is_intra() {
+                            st.skipped += 1;
+                            continue;
+                        }
+                        need_intra = false;
+                    }
+                    // Useless to a receiver until the I-frame.
+                    Packet::KeepAlive { .. } if need_intra => continue,
+                    _ => {}
+                }
+                kept.push(p);
+            }
+            // Every part but the last is audio (collected so), so joining cannot fail.
+            let Some(bytes) = fap::packet::join_message(&kept) else { continue };
+            let is_end = kept.iter().any(|p| matches!(p, Packet::End { .. }));
+            let is_p = kept.iter().any(|p| matches!(p, Packet::Frame(f) if !f.is_intra()));
             while let Err(e) = ws.send(Message::binary(bytes.clone())).await {
                 tracing::warn!("send failed: {e}; reconnecting");
                 ws = self.reconnect(&header, &mut st, &mut need_intra).await?;
-                if matches!(p, Packet::Frame(ref f) if !f.is_intra()) {
+                if is_p {
                     st.skipped += 1;
                     break;
                 }
             }
-            st.packets += 1;
+            st.packets += kept.len() as u64;
+            st.messages += 1;
             st.bytes += bytes.len() as u64;
             progress(&st);
             if is_end {

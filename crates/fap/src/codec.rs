@@ -20,7 +20,7 @@ use crate::bitstream::{Contexts, Costs, Layout, read_frame, write_frame};
 use crate::entropy::{RangeDecoder, RangeEncoder};
 use crate::faps::{CHANNELS, FapFrame, channel};
 use crate::mapping::{NeutralModel, Similarity};
-use crate::packet::{FramePacket, MAX_FRAMES, Packet, SEQ_MODULO, Start, StreamHeader};
+use crate::packet::{AudioFormat, FramePacket, MAX_FRAMES, Packet, SEQ_MODULO, Start, StreamHeader};
 use crate::predict::{Limits, Predictor};
 use crate::quant::{MAX_STEP, step_for};
 use crate::schema::{FcpSet, NUM_FCP};
@@ -240,6 +240,8 @@ pub struct Encoder {
     smooth: Vec<f64>,
     rc: RateControl,
     epoch_us: u64,
+    /// The voice's format, announced in the header (None: a silent stream).
+    audio: Option<AudioFormat>,
     /// Frame number of the next frame.
     frame: u32,
     /// Frame number after the last coded frame (None before the first).
@@ -291,6 +293,7 @@ impl Encoder {
             smooth: vec![0.0; n],
             rc,
             epoch_us: 0,
+            audio: None,
             frame: 0,
             coded_end: None,
             told_end: 0,
@@ -312,6 +315,13 @@ impl Encoder {
         self
     }
 
+    /// Announces audio packets of this format in the stream header (they
+    /// are coded apart, by the caller, on the same clock).
+    pub fn with_audio(mut self, audio: Option<AudioFormat>) -> Self {
+        self.audio = audio;
+        self
+    }
+
     /// The settings in use (after clamping).
     pub fn params(&self) -> &Params {
         &self.params
@@ -330,6 +340,7 @@ impl Encoder {
             height: self.height,
             epoch_us: self.epoch_us,
             codec: postcard::to_allocvec(&self.header).unwrap_or_default(),
+            audio: self.audio,
         })
     }
 
@@ -744,7 +755,7 @@ impl Decoder {
             Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
                 self.hold_until(*seq, *next)
             }
-            Packet::Header(_) | Packet::Keyframe(_) => Ok(Vec::new()),
+            Packet::Header(_) | Packet::Keyframe(_) | Packet::Audio(_) => Ok(Vec::new()),
         }
     }
 

@@ -1,6 +1,7 @@
 //! The `.salam` file: `"SALAM"`, one version byte, then packets, each as a
 //! LEB128 length (postcard's varint, at most 5 bytes) followed by that many
-//! bytes of one [`Packet`] (envelope format 2). Errors name the byte offset and
+//! bytes of one [`Packet`] (envelope format 3; version-2 files, envelope
+//! format 2, still read). Errors name the byte offset and
 //! what was expected there.
 
 use crate::packet::Packet;
@@ -8,8 +9,10 @@ use thiserror::Error;
 
 /// First five bytes of every `.salam` file.
 pub const MAGIC: &[u8; 5] = b"SALAM";
-/// The container version this crate writes and reads.
-pub const VERSION: u8 = 2;
+/// The container version this crate writes (3: envelope format 3, with audio).
+pub const VERSION: u8 = 3;
+/// The previous container version, still read (envelope format 2, no audio).
+pub const OLD_VERSION: u8 = 2;
 /// Largest packet accepted (a keyframe JPEG fits; garbage lengths do not).
 pub const MAX_PACKET: usize = 16 << 20;
 
@@ -77,8 +80,8 @@ impl<'a> Reader<'a> {
                     "container version 1 (envelope format 1, an older salam), expected {VERSION}: re-encode"
                 ),
             )),
-            Some(&v) if v != VERSION => {
-                Err(err(MAGIC.len(), format!("container version {v}, expected {VERSION}")))
+            Some(&v) if v != VERSION && v != OLD_VERSION => {
+                Err(err(MAGIC.len(), format!("container version {v}, expected {OLD_VERSION} or {VERSION}")))
             }
             _ => Ok(Reader { bytes, pos: MAGIC.len() + 1, failed: false }),
         }
@@ -149,6 +152,7 @@ mod tests {
                 height: 490,
                 epoch_us: 5,
                 codec: vec![1, 2, 3],
+                audio: None,
             }),
             Packet::Keyframe(crate::packet::KeyframeChunk { total: 300, offset: 0, data: vec![7; 300] }),
             Packet::Frame(FramePacket {
@@ -192,8 +196,8 @@ mod tests {
     #[test]
     fn wrong_magic_and_version() {
         let mut b = write(&packets());
-        b[5] = 3;
-        assert_eq!(read(&b).unwrap_err().to_string(), "byte 5: container version 3, expected 2");
+        b[5] = 4;
+        assert_eq!(read(&b).unwrap_err().to_string(), "byte 5: container version 4, expected 2 or 3");
         b[5] = 1;
         assert!(read(&b).unwrap_err().to_string().contains("re-encode"));
         b[0] = b'X';

@@ -1,5 +1,7 @@
-//! The packet envelope, format 2: what travels in a `.salam` file and in each
-//! websocket binary message (layout in `proto/SPEC.md` §4).
+//! The packet envelope, format 3: what travels in a `.salam` file and in each
+//! websocket binary message (layout in `proto/SPEC.md` §4). Format 3 added
+//! the voice: audio packets (Opus, on the FAP frames' clock) and the audio
+//! format in the stream header; format-2 streams still decode.
 //!
 //! A frame packet costs two bytes besides its payload: one for kind, intra,
 //! face-lost and a 5-bit packet number (loss and reordering show as a jump),
@@ -13,8 +15,17 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// The envelope format version this crate writes and reads.
-pub const FORMAT_VERSION: u8 = 2;
+/// The envelope format version this crate writes (it also reads
+/// [`OLD_FORMAT_VERSION`]).
+pub const FORMAT_VERSION: u8 = 3;
+
+/// The previous envelope format, still read: its stream header has no audio
+/// field, and its streams carry no audio packets.
+pub const OLD_FORMAT_VERSION: u8 = 2;
+
+/// Largest Opus packet (RFC 6716 §3.4: 1275 bytes per frame); bigger audio
+/// payloads are garbage.
+pub const MAX_AUDIO: u32 = 1275;
 
 /// Most frames one packet can hold (4 bits of count).
 pub const MAX_FRAMES: u8 = 16;
@@ -33,6 +44,8 @@ const TAG_KEYFRAME: u8 = 0x11;
 /// Keep-alive and end carry the next frame packet's number in the low 5 bits.
 const TAG_KEEPALIVE: u8 = 0x40;
 const TAG_END: u8 = 0x60;
+/// Audio packets: `0x20 | (index mod 32)`.
+const TAG_AUDIO: u8 = 0x20;
 /// Skip nibble value meaning "a varint with the rest follows".
 const SKIP_ESCAPE: u32 = 15;
 
@@ -48,7 +61,9 @@ pub enum PacketError {
     )]
     Version1(u8),
     /// A stream header of a format this crate does not know.
-    #[error("stream header of envelope format {got}, this reader needs format {FORMAT_VERSION}")]
+    #[error(
+        "stream header of envelope format {got}, this reader needs format {OLD_FORMAT_VERSION} or {FORMAT_VERSION}"
+    )]
     Version {
         /// Version found.
         got: u8,
@@ -81,6 +96,60 @@ pub struct StreamHeader {
     pub epoch_us: u64,
     /// Codec-specific header bytes (FAPU, neutral geometry, parameters).
     pub codec: Vec<u8>,
+    /// The voice's format, when the stream carries audio packets (format 3;
+    /// a format-2 header reads as `None`).
+    pub audio: Option<AudioFormat>,
+}
+
+/// How a stream's audio packets are coded and timed. Audio frame `n` starts
+/// at `epoch_us + n·frame_us`, the clock of the FAP frames, so a receiver
+/// plays face and voice in sync without any other timestamp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AudioFormat {
+    /// [`AUDIO_CODEC_OPUS`] (the only codec defined).
+    pub codec: u8,
+    /// Samples per second per channel of the decoded audio (Opus: 8000,
+    /// 12000, 16000, 24000 or 48000).
+    pub sample_rate: u32,
+    /// Channels (1 = mono).
+    pub channels: u8,
+    /// Duration of one audio frame (one packet) in µs: 2500–120000.
+    pub frame_us: u32,
+}
+
+/// [`AudioFormat::codec`] for Opus (RFC 6716), one Opus packet per audio packet.
+pub const AUDIO_CODEC_OPUS: u8 = 1;
+
+impl AudioFormat {
+    /// Samples per channel in one frame.
+    pub fn frame_samples(&self) -> usize {
+        (u64::from(self.sample_rate) * u64::from(self.frame_us) / 1_000_000) as usize
+    }
+
+    /// Checks what a decoder relies on: a known codec and rate, whole samples per frame.
+    pub fn validate(&self) -> Result<(), PacketError> {
+        let rates = [8000, 12000, 16000, 24000, 48000];
+        let whole = u64::from(self.sample_rate) * u64::from(self.frame_us) % 1_000_000 == 0;
+        if self.codec != AUDIO_CODEC_OPUS
+            || !rates.contains(&self.sample_rate)
+            || !(1..=2).contains(&self.channels)
+            || !(2500..=120_000).contains(&self.frame_us)
+            || !whole
+        {
+            return Err(PacketError::Invalid(format!("unsupported audio format {self:?}")));
+        }
+        Ok(())
+    }
+}
+
+/// The format-2 header body (no audio field), still read.
+#[derive(Deserialize)]
+struct StreamHeaderV2 {
+    fps: f32,
+    width: u16,
+    height: u16,
+    epoch_us: u64,
+    codec: Vec<u8>,
 }
 
 impl StreamHeader {
@@ -89,6 +158,24 @@ impl StreamHeader {
         let fps = if self.fps.is_finite() && self.fps > 0.0 { f64::from(self.fps) } else { 25.0 };
         self.epoch_us.saturating_add((f64::from(index) * 1e6 / fps).round() as u64)
     }
+
+    /// Start time of audio frame `index`, µs since the Unix epoch (`None`
+    /// when the stream has no audio).
+    pub fn audio_time_us(&self, index: u32) -> Option<u64> {
+        let a = self.audio?;
+        Some(self.epoch_us.saturating_add(u64::from(index) * u64::from(a.frame_us)))
+    }
+}
+
+/// One coded audio frame: an Opus packet and the frame number that dates it.
+/// Every audio packet is self-contained (a late joiner starts at any one);
+/// frames that are silence (DTX) are not sent, so numbers may jump.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AudioPacket {
+    /// Audio frame number: it starts at `epoch_us + index·frame_us`.
+    pub index: u32,
+    /// The Opus packet (1..=[`MAX_AUDIO`] bytes).
+    pub data: Vec<u8>,
 }
 
 /// Where a frame packet's first frame sits in the stream.
@@ -157,6 +244,8 @@ pub enum Packet {
         /// The next frame number.
         next: u32,
     },
+    /// One audio frame (format 3).
+    Audio(AudioPacket),
     /// The publisher ended the stream after `frames` frames.
     End {
         /// The number the next frame packet would have had (mod 32).
@@ -205,7 +294,7 @@ fn no_trailing(bytes: &[u8], pos: usize, what: &str) -> Result<(), PacketError> 
 }
 
 impl Packet {
-    /// Encodes (format 2). Out-of-range fields are clamped: a count outside
+    /// Encodes (format 3). Out-of-range fields are clamped: a count outside
     /// 1..=16 or a packet number ≥ 32 is the caller's bug, not a wire error.
     pub fn encode(&self) -> Vec<u8> {
         let mut out = Vec::new();
@@ -244,6 +333,12 @@ impl Packet {
                 put_varint(&mut out, k.offset);
                 out.extend_from_slice(&k.data);
             }
+            Packet::Audio(a) => {
+                out.push(TAG_AUDIO | (a.index % 32) as u8);
+                put_varint(&mut out, a.index >> 5);
+                put_varint(&mut out, u32::try_from(a.data.len()).unwrap_or(u32::MAX));
+                out.extend_from_slice(&a.data);
+            }
             Packet::KeepAlive { seq, next } => {
                 out.push(TAG_KEEPALIVE | (seq % SEQ_MODULO));
                 put_varint(&mut out, *next);
@@ -256,8 +351,24 @@ impl Packet {
         out
     }
 
-    /// Decodes; never panics, whatever the bytes.
+    /// Decodes one packet that fills `bytes`; never panics, whatever the bytes.
     pub fn decode(bytes: &[u8]) -> Result<Self, PacketError> {
+        let (p, used) = Self::decode_prefix(bytes)?;
+        no_trailing(bytes, used, "audio packet")?;
+        Ok(p)
+    }
+
+    /// Decodes a websocket message: one or more packets, every one but the
+    /// last an audio packet (it says its own length), so a sender can put the
+    /// voice and the face of one `--max-delay` window in one message.
+    pub fn decode_message(bytes: &[u8]) -> Result<Vec<Self>, PacketError> {
+        split_message(bytes)?.into_iter().map(Self::decode).collect()
+    }
+
+    /// Decodes the packet at the start of `bytes` and says how many bytes it
+    /// took: all of them, except for an audio packet, which ends where its
+    /// length says.
+    fn decode_prefix(bytes: &[u8]) -> Result<(Self, usize), PacketError> {
         let &b0 = bytes.first().ok_or(PacketError::Empty)?;
         let mut pos = 1;
         if b0 & FRAME_BIT != 0 {
@@ -279,35 +390,61 @@ impl Packet {
             } else {
                 Start::After(nibble)
             };
-            return Ok(Packet::Frame(FramePacket {
+            let p = Packet::Frame(FramePacket {
                 seq: b0 & (SEQ_MODULO - 1),
                 start,
                 face_lost: b0 & LOST_BIT != 0,
                 count,
                 payload: bytes[pos..].to_vec(),
-            }));
+            });
+            return Ok((p, bytes.len()));
         }
         match b0 {
             0x00..=0x02 => Err(PacketError::Version1(b0)),
             TAG_HEADER => {
                 let &v = bytes.get(1).ok_or(PacketError::Truncated("the header version"))?;
-                if v != FORMAT_VERSION {
-                    return Err(PacketError::Version { got: v });
-                }
-                let (h, rest) = postcard::take_from_bytes::<StreamHeader>(&bytes[2..])
-                    .map_err(|e| PacketError::Header(e.to_string()))?;
+                let bad = |e: postcard::Error| PacketError::Header(e.to_string());
+                let (h, rest) = match v {
+                    FORMAT_VERSION => postcard::take_from_bytes::<StreamHeader>(&bytes[2..]).map_err(bad)?,
+                    OLD_FORMAT_VERSION => {
+                        let (h, rest) =
+                            postcard::take_from_bytes::<StreamHeaderV2>(&bytes[2..]).map_err(bad)?;
+                        let StreamHeaderV2 { fps, width, height, epoch_us, codec } = h;
+                        (StreamHeader { fps, width, height, epoch_us, codec, audio: None }, rest)
+                    }
+                    _ => return Err(PacketError::Version { got: v }),
+                };
                 no_trailing(rest, 0, "stream header")?;
-                Ok(Packet::Header(h))
+                if let Some(a) = &h.audio {
+                    a.validate()?;
+                }
+                Ok((Packet::Header(h), bytes.len()))
+            }
+            0x20..=0x3F => {
+                let high = get_varint(bytes, &mut pos, "the audio frame number")?;
+                if high >= 1 << 27 {
+                    return Err(PacketError::Invalid("audio frame number exceeds 32 bits".into()));
+                }
+                let index = (high << 5) | u32::from(b0 & 0x1F);
+                let len = get_varint(bytes, &mut pos, "the audio length")?;
+                if len == 0 || len > MAX_AUDIO {
+                    return Err(PacketError::Invalid(format!(
+                        "audio packet of {len} bytes (1..={MAX_AUDIO})"
+                    )));
+                }
+                let end = pos + len as usize;
+                let data = bytes.get(pos..end).ok_or(PacketError::Truncated("the audio data"))?.to_vec();
+                Ok((Packet::Audio(AudioPacket { index, data }), end))
             }
             0x60..=0x7F => {
                 let frames = get_varint(bytes, &mut pos, "the frame count")?;
                 no_trailing(bytes, pos, "end packet")?;
-                Ok(Packet::End { seq: b0 & (SEQ_MODULO - 1), frames })
+                Ok((Packet::End { seq: b0 & (SEQ_MODULO - 1), frames }, pos))
             }
             0x40..=0x5F => {
                 let next = get_varint(bytes, &mut pos, "the frame number")?;
                 no_trailing(bytes, pos, "keep-alive")?;
-                Ok(Packet::KeepAlive { seq: b0 & (SEQ_MODULO - 1), next })
+                Ok((Packet::KeepAlive { seq: b0 & (SEQ_MODULO - 1), next }, pos))
             }
             TAG_KEYFRAME => {
                 let total = get_varint(bytes, &mut pos, "the keyframe size")?;
@@ -319,11 +456,45 @@ impl Packet {
                         "keyframe piece {offset}..{end} of a {total}-byte image (limit {MAX_KEYFRAME})"
                     )));
                 }
-                Ok(Packet::Keyframe(KeyframeChunk { total, offset, data }))
+                Ok((Packet::Keyframe(KeyframeChunk { total, offset, data }), bytes.len()))
             }
             _ => Err(PacketError::UnknownType(b0)),
         }
     }
+}
+
+/// Splits a websocket message into its packets (see [`Packet::decode_message`])
+/// without copying: every part but the last is an audio packet. The parts
+/// are checked only as far as finding their ends needs.
+pub fn split_message(bytes: &[u8]) -> Result<Vec<&[u8]>, PacketError> {
+    let mut parts = Vec::new();
+    let mut rest = bytes;
+    loop {
+        match rest.first() {
+            None if parts.is_empty() => return Err(PacketError::Empty),
+            None => return Ok(parts),
+            Some(0x20..=0x3F) => {
+                let (_, used) = Packet::decode_prefix(rest)?;
+                parts.push(&rest[..used]);
+                rest = &rest[used..];
+            }
+            Some(_) => {
+                parts.push(rest);
+                return Ok(parts);
+            }
+        }
+    }
+}
+
+/// Joins packets into one websocket message (the inverse of
+/// [`split_message`]): all but the last must be audio packets, which say
+/// their own length; `None` otherwise.
+pub fn join_message(packets: &[Packet]) -> Option<Vec<u8>> {
+    let (_, init) = packets.split_last()?;
+    if !init.iter().all(|p| matches!(p, Packet::Audio(_))) {
+        return None;
+    }
+    Some(packets.iter().flat_map(Packet::encode).collect())
 }
 
 /// The keyframe image a stream's pieces add up to: a JPEG of a rectangle
@@ -448,6 +619,12 @@ mod tests {
             height: 490,
             epoch_us: 1_700_000_000_000_000,
             codec: vec![1, 2, 3],
+            audio: Some(AudioFormat {
+                codec: AUDIO_CODEC_OPUS,
+                sample_rate: 16000,
+                channels: 1,
+                frame_us: 60_000,
+            }),
         });
         let all = [
             header,
@@ -460,6 +637,9 @@ mod tests {
             Packet::KeepAlive { seq: 7, next: 300 },
             Packet::End { seq: 31, frames: 301 },
             Packet::Keyframe(KeyframeChunk { total: 10, offset: 4, data: vec![1; 6] }),
+            Packet::Audio(AudioPacket { index: 0, data: vec![0x0B; 1] }),
+            Packet::Audio(AudioPacket { index: 31, data: vec![7; 200] }),
+            Packet::Audio(AudioPacket { index: u32::MAX, data: vec![7; MAX_AUDIO as usize] }),
         ];
         for p in &all {
             assert_eq!(&Packet::decode(&p.encode()).unwrap(), p, "{p:?}");
@@ -473,14 +653,87 @@ mod tests {
         let e = |b: &[u8]| Packet::decode(b).unwrap_err();
         assert_eq!(e(&[]), PacketError::Empty);
         assert_eq!(e(&[0x01, 0, 0]), PacketError::Version1(1));
-        assert_eq!(e(&[0x10, 3]), PacketError::Version { got: 3 });
-        assert_eq!(e(&[0x3F]), PacketError::UnknownType(0x3F));
+        assert_eq!(e(&[0x10, 4]), PacketError::Version { got: 4 });
+        assert_eq!(e(&[0x12]), PacketError::UnknownType(0x12));
+        assert_eq!(e(&[0x3F]), PacketError::Truncated("the audio frame number"));
+        assert_eq!(e(&[0x21, 0]), PacketError::Truncated("the audio length"));
+        assert_eq!(e(&[0x21, 0, 3, 1, 2]), PacketError::Truncated("the audio data"));
+        assert!(matches!(e(&[0x21, 0, 0]), PacketError::Invalid(_)), "empty audio");
+        assert!(matches!(e(&[0x21, 0, 0x80, 0x0A]), PacketError::Invalid(_)), "1280-byte audio");
+        assert!(matches!(e(&[0x21, 0, 1, 9, 9]), PacketError::Invalid(_)), "trailing byte");
+        assert!(matches!(e(&[0x21, 0xFF, 0xFF, 0xFF, 0x7F, 1, 9]), PacketError::Invalid(_)), "index > u32");
         assert_eq!(e(&[0x80]), PacketError::Truncated("the frame count byte"));
         assert!(matches!(e(&[0xC0, 0x01, 0]), PacketError::Invalid(_)), "I packet with a skip");
         assert!(matches!(e(&[0xC0, 0x00, 0xFF, 0xFF, 0xFF, 0xFF, 0x1F]), PacketError::Invalid(_)));
         assert!(matches!(e(&[0x61, 0x05, 0x00]), PacketError::Invalid(_)), "trailing bytes");
         assert!(matches!(e(&[0x11, 4, 2, 1, 1, 1]), PacketError::Invalid(_)), "piece past the end");
         assert!(e(&[0x01]).to_string().contains("re-encode"));
+    }
+
+    #[test]
+    fn audio_packets_cost_three_bytes_and_are_dated_by_the_header() {
+        let a = Packet::Audio(AudioPacket { index: 100, data: vec![1; 40] });
+        assert_eq!(a.encode().len(), 3 + 40, "tag, frame number / 32, length");
+        let fmt = AudioFormat { codec: AUDIO_CODEC_OPUS, sample_rate: 16000, channels: 1, frame_us: 60_000 };
+        assert_eq!(fmt.frame_samples(), 960);
+        let h =
+            StreamHeader { fps: 25.0, width: 0, height: 0, epoch_us: 1000, codec: vec![], audio: Some(fmt) };
+        // Audio frame 5 and FAP frame 3 (25 fps → 120 ms) start at the same time.
+        assert_eq!(h.audio_time_us(2), Some(h.time_us(3)));
+        for bad in [
+            AudioFormat { codec: 2, ..fmt },
+            AudioFormat { sample_rate: 44100, ..fmt },
+            AudioFormat { channels: 0, ..fmt },
+            AudioFormat { frame_us: 200_000, ..fmt },
+            AudioFormat { sample_rate: 8000, frame_us: 2_600, ..fmt },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+            let b = Packet::Header(StreamHeader { audio: Some(bad), ..h.clone() }).encode();
+            assert!(Packet::decode(&b).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn format_2_headers_still_decode() {
+        // A format-2 header: tag, version 2, postcard {fps, width, height, epoch_us, codec}.
+        let mut b = vec![0x10, 2];
+        b.extend(25f32.to_le_bytes());
+        b.extend([0x80, 0x05, 0xEA, 0x03, 0x07, 2, 9, 8]);
+        let want =
+            StreamHeader { fps: 25.0, width: 640, height: 490, epoch_us: 7, codec: vec![9, 8], audio: None };
+        assert_eq!(Packet::decode(&b), Ok(Packet::Header(want.clone())));
+        // Format 3 writes the same fields, then the audio option (0 = none).
+        let mut v3 = b.clone();
+        v3[1] = 3;
+        v3.push(0);
+        assert_eq!(Packet::Header(want).encode(), v3);
+        b.push(0);
+        assert!(Packet::decode(&b).is_err(), "a format-2 header has no audio byte");
+    }
+
+    #[test]
+    fn a_message_carries_voice_then_face() {
+        let voice = |i| Packet::Audio(AudioPacket { index: i, data: vec![i as u8; 30] });
+        let parts = [voice(7), voice(8), frame(3, Start::After(0), 3)];
+        let msg = join_message(&parts).unwrap();
+        assert_eq!(msg.len(), parts.iter().map(|p| p.encode().len()).sum::<usize>());
+        assert_eq!(Packet::decode_message(&msg).unwrap(), parts);
+        assert_eq!(split_message(&msg).unwrap().len(), 3);
+        // Voice alone, face alone, and what may not be joined.
+        assert_eq!(Packet::decode_message(&join_message(&parts[..2]).unwrap()).unwrap(), parts[..2]);
+        assert_eq!(Packet::decode_message(&parts[2].encode()).unwrap(), parts[2..]);
+        assert_eq!(join_message(&[parts[2].clone(), voice(9)]), None);
+        assert_eq!(join_message(&[]), None);
+        assert_eq!(Packet::decode_message(&[]), Err(PacketError::Empty));
+        // A cut anywhere inside an audio part is an error, not a shorter message.
+        let two = join_message(&parts[..2]).unwrap();
+        for cut in 1..two.len() {
+            if cut != 33 {
+                assert!(Packet::decode_message(&two[..cut]).is_err(), "cut {cut}");
+            }
+        }
+        // Packet::decode takes one packet only.
+        assert!(Packet::decode(&msg).is_err());
     }
 
     #[test]

@@ -188,14 +188,17 @@ fn wrong_versions_are_named() {
     let b = valid_stream(1);
     let mut v = b.clone();
     v[5] = 7;
-    assert_eq!(fap::container::read(&v).unwrap_err().to_string(), "byte 5: container version 7, expected 2");
+    assert_eq!(
+        fap::container::read(&v).unwrap_err().to_string(),
+        "byte 5: container version 7, expected 2 or 3"
+    );
     v[5] = 1;
     assert!(fap::container::read(&v).unwrap_err().to_string().contains("envelope format 1"));
-    // A format-3 header inside a valid container: the header packet is at byte 6 + its length prefix.
+    // A format-4 header inside a valid container: the header packet is at byte 6 + its length prefix.
     let mut v = b.clone();
     let at = 6 + 2;
     assert_eq!(v[at], 0x10);
-    v[at + 1] = 3;
+    v[at + 1] = 4;
     let e = fap::container::read(&v).unwrap_err().to_string();
-    assert!(e.contains("envelope format 3, this reader needs format 2"), "{e}");
+    assert!(e.contains("envelope format 4, this reader needs format 2 or 3"), "{e}");
 }

@@ -11,8 +11,29 @@ use fap::packet::{Packet, Start};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
-const NAMES: [&str; 4] =
+const NAMES: [&str; 5] =
+    ["sample_default", "sample_q16_k5_intra", "short_lost_keyframe", "still_skip_keepalive", "voice_short"];
+
+/// Vectors of envelope format 2 (written before the voice, kept as they are:
+/// old streams must still decode). Regenerating writes only the others.
+const FORMAT2: [&str; 4] =
     ["sample_default", "sample_q16_k5_intra", "short_lost_keyframe", "still_skip_keepalive"];
+
+/// The voice vector's audio format: 16 kHz mono Opus in 60 ms frames.
+const VOICE: fap::packet::AudioFormat = fap::packet::AudioFormat {
+    codec: fap::packet::AUDIO_CODEC_OPUS,
+    sample_rate: 16000,
+    channels: 1,
+    frame_us: 60_000,
+};
+
+/// Filler "Opus" bytes for audio frame `n` (decoders of the envelope only pass
+/// them on): n + i mod 251, 20–59 bytes; 200 bytes for frame 5 (a 2-byte
+/// length varint).
+fn voice_data(n: u32) -> Vec<u8> {
+    let len = if n == 5 { 200 } else { 20 + (n * 7) % 40 };
+    (0..len).map(|i| ((n + i) % 251) as u8).collect()
+}
 
 /// Epoch of the vectors' streams (µs since the Unix epoch).
 const EPOCH: u64 = 1_700_000_000_000_000;
@@ -51,6 +72,7 @@ fn make(name: &str) -> Vec<Packet> {
             Some(9usize),
             None,
         ),
+        "voice_short" => (Params { frames_per_packet: 3, ..Params::default() }, 30, None, None, None),
         _ => {
             // A face that holds still for 60 frames (2.4 s): skipped frames, a
             // keep-alive, a skip past the 4-bit field, then motion again.
@@ -60,8 +82,15 @@ fn make(name: &str) -> Vec<Packet> {
             (Params { keyint: 100, ..Params::default() }, frames.len(), None, None, None)
         }
     };
-    let mut enc = Encoder::new(params, &frames[0], 25.0, 640, 490).with_epoch(EPOCH);
+    let voice = name == "voice_short";
+    let mut enc =
+        Encoder::new(params, &frames[0], 25.0, 640, 490).with_epoch(EPOCH).with_audio(voice.then_some(VOICE));
     let mut pk = vec![enc.header()];
+    // Voice: 60 ms frames beside 40 ms face frames, each sent once its last
+    // sample is in (frame n at the face frame after (n + 1)·60 ms); frames
+    // 8–10 are silence (not sent), frame 13 is lost, and the stream's last
+    // frame (19: 1.2 s = 30 face frames) goes with the end.
+    let mut audio = (0..20u32).filter(|n| !(8..=10).contains(n) && *n != 13).peekable();
     if let Some(k) = key {
         pk.extend(fap::packet::keyframe_packets(&k, 1024));
     }
@@ -70,7 +99,14 @@ fn make(name: &str) -> Vec<Packet> {
             enc.request_intra();
         }
         let conf = if lost == Some(i) { [0.0; 29] } else { [1.0; 29] };
+        while voice && audio.peek().is_some_and(|&a| (a as usize + 1) * 60 <= i * 40) {
+            let index = audio.next().unwrap_or_default();
+            pk.push(Packet::Audio(fap::packet::AudioPacket { index, data: voice_data(index) }));
+        }
         pk.extend(enc.push(f, Some(&conf), EPOCH + i as u64 * 40_000));
+    }
+    for index in audio {
+        pk.push(Packet::Audio(fap::packet::AudioPacket { index, data: voice_data(index) }));
     }
     pk.extend(enc.finish());
     pk
@@ -81,8 +117,17 @@ fn packets_json(pk: &[Packet]) -> Value {
     let v: Vec<Value> = pk
         .iter()
         .map(|p| match p {
-            Packet::Header(h) => json!({"type": "header", "fps": h.fps, "width": h.width, "height": h.height,
-                "epoch_us": h.epoch_us, "codec_len": h.codec.len()}),
+            Packet::Header(h) => {
+                let mut v = json!({"type": "header", "fps": h.fps, "width": h.width, "height": h.height,
+                    "epoch_us": h.epoch_us, "codec_len": h.codec.len()});
+                if let Some(a) = h.audio {
+                    v["audio"] = json!({"codec": a.codec, "sample_rate": a.sample_rate,
+                        "channels": a.channels, "frame_us": a.frame_us});
+                }
+                v
+            }
+            Packet::Audio(a) => json!({"type": "audio", "index": a.index, "len": a.data.len(),
+                "sum": a.data.iter().map(|&b| u32::from(b)).sum::<u32>()}),
             Packet::Frame(f) => {
                 let (intra, at) = match f.start {
                     Start::Intra(i) => (true, json!({"index": i})),
@@ -122,7 +167,7 @@ fn golden_vectors_decode_to_the_stored_values() {
     let d = dir();
     if std::env::var_os("SALAM_REGEN_VECTORS").is_some() {
         std::fs::create_dir_all(&d).unwrap();
-        for name in NAMES {
+        for name in NAMES.iter().filter(|n| !FORMAT2.contains(n)) {
             let pk = make(name);
             let (_, frames) = decode_packets(&pk).unwrap();
             std::fs::write(d.join(format!("{name}.salam")), fap::container::write(&pk)).unwrap();
@@ -194,6 +239,27 @@ fn vectors_cover_what_they_claim() {
         pk.iter().any(|p| matches!(p, Packet::Frame(f) if matches!(f.start, Start::After(s) if s >= 15)))
     );
     assert_eq!(decode_packets(&pk).unwrap().1.len(), 120);
+    // The format-2 vectors are of format 2; the voice one is of format 3 and has
+    // its audio packets, each as made, with the gaps of silence and loss.
+    for name in FORMAT2 {
+        assert_eq!(std::fs::read(dir().join(format!("{name}.salam"))).unwrap()[5], 2, "{name}");
+    }
+    let bytes = std::fs::read(dir().join("voice_short.salam")).unwrap();
+    assert_eq!(bytes[5], 3);
+    let pk = read("voice_short");
+    let Packet::Header(h) = &pk[0] else { panic!("header first") };
+    assert_eq!(h.audio, Some(VOICE));
+    let audio: Vec<(u32, Vec<u8>)> = pk
+        .iter()
+        .filter_map(|p| match p {
+            Packet::Audio(a) => Some((a.index, a.data.clone())),
+            _ => None,
+        })
+        .collect();
+    let want: Vec<u32> = (0..20).filter(|n| !(8..=10).contains(n) && *n != 13).collect();
+    assert_eq!(audio.iter().map(|a| a.0).collect::<Vec<_>>(), want);
+    assert!(audio.iter().all(|(n, d)| *d == voice_data(*n)));
+    assert_eq!(decode_packets(&pk).unwrap().1.len(), 30, "the audio does not disturb the face");
     // The envelope costs at most 2 bytes per frame packet in every vector but the I packets.
     for name in NAMES {
         for p in read(name) {

@@ -286,14 +286,23 @@ fn publish(relay: &Relay, room: &Room, id: ConnId, role: Role, rates: &mut Rates
             ),
         ));
     }
-    let packet = Packet::decode(b).map_err(|e| {
+    let malformed = |e: fap::packet::PacketError| {
         Closing::new(close::INVALID_DATA, "malformed_packet", format!("malformed packet: {e}"))
-    })?;
-    m.packets_in.fetch_add(1, Relaxed);
-    m.bytes_in.fetch_add(b.len() as u64, Relaxed);
-    relay
-        .publish(room, id, &packet, b, std::time::Instant::now())
-        .map_err(|e| Closing::new(close::POLICY, "protocol", e.to_string()))
+    };
+    // A message may hold audio packets before its last packet (proto/SPEC.md
+    // §4.7); each part is relayed as a packet of its own.
+    let parts = fap::packet::split_message(b).map_err(malformed)?;
+    let packets =
+        parts.iter().map(|p| Packet::decode(p)).collect::<Result<Vec<_>, _>>().map_err(malformed)?;
+    let now = std::time::Instant::now();
+    for (packet, raw) in packets.iter().zip(parts) {
+        m.packets_in.fetch_add(1, Relaxed);
+        m.bytes_in.fetch_add(raw.len() as u64, Relaxed);
+        relay
+            .publish(room, id, packet, raw, now)
+            .map_err(|e| Closing::new(close::POLICY, "protocol", e.to_string()))?;
+    }
+    Ok(())
 }
 
 fn on_text(relay: &Relay, room: &Room, id: ConnId, ctrl: &mpsc::Sender<Ctrl>, t: &str) -> Step {

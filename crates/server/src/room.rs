@@ -23,6 +23,10 @@ use tokio::sync::mpsc::{self, error::TrySendError};
 /// crowd of lagging viewers does not turn its stream into all I-frames.
 const KEYFRAME_REQUEST_SPACING: Duration = Duration::from_millis(250);
 
+/// Queue slots an audio packet leaves free for a viewer that lags on the
+/// face: its resync (header, keyframe pieces, I packet) must still fit.
+const AUDIO_HEADROOM: usize = 3;
+
 /// What a media-queue entry carries.
 #[derive(Debug, Clone)]
 pub enum Payload {
@@ -528,6 +532,34 @@ impl Room {
                     request_keyframe(s, &p.handle, now, m);
                 }
             }
+            Packet::Audio(_) => {
+                let Some(s) = inner.streams.get_mut(&from).filter(|s| s.header.is_some()) else {
+                    return Err(PublishError::FrameBeforeHeader);
+                };
+                s.packets += 1;
+                s.bytes += raw.len() as u64;
+                // The voice goes to everyone, lagging on the face or not, and is
+                // never replayed: a joiner starts at the next packet. A full queue
+                // loses this one packet only (Opus conceals a single loss). A viewer
+                // waiting to resync keeps room for the header, keyframe and I packet.
+                let headroom = AUDIO_HEADROOM + s.keyframe.len();
+                for (id, v) in inner.members.iter() {
+                    if *id == from {
+                        continue;
+                    }
+                    match v.lag.get(&from) {
+                        None => {
+                            deliver(v, &data, now, m);
+                        }
+                        Some(l) if !l.need_header && v.handle.media.capacity() > headroom => {
+                            deliver(v, &data, now, m);
+                        }
+                        Some(_) => {
+                            m.drops.fetch_add(1, Relaxed);
+                        }
+                    }
+                }
+            }
             Packet::End { .. } => {
                 if inner.streams.remove(&from).is_none() {
                     return Ok(());
@@ -622,7 +654,14 @@ mod tests {
     }
 
     fn header() -> Packet {
-        Packet::Header(StreamHeader { fps: 25.0, width: 64, height: 48, epoch_us: 0, codec: vec![1, 2] })
+        Packet::Header(StreamHeader {
+            fps: 25.0,
+            width: 64,
+            height: 48,
+            epoch_us: 0,
+            codec: vec![1, 2],
+            audio: None,
+        })
     }
 
     fn frame(seq: u32, intra: bool) -> Packet {
@@ -678,6 +717,7 @@ mod tests {
                 Packet::Keyframe(k) => format!("K{}", k.offset),
                 Packet::Frame(f) => format!("F{}", f.seq),
                 Packet::KeepAlive { next, .. } => format!("A{next}"),
+                Packet::Audio(a) => format!("V{}", a.index),
                 Packet::End { .. } => "E".into(),
             });
         }
@@ -737,6 +777,65 @@ mod tests {
             asked |= c == Ctrl::Text(r#"{"type":"keyframe_request","stream":1}"#.into());
         }
         assert!(asked);
+    }
+
+    fn voice(index: u32) -> Packet {
+        Packet::Audio(fap::packet::AudioPacket { index, data: vec![0x0B; 20] })
+    }
+
+    #[test]
+    fn voice_reaches_everyone_even_a_lagging_viewer_and_is_never_replayed() {
+        let (r, l, m) = (Room::new("r"), Limits::default(), Metrics::default());
+        let (pi, ph, _pm, _pc) = member(1, Role::Publish, 8);
+        r.join(pi, ph, Instant::now(), &m);
+        let (vi, vh, mut vm, _vc) = member(2, Role::View, 8);
+        r.join(vi, vh, Instant::now(), &m);
+        assert!(
+            r.publish(1, &voice(0), &voice(0).encode(), Instant::now(), &l, &m).is_err(),
+            "before a header"
+        );
+        publish(&r, 1, &header(), &l, &m);
+        publish(&r, 1, &frame(0, true), &l, &m);
+        publish(&r, 1, &voice(0), &l, &m);
+        publish(&r, 1, &frame(1, false), &l, &m);
+        publish(&r, 1, &voice(1), &l, &m);
+        assert_eq!(kinds(&mut vm), ["H", "F0", "V0", "F1", "V1"]);
+        // A late joiner gets the face from its I-frame but no old voice: it starts at the next packet.
+        let (ji, jh, mut jm, _jc) = member(3, Role::View, 8);
+        r.join(ji, jh, Instant::now(), &m);
+        assert_eq!(kinds(&mut jm), ["H", "F0", "F1"]);
+        publish(&r, 1, &voice(2), &l, &m);
+        assert_eq!(kinds(&mut jm), ["V2"]);
+        // Viewer 2 stops reading: its queue (8) fills, it lags on the face...
+        for i in 2..12 {
+            publish(&r, 1, &frame(i, false), &l, &m);
+        }
+        let _ = kinds(&mut jm);
+        // ...it drains: P-frames stay dropped until the I-frame, the voice comes through.
+        let _ = kinds(&mut vm);
+        publish(&r, 1, &frame(12, false), &l, &m);
+        publish(&r, 1, &voice(3), &l, &m);
+        publish(&r, 1, &frame(13, false), &l, &m);
+        publish(&r, 1, &voice(4), &l, &m);
+        assert_eq!(kinds(&mut vm), ["V3", "V4"]);
+        publish(&r, 1, &frame(14, true), &l, &m);
+        publish(&r, 1, &voice(5), &l, &m);
+        assert_eq!(kinds(&mut vm), ["F14", "V5"]);
+        // When the queue is full, a voice packet is dropped alone: the viewer
+        // does not lag on the face for it.
+        for i in 15..23 {
+            publish(&r, 1, &frame(i, false), &l, &m);
+        }
+        let _ = kinds(&mut jm);
+        let drops = m.drops.load(Relaxed);
+        publish(&r, 1, &voice(6), &l, &m);
+        assert_eq!(m.drops.load(Relaxed), drops + 1, "one voice packet dropped for the full queue");
+        let got = kinds(&mut vm);
+        assert!(!got.contains(&"V6".to_string()), "{got:?}");
+        assert_eq!(got.len(), 8);
+        publish(&r, 1, &voice(7), &l, &m);
+        publish(&r, 1, &frame(23, false), &l, &m);
+        assert_eq!(kinds(&mut vm), ["V7", "F23"]);
     }
 
     #[test]

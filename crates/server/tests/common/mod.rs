@@ -55,6 +55,7 @@ pub fn header() -> Packet {
         height: 240,
         epoch_us: 1_000_000,
         codec: vec![9; 40],
+        audio: None,
     })
 }
 
