@@ -51,6 +51,7 @@ pub struct Publisher {
     target: Target,
     attempts: u32,
     keyframe: Arc<AtomicBool>,
+    max_delay: Duration,
 }
 
 /// Close codes after which reconnecting would only be refused again.
@@ -62,7 +63,15 @@ impl Publisher {
     /// A publisher to `target`, with `attempts` connection attempts (backoff
     /// between them) each time it connects.
     pub fn new(target: Target, attempts: u32) -> Self {
-        Publisher { target, attempts, keyframe: Arc::new(AtomicBool::new(false)) }
+        Publisher { target, attempts, keyframe: Arc::new(AtomicBool::new(false)), max_delay: Duration::ZERO }
+    }
+
+    /// Lets an audio packet wait up to `d` for the packet behind it, so the
+    /// two share one message (`--max-delay`; default 0: only packets already
+    /// queued together share one).
+    pub fn with_max_delay(mut self, d: Duration) -> Self {
+        self.max_delay = d;
+        self
     }
 
     /// Set when the producer should encode an I-frame; the producer clears it.
@@ -115,10 +124,23 @@ impl Publisher {
             // whatever the producer queued right behind them (§4.7 of the spec):
             // the voice and face of one batching window pay the headers once.
             let mut parts = vec![p];
+            let since = Instant::now();
             while matches!(parts.last(), Some(Packet::Audio(_))) {
                 match rx.try_recv() {
-                    Ok(q) => parts.push(q),
-                    Err(_) => break,
+                    Ok(q) => {
+                        parts.push(q);
+                        continue;
+                    }
+                    Err(mpsc::error::TryRecvError::Disconnected) => break,
+                    Err(mpsc::error::TryRecvError::Empty) => {}
+                }
+                let left = self.max_delay.saturating_sub(since.elapsed());
+                if left.is_zero() {
+                    break;
+                }
+                match tokio::time::timeout(left, rx.recv()).await {
+                    Ok(Some(q)) => parts.push(q),
+                    _ => break,
                 }
             }
             let mut kept = Vec::with_capacity(parts.len());

@@ -18,7 +18,7 @@
 //!   the FAP frames, so sample `k` of a decoded [`Track`] plays at
 //!   `epoch_us + k/16 kHz`, beside FAP frame `k·fps/16000`.
 
-use fap::packet::{AUDIO_CODEC_OPUS, AudioFormat, AudioPacket};
+use fap::packet::{AUDIO_CODEC_OPUS, AudioFormat, AudioPacket, Packet, Start};
 use std::path::Path;
 use thiserror::Error;
 
@@ -224,6 +224,73 @@ pub fn decode_packets<'a>(
     Ok(t.into_samples())
 }
 
+/// Merges a face stream (header first, as `fap::clip` writes it) with its
+/// voice: announces the audio in the header and puts each audio packet
+/// where a live sender would send it — before the first face packet, keep-alive
+/// or end that was ready later than the audio frame's last sample (a face
+/// packet is ready at its last frame's time). The face packets keep their order.
+pub fn interleave(face: Vec<Packet>, audio: Vec<AudioPacket>, f: AudioFormat) -> Vec<Packet> {
+    let mut out = Vec::with_capacity(face.len() + audio.len());
+    let mut audio = audio.into_iter().peekable();
+    let mut fps = 25.0;
+    let mut next = 0u32;
+    for mut p in face {
+        // When this packet is ready, in µs from the epoch (None: no time of its own).
+        let ready = match &mut p {
+            Packet::Header(h) => {
+                h.audio = Some(f);
+                fps = if h.fps.is_finite() && h.fps > 0.0 { f64::from(h.fps) } else { 25.0 };
+                None
+            }
+            Packet::Frame(fr) => {
+                let first = match fr.start {
+                    Start::Intra(i) => i,
+                    Start::After(skip) => next.saturating_add(skip),
+                };
+                next = first.saturating_add(u32::from(fr.count));
+                Some(next - 1)
+            }
+            Packet::KeepAlive { next: n, .. } => {
+                next = *n;
+                Some(n.saturating_sub(1))
+            }
+            Packet::End { .. } => Some(u32::MAX),
+            Packet::Keyframe(_) | Packet::Audio(_) => None,
+        };
+        if let Some(frame) = ready {
+            let t = if frame == u32::MAX { f64::INFINITY } else { f64::from(frame) * 1e6 / fps };
+            while let Some(a) =
+                audio.next_if(|a| (f64::from(a.index) + 1.0) * f64::from(f.frame_us) <= t + 0.5)
+            {
+                out.push(Packet::Audio(a));
+            }
+        }
+        out.push(p);
+    }
+    let end = out.iter().rposition(|p| matches!(p, Packet::End { .. })).unwrap_or(out.len());
+    let rest: Vec<Packet> = audio.map(Packet::Audio).collect();
+    out.splice(end..end, rest);
+    out
+}
+
+/// The voice of the last stream in `packets` (a `.salam` file's): its
+/// format and audio packets, if its header announced any.
+pub fn audio_of(packets: &[Packet]) -> Option<(AudioFormat, Vec<&AudioPacket>)> {
+    let mut cur: Option<(AudioFormat, Vec<&AudioPacket>)> = None;
+    for p in packets {
+        match p {
+            Packet::Header(h) => cur = h.audio.map(|f| (f, Vec::new())),
+            Packet::Audio(a) => {
+                if let Some((_, v)) = cur.as_mut() {
+                    v.push(a);
+                }
+            }
+            _ => {}
+        }
+    }
+    cur
+}
+
 /// Reads a mono 16-bit WAV at [`SAMPLE_RATE`] (what the clips' `audio.wav` are).
 pub fn read_wav(path: &Path) -> Result<Vec<i16>, VoiceError> {
     let r = hound::WavReader::open(path)?;
@@ -336,6 +403,48 @@ pub(crate) mod tests {
         assert!(t.add(&AudioPacket { index: u32::MAX, data: vec![0xFC] }).is_err());
         assert_eq!(t.samples().len(), whole.len());
         assert!(snr_db(&whole, &whole).is_infinite());
+    }
+
+    #[test]
+    fn interleaving_sends_each_audio_frame_once_it_is_captured() {
+        use fap::packet::{FramePacket, StreamHeader};
+        let fr = |seq, start, count| {
+            Packet::Frame(FramePacket { seq, start, face_lost: false, count, payload: vec![1] })
+        };
+        let h = Packet::Header(StreamHeader {
+            fps: 25.0,
+            width: 0,
+            height: 0,
+            epoch_us: 0,
+            codec: vec![],
+            audio: None,
+        });
+        // Face packets ready at frames 2 (80 ms), 5 (200 ms), 9 (360 ms); then the end.
+        let face = vec![
+            h,
+            fr(0, Start::Intra(0), 3),
+            fr(1, Start::After(0), 3),
+            fr(2, Start::After(1), 3),
+            Packet::End { seq: 3, frames: 20 },
+        ];
+        let audio: Vec<AudioPacket> =
+            [0, 1, 2, 5, 9].map(|index| AudioPacket { index, data: vec![9] }).into();
+        let out = interleave(face, audio, format());
+        let kinds: Vec<String> = out
+            .iter()
+            .map(|p| match p {
+                Packet::Header(h) => format!("H{}", h.audio.is_some()),
+                Packet::Frame(f) => format!("F{}", f.seq),
+                Packet::Audio(a) => format!("A{}", a.index),
+                Packet::End { .. } => "E".into(),
+                _ => "?".into(),
+            })
+            .collect();
+        // Audio 0 ends at 60 ms (before 80), 1 at 120 and 2 at 180 (before 200),
+        // 5 at 360 (with frame 9), 9 after the last face packet.
+        assert_eq!(kinds, ["Htrue", "A0", "F0", "A1", "A2", "F1", "A5", "F2", "A9", "E"]);
+        let (f, a) = audio_of(&out).unwrap();
+        assert_eq!((f, a.len()), (format(), 5));
     }
 
     #[test]

@@ -13,6 +13,19 @@ pub struct Args {
     /// Output decoded.json.
     #[arg(long)]
     out: PathBuf,
+    /// Also write the stream's decoded voice here (mono 16-bit WAV; sample 0
+    /// is frame 0's time, silence where nothing was sent).
+    #[arg(long, value_name = "WAV")]
+    voice: Option<PathBuf>,
+}
+
+/// Decodes the voice of a stream's packets and writes it as a WAV; the
+/// number of samples and audio packets. An error if the stream has no voice.
+pub fn write_voice(packets: &[fap::packet::Packet], out: &Path) -> anyhow::Result<(usize, usize)> {
+    let (f, audio) = voice::audio_of(packets).context("the stream carries no voice")?;
+    let pcm = voice::decode_packets(&f, audio.iter().copied())?;
+    voice::write_wav(out, &pcm, f.sample_rate).with_context(|| format!("{}: cannot write", out.display()))?;
+    Ok((pcm.len(), audio.len()))
 }
 
 /// Reads and decodes a whole `.salam` file; errors name the file (and the
@@ -39,5 +52,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("{}: cannot write", args.out.display()))?;
     bar.finish_and_clear();
     eprintln!("decoded {} frames -> {}", frames.len(), args.out.display());
+    if let Some(w) = &args.voice {
+        let bytes = std::fs::read(&args.input)?;
+        let packets = fap::container::read(&bytes)?;
+        let (n, k) = write_voice(&packets, w).with_context(|| format!("{}", args.input.display()))?;
+        eprintln!(
+            "decoded the voice: {k} packets, {:.2} s -> {}",
+            n as f64 / f64::from(voice::SAMPLE_RATE),
+            w.display()
+        );
+    }
     Ok(())
 }

@@ -61,6 +61,45 @@ pub struct Args {
     /// (default: as many as fit in 100 ms — 3 at 30 fps, 2 at 25).
     #[arg(long, requires = "live")]
     latency_frames: Option<usize>,
+    #[command(flatten)]
+    audio: AudioArgs,
+}
+
+/// The voice options `encode` and `send` share.
+#[derive(clap::Args, Clone)]
+pub struct AudioArgs {
+    /// The voice: a mono 16 kHz 16-bit WAV whose first sample is frame 1's
+    /// (default: audio.wav beside the frames, when there is one), coded as
+    /// Opus in 60 ms frames on the face's clock.
+    #[arg(long, value_name = "WAV")]
+    pub audio: Option<PathBuf>,
+    /// Send no voice even when audio.wav is there.
+    #[arg(long, conflicts_with = "audio")]
+    pub no_audio: bool,
+    /// Opus rate of the voice, kbit/s (VBR; silence is not sent).
+    #[arg(long, default_value_t = f64::from(voice::DEFAULT_BITRATE) / 1000.0)]
+    pub opus_kbps: f64,
+}
+
+impl AudioArgs {
+    /// The WAV to send: --audio, else DIR/audio.wav when it exists (unless --no-audio).
+    pub fn wav(&self, dir: Option<&Path>) -> Option<PathBuf> {
+        if self.no_audio {
+            return None;
+        }
+        self.audio.clone().or_else(|| dir.map(|d| d.join("audio.wav")).filter(|p| p.is_file()))
+    }
+
+    /// The Opus rate in bit/s.
+    pub fn bitrate(&self) -> i32 {
+        (self.opus_kbps * 1000.0).round().clamp(500.0, 512_000.0) as i32
+    }
+}
+
+/// Codes a WAV into the stream's audio packets; with the bytes they hold.
+pub fn code_voice(wav: &Path, bitrate: i32) -> anyhow::Result<Vec<fap::packet::AudioPacket>> {
+    let pcm = voice::read_wav(wav)?;
+    Ok(voice::encode_pcm(&pcm, bitrate)?)
 }
 
 /// Frames to code, with what the header needs.
@@ -219,6 +258,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.set_message(format!("encoding {} frames", input.frames.len()));
     let (packets, stats) =
         fap::clip::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, planner);
+    let dir = if is_seq { Some(args.input.clone()) } else { args.input.parent().map(Path::to_path_buf) };
+    let wav = args.audio.wav(dir.as_deref().filter(|d| d.is_dir()));
+    let (packets, audio) = match &wav {
+        Some(w) => {
+            let a = code_voice(w, args.audio.bitrate())?;
+            let stats = (a.len(), a.iter().map(|p| p.data.len()).sum::<usize>());
+            (voice::interleave(packets, a, voice::format()), Some(stats))
+        }
+        None => (packets, None),
+    };
     let file = fap::container::write(&packets);
     std::fs::write(&args.out, &file).with_context(|| format!("{}: cannot write", args.out.display()))?;
     // Decode what we wrote: the error is what a receiver will see.
@@ -287,6 +336,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "error_tracked_mean_pct_iod": err[0], "error_tracked_max_pct_iod": err[1],
         "error_all_mean_pct_iod": err[2], "error_all_max_pct_iod": err[3],
         "per_fap": per_fap,
+        "audio": wav.as_ref().map(|w| json!({"wav": w.display().to_string(), "opus_kbps": args.audio.opus_kbps,
+            "packets": audio.map_or(0, |a| a.0), "opus_bytes": audio.map_or(0, |a| a.1),
+            "opus_payload_kbps": kbps(audio.map_or(0, |a| a.1) as f64)})),
     });
     if args.json {
         println!("{report}");
@@ -313,6 +365,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         header_bytes,
         key_bytes
     );
+    if let (Some(w), Some((n, b))) = (&wav, audio) {
+        println!(
+            "voice {}: {n} Opus packets of 60 ms, {b} B = {:.3} kbit/s (silence not sent) + {:.3} kbit/s of audio envelope",
+            w.display(),
+            kbps(b as f64),
+            kbps(3.0 * n as f64)
+        );
+    }
     for w in &report["wire"].as_array().cloned().unwrap_or_default() {
         println!(
             "  {:>3} frame(s)/packet: {:>5} packets, envelope {:.3} kbit/s, wire (+{WIRE_OVERHEAD_BYTES} B/packet) {:.3} kbit/s",
@@ -365,6 +425,7 @@ mod tests {
             json: true,
             live: false,
             latency_frames: None,
+            audio: AudioArgs { audio: None, no_audio: true, opus_kbps: 8.0 },
         })
         .unwrap();
         let decoded = dir.join("d.json");

@@ -49,6 +49,9 @@ pub struct Args {
     /// restarts at its header each time; `salam demo --serve` runs this).
     #[arg(long = "loop")]
     repeat: bool,
+    /// Live input: the voice to send with the face (a replayed .salam sends the voice it holds).
+    #[command(flatten)]
+    audio: super::encode::AudioArgs,
 }
 
 /// Frames per packet for a batching delay: the first frame of a packet
@@ -97,7 +100,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let target = args.room.target(Role::Publish);
     target.url()?;
     let (server, room) = (target.server.clone(), target.room.clone());
-    let publisher = Publisher::new(target, args.retries);
+    // An audio packet waits up to --max-delay for the face packet behind it: one message for both.
+    let publisher =
+        Publisher::new(target, args.retries).with_max_delay(Duration::from_secs_f64(args.max_delay / 1000.0));
     let (tx, rx) = mpsc::channel::<Packet>(64);
     let kf = publisher.keyframe();
     // The input is checked (opened, first frame read, initial points loaded)
@@ -125,9 +130,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stats = sent?;
     produced?;
     eprintln!(
-        "sent {} packets ({} bytes) in {:.1} s, {} reconnects, {} P-frames skipped to resume at an I-frame",
+        "sent {} packets ({} bytes, {} messages) in {:.1} s, {} reconnects, {} P-frames skipped to resume at an I-frame",
         stats.packets,
         stats.bytes,
+        stats.messages,
         stats.elapsed.as_secs_f64(),
         stats.reconnects,
         stats.skipped
@@ -156,6 +162,8 @@ fn replay(
     };
     let mut start = Instant::now();
     let mut n = 0u64;
+    // Audio frame length (µs) of the stream in play, for pacing its audio packets.
+    let mut audio_us = None;
     // Frame numbers (what realtime pacing follows) as a decoder counts them.
     let mut next_frame = 0u32;
     let mut pass = packets.clone().into_iter();
@@ -179,6 +187,11 @@ fn replay(
                 // Frames are dated from the epoch: make it now, so viewers measure real latency.
                 h.epoch_us = now_us();
                 next_frame = 0;
+                audio_us = h.audio.map(|a| f64::from(a.frame_us));
+            }
+            // Sent once its last sample would have been captured.
+            Packet::Audio(a) if realtime => {
+                pace(start, (f64::from(a.index) + 1.0) * audio_us.unwrap_or(0.0) / 1e6);
             }
             Packet::Frame(f) => {
                 n += 1;
@@ -231,7 +244,15 @@ fn live(
         frames_per_packet: frames_per_packet(args.max_delay, fps),
         ..fap::codec::Params::default()
     };
-    let enc = fap::codec::Encoder::new(params, &init, fps as f32, w, h).with_epoch(epoch);
+    // The voice, coded as the frames go: sample 0 is frame 0's.
+    let wav = args.audio.wav(seq.is_dir().then_some(seq.as_path()));
+    let mut voice_in = match &wav {
+        Some(w) => Some((voice::read_wav(w)?, 0usize, voice::VoiceEncoder::new(args.audio.bitrate())?)),
+        None => None,
+    };
+    let enc = fap::codec::Encoder::new(params, &init, fps as f32, w, h)
+        .with_epoch(epoch)
+        .with_audio(wav.as_ref().map(|_| voice::format()));
     if tx.blocking_send(enc.header()).is_err() {
         return Ok(());
     }
@@ -252,6 +273,16 @@ fn live(
         let k = i + 1;
         pace(start, if realtime { k as f64 / fps } else { 0.0 });
         let captured = if realtime { now_us() } else { 0 };
+        // The samples captured by frame k's time (k/fps s after frame 0).
+        if let Some((pcm, at, venc)) = voice_in.as_mut() {
+            let upto = ((k as f64 / fps * f64::from(voice::SAMPLE_RATE)) as usize).min(pcm.len());
+            for a in venc.push(&pcm[(*at).min(upto)..upto])? {
+                if tx.blocking_send(Packet::Audio(a)).is_err() {
+                    return Ok(());
+                }
+            }
+            *at = upto.max(*at);
+        }
         let f = f?;
         let (p, c, _) = tracker.track(&f);
         if !frame(&p, &c, captured) {
@@ -259,6 +290,11 @@ fn live(
         }
         if !realtime {
             pace(start, k as f64 / max_rate.max(fps));
+        }
+    }
+    if let Some((_, _, venc)) = voice_in.as_mut() {
+        for a in venc.finish()? {
+            let _ = tx.blocking_send(Packet::Audio(a));
         }
     }
     for p in enc.finish() {

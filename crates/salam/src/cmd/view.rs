@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 pub struct Args {
     #[command(flatten)]
     room: super::room::RoomArgs,
-    /// Output folder: DIR/<stream>/decoded.json, and rendered frames DIR/<stream>/frames/ at the end.
+    /// Output folder: DIR/<stream>/decoded.json, and rendered frames DIR/<stream>/frames/
+    /// and the decoded voice DIR/<stream>/voice.wav (when the stream has one) at the end.
     /// Without it decoded.json files go to ./<stream>/ and nothing is rendered.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -46,6 +47,10 @@ struct Followed {
     win_packets: u64,
     win_bytes: u64,
     win_latency_ms: Vec<f64>,
+    /// The decoded voice (sample 0 at frame 0's time), when the header announced one.
+    voice: Option<voice::Track>,
+    /// Audio packets received.
+    audio_packets: u64,
 }
 
 /// Streams up to this many frames (a minute at 25 fps) get decoded.json
@@ -85,7 +90,20 @@ impl Followed {
             win_packets: 0,
             win_bytes: 0,
             win_latency_ms: Vec::new(),
+            voice: None,
+            audio_packets: 0,
         }
+    }
+
+    /// Writes DIR/<stream>/voice.wav if the stream carried a voice.
+    fn write_voice(&self) -> anyhow::Result<Option<PathBuf>> {
+        let Some(t) = self.voice.as_ref().filter(|t| !t.samples().is_empty()) else { return Ok(None) };
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("{}: cannot create", self.dir.display()))?;
+        let path = self.dir.join("voice.wav");
+        voice::write_wav(&path, t.samples(), voice::SAMPLE_RATE)
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+        Ok(Some(path))
     }
 
     /// Rewrites decoded.json if it is due ([`rewrite_due`]), or at once with `now`.
@@ -126,7 +144,21 @@ impl Followed {
         self.bytes += raw_len as u64;
         self.win_packets += 1;
         self.win_bytes += raw_len as u64;
+        if let Packet::Header(h) = &p {
+            // A (re)started stream: a new voice track on its clock.
+            self.voice = h.audio.and_then(|f| {
+                voice::Track::new(&f)
+                    .map_err(|e| tracing::warn!("stream {}: voice not decoded: {e}", self.info.id))
+                    .ok()
+            });
+        }
         let step = self.follow.packet(p);
+        if let (Some(a), Some(t)) = (&step.audio, self.voice.as_mut()) {
+            self.audio_packets += 1;
+            if let Err(e) = t.add(a) {
+                tracing::warn!("stream {}: audio frame {}: {e}", self.info.id, a.index);
+            }
+        }
         if let (Some(h), Some(last)) = (self.follow.header(), step.frames.last()) {
             let lat = super::send::now_us().saturating_sub(h.time_us(last.index)) as f64 / 1000.0;
             self.win_latency_ms.push(lat);
@@ -195,6 +227,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.follow.resyncs(),
             s.dir.join("decoded.json").display()
         );
+        if let Some(t) = s.voice.as_ref().filter(|_| args.out.is_some() && s.audio_packets > 0) {
+            eprintln!(
+                "stream {} voice: {} audio packets, {:.2} s, {} concealed -> {}",
+                s.info.id,
+                s.audio_packets,
+                t.samples().len() as f64 / f64::from(voice::SAMPLE_RATE),
+                t.concealed,
+                s.dir.join("voice.wav").display()
+            );
+        }
     }
     Ok(())
 }
@@ -283,6 +325,9 @@ async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Fol
     for s in streams.values_mut() {
         s.dirty |= !s.frames.is_empty();
         s.write()?;
+        if args.out.is_some() {
+            s.write_voice()?;
+        }
     }
     let _ = tokio::time::timeout(Duration::from_secs(1), ws.close(None)).await;
     result?;
