@@ -1,5 +1,6 @@
-//! Any bytes, as a `.salam` file, as one websocket message (envelope 2) and
-//! as a keyframe blob, through the whole decoder: must return (Ok or Err), never panic, never allocate
+//! Any bytes, as a `.salam` file, as one websocket message (envelope 3: one
+//! packet, or audio packets then one more) and as a keyframe blob, through
+//! the whole decoder: must return (Ok or Err), never panic, never allocate
 //! without bound. The stable-toolchain twin is `crates/fap/tests/robustness.rs`.
 #![no_main]
 
@@ -17,10 +18,17 @@ fuzz_target!(|data: &[u8]| {
         }
         let _ = decode_packets(&[p]);
     }
+    if let Ok(ps) = Packet::decode_message(data) {
+        assert_eq!(fap::packet::split_message(data).map(|v| v.len()), Ok(ps.len()));
+        let _ = decode_packets(&ps);
+    }
     let _ = fap::packet::KeyframeImage::decode(data);
-    let mut file = b"SALAM\x02".to_vec();
-    file.extend_from_slice(data);
-    if let Ok(p) = fap::container::read(&file) {
-        let _ = decode_packets(&p);
+    for version in [2u8, 3] {
+        let mut file = b"SALAM".to_vec();
+        file.push(version);
+        file.extend_from_slice(data);
+        if let Ok(p) = fap::container::read(&file) {
+            let _ = decode_packets(&p);
+        }
     }
 });

@@ -37,6 +37,11 @@ fn exercise(bytes: &[u8]) {
     if let Ok(p) = Packet::decode(bytes) {
         let _ = decode_packets(&[p]);
     }
+    // As a message of several packets (audio first, §4.7).
+    if let Ok(ps) = Packet::decode_message(bytes) {
+        assert_eq!(fap::packet::split_message(bytes).map(|v| v.len()), Ok(ps.len()));
+        let _ = decode_packets(&ps);
+    }
 }
 
 proptest! {
@@ -48,6 +53,32 @@ proptest! {
         let mut with_magic = b"SALAM\x02".to_vec();
         with_magic.extend(&bytes);
         exercise(&with_magic);
+    }
+
+    #[test]
+    fn audio_messages_split_where_they_were_joined_and_mutations_never_panic(
+        voice in proptest::collection::vec((any::<u32>(), proptest::collection::vec(any::<u8>(), 1..300)), 0..5),
+        tail in proptest::collection::vec(any::<u8>(), 0..40),
+        edit in (any::<usize>(), any::<u8>()),
+    ) {
+        let mut parts: Vec<Packet> = voice
+            .into_iter()
+            .map(|(index, data)| Packet::Audio(fap::packet::AudioPacket { index, data }))
+            .collect();
+        let mut msg = fap::packet::join_message(&parts).unwrap_or_default();
+        let n = parts.len();
+        // Any packet may close the message: here a keep-alive, whatever the tail.
+        let last = Packet::KeepAlive { seq: 3, next: 77 };
+        parts.push(last.clone());
+        msg.extend(last.encode());
+        let got = Packet::decode_message(&msg).unwrap();
+        prop_assert_eq!(&got, &parts);
+        prop_assert_eq!(got.len(), n + 1);
+        msg.extend(&tail);
+        exercise(&msg);
+        let i = edit.0 % msg.len();
+        msg[i] = edit.1;
+        exercise(&msg);
     }
 
     #[test]

@@ -8,8 +8,10 @@
 //!   a third of the packets (3 B × 16.7/s = 0.4 kbit/s of envelope instead of
 //!   1.2), and its 60 ms of framing delay still leaves room in a 250 ms
 //!   mouth-to-ear budget beside `--max-delay 100`.
-//! * **A few kbit/s, VBR, silence not sent.** [`DEFAULT_BITRATE`] is 8
-//!   kbit/s. Frames quieter than [`SILENCE_DBFS`] that follow a quiet frame
+//! * **A few kbit/s, VBR, silence not sent.** [`DEFAULT_BITRATE`] is 6
+//!   kbit/s: with the face at `--max-delay 100` that is 10.0 (st_aoc) and
+//!   11.0 (st_katie) kbit/s on the wire, under a call's 12; 8 kbit/s gives
+//!   11.7 and 13.0 (`salam bench wire … --opus-kbps 6,8`). Frames quieter than [`SILENCE_DBFS`] that follow a quiet frame
 //!   are not sent (the receiver hears the gap as silence). libopus's DTX is
 //!   on and its 1–2 byte packets would not be sent either, but with 60 ms
 //!   SILK frames libopus 1.3.1 never enters DTX (measured: digital silence
@@ -28,8 +30,9 @@ pub const SAMPLE_RATE: u32 = 16_000;
 pub const FRAME_US: u32 = 60_000;
 /// Samples in one frame.
 pub const FRAME_SAMPLES: usize = (SAMPLE_RATE as usize) * (FRAME_US as usize) / 1_000_000;
-/// Default Opus rate, bit/s: intelligible wideband speech, well under the 12 kbit/s budget of a call.
-pub const DEFAULT_BITRATE: i32 = 8_000;
+/// Default Opus rate, bit/s: intelligible speech that, with the face, keeps a
+/// call within 12 kbit/s on the wire at `--max-delay 100` (module doc).
+pub const DEFAULT_BITRATE: i32 = 6_000;
 /// Frames whose RMS is below this (dBFS) are silence: st_aoc's pauses measure
 /// −70…−75 dBFS, its speech −40…−19 (60 ms frames of its audio.wav).
 pub const SILENCE_DBFS: f64 = -50.0;
