@@ -163,17 +163,26 @@ pub struct Track {
 
 /// Most samples of silence a track fills in before a packet (one hour):
 /// a peer's frame number cannot make it allocate without bound.
-const MAX_GAP_SAMPLES: usize = 3600 * SAMPLE_RATE as usize;
+const MAX_GAP_SAMPLES: usize = 3600 * 48_000;
 
 impl Track {
     /// A track for a stream of this audio format (only mono Opus is decoded).
     pub fn new(f: &AudioFormat) -> Result<Self, VoiceError> {
+        Self::at_rate(f, f.sample_rate)
+    }
+
+    /// The same track decoded at another Opus rate (8, 12, 16, 24 or 48 kHz):
+    /// browsers' WebCodecs decode Opus at 48 kHz, and comparing with them
+    /// needs libopus at their rate, not a resampler.
+    pub fn at_rate(f: &AudioFormat, rate: u32) -> Result<Self, VoiceError> {
         f.validate().map_err(|e| VoiceError::Format(e.to_string()))?;
         if f.channels != 1 {
             return Err(VoiceError::Format(format!("{}-channel audio (only mono is decoded)", f.channels)));
         }
-        let dec = opus::Decoder::new(f.sample_rate, opus::Channels::Mono)?;
-        Ok(Self { dec, frame: f.frame_samples(), pcm: Vec::new(), next: None, concealed: 0, late: 0 })
+        let at = AudioFormat { sample_rate: rate, ..*f };
+        at.validate().map_err(|_| VoiceError::Format(format!("Opus does not decode at {rate} Hz")))?;
+        let dec = opus::Decoder::new(rate, opus::Channels::Mono)?;
+        Ok(Self { dec, frame: at.frame_samples(), pcm: Vec::new(), next: None, concealed: 0, late: 0 })
     }
 
     /// Decodes one packet into its place. An undecodable packet is an error
@@ -220,7 +229,16 @@ pub fn decode_packets<'a>(
     f: &AudioFormat,
     packets: impl IntoIterator<Item = &'a AudioPacket>,
 ) -> Result<Vec<i16>, VoiceError> {
-    let mut t = Track::new(f)?;
+    decode_packets_at(f, f.sample_rate, packets)
+}
+
+/// Decodes packets into one track at `rate` Hz (see [`Track::at_rate`]).
+pub fn decode_packets_at<'a>(
+    f: &AudioFormat,
+    rate: u32,
+    packets: impl IntoIterator<Item = &'a AudioPacket>,
+) -> Result<Vec<i16>, VoiceError> {
+    let mut t = Track::at_rate(f, rate)?;
     for p in packets {
         t.add(p)?;
     }
@@ -406,6 +424,10 @@ pub(crate) mod tests {
         assert!(t.add(&AudioPacket { index: u32::MAX, data: vec![0xFC] }).is_err());
         assert_eq!(t.samples().len(), whole.len());
         assert!(snr_db(&whole, &whole).is_infinite());
+        // At 48 kHz: three times the samples, the same places.
+        let hi = decode_packets_at(&f, 48_000, &pk).unwrap();
+        assert_eq!(hi.len(), 3 * whole.len());
+        assert!(Track::at_rate(&f, 44_100).is_err());
     }
 
     #[test]

@@ -17,15 +17,24 @@ pub struct Args {
     /// is frame 0's time, silence where nothing was sent).
     #[arg(long, value_name = "WAV")]
     voice: Option<PathBuf>,
+    /// Decode the voice at this rate instead of the stream's (8000, 12000,
+    /// 16000, 24000, 48000): browsers decode Opus at 48000.
+    #[arg(long, requires = "voice")]
+    voice_rate: Option<u32>,
 }
 
 /// Decodes the voice of a stream's packets and writes it as a WAV; the
 /// number of samples and audio packets. An error if the stream has no voice.
-pub fn write_voice(packets: &[fap::packet::Packet], out: &Path) -> anyhow::Result<(usize, usize)> {
+pub fn write_voice(
+    packets: &[fap::packet::Packet],
+    out: &Path,
+    rate: Option<u32>,
+) -> anyhow::Result<(usize, usize, u32)> {
     let (f, audio) = voice::audio_of(packets).context("the stream carries no voice")?;
-    let pcm = voice::decode_packets(&f, audio.iter().copied())?;
-    voice::write_wav(out, &pcm, f.sample_rate).with_context(|| format!("{}: cannot write", out.display()))?;
-    Ok((pcm.len(), audio.len()))
+    let rate = rate.unwrap_or(f.sample_rate);
+    let pcm = voice::decode_packets_at(&f, rate, audio.iter().copied())?;
+    voice::write_wav(out, &pcm, rate).with_context(|| format!("{}: cannot write", out.display()))?;
+    Ok((pcm.len(), audio.len(), rate))
 }
 
 /// Reads and decodes a whole `.salam` file; errors name the file (and the
@@ -55,10 +64,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(w) = &args.voice {
         let bytes = std::fs::read(&args.input)?;
         let packets = fap::container::read(&bytes)?;
-        let (n, k) = write_voice(&packets, w).with_context(|| format!("{}", args.input.display()))?;
+        let (n, k, rate) =
+            write_voice(&packets, w, args.voice_rate).with_context(|| format!("{}", args.input.display()))?;
         eprintln!(
-            "decoded the voice: {k} packets, {:.2} s -> {}",
-            n as f64 / f64::from(voice::SAMPLE_RATE),
+            "decoded the voice: {k} packets, {:.2} s at {rate} Hz -> {}",
+            n as f64 / f64::from(rate),
             w.display()
         );
     }
