@@ -37,6 +37,11 @@ fn exercise(bytes: &[u8]) {
     if let Ok(p) = Packet::decode(bytes) {
         let _ = decode_packets(&[p]);
     }
+    // As a message of several packets (audio first, §4.7).
+    if let Ok(ps) = Packet::decode_message(bytes) {
+        assert_eq!(fap::packet::split_message(bytes).map(|v| v.len()), Ok(ps.len()));
+        let _ = decode_packets(&ps);
+    }
 }
 
 proptest! {
@@ -48,6 +53,32 @@ proptest! {
         let mut with_magic = b"SALAM\x02".to_vec();
         with_magic.extend(&bytes);
         exercise(&with_magic);
+    }
+
+    #[test]
+    fn audio_messages_split_where_they_were_joined_and_mutations_never_panic(
+        voice in proptest::collection::vec((any::<u32>(), proptest::collection::vec(any::<u8>(), 1..300)), 0..5),
+        tail in proptest::collection::vec(any::<u8>(), 0..40),
+        edit in (any::<usize>(), any::<u8>()),
+    ) {
+        let mut parts: Vec<Packet> = voice
+            .into_iter()
+            .map(|(index, data)| Packet::Audio(fap::packet::AudioPacket { index, data }))
+            .collect();
+        let mut msg = fap::packet::join_message(&parts).unwrap_or_default();
+        let n = parts.len();
+        // Any packet may close the message: here a keep-alive, whatever the tail.
+        let last = Packet::KeepAlive { seq: 3, next: 77 };
+        parts.push(last.clone());
+        msg.extend(last.encode());
+        let got = Packet::decode_message(&msg).unwrap();
+        prop_assert_eq!(&got, &parts);
+        prop_assert_eq!(got.len(), n + 1);
+        msg.extend(&tail);
+        exercise(&msg);
+        let i = edit.0 % msg.len();
+        msg[i] = edit.1;
+        exercise(&msg);
     }
 
     #[test]
@@ -188,14 +219,17 @@ fn wrong_versions_are_named() {
     let b = valid_stream(1);
     let mut v = b.clone();
     v[5] = 7;
-    assert_eq!(fap::container::read(&v).unwrap_err().to_string(), "byte 5: container version 7, expected 2");
+    assert_eq!(
+        fap::container::read(&v).unwrap_err().to_string(),
+        "byte 5: container version 7, expected 2 or 3"
+    );
     v[5] = 1;
     assert!(fap::container::read(&v).unwrap_err().to_string().contains("envelope format 1"));
-    // A format-3 header inside a valid container: the header packet is at byte 6 + its length prefix.
+    // A format-4 header inside a valid container: the header packet is at byte 6 + its length prefix.
     let mut v = b.clone();
     let at = 6 + 2;
     assert_eq!(v[at], 0x10);
-    v[at + 1] = 3;
+    v[at + 1] = 4;
     let e = fap::container::read(&v).unwrap_err().to_string();
-    assert!(e.contains("envelope format 3, this reader needs format 2"), "{e}");
+    assert!(e.contains("envelope format 4, this reader needs format 2 or 3"), "{e}");
 }
