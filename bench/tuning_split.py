@@ -13,10 +13,8 @@ are printed (markdown), with the clips used for choosing beside them, so the
 gap between "tuned on" and "never seen" is visible.
 
 Scoring is bench/compare_trackers.py's (NME over the 13 tracked points,
-frames 2..N, `reference_unreliable` points left out). With
---train-mouth-model the mouth's shape model is trained too, on the
-references of the tuning half only (bench/train_mouth_model.py), and used
-on both halves, so the held-out half is also unseen by the model.
+frames 2..N, `reference_unreliable` points left out). A key `salam track
+--params` does not know is an error, so a misspelt constant stops the run.
 
 With --inits DIR (the automatic frame-1 points of `salam init-eval
 --no-tracking --save-inits DIR`, each from the half model that never saw
@@ -25,7 +23,6 @@ objective adds those runs' real and synthetic means: a constant is then
 chosen only if it also survives a misplaced start, as a user's call has.
 
     python3 bench/tuning_split.py --grid '{"depth": [0, 0.5, 1]}' [--data ../shared/data] [--bin target/release/salam]
-    python3 bench/tuning_split.py --train-mouth-model --grid '{"mouth_model": [false, true]}'
     python3 bench/tuning_split.py --inits /tmp/inits --grid '{"lower_tol": [0.04, 0.08, 0.15]}'
     python3 bench/tuning_split.py --inits /tmp/inits --copies /tmp/perturbed --grid '{"close_step": [0.25, 0.35, 0.5]}'
 
@@ -45,8 +42,6 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import compare_trackers as ct  # noqa: E402
-import train_mouth_model  # noqa: E402
-import tempfile  # noqa: E402
 
 
 def fnv1a(name):
@@ -92,7 +87,7 @@ def split(data, copies=None):
 
 def run_clip(args, ibug, regions, clip, params, init=None):
     kind, name, seq = clip
-    extra = ["--mouth-model", args.model_file] if args.model_file else []
+    extra = []
     if init:
         extra += ["--init", init]
     frames, _ = ct.track_salam(args.bin, seq, "default", json.dumps(params) if params else None, extra)
@@ -183,27 +178,17 @@ def main():
                     "and add those runs to the objective")
     ap.add_argument("--copies", help="bench/perturb.py's output: each clip's re-encoded and mirrored copies join "
                     "its half and its kind's mean (scored from fcp_init.json only)")
-    ap.add_argument("--train-mouth-model", action="store_true",
-                    help="train the mouth's shape model on the tuning half's references")
     args = ap.parse_args()
-    args.model_file = None
     grid = json.loads(args.grid)
     ibug, regions = ct.load_schema()
     halves = split(args.data, args.copies)
     with cf.ThreadPoolExecutor(args.jobs) as pool:
         for tune, held in (("A", "B"), ("B", "A")):
-            if args.train_mouth_model:
-                args.model_file = os.path.join(tempfile.mkdtemp(), f"mouth_{tune}.json")
-                model = train_mouth_model.train([seq for _, _, seq in halves[tune]])
-                with open(args.model_file, "w") as f:
-                    json.dump(model, f)
             params, log = choose(args, ibug, regions, halves[tune], grid, pool)
             names = ", ".join(n for _, n, _ in halves[tune])
             print(f"## Chosen on half {tune} ({names})\n")
             print("search: " + "; ".join(log))
             print(f"\nchosen: {json.dumps(params) if params else 'the defaults'}\n")
-            if args.model_file:
-                print(f"mouth model trained on half {tune} only\n")
             print(f"### Half {tune} (used for choosing)\n")
             print(table(evaluate(args, ibug, regions, halves[tune], params, pool)) + "\n")
             print(f"### Half {held} (held out)\n")

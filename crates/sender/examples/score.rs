@@ -2,8 +2,9 @@
 //! iterations on the tracker alone):
 //! `cargo run --release -p sender --example score -- [--paper] [--params JSON] [--out DIR] SEQ...`
 
-use sender::{Method, TrackOptions, eval};
+use sender::{Method, TrackOptions};
 use std::path::PathBuf;
+use train::eval;
 
 fn main() {
     let mut opts = TrackOptions::default();

@@ -6,12 +6,11 @@
 //! follows the 29 FCPs frame by frame, either exactly as the seed paper does
 //! (11×11 template over a 21×21 window) or with the default method that goes
 //! beyond it. A whole file is then smoothed over neighbouring frames
-//! ([`smooth`]); the live sender skips that. [`eval`] scores tracks against
-//! ground truth.
+//! ([`smooth`]); the live sender skips that. This crate holds what a call
+//! runs (`salam send`); training the start model and scoring tracks against
+//! references live in the `train` crate.
 
-pub mod clips;
 pub mod detect;
-pub mod eval;
 pub mod fit;
 pub mod init;
 pub mod input;
@@ -23,7 +22,6 @@ pub mod pose;
 pub mod reinit;
 pub mod scale;
 pub mod sdm;
-pub mod shape;
 pub mod simd;
 pub mod smooth;
 pub mod tracker;
@@ -54,9 +52,6 @@ pub struct TrackOptions {
     /// smoothing over neighbouring frames ([`smooth::zero_phase`], which
     /// the default method otherwise applies to a whole file).
     pub live: bool,
-    /// The mouth's shape model; `None` for the built-in one
-    /// ([`shape::MouthModel::builtin`]; [`Params::mouth_model`] turns it off).
-    pub mouth_model: Option<shape::MouthModel>,
     /// Track at most this many frames (`salam eval --frames`: quick runs
     /// over long clips); `None` for all.
     pub max_frames: Option<usize>,
@@ -143,22 +138,9 @@ pub fn track_sequence(
     let fps = src.fps().or(opts.fps).unwrap_or(25.0);
     let params = opts.params.unwrap_or_default();
     let mut tracker = if opts.reinit {
-        Live::Reinit(Box::new(reinit::Reinit::new(
-            opts.method,
-            params,
-            opts.mouth_model.clone(),
-            &first,
-            &init,
-            opts.face,
-        )))
+        Live::Reinit(Box::new(reinit::Reinit::new(opts.method, params, &first, &init, opts.face)))
     } else {
-        Live::Plain(Box::new(Tracker::with_model(
-            opts.method,
-            &first,
-            &init,
-            params,
-            opts.mouth_model.clone(),
-        )))
+        Live::Plain(Box::new(Tracker::with_params(opts.method, &first, &init, params)))
     };
     let mut frames = vec![init];
     let mut confidence = vec![[1.0; fap::NUM_FCP]];

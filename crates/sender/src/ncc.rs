@@ -28,9 +28,6 @@ pub struct Template {
     zero_mean: bool,
     /// False when the patch is flat (no texture): its scores mean nothing.
     pub textured: bool,
-    /// The pixels that take part (1) or not (0), with their count, for a
-    /// template that must ignore part of its window ([`Template::masked`]).
-    mask: Option<Box<([f32; TN], f32)>>,
 }
 
 impl Template {
@@ -47,35 +44,7 @@ impl Template {
         if e > 1e-6 {
             v.iter_mut().for_each(|x| *x /= e);
         }
-        Template { v, zero_mean, textured, mask: None }
-    }
-
-    /// A ZNCC template over the pixels of `patch` where `keep` is true
-    /// only: the others (an open mouth's interior in frame 1, which a
-    /// closed mouth no longer shows) count neither in the template nor in
-    /// the window it is compared with — the window's mean and energy are
-    /// taken over the kept pixels too. All kept: the same as [`Template::new`].
-    pub fn masked(patch: &[f32], keep: &[bool]) -> Template {
-        let n = keep[..TN].iter().filter(|&&k| k).count();
-        if n == TN {
-            return Template::new(patch, true);
-        }
-        let mut m = [0f32; TN];
-        for (w, &k) in m.iter_mut().zip(keep) {
-            *w = if k { 1.0 } else { 0.0 };
-        }
-        let cnt = n.max(1) as f32;
-        let mean = patch[..TN].iter().zip(&m).map(|(p, w)| p * w).sum::<f32>() / cnt;
-        let mut v = [0f32; TN];
-        for ((o, p), w) in v.iter_mut().zip(patch).zip(&m) {
-            *o = (p - mean) * w;
-        }
-        let e = v.iter().map(|x| x * x).sum::<f32>().sqrt();
-        let textured = n >= TN / 4 && e > 0.5 * cnt.sqrt();
-        if e > 1e-6 {
-            v.iter_mut().for_each(|x| *x /= e);
-        }
-        Template { v, zero_mean: true, textured, mask: Some(Box::new((m, cnt))) }
+        Template { v, zero_mean, textured }
     }
 
     /// Cuts the template around a (sub-pixel) canonical point of `frame` seen
@@ -156,11 +125,6 @@ pub fn search_rect(
     let Scratch { patch, sum, sq, scores, .. } = scratch;
     let shifted = [centre[0] + (sxp / 2) as f32 - (sx / 2) as f32, centre[1]];
     sample_rect(frame, map, shifted, sxp, sy, &mut patch[..sxp * sy]);
-    if let Some(mask) = &t.mask {
-        // Its window sums are over the kept pixels, not the integral images'.
-        masked_scores(patch, sxp, (nx, ny, nxp), t, mask, scores);
-        return (nx, ny);
-    }
     dot_products(patch, sxp, (nx, ny, nxp), &t.v, scores);
     let w = Windows { patch, sxp, size: (sx, sy), n: (nx, ny), zero_mean: t.zero_mean };
     normalise(w, (sum, sq), scores);
@@ -570,44 +534,6 @@ fn dot_rows<const R: usize>(
     acc
 }
 
-/// [`search_rect`]'s scores for a masked template: the window's mean and
-/// energy over the kept pixels, so three dot products per offset instead of
-/// one (only the few masked templates pay for it).
-fn masked_scores(
-    patch: &[f32],
-    sxp: usize,
-    (nx, ny, nxp): (usize, usize, usize),
-    t: &Template,
-    (m, cnt): &([f32; TN], f32),
-    scores: &mut [f32],
-) {
-    for dy in 0..ny {
-        for bx in (0..nxp).step_by(LANES) {
-            let (mut acc, mut s1, mut s2) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-            for ty in 0..TSIDE {
-                let row = &patch[(dy + ty) * sxp + bx..(dy + ty) * sxp + bx + LANES + TSIDE - 1];
-                for cx in 0..TSIDE {
-                    let (tv, w) = (t.v[ty * TSIDE + cx], m[ty * TSIDE + cx]);
-                    let src: &[f32; LANES] = row[cx..cx + LANES].try_into().unwrap_or(&[0.0; LANES]);
-                    for l in 0..LANES {
-                        acc[l] += tv * src[l];
-                        s1[l] += w * src[l];
-                        s2[l] += w * src[l] * src[l];
-                    }
-                }
-            }
-            for l in 0..LANES {
-                let dx = bx + l;
-                if dx >= nx {
-                    break;
-                }
-                let var = f64::from(s2[l]) - f64::from(s1[l]) * f64::from(s1[l]) / f64::from(*cnt);
-                scores[dy * nx + dx] = if var > 1e-3 { acc[l] / (var.sqrt() as f32) } else { 0.0 };
-            }
-        }
-    }
-}
-
 /// The best entry of the last square search: `(dx, dy, score)`, offsets in −r..=r.
 pub fn best(scores: &[f32], n: usize) -> (isize, isize, f32) {
     best_rect(scores, n, n)
@@ -756,11 +682,8 @@ fn refine_with(
             sample_patch(frame, map, p, S, patch);
         }
         // Weights: all 1 (the compiler drops the multiplications by the
-        // constant: `1·x` is `x` exactly), or a masked template's mask.
-        let step = match &t.mask {
-            None => gauss_newton(patch, &t.v, |_| 1.0, TN as f32, it < iters),
-            Some(m) => gauss_newton(patch, &t.v, |k| m.0[k], m.1, it < iters),
-        };
+        // constant: `1·x` is `x` exactly).
+        let step = gauss_newton(patch, &t.v, |_| 1.0, TN as f32, it < iters);
         let Some(([h11, h12, h22, b1, b2], nt)) = step else { break };
         score = nt;
         if it == iters {
@@ -784,7 +707,6 @@ fn refine_with(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::warp::sample_patch_fine;
 
     fn textured(w: usize, h: usize) -> Frame {
         let data = (0..w * h)
@@ -805,56 +727,6 @@ mod tests {
         let (dx, dy, sc) = best(&s.scores, n);
         assert_eq!((dx, dy), (3, -2));
         assert!((sc - 1.0).abs() < 1e-4, "{sc}");
-    }
-
-    /// `f` with rows `y0..y1`, columns `cx ± 8`, overwritten
-    /// by a pattern that has nothing to do with the template.
-    fn scribbled(f: &Frame, cx: usize, (y0, y1): (usize, usize)) -> Frame {
-        let mut g = f.clone();
-        for y in y0..y1 {
-            for x in cx - 8..=cx + 8 {
-                g.data[y * f.width + x] = if (x * 7 + y * 3) % 5 < 2 { 20.0 } else { 230.0 };
-            }
-        }
-        g
-    }
-
-    #[test]
-    fn a_masked_template_ignores_what_it_leaves_out() {
-        let f = textured(80, 80);
-        let mut patch = [0f32; TN];
-        sample_patch_fine(&f, &Affine::IDENTITY, [40.0, 40.0], TSIDE, &mut patch);
-        // Leave out the window's bottom four rows (y 42..=45), then scribble
-        // over them (and below) in the frame searched.
-        let keep: Vec<bool> = (0..TN).map(|k| k / TSIDE < 7).collect();
-        let masked = Template::masked(&patch, &keep);
-        let plain = Template::new(&patch, true);
-        let g = scribbled(&f, 40, (42, 52));
-        let mut s = Scratch::default();
-        let n = search(&g, &Affine::IDENTITY, [38.0, 41.0], 5, &masked, &mut s);
-        let (dx, dy, sc) = best(&s.scores, n);
-        assert_eq!((dx, dy), (2, -1));
-        assert!((sc - 1.0).abs() < 1e-3, "masked score {sc}");
-        let n = search(&g, &Affine::IDENTITY, [40.0, 40.0], 0, &plain, &mut s);
-        assert!(best(&s.scores, n).2 < 0.9, "the plain template sees the scribble");
-        // Refinement from half a pixel off comes back to the point.
-        let (q, sc) = refine(&g, &Affine::IDENTITY, [40.4, 39.6], &masked, 4, true, &mut s);
-        assert!((q[0] - 40.0).abs() < 0.05 && (q[1] - 40.0).abs() < 0.05, "refined to {q:?}");
-        assert!(sc > 0.999, "refined score {sc}");
-    }
-
-    /// The shortcut of [`Template::masked`]: a mask that keeps every pixel
-    /// gives the plain template (and its fast search), not the masked path.
-    #[test]
-    fn a_mask_that_keeps_everything_is_the_plain_template() {
-        let f = textured(80, 80);
-        let mut patch = [0f32; TN];
-        sample_patch_fine(&f, &Affine::IDENTITY, [37.3, 41.6], TSIDE, &mut patch);
-        let (a, b) = (Template::masked(&patch, &[true; TN]), Template::new(&patch, true));
-        let (mut sa, mut sb) = (Scratch::default(), Scratch::default());
-        let n = search(&f, &Affine::IDENTITY, [40.0, 40.0], 6, &a, &mut sa);
-        search(&f, &Affine::IDENTITY, [40.0, 40.0], 6, &b, &mut sb);
-        assert_eq!(sa.scores[..n * n], sb.scores[..n * n]);
     }
 
     /// The dispatching [`dot_products`] and [`normalise`] (AVX where the

@@ -184,7 +184,7 @@ impl Pose {
         cut: f32,
         weights: &mut Vec<f32>,
     ) -> (Option<Pose>, Option<Affine>) {
-        let sim = Affine::fit_robust(src, dst, w0, cut, false, weights);
+        let sim = Affine::fit_robust(src, dst, w0, cut, weights);
         (Pose::fit_robust_from(src, z, dst, w0, cut, sim, weights), sim)
     }
 
@@ -385,7 +385,8 @@ mod tests {
     fn depths_put_the_nose_in_front() {
         let seq =
             std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
-        let init: FcpSet = crate::eval::load_reference(seq).unwrap().unwrap()[0].unwrap();
+        let gt = std::fs::read_to_string(seq.join("fcp_gt.json")).unwrap();
+        let init: FcpSet = fap::Tracks::from_json(&gt).unwrap().frames[0];
         let d = fcp_depths(&init, 1.0);
         assert!(d[fcp(22)] > d[fcp(21)] && d[fcp(21)] > d[fcp(9)] && d[fcp(9)] > d[fcp(12)]);
         // Interpolated depth at an FCP is (nearly) its own.

@@ -11,7 +11,6 @@
 //! own error at once.
 
 use crate::input::Frame;
-use crate::shape::MouthModel;
 use crate::tracker::{Confidence, Method, Params, TRACKED, Tracker};
 use fap::schema::{FcpSet, NUM_FCP, fcp};
 
@@ -51,7 +50,6 @@ pub struct Reinit {
     tracker: Tracker,
     method: Method,
     params: Params,
-    mouth: Option<MouthModel>,
     face: Option<usize>,
     last: FcpSet,
     state: State,
@@ -65,20 +63,12 @@ fn mean_tracked(c: &Confidence) -> f32 {
 
 impl Reinit {
     /// Starts on `first` from `init`; `face` picks the face for
-    /// re-initialisation; `mouth` as for [`Tracker::with_model`].
-    pub fn new(
-        method: Method,
-        params: Params,
-        mouth: Option<MouthModel>,
-        first: &Frame,
-        init: &FcpSet,
-        face: Option<usize>,
-    ) -> Reinit {
+    /// re-initialisation.
+    pub fn new(method: Method, params: Params, first: &Frame, init: &FcpSet, face: Option<usize>) -> Reinit {
         Reinit {
-            tracker: Tracker::with_model(method, first, init, params, mouth.clone()),
+            tracker: Tracker::with_params(method, first, init, params),
             method,
             params,
-            mouth,
             face,
             last: *init,
             state: State::Tracking { low: 0 },
@@ -95,8 +85,7 @@ impl Reinit {
                 if (*since).is_multiple_of(RETRY_EVERY)
                     && let Ok(p) = crate::auto_init(frame, self.face)
                 {
-                    self.tracker =
-                        Tracker::with_model(self.method, frame, &p, self.params, self.mouth.clone());
+                    self.tracker = Tracker::with_params(self.method, frame, &p, self.params);
                     self.reinits += 1;
                     tracing::info!("face found again: tracking re-initialised");
                     self.state = State::Easing { from: held, k: 1 };

@@ -50,8 +50,7 @@ use crate::jaw::{JAW_LOOK, JAW_REACH, Jaw};
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
 use crate::pose::{Pose, depth_at, fcp_depths};
 use crate::scale::{Octaves, halvings};
-use crate::shape::MouthModel;
-use crate::warp::{Affine, sample_patch_fine};
+use crate::warp::Affine;
 use crate::wide::WideTemplate;
 use fap::schema::{FcpSet, NUM_FCP, fcp, iod};
 
@@ -78,7 +77,7 @@ pub const TRACKED: [usize; 13] = [1, 2, 3, 6, 7, 10, 11, 22, 23, 24, 25, 28, 29]
 /// Tunable constants of the default tracker; the defaults are what the
 /// evaluation chose. Public so experiments need no rebuild of callers.
 #[derive(Debug, Clone, Copy, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Params {
     /// Search radius for expression points (canonical px).
     pub radius: usize,
@@ -121,8 +120,6 @@ pub struct Params {
     /// both halves chose the tightest, 0.01 (A 7.028 → 7.002, B 6.413 →
     /// 6.355); held out, B 6.417 → 6.357 and A 7.032 → 7.010. It was 0.1.
     pub nose_spread: f32,
-    /// Weight of the penalty on motion since the previous frame (per σ²).
-    pub motion: f32,
     /// Lower lip kept this share of the two lips' thickness below the upper
     /// lip. 0.7 since [`Params::fallback`]'s run (was 0.6).
     pub lip_gap: f32,
@@ -142,8 +139,6 @@ pub struct Params {
     pub anchor_fine: bool,
     /// Gauss–Newton steps refining each tracked point.
     pub point_steps: usize,
-    /// Fit a full affine head map instead of a similarity.
-    pub affine: bool,
     /// Horizontal spread of the mouth corners moving outward (fraction of
     /// IOD): smiles pull them far out, and a stretched lip line's end is a
     /// poorly conditioned match, so a tight prior holds a smiling corner
@@ -191,9 +186,6 @@ pub struct Params {
     /// a wide-open mouth's upper teeth look like a closed lower lip, and a
     /// one-frame jump there is a capture, not a closing.
     pub close_step: f32,
-    /// The mouth opens by at most this much per frame (fraction of IOD; off
-    /// by default: a fast opening is real, a one-frame drop follows the jaw).
-    pub open_step: f32,
     /// Horizontal spread of a mouth corner moving inward (fraction of IOD):
     /// an opening narrows the mouth a little, and the corner's template
     /// slides along the dark lip line further than the corner moves
@@ -233,7 +225,7 @@ pub struct Params {
     pub lower_x_follow: f32,
     /// Scale of the generic face depth the head pose uses
     /// ([`crate::pose::fcp_depth`]): 1 = anthropometric means, 0 = a flat
-    /// face (the planar similarity or affine map of `affine`). 1.5 chosen
+    /// face (the planar similarity). 1.5 chosen
     /// by both halves of the tuning split together with [`Params::lid_up`]
     /// (`bench/tuning_split.py --joint`; alone, half B preferred the flat
     /// face because its lower lids then jumped onto the iris under sideways
@@ -255,22 +247,6 @@ pub struct Params {
     /// both halves but shrank faces that track well (lp_d3's failed frames
     /// 6.7 → 19.4 %) and cost more than the tracker itself.
     pub face_iod: f32,
-    /// Constrain the four mouth points by the mouth's shape model
-    /// ([`crate::shape`]): a point the model rejects is put where the
-    /// others say it is. Off by default: trained and switched on with half
-    /// B of the tuning split it helped there (2.62 → 2.52) and hurt the
-    /// held-out half A (lp_d18's mouth 4.25 → 6.51, wink_asym's one-sided
-    /// smile 0 → 19 % failed frames): 13 faces do not span a mouth's shapes.
-    pub mouth_model: bool,
-    /// An upper lid whose template no longer matches goes to the darkest
-    /// row between its neutral place and the lower lid — a shut eye's lash
-    /// line — instead of back to neutral (open). A 1-D search along the
-    /// lid's normal, as active shape models do, where the template fails.
-    /// Off by default: lp_d14's shut eyes gain (failed frames 13.4 → 6.0 %)
-    /// but lp_d10's wide-open ones lose (eyes 2.58 → 2.78: a lid that
-    /// went up, not down, lands on the iris); the tuning split's halves
-    /// disagree (A: 3.262 → 3.252, B: 2.620 → 2.624).
-    pub lid_profile: bool,
     /// Up to this many key templates per point learned while tracking
     /// (0 = frame 1's only). A shut eye, a pressed or rounded mouth changes
     /// a point's look within a few frames until the frame-1 template no
@@ -301,30 +277,6 @@ pub struct Params {
     /// (A 2.707 / 2.709) or lose (B 2.377 / 2.372), 0.85 keeps too few
     /// looks (lp_d14's eyes 2.28 → 2.42 %, failed frames 2.3 → 6.7 %).
     pub bank_floor: f32,
-    /// When frame 1 shows the mouth open — its inner lips apart by more
-    /// than both lips' thickness — the four mouth points' frame-1 templates
-    /// leave out the pixels inside the opening (between the curves through
-    /// the corners and the inner lip middles, 4 and 5), matched by ZNCC
-    /// over the rest only ([`Template::masked`]). The interior — dark
-    /// cavity, teeth — is gone once the mouth closes, and a corner template
-    /// that holds a wide dark blob slides out along the lip line to where
-    /// its dark half covers the most lip (st_aoc, open in frame 1: corner
-    /// 23 sat 4–5 % IOD outside dlib's in nearly every frame). Not for a
-    /// mouth barely open: there the lens between the inner lips is the lip
-    /// line itself, the corner's best feature, and an automatic init's
-    /// inner lips can be several px apart on a closed mouth (lp_d13's:
-    /// 18 px against the reference's 8, both lips 35 px thick). Split
-    /// (`--grid '{"mask_interior": [false, true]}'`): A 2.693 → 2.671
-    /// (st_aoc's mouth 3.28 → 3.00), B unchanged (none of its clips opens
-    /// in frame 1). Off by default: on the two synthetic faces
-    /// `bench/validation_synth.sh` makes open in frame 1 it loses
-    /// (v_open_011 0.41 → 0.50 %, failed frames 1.9 → 17.6 %; v_open_134
-    /// 0.55 → 0.47 but 0 → 5.7 %), and what it does there is shift the
-    /// closed mouth's corner ~5 px inward — the masked corner template has
-    /// lost the lip line, its horizontal cue — which is also what helped
-    /// st_aoc, whose plain template sat outward. One real clip is not
-    /// enough to tell a fix from a lucky bias.
-    pub mask_interior: bool,
     /// With [`Params::depth`], carry the mouth (and the jaw that follows
     /// it) by the planar similarity of the same anchors, blended with the
     /// 3-D pose ([`Params::flat_share`]), instead of the pose alone: the
@@ -499,9 +451,6 @@ fn is_lower(id: usize) -> bool {
     matches!(id, 1..=5 | 12..=20 | 23)
 }
 
-/// The mouth points of the shape model, in its order.
-const MOUTH: [usize; 4] = [1, 2, 3, 23];
-
 /// Tracked points on a horizontal edge, whose x [`Params::edge_x_smooth`] steadies.
 pub const EDGE_POINTS: [usize; 10] = [1, 2, 6, 7, 10, 11, 24, 25, 28, 29];
 
@@ -520,7 +469,6 @@ impl Default for Params {
             fallback_neutral: true,
             lower_reach: 2.5,
             corner_spread_x: 0.2,
-            affine: false,
             anchor_steps: 1,
             anchor_fine: true,
             point_steps: 2,
@@ -529,7 +477,6 @@ impl Default for Params {
             upper_prior: 3.0,
             drop: 0.25,
             lip_gap: 0.7,
-            motion: 0.0,
             nose_spread: 0.01,
             upper_reach: 1.5,
             corner_reach: 1.0,
@@ -538,7 +485,6 @@ impl Default for Params {
             brow_spread_x: 0.03,
             lid_down: 0.04,
             close_step: 0.35,
-            open_step: 10.0,
             corner_spread_in: 0.06,
             lower_tol: 0.08,
             close_reach: 1.0,
@@ -546,12 +492,9 @@ impl Default for Params {
             lower_x_follow: 0.5,
             depth: 1.5,
             face_iod: 200.0,
-            mouth_model: false,
-            lid_profile: false,
             bank: 4,
             bank_capture: 0.9,
             bank_floor: 0.8,
-            mask_interior: false,
             flat_mouth: true,
             flat_share: 0.75,
             lower_up: 0.08,
@@ -688,8 +631,6 @@ struct DefaultState {
     edge: Vec<([f32; 2], f32)>,
     /// Running mean of each point's accepted match score.
     score_avg: Vec<f32>,
-    /// The mouth's shape model ([`Params::mouth_model`]).
-    mouth: Option<MouthModel>,
     /// Both lips' frame-1 thickness (canonical px): the closed mouth's
     /// distance from the upper lip's top to the lower lip's bottom.
     lips: f32,
@@ -701,9 +642,8 @@ struct DefaultState {
     lid_up: f32,
     /// Canonical horizontal spread of a mouth corner moving inward.
     corner_in: f32,
-    /// Canonical px per frame the mouth may close / open.
+    /// Canonical px per frame the mouth may close.
     close_step: f32,
-    open_step: f32,
     src: Vec<[f32; 2]>,
     src_z: Vec<f32>,
     dst: Vec<[f32; 2]>,
@@ -723,25 +663,12 @@ impl Tracker {
 
     /// As [`Tracker::new`] with explicit tuning.
     pub fn with_params(method: Method, first: &Frame, init: &FcpSet, p: Params) -> Tracker {
-        Tracker::with_model(method, first, init, p, None)
-    }
-
-    /// As [`Tracker::with_params`] with a mouth model other than the
-    /// built-in one (e.g. trained on one half of the clips, for the tuning split).
-    pub fn with_model(
-        method: Method,
-        first: &Frame,
-        init: &FcpSet,
-        p: Params,
-        model: Option<MouthModel>,
-    ) -> Tracker {
-        let mouth = p.mouth_model.then(|| model.unwrap_or_else(MouthModel::builtin));
         let d = iod(init);
         let k = halvings(d, p.face_iod);
         if method == Method::Default && k > 0 {
             let mut o = Octaves::new(first, k);
             let init = init.map(|q| o.to_small(q));
-            let inner = Inner::Default(Box::new(DefaultState::new(o.small(), &init, p, mouth)));
+            let inner = Inner::Default(Box::new(DefaultState::new(o.small(), &init, p)));
             o.set_roi(face_roi(&init, o.small()));
             return Tracker { inner, scratch: Scratch::default(), scaled: Some(o) };
         }
@@ -754,7 +681,7 @@ impl Tracker {
                     .collect();
                 Inner::Paper(Box::new(PaperState { init: *init, pos, templates }))
             }
-            Method::Default => Inner::Default(Box::new(DefaultState::new(first, init, p, mouth))),
+            Method::Default => Inner::Default(Box::new(DefaultState::new(first, init, p))),
         };
         Tracker { inner, scratch: Scratch::default(), scaled: None }
     }
@@ -904,41 +831,8 @@ fn both_lips(init: &FcpSet) -> f32 {
     (init[fcp(4)][1] - init[fcp(1)][1]).max(0.0) + (init[fcp(2)][1] - init[fcp(5)][1]).max(0.0)
 }
 
-/// Whether `q` lies inside frame 1's mouth opening: between the corners,
-/// below the parabola through the corners and the upper lip's inner middle
-/// (4) and above the one through the lower lip's (5).
-fn in_opening(init: &FcpSet, q: [f32; 2]) -> bool {
-    let (r, l) = (init[fcp(3)], init[fcp(23)]);
-    if q[0] <= r[0] || q[0] >= l[0] {
-        return false;
-    }
-    // The parabola through r, m and l, at q's x (Lagrange form).
-    let curve = |m: [f32; 2]| {
-        let (x, x0, x1, x2) = (q[0], r[0], m[0], l[0]);
-        if (x0 - x1).abs() < 1e-3 || (x1 - x2).abs() < 1e-3 {
-            return 0.5 * (r[1] + l[1]);
-        }
-        r[1] * (x - x1) * (x - x2) / ((x0 - x1) * (x0 - x2))
-            + m[1] * (x - x0) * (x - x2) / ((x1 - x0) * (x1 - x2))
-            + l[1] * (x - x0) * (x - x1) / ((x2 - x0) * (x2 - x1))
-    };
-    q[1] > curve(init[fcp(4)]) && q[1] < curve(init[fcp(5)])
-}
-
-/// A mouth point's frame-1 template without the open mouth's interior
-/// ([`Params::mask_interior`]).
-fn interior_masked(first: &Frame, init: &FcpSet, c: [f32; 2]) -> Template {
-    let mut patch = [0f32; TSIDE * TSIDE];
-    sample_patch_fine(first, &Affine::IDENTITY, c, TSIDE, &mut patch);
-    let h = (TSIDE / 2) as f32;
-    let keep: Vec<bool> = (0..TSIDE * TSIDE)
-        .map(|k| !in_opening(init, [c[0] - h + (k % TSIDE) as f32, c[1] - h + (k / TSIDE) as f32]))
-        .collect();
-    Template::masked(&patch, &keep)
-}
-
 impl DefaultState {
-    fn new(first: &Frame, init: &FcpSet, p: Params, mouth: Option<MouthModel>) -> DefaultState {
+    fn new(first: &Frame, init: &FcpSet, p: Params) -> DefaultState {
         let d = iod(init).max(10.0);
         let mut half = Frame { width: 0, height: 0, data: Vec::new() };
         let mut quarter = half.clone();
@@ -961,17 +855,8 @@ impl DefaultState {
             .filter(|a| a.t.textured)
             .collect::<Vec<_>>();
         let lips = both_lips(init);
-        let open = p.mask_interior && init[fcp(5)][1] - init[fcp(4)][1] > lips;
-        let templates = TRACKED
-            .iter()
-            .map(|&id| {
-                if open && MOUTH.contains(&id) {
-                    interior_masked(first, init, init[fcp(id)])
-                } else {
-                    Template::cut(first, &Affine::IDENTITY, init[fcp(id)], true)
-                }
-            })
-            .collect();
+        let templates =
+            TRACKED.iter().map(|&id| Template::cut(first, &Affine::IDENTITY, init[fcp(id)], true)).collect();
         let sigma = TRACKED
             .iter()
             .map(|&id| {
@@ -1034,14 +919,12 @@ impl DefaultState {
             sigma,
             edge,
             score_avg: vec![0.9; TRACKED.len()],
-            mouth,
             lips,
             lip_gap: p.lip_gap * lips,
             lid_down: p.lid_down * d,
             lid_up: if p.lid_up > 0.0 { p.lid_up * d } else { f32::INFINITY },
             corner_in: p.corner_spread_in * d * p.spread,
             close_step: p.close_step * d,
-            open_step: p.open_step * d,
             src: Vec::with_capacity(k),
             src_z: Vec::with_capacity(k),
             dst: Vec::with_capacity(k),
@@ -1124,13 +1007,13 @@ impl DefaultState {
     }
 
     /// The robust head fit of the anchor matches in `src`/`dst`: the rigid
-    /// 3-D pose, or with `depth` 0 the planar similarity (affine); with the
+    /// 3-D pose, or with `depth` 0 the planar similarity; with the
     /// pose, also the robust planar similarity it started from.
     fn fit_head(&mut self, cut: f32) -> (Option<Pose>, Option<Affine>) {
         if self.p.depth > 0.0 {
             Pose::fit_robust(&self.src, &self.src_z, &self.dst, &self.w0, cut, &mut self.w)
         } else {
-            let m = Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, self.p.affine, &mut self.w);
+            let m = Affine::fit_robust(&self.src, &self.dst, &self.w0, cut, &mut self.w);
             (m.map(|m| Pose::from_affine(&m)), None)
         }
     }
@@ -1207,7 +1090,6 @@ impl DefaultState {
         }
         let (nx, ny) = search_rect(frame, &self.local[k], c, rx, ry, t, sc);
         let (rx, ry) = (rx as isize, ry as isize);
-        let prev = self.u[k];
         let sg = self.sigma[k];
         let prior = match TRACKED[k] {
             3 | 23 => self.p.prior * self.p.corner_prior,
@@ -1230,8 +1112,7 @@ impl DefaultState {
         };
         let pos =
             |idx: usize| [c[0] + ((idx % nx) as isize - rx) as f32, c[1] + ((idx / nx) as isize - ry) as f32];
-        // Every offset's cost — its score less the prior's and the motion's
-        // penalties; −∞ outside rows min_y..=max_y — row by row, the row's
+        // Every offset's cost — its score less the prior's penalties; −∞ outside rows min_y..=max_y — row by row, the row's
         // terms computed once, in a loop the compiler vectorises.
         for (r, (row, costs)) in
             sc.scores[..nx * ny].chunks_exact(nx).zip(sc.costs.chunks_exact_mut(nx)).enumerate()
@@ -1243,15 +1124,11 @@ impl DefaultState {
             }
             let ey = (y - neutral[1]) / sg[1];
             let eu = ((closed - y) / sg_up).max(0.0);
-            let my = (y - prev[1]) / sg[1];
             for (x, (cost, &s)) in costs.iter_mut().zip(row).enumerate() {
                 let px = c[0] + (x as isize - rx) as f32;
                 let ex = (px - neutral[0]) / if (px - neutral[0]) * inward > 0.0 { sg_in } else { sg[0] };
-                let mx = (px - prev[0]) / sg[0];
                 let along = (px - neutral[0]) * tan[0] + (y - neutral[1]) * tan[1];
-                *cost = s
-                    - prior * (ex * ex + ey * ey + eu * eu + w_edge * along * along)
-                    - self.p.motion * (mx * mx + my * my);
+                *cost = s - prior * (ex * ex + ey * ey + eu * eu + w_edge * along * along);
             }
         }
         let mut best = ([0f32; 2], f32::NEG_INFINITY, f32::NEG_INFINITY);
@@ -1352,33 +1229,6 @@ impl DefaultState {
         }
     }
 
-    /// The darkest canonical row (mean over a few pixels across) between
-    /// upper lid `k`'s neutral place and its lower lid now; `None` when
-    /// there is no room between them.
-    fn lash_line(&self, frame: &Frame, k: usize, neutral: [f32; 2]) -> Option<f32> {
-        let lower = self.u[k + 1][1]; // TRACKED lists each lower lid right after its upper lid
-        let (y0, y1) = (neutral[1], lower - 1.0);
-        if y1 <= y0 + 1.0 {
-            return None;
-        }
-        let map = &self.local[k];
-        let mut best = (f32::INFINITY, y0);
-        let mut y = y0;
-        while y <= y1 {
-            let v: f32 = (-3..=3)
-                .map(|dx| {
-                    let q = map.apply([neutral[0] + dx as f32, y]);
-                    frame.bilinear(q[0], q[1])
-                })
-                .sum();
-            if v < best.0 {
-                best = (v, y);
-            }
-            y += 0.5;
-        }
-        Some(best.1)
-    }
-
     /// Where the open mouth's dark interior ends on one side (`side` −1:
     /// toward −x, the subject's right corner; +1 the left), at the row
     /// where it reaches furthest ([`Params::cavity_corners`]); `None` when
@@ -1443,26 +1293,6 @@ impl DefaultState {
             }
         }
         best
-    }
-
-    /// Fits the four mouth points to the shape model; a point it rejects
-    /// moves to where the model puts it and keeps half its confidence.
-    fn constrain_mouth(&mut self, conf: &mut Confidence) {
-        let Some(model) = &self.mouth else { return };
-        let d = iod(&self.init).max(1.0);
-        let ks = MOUTH.map(|id| TRACKED.iter().position(|&t| t == id).unwrap_or(0));
-        let x = ks.map(|k| {
-            let n = self.init[fcp(TRACKED[k])];
-            [(self.u[k][0] - n[0]) / d, (self.u[k][1] - n[1]) / d]
-        });
-        let (recon, rejected) = model.fit(&x, ks.map(|k| conf[fcp(TRACKED[k])]));
-        for ((&k, r), out) in ks.iter().zip(recon).zip(rejected) {
-            if out {
-                let n = self.init[fcp(TRACKED[k])];
-                self.u[k] = [n[0] + r[0] * d, n[1] + r[1] * d];
-                conf[fcp(TRACKED[k])] *= 0.5;
-            }
-        }
     }
 
     /// Lists, in the order this frame's searches will read them, the
@@ -1564,10 +1394,7 @@ impl DefaultState {
             // lips' thickness: an open mouth's upper-lip/teeth edge looks
             // like the lower lip's edge and must not capture it.
             let (min_y, max_y) = match id {
-                2 => (
-                    self.u[0][1] + self.lip_gap.max(opening0 - self.close_step),
-                    (self.u[0][1] + opening0 + self.open_step).min(chin_floor),
-                ),
+                2 => (self.u[0][1] + self.lip_gap.max(opening0 - self.close_step), chin_floor),
                 7 | 25 => (neutral[1] - self.lid_up, neutral[1] + self.lid_down),
                 // An upper lid is never below its lower lid (TRACKED lists
                 // each lower lid right after its upper lid).
@@ -1627,12 +1454,6 @@ impl DefaultState {
                 if self.p.fallback_neutral && !(matches!(id, 1 | 2) && self.p.lip_hold) {
                     self.u[k] = neutral;
                 }
-                if self.p.lid_profile
-                    && matches!(id, 6 | 24)
-                    && let Some(y) = self.lash_line(frame, k, neutral)
-                {
-                    self.u[k] = [neutral[0], y];
-                }
                 if self.p.cavity_corners
                     && matches!(id, 3 | 23)
                     && let Some(q) = self.cavity_end(frame, k, if id == 3 { -1.0 } else { 1.0 })
@@ -1663,7 +1484,6 @@ impl DefaultState {
                 self.capture(frame, k);
             }
         }
-        self.constrain_mouth(&mut conf);
         let mut canon = self.init;
         let a = self.p.edge_x_smooth.clamp(0.0, 1.0);
         for (k, &id) in TRACKED.iter().enumerate() {

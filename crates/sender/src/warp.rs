@@ -119,52 +119,6 @@ impl Affine {
         r.is_sane().then_some(r)
     }
 
-    /// Weighted least-squares full affine map (adds shear and anisotropic
-    /// scale: a nod or turn foreshortens the face); needs three points.
-    pub fn fit_affine(src: &[[f32; 2]], dst: &[[f32; 2]], w: &[f32]) -> Option<Affine> {
-        let sw: f64 = w.iter().map(|&v| f64::from(v)).sum();
-        if sw <= 1e-9 || w.iter().filter(|&&v| v > 0.0).count() < 3 {
-            return None;
-        }
-        let mut ms = [0f64; 2];
-        let mut md = [0f64; 2];
-        for ((s, t), &k) in src.iter().zip(dst).zip(w) {
-            let k = f64::from(k);
-            for i in 0..2 {
-                ms[i] += k * f64::from(s[i]);
-                md[i] += k * f64::from(t[i]);
-            }
-        }
-        ms = [ms[0] / sw, ms[1] / sw];
-        md = [md[0] / sw, md[1] / sw];
-        let (mut sxx, mut sxy, mut syy) = (0f64, 0f64, 0f64);
-        let (mut xu, mut yu, mut xv, mut yv) = (0f64, 0f64, 0f64, 0f64);
-        for ((s, t), &k) in src.iter().zip(dst).zip(w) {
-            let k = f64::from(k);
-            let (x, y) = (f64::from(s[0]) - ms[0], f64::from(s[1]) - ms[1]);
-            let (u, v) = (f64::from(t[0]) - md[0], f64::from(t[1]) - md[1]);
-            sxx += k * x * x;
-            sxy += k * x * y;
-            syy += k * y * y;
-            xu += k * x * u;
-            yu += k * y * u;
-            xv += k * x * v;
-            yv += k * y * v;
-        }
-        let det = sxx * syy - sxy * sxy;
-        if det.abs() < 1e-9 * (sxx * syy).max(1e-9) {
-            return None;
-        }
-        let a = (syy * xu - sxy * yu) / det;
-        let b = (sxx * yu - sxy * xu) / det;
-        let c = (syy * xv - sxy * yv) / det;
-        let d = (sxx * yv - sxy * xv) / det;
-        let tx = md[0] - (a * ms[0] + b * ms[1]);
-        let ty = md[1] - (c * ms[0] + d * ms[1]);
-        let r = Affine { a: a as f32, b: b as f32, c: c as f32, d: d as f32, tx: tx as f32, ty: ty as f32 };
-        r.is_sane().then_some(r)
-    }
-
     /// Rejects maps no face can produce between two video frames.
     fn is_sane(&self) -> bool {
         let s = (self.a * self.d - self.b * self.c).abs().sqrt();
@@ -180,13 +134,10 @@ impl Affine {
         dst: &[[f32; 2]],
         w0: &[f32],
         cut: f32,
-        affine: bool,
         weights: &mut Vec<f32>,
     ) -> Option<Affine> {
         weights.clear();
         weights.extend_from_slice(w0);
-        let fit = if affine { Affine::fit_affine } else { Affine::fit_similarity };
-        // Start from the similarity (fewer unknowns, steadier with outliers).
         let mut m = Affine::fit_similarity(src, dst, weights)?;
         for _ in 0..6 {
             for (k, (s, t)) in src.iter().zip(dst).enumerate() {
@@ -195,7 +146,7 @@ impl Affine {
                 let q = 1.0 - r2 / (cut * cut);
                 weights[k] = if q > 0.0 { w0[k] * q * q } else { 0.0 };
             }
-            match fit(src, dst, weights) {
+            match Affine::fit_similarity(src, dst, weights) {
                 Some(n) => m = n,
                 None => break,
             }
@@ -391,7 +342,7 @@ mod tests {
         let mut dst: Vec<[f32; 2]> = src.iter().map(|p| truth.apply(*p)).collect();
         dst[3][1] += 25.0;
         let mut w = Vec::new();
-        let m = Affine::fit_robust(&src, &dst, &[1.0; 10], 3.0, false, &mut w).unwrap();
+        let m = Affine::fit_robust(&src, &dst, &[1.0; 10], 3.0, &mut w).unwrap();
         for (s, t) in src.iter().zip(&dst).skip(4) {
             let p = m.apply(*s);
             assert!((p[0] - t[0]).abs() < 1e-2 && (p[1] - t[1]).abs() < 1e-2);

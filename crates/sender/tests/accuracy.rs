@@ -7,9 +7,9 @@
 //! not scored. Skipped with a message when the data is missing, but
 //! failing when `CI` is set.
 
-use sender::eval::{Score, load_reference, score};
 use sender::{Method, TrackOptions, track_sequence};
 use std::path::{Path, PathBuf};
+use train::eval::{Score, load_reference, score};
 
 fn shared() -> Option<PathBuf> {
     let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
@@ -51,7 +51,7 @@ fn every_shared_sequence_stays_under_the_bars() {
             let paper = run(&seq, Method::Paper);
             let r = load_reference(&seq).unwrap().unwrap();
             let init: Vec<_> = r.iter().map(|_| r[0].unwrap()).collect();
-            assert_eq!(r.unscored, sender::eval::load_unreliable(&seq).unwrap(), "{name}");
+            assert_eq!(r.unscored, train::eval::load_unreliable(&seq).unwrap(), "{name}");
             let still = score(&init, &r);
             eprintln!(
                 "{name:34} default {:5.2} % (final {:5.2}, fail {:4.1} %)  paper {:5.2}  static {:5.2}",

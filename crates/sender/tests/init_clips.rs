@@ -18,7 +18,7 @@ fn every_clip_frame_1_is_found_and_fitted() {
         eprintln!("skipping: {} is missing", data.display());
         return;
     }
-    let clips = sender::clips::list(data).unwrap();
+    let clips = train::clips::list(data).unwrap();
     assert!(!clips.is_empty(), "no clips under {}", data.display());
     for (c, _) in &clips {
         let frame = c.frame(0).unwrap();

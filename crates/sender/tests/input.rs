@@ -105,8 +105,8 @@ fn y4m_file_tracks_like_the_frame_folder() {
 fn bundled_sample_is_tracked_accurately() {
     let seq = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
     let t = track_sequence(seq, &TrackOptions::default(), &mut |_, _| {}).unwrap();
-    let r = sender::eval::load_reference(seq).unwrap().unwrap();
-    let s = sender::eval::score(&t.frames, &r);
+    let r = train::eval::load_reference(seq).unwrap().unwrap();
+    let s = train::eval::score(&t.frames, &r);
     assert!(s.mean_nme < 0.5 && s.failure_frac == 0.0, "{s:?}");
     let c = t.confidence.unwrap();
     assert_eq!(c.len(), t.frames.len());

@@ -16,7 +16,7 @@ fn err(p: &FcpSet, r: &FcpSet) -> f32 {
 #[test]
 fn face_leaving_and_coming_back_is_held_then_found_again() {
     let seq = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
-    let gt = sender::eval::load_reference(seq).unwrap().unwrap();
+    let gt = train::eval::load_reference(seq).unwrap().unwrap();
     let mut frames: Vec<Frame> = FrameSource::open(seq).unwrap().map(|f| f.unwrap()).collect();
     let (gone, back) = (24, 50);
     for f in &mut frames[gone..back] {
@@ -24,8 +24,7 @@ fn face_leaving_and_coming_back_is_held_then_found_again() {
     }
     let init =
         sender::init::load_init(&seq.join("fcp_init.json"), frames[0].width, frames[0].height).unwrap();
-    let mut r =
-        Reinit::new(sender::Method::Default, sender::Params::default(), None, &frames[0], &init, None);
+    let mut r = Reinit::new(sender::Method::Default, sender::Params::default(), &frames[0], &init, None);
     let mut events = vec![Event::Tracking];
     let mut out = vec![init];
     let mut conf = vec![1.0];

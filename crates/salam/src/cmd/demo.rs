@@ -123,8 +123,8 @@ pub fn run(args: Args) -> Result<()> {
             }
         ),
     ));
-    if let Ok(Some(reference)) = sender::eval::load_reference(&seq) {
-        let sc = sender::eval::score(&tracks.frames, &reference);
+    if let Ok(Some(reference)) = train::eval::load_reference(&seq) {
+        let sc = train::eval::score(&tracks.frames, &reference);
         rows.push((
             "tracking error".into(),
             format!("mean NME {:.2} %, last frame {:.2} % (vs ground truth)", sc.mean_nme, sc.final_nme),

@@ -1,5 +1,5 @@
 //! `salam init-eval`: how good the automatic initialisation is, measured
-//! honestly. The clips are split in two halves (`sender::clips`, the
+//! honestly. The clips are split in two halves (`train::clips`, the
 //! convention of `bench/tuning_split.py`); for each half in turn the face
 //! model is trained and its constants chosen on that half, then reported on
 //! the other half, which had no say. The template fit's constants (the
@@ -16,11 +16,13 @@
 
 use anyhow::Context;
 use fap::schema::{FcpSet, NUM_FCP, iod};
-use sender::clips::{self, Clip};
 use sender::detect::{self, FaceBox};
-use sender::fit::{FaceModel, Level, Pyramid, Sample};
-use sender::sdm::{self, Cascade, Example, StageCfg};
+use sender::fit::{FaceModel, Level, Pyramid};
+use sender::sdm::StageCfg;
 use std::path::PathBuf;
+use train::clips::{self, Clip};
+use train::face::{Sample, train_face_model};
+use train::sdm::{self, Example, train_cascade};
 
 /// Arguments of `salam init-eval`.
 #[derive(clap::Args)]
@@ -313,7 +315,7 @@ fn with_refine(
 ) -> FaceModel {
     let (pyrs, ex) = examples(model, samples, k, cfg.from_box);
     let project = cfg.project.then_some(model.lambda);
-    let c = Cascade::train(&pyrs, &model.pdm, &ex, stages, cfg.lambda, project);
+    let c = train_cascade(&pyrs, &model.pdm, &ex, stages, cfg.lambda, project);
     FaceModel { refine: Some(c), refine_from_box: cfg.from_box, ..model.clone() }
 }
 
@@ -352,7 +354,7 @@ fn choose_refine(
             .filter(|(i, _)| i % 2 != fold)
             .flat_map(|(_, c)| c.reference.frames.iter().flatten().copied())
             .collect();
-        let fold_asm = FaceModel::train(&owned, &shapes, &asm.levels, asm.lambda);
+        let fold_asm = train_face_model(&owned, &shapes, &asm.levels, asm.lambda);
         drop(owned);
         let mirrored: Vec<Sample> = if cfgs.iter().any(|c| c.mirror) {
             train.iter().map(|s| s.mirrored()).collect()
@@ -439,7 +441,7 @@ fn choose(
     for g in GRAD_CHOICES {
         let lv: Vec<Level> =
             levels.iter().enumerate().map(|(i, l)| Level { grad: g[i.min(2)], ..*l }).collect();
-        let base = FaceModel::train(&train.0, &train.1, &lv, 0.0);
+        let base = train_face_model(&train.0, &train.1, &lv, 0.0);
         for &l in lambdas {
             let m = FaceModel { lambda: l, ..base.clone() };
             let errs: Vec<_> = clips.iter().zip(probes).map(|(c, p)| run_probes(&m, c, p)).collect();
@@ -451,7 +453,7 @@ fn choose(
         }
     }
     // `GRAD_CHOICES` and `lambdas` are non-empty (clap gives a default list).
-    let model = best.map(|b| b.1).unwrap_or_else(|| FaceModel::train(&train.0, &train.1, levels, 0.0));
+    let model = best.map(|b| b.1).unwrap_or_else(|| train_face_model(&train.0, &train.1, levels, 0.0));
     (model, log)
 }
 
@@ -482,7 +484,7 @@ fn tracking_nme(c: &Clip, init: Option<&FcpSet>) -> anyhow::Result<f32> {
     if init.is_some() {
         let _ = std::fs::remove_file(&path);
     }
-    Ok(sender::eval::score(&t.frames, &c.reference).mean_nme)
+    Ok(train::eval::score(&t.frames, &c.reference).mean_nme)
 }
 
 /// The refinement's settings from the arguments.

@@ -220,7 +220,6 @@ fn live(
     let mut tracker = sender::reinit::Reinit::new(
         sender::Method::default(),
         sender::Params::default(),
-        None,
         &first,
         &init,
         args.face,

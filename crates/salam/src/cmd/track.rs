@@ -49,10 +49,6 @@ pub struct Args {
     /// Tuning of the default tracker as JSON, e.g. '{"prior":0.2}' (for experiments).
     #[arg(long, hide = true)]
     params: Option<String>,
-    /// The mouth's shape model, as written by bench/train_mouth_model.py
-    /// (default: the built-in one; for the tuning split).
-    #[arg(long, hide = true)]
-    mouth_model: Option<PathBuf>,
     /// Do not print the accuracy even when a reference exists.
     #[arg(long)]
     no_score: bool,
@@ -74,13 +70,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(s) => Some(serde_json::from_str::<sender::Params>(s).context("--params")?),
         None => None,
     };
-    let mouth_model = match &args.mouth_model {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-            Some(sender::shape::MouthModel::from_json(&text).with_context(|| format!("{}", p.display()))?)
-        }
-        None => None,
-    };
     let opts = sender::TrackOptions {
         init: args.init.clone(),
         face: args.face,
@@ -92,7 +81,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fps: args.fps,
         params,
         live: args.live,
-        mouth_model,
         max_frames: None,
     };
     let bar = indicatif::ProgressBar::new(0);
@@ -128,9 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     if !args.no_score
         && args.seq.is_dir()
-        && let Some(reference) = sender::eval::load_reference(&args.seq)?
+        && let Some(reference) = train::eval::load_reference(&args.seq)?
     {
-        let s = sender::eval::score(&tracks.frames, &reference);
+        let s = train::eval::score(&tracks.frames, &reference);
         let regions: Vec<String> = s.regions.iter().map(|(g, v)| format!("{g:?}={v:.2}")).collect();
         println!(
             "NME mean {:.2} %  final {:.2} %  failures {:.1} %  ({} frames; {})",

@@ -13,10 +13,10 @@ use fap::Tracks;
 use fap::clip::Planner;
 use fap::codec::{CodecHeader, Params};
 use fap::schema::{FcpSet, Region, Schema};
-use sender::eval::Reference;
 use sender::{Method, TrackOptions};
 use std::path::Path;
 use std::time::Instant;
+use train::eval::Reference;
 
 /// Steps [`measure`] reports through its `tick`, for the progress bar.
 pub fn steps(s: &Settings) -> usize {
@@ -37,7 +37,7 @@ fn track(seq: &Path, method: Method, live: bool, limit: Option<usize>) -> Result
 
 /// The scored accuracy of `t`; regions whose points are all unscored are None.
 pub fn accuracy(t: &[FcpSet], r: &Reference) -> Accuracy {
-    let s = sender::eval::score(t, r);
+    let s = train::eval::score(t, r);
     let schema = Schema::get();
     let tracked = schema.tracked_indices();
     let region = |g: Region| {
@@ -64,7 +64,7 @@ pub fn accuracy(t: &[FcpSet], r: &Reference) -> Accuracy {
 /// Measures one sequence; `tick` is called after each step of [`steps`];
 /// the strip goes to `out/strips/NAME.png`.
 pub fn measure(seq: &Path, name: &str, s: &Settings, out: &Path, tick: &dyn Fn()) -> Result<SequenceResult> {
-    let reference = sender::eval::load_reference(seq)?;
+    let reference = train::eval::load_reference(seq)?;
     let reference_file = ["fcp_gt.json", "landmarks_ref.json"]
         .into_iter()
         .find(|f| reference.is_some() && seq.join(f).is_file())

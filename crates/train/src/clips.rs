@@ -3,7 +3,7 @@
 //! each kind), so a constant chosen on one half is reported on the other.
 
 use crate::eval::{self, Reference};
-use crate::input::{self, Frame};
+use sender::input::{self, Frame};
 use std::path::{Path, PathBuf};
 
 /// One clip: its folder, kind, frames and reference.
