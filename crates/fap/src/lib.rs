@@ -54,6 +54,7 @@ pub mod packet;
 pub mod predict;
 pub mod quant;
 pub mod schema;
+pub mod similarity;
 pub mod tracks;
 
 pub use schema::{FcpSet, NUM_FCP, Point, Region};

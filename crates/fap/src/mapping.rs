@@ -79,24 +79,16 @@ const RULES: [Rule; 12] = [
 /// tracker output this fit recovers that transform exactly.
 pub const HEAD_FIT: [usize; 5] = [fcp(8), fcp(9), fcp(26), fcp(27), fcp(21)];
 
-/// A similarity in face-frame pixels: `b = z·a + t` with `z = s·e^{iθ}` as
-/// a complex number.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Similarity {
-    /// Real part of z (s·cos θ).
-    pub zr: f64,
-    /// Imaginary part of z (s·sin θ).
-    pub zi: f64,
-    /// Translation, face-frame pixels.
-    pub t: [f64; 2],
-}
+/// The head's similarity in face-frame pixels, `b = z·a + t` (translation
+/// form, [`crate::similarity::Similarity`] in `f64`: the JavaScript decoder's
+/// numbers are `f64`, so both sides compute the same values).
+pub type Similarity = crate::similarity::Similarity<f64>;
 
-impl Similarity {
-    /// No head motion.
-    pub const IDENTITY: Similarity = Similarity { zr: 1.0, zi: 0.0, t: [0.0, 0.0] };
-
-    /// Least-squares similarity taking `a[i]` to `b[i]` over the rigid points.
-    pub fn fit(a: &[[f64; 2]; NUM_FCP], b: &[[f64; 2]; NUM_FCP]) -> Similarity {
+impl crate::similarity::Similarity<f64> {
+    /// Least-squares similarity taking `a[i]` to `b[i]` over the rigid
+    /// points [`HEAD_FIT`], unweighted; the identity when they do not
+    /// determine one.
+    pub fn fit_head(a: &[[f64; 2]; NUM_FCP], b: &[[f64; 2]; NUM_FCP]) -> Similarity {
         let n = HEAD_FIT.len() as f64;
         let (mut ma, mut mb) = ([0.0; 2], [0.0; 2]);
         for &i in &HEAD_FIT {
@@ -119,15 +111,16 @@ impl Similarity {
         }
         let (zr, zi) = (num_r / den, num_i / den);
         let t = [mb[0] - (zr * ma[0] - zi * ma[1]), mb[1] - (zr * ma[1] + zi * ma[0])];
-        Similarity { zr, zi, t }
+        Similarity::from_parts([zr, zi], t)
     }
 
     /// The head channels' values: (head_roll AU, head_scale AU, tx, ty in ES units).
     pub fn to_faps(&self, fapu: &Fapu) -> [f64; 4] {
-        let theta = self.zi.atan2(self.zr);
-        let s = (self.zr * self.zr + self.zi * self.zi).sqrt().max(1e-6);
+        let [zr, zi] = self.z;
+        let theta = zi.atan2(zr);
+        let s = (zr * zr + zi * zi).sqrt().max(1e-6);
         let es = fapu.px_per_unit(Unit::Es);
-        [-theta * 1e5, s.ln() * 1e5, self.t[0] / es, self.t[1] / es]
+        [-theta * 1e5, s.ln() * 1e5, self.target[0] / es, self.target[1] / es]
     }
 
     /// The similarity that decoded head channels describe.
@@ -135,19 +128,7 @@ impl Similarity {
         let theta = -f64::from(roll) * 1e-5;
         let s = (f64::from(scale) * 1e-5).exp();
         let es = fapu.px_per_unit(Unit::Es);
-        Similarity { zr: s * theta.cos(), zi: s * theta.sin(), t: [f64::from(tx) * es, f64::from(ty) * es] }
-    }
-
-    /// Neutral face coordinates → current face coordinates.
-    pub fn apply(&self, a: [f64; 2]) -> [f64; 2] {
-        [self.zr * a[0] - self.zi * a[1] + self.t[0], self.zi * a[0] + self.zr * a[1] + self.t[1]]
-    }
-
-    /// Current face coordinates → neutral face coordinates.
-    pub fn invert(&self, b: [f64; 2]) -> [f64; 2] {
-        let d = self.zr * self.zr + self.zi * self.zi;
-        let (x, y) = (b[0] - self.t[0], b[1] - self.t[1]);
-        [(self.zr * x + self.zi * y) / d, (self.zr * y - self.zi * x) / d]
+        Similarity::from_parts([s * theta.cos(), s * theta.sin()], [f64::from(tx) * es, f64::from(ty) * es])
     }
 }
 
@@ -243,7 +224,7 @@ impl NeutralModel {
 
     /// The exact (unquantised) head transform of a frame.
     pub fn head(&self, fcps: &FcpSet) -> Similarity {
-        Similarity::fit(&self.to_face(&self.fcps), &self.to_face(fcps))
+        Similarity::fit_head(&self.to_face(&self.fcps), &self.to_face(fcps))
     }
 
     /// Analysis with a given head transform (the encoder passes the

@@ -71,58 +71,14 @@ pub fn polygon_area(poly: &[Point]) -> f32 {
     (s.abs() * 0.5) as f32
 }
 
-/// A 2-D similarity `q = t + z * (p - o)` with `z` a complex number (scale and
-/// rotation): the rigid part of head motion, which the model factors out so
-/// that feature rules are written in the neutral frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Similarity {
-    /// Pivot in the neutral frame.
-    pub origin: Point,
-    /// Where the pivot went.
-    pub target: Point,
-    /// `scale * (cos θ, sin θ)`.
-    pub z: Point,
-}
-
-impl Similarity {
-    /// The identity about `origin`.
-    pub fn identity(origin: Point) -> Self {
-        Similarity { origin, target: origin, z: [1.0, 0.0] }
-    }
-
-    /// Maps a neutral-frame point to the image.
-    pub fn apply(&self, p: Point) -> Point {
-        let d = sub(p, self.origin);
-        let [zr, zi] = self.z;
-        add(self.target, [zr * d[0] - zi * d[1], zi * d[0] + zr * d[1]])
-    }
-
-    /// Maps an image point back to the neutral frame.
-    pub fn invert(&self, q: Point) -> Point {
-        let d = sub(q, self.target);
-        let [zr, zi] = self.z;
-        let n = zr * zr + zi * zi;
-        add(self.origin, [(zr * d[0] + zi * d[1]) / n, (zr * d[1] - zi * d[0]) / n])
-    }
-
-    /// The scale factor `|z|`.
-    pub fn scale(&self) -> f32 {
-        len(self.z)
-    }
-}
+/// The rigid part of head motion, which the model factors out so that
+/// feature rules are written in the neutral frame: the one 2-D similarity
+/// type ([`fap::similarity`]), pivoting on the nose tip (`origin` → `target`).
+pub use fap::similarity::Similarity;
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn similarity_round_trips() {
-        let s = Similarity { origin: [10.0, 20.0], target: [13.0, 18.0], z: [1.02, 0.05] };
-        let p = [40.0, -7.0];
-        let q = s.invert(s.apply(p));
-        assert!((q[0] - p[0]).abs() < 1e-4 && (q[1] - p[1]).abs() < 1e-4);
-        assert_eq!(s.apply([10.0, 20.0]), [13.0, 18.0]);
-    }
 
     #[test]
     fn polygon_tests() {

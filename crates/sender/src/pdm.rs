@@ -13,60 +13,9 @@ use serde::{Deserialize, Serialize};
 /// Coordinates of one shape: x then y of each point in id order.
 const DIM: usize = 2 * NUM_FCP;
 
-/// `p ↦ (a·x − b·y + tx, b·x + a·y + ty)`: scale, rotation, translation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Similarity {
-    /// Scale times cos(angle).
-    pub a: f32,
-    /// Scale times sin(angle).
-    pub b: f32,
-    /// Translation x.
-    pub tx: f32,
-    /// Translation y.
-    pub ty: f32,
-}
-
-impl Similarity {
-    /// Maps one point.
-    pub fn apply(&self, p: Point) -> Point {
-        [self.a * p[0] - self.b * p[1] + self.tx, self.b * p[0] + self.a * p[1] + self.ty]
-    }
-
-    /// The inverse map (a degenerate transform maps everything to the origin
-    /// rather than to NaN).
-    pub fn inverse(&self) -> Similarity {
-        let d = (self.a * self.a + self.b * self.b).max(1e-12);
-        let (a, b) = (self.a / d, -self.b / d);
-        Similarity { a, b, tx: -(a * self.tx - b * self.ty), ty: -(b * self.tx + a * self.ty) }
-    }
-
-    /// Scale factor.
-    pub fn scale(&self) -> f32 {
-        self.a.hypot(self.b)
-    }
-
-    /// Least-squares similarity taking `src[i]` to `dst[i]`, point `i`
-    /// counted with weight `w[i]`.
-    pub fn fit(src: &[Point], dst: &[Point], w: &[f32]) -> Similarity {
-        let sw: f32 = w.iter().sum::<f32>().max(1e-12);
-        let mean = |p: &[Point]| {
-            let (x, y) = p.iter().zip(w).fold((0.0, 0.0), |(x, y), (q, &wi)| (x + wi * q[0], y + wi * q[1]));
-            [x / sw, y / sw]
-        };
-        let (ms, md) = (mean(src), mean(dst));
-        let (mut num_a, mut num_b, mut den) = (0.0f32, 0.0f32, 0.0f32);
-        for ((s, d), &wi) in src.iter().zip(dst).zip(w) {
-            let (sx, sy) = (s[0] - ms[0], s[1] - ms[1]);
-            let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
-            num_a += wi * (sx * dx + sy * dy);
-            num_b += wi * (sx * dy - sy * dx);
-            den += wi * (sx * sx + sy * sy);
-        }
-        let den = den.max(1e-12);
-        let (a, b) = (num_a / den, num_b / den);
-        Similarity { a, b, tx: md[0] - (a * ms[0] - b * ms[1]), ty: md[1] - (b * ms[0] + a * ms[1]) }
-    }
-}
+/// The face frame's map, model coordinates → pixels: the one 2-D
+/// similarity type ([`fap::similarity`]), in translation form when fitted.
+pub use fap::similarity::Similarity;
 
 /// The model: `shape ≈ T(mean + Σ c_j · modes[j])` with `T` a similarity.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -144,17 +93,18 @@ mod tests {
         s[fcp(9)] = [-0.5, -0.3];
         s[fcp(27)] = [0.5, -0.3];
         s[fcp(2)][1] += open;
-        let t = Similarity { a: scale * tilt.cos(), b: scale * tilt.sin(), tx: 200.0, ty: 150.0 };
+        let t = Similarity::from_parts([scale * tilt.cos(), scale * tilt.sin()], [200.0, 150.0]);
         s.map(|q| t.apply(q))
     }
 
     #[test]
     fn similarity_fit_recovers_a_transform_and_inverts() {
         let src = face(0.0, 0.0, 1.0);
-        let t = Similarity { a: 1.2, b: 0.3, tx: 5.0, ty: -3.0 };
+        let t = Similarity::from_parts([1.2, 0.3], [5.0, -3.0]);
         let dst = src.map(|q| t.apply(q));
         let f = Similarity::fit(&src, &dst, &[1.0; NUM_FCP]);
-        assert!((f.a - t.a).abs() < 1e-2 && (f.b - t.b).abs() < 1e-2 && (f.tx - t.tx).abs() < 1e-2);
+        assert!((f.z[0] - t.z[0]).abs() < 1e-2 && (f.z[1] - t.z[1]).abs() < 1e-2);
+        assert!((f.target[0] - t.target[0]).abs() < 1e-2);
         let back = f.inverse().apply(dst[3]);
         assert!((back[0] - src[3][0]).abs() < 1e-4 && (back[1] - src[3][1]).abs() < 1e-4);
     }

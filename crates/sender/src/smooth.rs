@@ -68,11 +68,10 @@ pub fn zero_phase(frames: &mut [FcpSet]) {
     for t in 1..parts.len() - 1 {
         let (a, b, c) = (&parts[t - 1], &parts[t], &parts[t + 1]);
         let (ha, hb, hc) = (&a.head, &b.head, &c.head);
-        let h = Similarity {
-            zr: tap(ha.zr, hb.zr, hc.zr),
-            zi: tap(ha.zi, hb.zi, hc.zi),
-            t: [tap(ha.t[0], hb.t[0], hc.t[0]), tap(ha.t[1], hb.t[1], hc.t[1])],
-        };
+        let h = Similarity::from_parts(
+            [tap(ha.z[0], hb.z[0], hc.z[0]), tap(ha.z[1], hb.z[1], hc.z[1])],
+            [tap(ha.target[0], hb.target[0], hc.target[0]), tap(ha.target[1], hb.target[1], hc.target[1])],
+        );
         let local: [[f64; 2]; NUM_FCP] = std::array::from_fn(|i| {
             std::array::from_fn(|k| tap(a.local[i][k], b.local[i][k], c.local[i][k]))
         });

@@ -144,7 +144,7 @@ mod tests {
         s[fcp(9)] = [-0.5, -0.3];
         s[fcp(27)] = [0.5, -0.3];
         s[fcp(2)][1] += open;
-        let t = Similarity { a: scale * tilt.cos(), b: scale * tilt.sin(), tx: 200.0, ty: 150.0 };
+        let t = Similarity::from_parts([scale * tilt.cos(), scale * tilt.sin()], [200.0, 150.0]);
         s.map(|q| t.apply(q))
     }
 

@@ -226,7 +226,7 @@ mod tests {
         let shapes: Vec<FcpSet> =
             (0..3).map(|k| mean.map(|q| [q[0] * (1.0 + 0.01 * k as f32), q[1]])).collect();
         let pdm = crate::pdm::train_pdm(&shapes, 0.9);
-        let t = Similarity { a: 80.0, b: 0.0, tx: 120.0, ty: 120.0 };
+        let t = Similarity::from_parts([80.0, 0.0], [120.0, 120.0]);
         let truth = pdm.mean.iter().map(|&q| t.apply(q)).collect::<Vec<_>>();
         let truth: FcpSet = truth.try_into().unwrap();
         let (w, h) = (240, 240);

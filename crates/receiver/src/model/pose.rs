@@ -145,7 +145,7 @@ impl FaceModel {
     pub fn pose(&self, q: &FcpSet) -> Mesh {
         let sim = self.head_motion(q);
         let irises =
-            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * sim.scale() });
+            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * len(sim.z) });
         let mesh = |vertices| Mesh {
             vertices,
             topology: self.topology.clone(),
@@ -232,7 +232,7 @@ impl FaceModel {
         let vertices =
             self.tie(self.place_controls(&self.controls(q, &sim), &sim), q, &[false; fap::NUM_FCP]);
         let irises =
-            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * sim.scale() });
+            self.iris_neutral.map(|i| Iris { centre: sim.apply(i.centre), radius: i.radius * len(sim.z) });
         Mesh { vertices, topology: self.topology.clone(), width: self.width, height: self.height, irises }
     }
 

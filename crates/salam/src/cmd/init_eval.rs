@@ -249,7 +249,7 @@ fn with_mirror<'a>(train: &[&'a Sample], mirrored: &'a [Sample], mirror: bool) -
 /// training frame where it found none): the box-to-shape mean fitted to them.
 fn box_from(model: &FaceModel, points: &FcpSet) -> FaceBox {
     let t = sender::pdm::Similarity::fit(&model.in_box, points, &[1.0; NUM_FCP]);
-    FaceBox { x: t.tx, y: t.ty, size: t.scale(), score: 0.0 }
+    FaceBox { x: t.target[0], y: t.target[1], size: t.scale(), score: 0.0 }
 }
 
 /// How the refinement is trained: its ridge constant and where it starts.
