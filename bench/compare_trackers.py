@@ -10,7 +10,7 @@ and the static baseline (points never move). Columns: mean NME, final-frame
 NME, failure % (frames with any tracked point > 10 % IOD), and end-to-end
 frames/s for salam (incl. JPEG decode).
 
-NME (same definition as sender::eval): distance to the reference FCP / that
+NME (same definition as train::eval): distance to the reference FCP / that
 frame's reference inter-ocular distance (points 9 and 27), %, averaged over
 the 13 tracked points and frames 2..N. Reference: fcp_gt.json (synth) or
 landmarks_ref.json through fcp_schema.json (real).
