@@ -20,6 +20,9 @@ document.title = `Salam — ${room}`;
 /** Frames kept per stream for `window.salam.fcps` (the issue asks ≥ 1,000). */
 const KEEP_FRAMES = 2000;
 const KEYFRAME_REQUEST_MS = 250;
+/** Bytes a websocket message costs on the wire besides its packet (frame
+ * header, TCP, IP, Ethernet): the figure `salam encode` reports wire rates with. */
+const WIRE_OVERHEAD_BYTES = 60;
 
 const streams = new Map();
 let ws = null;
@@ -162,7 +165,9 @@ function onBinary(buf) {
   }
   const s = stream(msg.id);
   const p = msg.packet;
-  s.bytes.push([performance.now(), buf.byteLength - 4]);
+  // [time, envelope bytes, of which FAP payload, of which keyframe (photo) data]
+  s.bytes.push([performance.now(), buf.byteLength - 4,
+    p.type === 'frame' ? p.payload.length : 0, p.type === 'keyframe' ? p.data.length : 0]);
   if (p.type === 'header') onHeader(s, p);
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);
@@ -171,6 +176,7 @@ function onBinary(buf) {
     if (blob) {
       try {
         const { rect, jpeg } = parseKeyframeImage(blob);
+        s.keyframeBytes = blob.length;
         s.tile?.setKeyframe(jpeg, rect);
       } catch {
         s.tile?.setState('bad keyframe: cartoon only');
@@ -262,7 +268,11 @@ function frame() {
   for (const s of streams.values()) {
     if (!s.tile) continue;
     const b = rate(s.bytes, now, 2000);
-    s.kbps = (b.reduce((a, x) => a + x[1], 0) * 8) / 2000;
+    const kbps = (i) => (b.reduce((a, x) => a + x[i], 0) * 8) / 2000;
+    s.kbps = kbps(1);
+    s.payloadKbps = kbps(2);
+    s.keyframeKbps = kbps(3);
+    s.wireKbps = s.kbps + (b.length * WIRE_OVERHEAD_BYTES * 8) / 2000;
     const lat = rate(s.latency, now, 2000);
     s.latencyMs = lat.length ? lat.reduce((a, x) => a + x[1], 0) / lat.length : NaN;
     s.packetsPerSec = b.length / 2;
@@ -278,7 +288,11 @@ function frame() {
 function statsText(s) {
   const t = s.tile.perf();
   return [
-    `${s.kbps.toFixed(2)} kbit/s  ${s.packetsPerSec.toFixed(1)} pkt/s`,
+    // What the stream costs, apart: the FAPs, the photo (sent once), and
+    // everything on the wire (packets + per-message headers).
+    `payload ${s.payloadKbps.toFixed(2)} kbit/s  photo ${s.keyframeKbps.toFixed(2)} kbit/s`
+      + (s.keyframeBytes ? ` (${(s.keyframeBytes / 1024).toFixed(1)} kB once)` : ''),
+    `wire ${s.wireKbps.toFixed(2)} kbit/s  ${s.packetsPerSec.toFixed(1)} pkt/s`,
     `latency ${Number.isFinite(s.latencyMs) ? s.latencyMs.toFixed(1) : '–'} ms  resyncs ${s.resyncs}`,
     `frames ${s.frames}  face ${s.faceLost ? 'LOST' : 'ok'}`,
     `decode ${(s.decoded ? s.decodeMs / s.decoded : 0).toFixed(3)} ms/frame  render ${t.renderMs.toFixed(2)} ms`,
@@ -289,6 +303,8 @@ function statsText(s) {
 window.salam = {
   streams: () => [...streams.values()].map((s) => ({
     id: s.id, name: s.name, frames: s.frames, resyncs: s.resyncs, kbps: s.kbps ?? 0,
+    payloadKbps: s.payloadKbps ?? 0, keyframeKbps: s.keyframeKbps ?? 0, wireKbps: s.wireKbps ?? 0,
+    keyframeBytes: s.keyframeBytes ?? 0,
     ended: s.ended, waitingIntra: s.waitingIntra, firstFrame: s.fcps.keys().next().value ?? null,
   })),
   fcps: (id, frame) => {

@@ -57,7 +57,7 @@ pub enum ClientError {
         reason: String,
     },
     /// Every attempt of [`join`] failed.
-    #[error("could not connect to {server} after {attempts} attempts: {last}")]
+    #[error("could not connect to {server} after {attempts} attempt{}: {last}", if *.attempts == 1 { "" } else { "s" })]
     GaveUp {
         /// The relay.
         server: String,

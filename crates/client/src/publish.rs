@@ -58,7 +58,9 @@ fn is_fatal(code: Option<u16>) -> bool {
 
 impl Publisher {
     /// A publisher to `target`, with `attempts` connection attempts (backoff
-    /// between them) each time it connects.
+    /// between them) each time it reconnects. The first connection is tried
+    /// once: a relay that is not there is a mistake to report at once (the
+    /// address, the port), not a blip to wait out.
     pub fn new(target: Target, attempts: u32) -> Self {
         Publisher { target, attempts, keyframe: Arc::new(AtomicBool::new(false)) }
     }
@@ -79,8 +81,10 @@ impl Publisher {
     ) -> Result<PublishStats, PublishError> {
         let t0 = Instant::now();
         let mut st = PublishStats::default();
-        let mut ws = join(&self.target, self.attempts).await?.0;
-        let mut header: Option<Vec<u8>> = None;
+        let mut ws = join(&self.target, 1).await?.0;
+        // The header and the keyframe pieces since it: a new connection is a
+        // new stream to the relay, which needs both again.
+        let mut header: Vec<Vec<u8>> = Vec::new();
         let mut need_intra = false;
         loop {
             let item = tokio::select! {
@@ -111,9 +115,10 @@ impl Publisher {
             let Some(p) = p else { break };
             match &p {
                 Packet::Header(_) => {
-                    header = Some(p.encode());
+                    header = vec![p.encode()];
                     need_intra = false;
                 }
+                Packet::Keyframe(_) if !header.is_empty() => header.push(p.encode()),
                 Packet::Frame(f) => {
                     if need_intra && !f.is_intra() {
                         st.skipped += 1;
@@ -154,13 +159,13 @@ impl Publisher {
 
     async fn reconnect(
         &self,
-        header: &Option<Vec<u8>>,
+        header: &[Vec<u8>],
         st: &mut PublishStats,
         need_intra: &mut bool,
     ) -> Result<WsStream, PublishError> {
         let mut ws = join(&self.target, self.attempts).await?.0;
         st.reconnects += 1;
-        if let Some(h) = header {
+        for h in header {
             ws.send(Message::binary(h.clone())).await.map_err(PublishError::Header)?;
         }
         self.keyframe.store(true, Ordering::Relaxed);

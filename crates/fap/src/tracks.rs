@@ -1,6 +1,7 @@
 //! The tracks layout shared by `tracks.json`, `decoded.json` and `fcp_gt.json`:
 //! `{"schema":"fcp29","fps":F,"frames":[{"1":[x,y],…,"29":[x,y]},…]}` with an
-//! optional per-frame `"confidence"` list (29 numbers in 0..1 per frame).
+//! optional per-frame `"confidence"` list (29 numbers in 0..1 per frame) and
+//! an optional source frame size `"width"`, `"height"`.
 //!
 //! Kept here, in the pure crate, because the tracker writes it, the decoder
 //! writes it, the receiver and the evaluator read it, and they must agree.
@@ -51,6 +52,10 @@ pub struct Tracks {
     pub frames: Vec<FcpSet>,
     /// Optional tracking confidence per frame and point, 0 (lost) ..= 1.
     pub confidence: Option<Vec<[f32; NUM_FCP]>>,
+    /// The source frame size (width, height) the points are in, when the
+    /// writer knew it: `encode` puts it in the stream header and `render`
+    /// draws at it instead of guessing. Files without it still read.
+    pub size: Option<(u32, u32)>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -61,6 +66,10 @@ struct Doc {
     frames: Vec<Map<String, Value>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     confidence: Option<Vec<Vec<f32>>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    width: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    height: Option<u32>,
 }
 
 fn default_fps() -> f64 {
@@ -125,7 +134,11 @@ impl Tracks {
             }
         };
         let fps = if doc.fps.is_finite() && doc.fps > 0.0 { doc.fps } else { default_fps() };
-        Ok(Tracks { fps, frames, confidence })
+        let size = match (doc.width, doc.height) {
+            (Some(w), Some(h)) if w > 0 && h > 0 => Some((w, h)),
+            _ => None,
+        };
+        Ok(Tracks { fps, frames, confidence, size })
     }
 
     /// Serialises to the shared layout.
@@ -139,6 +152,8 @@ impl Tracks {
                 .confidence
                 .as_ref()
                 .map(|c| c.iter().map(|row| row.iter().map(|&v| r(v)).collect()).collect()),
+            width: self.size.map(|s| s.0),
+            height: self.size.map(|s| s.1),
         };
         // Serialising plain maps and numbers cannot fail.
         serde_json::to_string(&doc).unwrap_or_default()
@@ -154,7 +169,12 @@ mod tests {
         for (i, p) in f.iter_mut().enumerate() {
             *p = [i as f32 + 0.25, 100.0 - i as f32 * 0.5];
         }
-        Tracks { fps: 30.0, frames: vec![f, f], confidence: Some(vec![[1.0; NUM_FCP], [0.5; NUM_FCP]]) }
+        Tracks {
+            fps: 30.0,
+            frames: vec![f, f],
+            confidence: Some(vec![[1.0; NUM_FCP], [0.5; NUM_FCP]]),
+            size: Some((640, 480)),
+        }
     }
 
     #[test]
@@ -162,6 +182,16 @@ mod tests {
         let t = sample();
         let back = Tracks::from_json(&t.to_json()).unwrap();
         assert_eq!(back, t);
+    }
+
+    #[test]
+    fn the_frame_size_is_optional_and_kept() {
+        let t = sample();
+        assert!(t.to_json().contains("\"width\":640,\"height\":480"), "{}", t.to_json());
+        let old = Tracks { size: None, ..t };
+        let text = old.to_json();
+        assert!(!text.contains("width"), "{text}");
+        assert_eq!(Tracks::from_json(&text).unwrap().size, None);
     }
 
     #[test]

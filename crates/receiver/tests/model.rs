@@ -306,7 +306,7 @@ fn real_clip_reference_landmarks_do_not_flip() {
         )
         .unwrap();
         let (w, h) = (meta["width"].as_u64().unwrap() as u32, meta["height"].as_u64().unwrap() as u32);
-        let t = Tracks { fps: 25.0, frames, confidence: None };
+        let t = Tracks { fps: 25.0, frames, confidence: None, size: Some((w, h)) };
         check_no_flips(&t, name, w, h, &[Mode::Independent, Mode::Mirrored]);
     }
 }

@@ -15,40 +15,43 @@ struct Cli {
     command: Command,
 }
 
+/// The commands in the order a call uses them: `init` finds the face,
+/// `track` follows it, `encode` codes it, `serve`/`send`/`view` carry it,
+/// `render` draws it; the tools and measurements come after.
 #[derive(Subcommand)]
 enum Command {
+    /// Find the face and write its 29 FCPs (face.json); --edit to check and drag them.
+    Init(cmd::init::Args),
     /// Track the 29 FCPs through a frame sequence and write tracks.json.
     Track(cmd::track::Args),
     /// Track (or read tracks) and code them into a .salam stream.
     Encode(cmd::encode::Args),
-    /// Decode a .salam stream back to FCP positions (tracks layout).
-    Decode(cmd::decode::Args),
-    /// Export a .salam stream as an MPEG-4 ASCII .fap file.
-    ExportFap(cmd::export_fap::Args),
-    /// Render the animated face model to frames.
-    Render(cmd::render::Args),
-    /// The face model's posed meshes as JSON (the browser model's conformance data).
-    Mesh(cmd::mesh::Args),
-    /// Plot mouth width and opening over time (the paper's Fig. 8).
-    Lips(cmd::lips::Args),
     /// Run the websocket relay server.
     Serve(cmd::serve::Args),
     /// Publish a sequence or a recorded .salam stream to a room.
     Send(cmd::send::Args),
     /// View every stream of a room.
     View(cmd::view::Args),
+    /// Render the animated face model to frames.
+    Render(cmd::render::Args),
+    /// Decode a .salam stream back to FCP positions (tracks layout).
+    Decode(cmd::decode::Args),
+    /// Export a .salam stream as an MPEG-4 ASCII .fap file.
+    ExportFap(cmd::export_fap::Args),
     /// Mint a signed room token from SALAM_SECRET.
     Token(cmd::token::Args),
+    /// The whole call on the bundled sample, no flags needed.
+    Demo(cmd::demo::Args),
     /// Measure tracking, coding and rendering over a data folder.
     Eval(cmd::eval::Args),
     /// Benchmarks that need more than criterion (e.g. the relay under load).
     Bench(cmd::bench::Args),
-    /// Find the face and write its 29 FCPs (face.json); --edit to check and drag them.
-    Init(cmd::init::Args),
     /// Automatic-initialisation accuracy over the data folder (tuning split).
     InitEval(cmd::init_eval::Args),
-    /// The whole call on the bundled sample, no flags needed.
-    Demo(cmd::demo::Args),
+    /// The face model's posed meshes as JSON (the browser model's conformance data).
+    Mesh(cmd::mesh::Args),
+    /// Plot mouth width and opening over time (the paper's Fig. 8).
+    Lips(cmd::lips::Args),
 }
 
 fn main() {
@@ -58,11 +61,48 @@ fn main() {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
+        // Colour codes only where a person reads them, not in files and pipes.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
-    if let Err(e) = dispatch(Cli::parse().command) {
+    let cli = Cli::try_parse().unwrap_or_else(|e| usage_error(&e));
+    if let Err(e) = dispatch(cli.command) {
         eprintln!("salam: {}", one_line(&e));
         std::process::exit(1);
     }
+}
+
+/// A command-line mistake as one line plus clap's `--help` hint (clap
+/// itself prints the usage block too, which buries the one line that
+/// matters); help and version requests print as clap has them.
+fn usage_error(e: &clap::Error) -> ! {
+    use clap::error::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        e.exit();
+    }
+    let (line, hint) = usage_lines(&e.render().to_string());
+    eprintln!("salam: {line}");
+    eprintln!("{hint}");
+    std::process::exit(2);
+}
+
+/// The message and the hint of a rendered clap error.
+fn usage_lines(rendered: &str) -> (String, String) {
+    let mut lines = rendered.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("bad command line");
+    let line = first.strip_prefix("error:").unwrap_or(first).trim().to_string();
+    let hint = rendered
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.contains("--help"))
+        .unwrap_or("For more information, try '--help'.")
+        .to_string();
+    (line, hint)
 }
 
 /// The chain of causes on one line, as users paste it into issues. Causes

@@ -214,6 +214,19 @@ pub enum InputError {
         /// Height of the first frame.
         h: usize,
     },
+    /// A y4m stream ends inside a frame (a camera pipe stopped, a file cut
+    /// short): the frames before it are whole.
+    #[error("{path}: the input ends inside frame {frame} (truncated: {got} of {want} bytes)")]
+    Truncated {
+        /// The file (`-` for stdin).
+        path: PathBuf,
+        /// 1-based number of the cut frame.
+        frame: usize,
+        /// Bytes of it that came.
+        got: usize,
+        /// Bytes a frame has.
+        want: usize,
+    },
     /// A y4m stream we cannot read (bad header, or a colour space we do not support).
     #[error("{path}: {msg}")]
     Y4m {
@@ -371,10 +384,28 @@ impl Y4mStream {
         }
         let luma = self.width * self.height * self.bps;
         self.buf.resize(luma + self.extra * self.bps, 0);
-        self.reader.read_exact(&mut self.buf).map_err(|e| InputError::Corrupt {
-            path: self.name.clone(),
-            msg: format!("frame {}: truncated ({e})", self.index),
-        })?;
+        let mut got = 0;
+        while got < self.buf.len() {
+            match self.reader.read(&mut self.buf[got..]) {
+                Ok(0) => break,
+                Ok(n) => got += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    return Err(InputError::Unreadable {
+                        path: self.name.clone(),
+                        msg: format!("frame {}: {e}", self.index),
+                    });
+                }
+            }
+        }
+        if got < self.buf.len() {
+            return Err(InputError::Truncated {
+                path: self.name.clone(),
+                frame: self.index,
+                got,
+                want: self.buf.len(),
+            });
+        }
         let data = if self.bps == 1 {
             self.buf[..luma].iter().map(|&v| f32::from(v)).collect()
         } else {
@@ -424,11 +455,7 @@ impl FrameSource {
             return Self::from_y4m(Box::new(BufReader::with_capacity(1 << 20, f)), seq.into());
         }
         let dir = if seq.join("frames").is_dir() { seq.join("frames") } else { seq.to_path_buf() };
-        let rd = std::fs::read_dir(&dir)
-            .map_err(|e| InputError::Unreadable { path: dir.clone(), msg: e.to_string() })?;
-        let mut paths: Vec<PathBuf> =
-            rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_image(p)).collect();
-        paths.sort();
+        let paths = frame_paths(seq)?;
         let Some(p0) = paths.first() else { return Err(InputError::NoFrames(dir)) };
         let first = decode_image(p0)?;
         let fps = read_meta_fps(seq).or_else(|| dir.parent().and_then(read_meta_fps));
@@ -474,6 +501,41 @@ impl FrameSource {
     pub fn name(&self) -> &Path {
         &self.name
     }
+}
+
+/// Frames per second assumed when the input does not say (no y4m `F`, no
+/// `meta.json`) and no `--fps` was given.
+pub const DEFAULT_FPS: f64 = 25.0;
+
+/// `fps`, or [`DEFAULT_FPS`] with a warning naming `name`: a folder of bare
+/// frames has no rate, and a silent guess plays a 30 fps clip slow.
+pub fn fps_or_default(fps: Option<f64>, name: &Path) -> f64 {
+    match fps.filter(|f| f.is_finite() && *f > 0.0) {
+        Some(f) => f,
+        None => {
+            tracing::warn!(
+                "{}: no frame rate in the input (no y4m F, no meta.json); assuming {DEFAULT_FPS} fps, \
+                 pass --fps to set it",
+                name.display()
+            );
+            DEFAULT_FPS
+        }
+    }
+}
+
+/// The image files of a frame folder (`seq/frames/` when it exists, else
+/// `seq`), in name order: the frames [`FrameSource::open`] reads.
+pub fn frame_paths(seq: &Path) -> Result<Vec<PathBuf>, InputError> {
+    let dir = if seq.join("frames").is_dir() { seq.join("frames") } else { seq.to_path_buf() };
+    let rd = std::fs::read_dir(&dir)
+        .map_err(|e| InputError::Unreadable { path: dir.clone(), msg: e.to_string() })?;
+    let mut paths: Vec<PathBuf> =
+        rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_image(p)).collect();
+    paths.sort();
+    if paths.is_empty() {
+        return Err(InputError::NoFrames(dir));
+    }
+    Ok(paths)
 }
 
 fn read_meta_fps(dir: &Path) -> Option<f64> {
@@ -578,7 +640,7 @@ mod tests {
         data.truncate(data.len() - 3);
         let mut src = FrameSource::from_y4m(Box::new(std::io::Cursor::new(data)), "cam.y4m".into()).unwrap();
         let e = src.next().unwrap().unwrap_err().to_string();
-        assert!(e.contains("cam.y4m: corrupt frame: frame 1: truncated"), "{e}");
+        assert_eq!(e, "cam.y4m: the input ends inside frame 1 (truncated: 13 of 16 bytes)");
     }
 
     #[test]

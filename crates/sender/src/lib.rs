@@ -60,6 +60,30 @@ pub struct TrackOptions {
     /// Track at most this many frames (`salam eval --frames`: quick runs
     /// over long clips); `None` for all.
     pub max_frames: Option<usize>,
+    /// Set (e.g. by a Ctrl-C handler) to stop after the frame in hand: what
+    /// was tracked is kept ([`Stopped::Interrupted`]).
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
+
+/// Why [`track_source`] stopped before the input's end.
+#[derive(Debug)]
+pub enum Stopped {
+    /// [`TrackOptions::stop`] was set.
+    Interrupted,
+    /// A frame after the first could not be read (a y4m cut inside a
+    /// frame, a corrupt file): the frames before it are kept.
+    Input(input::InputError),
+}
+
+/// What [`track_source`] tracked, and why it stopped early if it did.
+#[derive(Debug)]
+pub struct Tracked {
+    /// The tracks of every frame read.
+    pub tracks: Tracks,
+    /// Frame 1 as read (the keyframe's picture: a pipe cannot be read twice).
+    pub first: input::Frame,
+    /// `None` when the input ended cleanly.
+    pub stopped: Option<Stopped>,
 }
 
 /// Why tracking a sequence failed.
@@ -130,17 +154,34 @@ enum Live {
 
 /// Tracks a whole sequence (frame folder, `.y4m` file, or `-` for y4m on
 /// stdin); `progress(done, total)` is called per frame (`total` is 0 when unknown).
-/// Frame 1 carries the initial points unchanged, with confidence 1.
+/// Frame 1 carries the initial points unchanged, with confidence 1. A frame
+/// that cannot be read is an error (use [`track_source`] to keep the frames before it).
 pub fn track_sequence(
     seq: &Path,
     opts: &TrackOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Tracks, TrackError> {
-    let mut src = input::FrameSource::open(seq)?;
+    let t = track_source(input::FrameSource::open(seq)?, seq, opts, progress)?;
+    match t.stopped {
+        Some(Stopped::Input(e)) => Err(e.into()),
+        _ => Ok(t.tracks),
+    }
+}
+
+/// [`track_sequence`] over an opened source (`seq` names it for the init
+/// file and messages): stdin can be opened only once, so a caller that needs
+/// frame 1 again (the keyframe) gets it back in [`Tracked::first`]. A read
+/// error after frame 1, or [`TrackOptions::stop`], ends the tracks there.
+pub fn track_source(
+    mut src: input::FrameSource,
+    seq: &Path,
+    opts: &TrackOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Tracked, TrackError> {
     let total = src.len_hint().unwrap_or(0);
     let first = src.next().ok_or_else(|| input::InputError::NoFrames(src.name().to_path_buf()))??;
     let init = initial_points(seq, opts.init.as_deref(), opts.face, &first)?;
-    let fps = src.fps().or(opts.fps).unwrap_or(25.0);
+    let fps = input::fps_or_default(src.fps().or(opts.fps), src.name());
     let params = opts.params.unwrap_or_default();
     let mut tracker = if opts.reinit {
         Live::Reinit(Box::new(reinit::Reinit::new(
@@ -160,11 +201,24 @@ pub fn track_sequence(
             opts.mouth_model.clone(),
         )))
     };
+    let size = Some((first.width as u32, first.height as u32));
     let mut frames = vec![init];
     let mut confidence = vec![[1.0; fap::NUM_FCP]];
+    let mut stopped = None;
     progress(1, total);
-    for f in src.take(opts.max_frames.map_or(usize::MAX, |n| n.saturating_sub(1))) {
-        let f = f?;
+    let stop = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
+    for f in src.by_ref().take(opts.max_frames.map_or(usize::MAX, |n| n.saturating_sub(1))) {
+        if stop() {
+            stopped = Some(Stopped::Interrupted);
+            break;
+        }
+        let f = match f {
+            Ok(f) => f,
+            Err(e) => {
+                stopped = Some(Stopped::Input(e));
+                break;
+            }
+        };
         let (p, c) = match &mut tracker {
             Live::Plain(t) => t.track(&f),
             Live::Reinit(t) => {
@@ -176,9 +230,12 @@ pub fn track_sequence(
         confidence.push(c);
         progress(frames.len(), total);
     }
+    if stopped.is_none() && stop() {
+        stopped = Some(Stopped::Interrupted);
+    }
     if !opts.live && opts.method == Method::Default {
         smooth::zero_phase(&mut frames);
     }
     tracing::debug!(frames = frames.len(), live = opts.live, "tracked");
-    Ok(Tracks { fps, frames, confidence: Some(confidence) })
+    Ok(Tracked { tracks: Tracks { fps, frames, confidence: Some(confidence), size }, first, stopped })
 }

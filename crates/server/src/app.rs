@@ -79,7 +79,13 @@ pub fn router(relay: Arc<Relay>) -> Router {
         .route("/healthz", get(health_handler))
         .route("/metrics", get(metrics_handler::<false>))
         .route("/rooms", get(rooms_handler::<false>))
+        // `/ws/` with no room (an empty --room) would be a bare 404: say why.
+        .route(
+            "/ws/",
+            get(|| async { refuse(StatusCode::BAD_REQUEST, format!("no room given: {ROOM_RULE}")) }),
+        )
         .merge(crate::web::routes())
+        .fallback(not_found)
         .with_state(relay)
 }
 
@@ -156,16 +162,31 @@ where
     Ok(())
 }
 
-/// Room names travel in URLs and logs: keep them short and plain.
+/// Room names travel in URLs and logs: keep them short and plain. `.` and
+/// `..` are path segments a browser resolves away, so no page could open them.
 pub fn valid_room(name: &str) -> bool {
-    (1..=64).contains(&name.len()) && name.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+    (1..=64).contains(&name.len())
+        && name != "."
+        && name != ".."
+        && name.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
 }
+
+/// [`valid_room`]'s rule in words, for the refusals and the command line.
+pub const ROOM_RULE: &str = "room names are 1-64 of [A-Za-z0-9._-], not . or ..";
 
 #[derive(Deserialize)]
 struct WsQuery {
     token: Option<String>,
     role: Option<String>,
     name: Option<String>,
+}
+
+/// Any other path: a 404 that names what is served, not an empty body.
+async fn not_found(uri: axum::http::Uri) -> Response {
+    refuse(
+        StatusCode::NOT_FOUND,
+        format!("{}: not found (pages: / and /room/ROOM; websockets: /ws/ROOM)", uri.path()),
+    )
 }
 
 fn refuse(status: StatusCode, why: String) -> Response {
@@ -181,7 +202,7 @@ async fn ws_handler(
     ws: WebSocketUpgrade,
 ) -> Response {
     if !valid_room(&room) {
-        return refuse(StatusCode::BAD_REQUEST, "room names are 1-64 of [A-Za-z0-9._-]".into());
+        return refuse(StatusCode::BAD_REQUEST, ROOM_RULE.into());
     }
     // A foreign web page must not reach a relay on the user's machine
     // through the user's browser (browsers always send Origin).
@@ -314,6 +335,8 @@ mod tests {
     fn room_names() {
         assert!(valid_room("call-1.a_b"));
         assert!(!valid_room(""));
+        assert!(!valid_room(".") && !valid_room(".."));
+        assert!(valid_room("..a") && valid_room("a.b"));
         assert!(!valid_room("a/b"));
         assert!(!valid_room(&"x".repeat(65)));
     }

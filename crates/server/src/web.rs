@@ -101,7 +101,7 @@ pub fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
                 if crate::app::valid_room(&room) {
                     serve_asset("room.html", &h)
                 } else {
-                    (StatusCode::BAD_REQUEST, "room names are 1-64 of [A-Za-z0-9._-]\n").into_response()
+                    (StatusCode::BAD_REQUEST, format!("{}\n", crate::app::ROOM_RULE)).into_response()
                 }
             }),
         )

@@ -34,6 +34,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         frames: frames.iter().map(|f| f.fcps).collect(),
         confidence: any_lost
             .then(|| frames.iter().map(|f| [if f.face_lost { 0.0 } else { 1.0 }; fap::NUM_FCP]).collect()),
+        size: (h.width > 0 && h.height > 0).then(|| (u32::from(h.width), u32::from(h.height))),
     };
     std::fs::write(&args.out, tracks.to_json())
         .with_context(|| format!("{}: cannot write", args.out.display()))?;

@@ -48,6 +48,14 @@ pub struct Args {
     /// Frame rate (default: y4m header / meta.json / the tracks file / 25).
     #[arg(long)]
     fps: Option<f64>,
+    /// Initial FCPs when INPUT is a sequence: fcp_init.json (fcp29), an
+    /// iBUG-68 .pts or 68-point JSON, or `auto` to find the face (default
+    /// SEQ/fcp_init.json when it exists, else `auto`), as `salam track` takes.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Which face `auto` takes when the frame has several (1 = leftmost).
+    #[arg(long)]
+    face: Option<usize>,
     /// Print one JSON object instead of the human report.
     #[arg(long)]
     json: bool,
@@ -77,6 +85,8 @@ pub struct Input {
     pub height: u16,
     /// The sequence folder next to the file, if any (for the keyframe).
     pub seq_dir: Option<PathBuf>,
+    /// Frame 1 as the tracker read it (a pipe cannot be read again for the keyframe).
+    pub first: Option<sender::input::Frame>,
 }
 
 fn meta(dir: &Path) -> Option<Value> {
@@ -98,7 +108,7 @@ pub fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
     let m = meta(&dir);
     let meta_fps = m.as_ref().and_then(|m| m.get("fps")).and_then(Value::as_f64);
     let file_fps = v.get("fps").and_then(Value::as_f64);
-    let (width, height) = dims(&m);
+    let (mut width, mut height) = dims(&m);
     let (frames, confidence) = match v.get("schema").and_then(Value::as_str) {
         Some("ibug68") => {
             let list = v.get("frames").and_then(Value::as_array).context("no \"frames\" list")?;
@@ -126,6 +136,9 @@ pub fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
         }
         _ => {
             let t = fap::Tracks::from_json(&text).with_context(|| format!("{}", path.display()))?;
+            if let Some((w, h)) = t.size {
+                (width, height) = (w.min(u32::from(u16::MAX)) as u16, h.min(u32::from(u16::MAX)) as u16);
+            }
             (t.frames, t.confidence)
         }
     };
@@ -134,56 +147,64 @@ pub fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
     }
     let fps = fps.or(file_fps).or(meta_fps).unwrap_or(25.0);
     let seq_dir = dir.join("frames").is_dir().then_some(dir);
-    Ok(Input { frames, confidence, fps, width, height, seq_dir })
+    Ok(Input { frames, confidence, fps, width, height, seq_dir, first: None })
 }
 
-fn track(seq: &Path, fps: Option<f64>, live: bool) -> anyhow::Result<Input> {
+/// Tracks `seq`, opening it once: stdin cannot be opened again, so frame 1
+/// comes back for the keyframe. A cut-off input keeps the frames before the cut.
+fn track(seq: &Path, opts: &sender::TrackOptions) -> anyhow::Result<Input> {
     let src = sender::input::FrameSource::open(seq)?;
     let (width, height) = (src.width().min(65535) as u16, src.height().min(65535) as u16);
-    drop(src);
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template("tracking {bar:40} {pos}/{len} frames {per_sec} {elapsed}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let opts = sender::TrackOptions { fps, live, ..Default::default() };
-    let t = sender::track_sequence(seq, &opts, &mut |done, total| {
+    let t = sender::track_source(src, seq, opts, &mut |done, total| {
         if total > 0 && bar.length() != Some(total as u64) {
             bar.set_length(total as u64);
         }
         bar.set_position(done as u64);
     })?;
     bar.finish_and_clear();
-    if t.frames.is_empty() {
-        bail!("{}: no frames", seq.display());
+    if let Some(sender::Stopped::Input(e)) = &t.stopped {
+        tracing::warn!("{e}; coding the {} frames before it", t.tracks.frames.len());
     }
     Ok(Input {
-        frames: t.frames,
-        confidence: t.confidence,
-        fps: t.fps,
+        frames: t.tracks.frames,
+        confidence: t.tracks.confidence,
+        fps: t.tracks.fps,
         width,
         height,
         seq_dir: Some(seq.into()),
+        first: Some(t.first),
     })
 }
 
 /// The keyframe blob: the face region of the neutral frame (IMAGE, or frame
 /// 1 of the sequence) as a JPEG within the budget.
-fn keyframe_blob(image: Option<&Path>, seq: Option<&Path>, neutral: &FcpSet) -> anyhow::Result<Vec<u8>> {
-    let img = match (image, seq) {
-        (Some(p), _) => image::open(p).with_context(|| format!("{}: cannot read image", p.display()))?,
-        (None, Some(seq)) => {
+fn keyframe_blob(image: Option<&Path>, input: &Input) -> anyhow::Result<Vec<u8>> {
+    let neutral = &input.frames[0];
+    let img = match (image, &input.first, input.seq_dir.as_deref()) {
+        (Some(p), _, _) => image::open(p).with_context(|| format!("{}: cannot read image", p.display()))?,
+        (None, Some(f), _) => frame_image(f)?,
+        (None, None, Some(seq)) => {
             let mut src = sender::input::FrameSource::open(seq)?;
             let f =
                 src.next().with_context(|| format!("{}: no frames for the keyframe", seq.display()))??;
-            let px: Vec<u8> = f.data.iter().map(|v| v.round().clamp(0.0, 255.0) as u8).collect();
-            let g = image::GrayImage::from_raw(f.width as u32, f.height as u32, px)
-                .context("keyframe: frame size mismatch")?;
-            image::DynamicImage::ImageLuma8(g)
+            frame_image(&f)?
         }
-        (None, None) => bail!("--keyframe without IMAGE needs a sequence (or tracks next to frames/)"),
+        (None, None, None) => bail!("--keyframe without IMAGE needs a sequence (or tracks next to frames/)"),
     };
     Ok(sender::keyframe::face_keyframe(&img, neutral, sender::keyframe::KEYFRAME_BUDGET)?.encode())
+}
+
+/// A tracker frame as an image for [`sender::keyframe::face_keyframe`].
+pub fn frame_image(f: &sender::input::Frame) -> anyhow::Result<image::DynamicImage> {
+    let px: Vec<u8> = f.data.iter().map(|v| v.round().clamp(0.0, 255.0) as u8).collect();
+    let g = image::GrayImage::from_raw(f.width as u32, f.height as u32, px)
+        .context("keyframe: frame size mismatch")?;
+    Ok(image::DynamicImage::ImageLuma8(g))
 }
 
 /// Runs `salam encode`.
@@ -191,11 +212,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let is_seq = args.input.is_dir()
         || args.input.as_os_str() == "-"
         || args.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m"));
-    let input =
-        if is_seq { track(&args.input, args.fps, args.live)? } else { load_json(&args.input, args.fps)? };
+    if !is_seq && (args.init.is_some() || args.face.is_some()) {
+        bail!("--init and --face need a sequence to track; {} is a tracks file", args.input.display());
+    }
+    let opts = sender::TrackOptions {
+        fps: args.fps,
+        live: args.live,
+        init: args.init.clone(),
+        face: args.face,
+        ..Default::default()
+    };
+    let input = if is_seq { track(&args.input, &opts)? } else { load_json(&args.input, args.fps)? };
     let keyframe = match &args.keyframe {
         None => None,
-        Some(img) => Some(keyframe_blob(img.as_deref(), input.seq_dir.as_deref(), &input.frames[0])?),
+        Some(img) => Some(keyframe_blob(img.as_deref(), &input)?),
     };
     let key_bytes = keyframe.as_ref().map_or(0, Vec::len);
     let params = Params {
@@ -362,6 +392,8 @@ mod tests {
             frames_per_packet: Some(3),
             keyframe: None,
             fps: None,
+            init: None,
+            face: None,
             json: true,
             live: false,
             latency_frames: None,

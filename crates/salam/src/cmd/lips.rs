@@ -143,7 +143,7 @@ mod tests {
         f[fcp(23)] = [30.0, 40.0];
         f[fcp(1)] = [10.0, 0.0];
         f[fcp(2)] = [10.0, 12.0];
-        let (w, h) = lip_curves(&Tracks { fps: 25.0, frames: vec![f], confidence: None });
+        let (w, h) = lip_curves(&Tracks { fps: 25.0, frames: vec![f], confidence: None, size: None });
         assert_eq!((w[0], h[0]), (50.0, 12.0));
     }
 }

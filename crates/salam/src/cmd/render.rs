@@ -25,8 +25,9 @@ pub struct Args {
     /// a tracks file. (Give INPUT first, or write --texture=IMAGE.)
     #[arg(long, num_args = 0..=1, default_missing_value = "", value_name = "IMAGE")]
     pub texture: Option<String>,
-    /// Put the original frames of SEQ (SEQ/frames/000001.*) with the tracked
-    /// points on the left of each rendered frame.
+    /// Put the original frames of SEQ with the tracked points on the left of
+    /// each rendered frame. SEQ is any sequence form the other commands take:
+    /// a sequence folder (frames/ inside), a folder of PNG/JPEG frames, or a .y4m file.
     #[arg(long, value_name = "SEQ")]
     pub side_by_side: Option<PathBuf>,
     /// Output size WxH (default: the input's frame size).
@@ -100,7 +101,7 @@ pub fn load_animation(path: &Path) -> Result<Animation> {
     let text = std::str::from_utf8(&bytes)
         .with_context(|| format!("{}: neither a .salam stream nor JSON", path.display()))?;
     let t = fap::Tracks::from_json(text).with_context(|| format!("{}", path.display()))?;
-    Ok(Animation { fps: t.fps, frames: t.frames, size: None, keyframe: None, neutral: None })
+    Ok(Animation { fps: t.fps, frames: t.frames, size: t.size, keyframe: None, neutral: None })
 }
 
 fn load_stream(path: &Path, bytes: &[u8]) -> Result<Animation> {
@@ -135,6 +136,19 @@ pub fn seq_frame(seq: &Path, k: usize) -> Result<PathBuf> {
     bail!("{}: no frames/{:06}.jpg|png", seq.display(), k + 1)
 }
 
+/// The frames of a sequence in any form (`salam render --side-by-side`):
+/// image files as they are (colour kept), a .y4m through the frame reader.
+fn side_frames(seq: &Path) -> Result<Box<dyn Iterator<Item = Result<RgbImage>>>> {
+    if seq.is_dir() {
+        let paths = sender::input::frame_paths(seq)?;
+        return Ok(Box::new(paths.into_iter().map(|p| {
+            Ok(image::open(&p).with_context(|| format!("cannot read {}", p.display()))?.to_rgb8())
+        })));
+    }
+    let src = sender::input::FrameSource::open(seq)?;
+    Ok(Box::new(src.map(|f| Ok(super::encode::frame_image(&f?)?.to_rgb8()))))
+}
+
 /// Runs `salam render`.
 pub fn run(a: Args) -> Result<()> {
     let anim = load_animation(&a.input)?;
@@ -148,19 +162,22 @@ pub fn run(a: Args) -> Result<()> {
         })?),
         Some(p) => Some(image::open(p).with_context(|| format!("cannot read texture image {p}"))?),
     };
-    let first_side = match &a.side_by_side {
-        Some(seq) => {
-            let p = seq_frame(seq, 0)?;
-            Some(image::open(&p).with_context(|| format!("cannot read {}", p.display()))?)
-        }
+    let mut side = match &a.side_by_side {
+        Some(seq) => Some(side_frames(seq)?.peekable()),
+        None => None,
+    };
+    let first_side = match side.as_mut().map(|s| s.peek()) {
+        Some(Some(Ok(f))) => Some(f.dimensions()),
+        Some(Some(Err(e))) => bail!("{e:#}"),
+        Some(None) => bail!("{}: no frames", a.side_by_side.as_deref().unwrap_or(Path::new("")).display()),
         None => None,
     };
     let frame_size = if let Some(s) = anim.size {
         s
     } else if let Some(t) = &texture_img {
         (t.width(), t.height())
-    } else if let Some(f) = &first_side {
-        (f.width(), f.height())
+    } else if let Some(f) = first_side {
+        f
     } else if let Some(s) = &a.frame_size {
         parse_size(s)?
     } else {
@@ -203,11 +220,11 @@ pub fn run(a: Args) -> Result<()> {
             Some(t) => render::textured(&mesh, model.neutral_mesh(), t, w, h, &opts),
             None => render::cartoon(&mesh, w, h, &opts),
         };
-        let img = match &a.side_by_side {
-            Some(seq) => {
-                let p = seq_frame(seq, k)?;
+        let img = match side.as_mut() {
+            Some(frames) => {
+                let seq = a.side_by_side.as_deref().unwrap_or(Path::new("")).display();
                 let mut frame =
-                    image::open(&p).with_context(|| format!("cannot read {}", p.display()))?.to_rgb8();
+                    frames.next().with_context(|| format!("{seq}: no frame {} to put beside", k + 1))??;
                 // Both halves at the output size, so --size scales the whole figure.
                 if frame.dimensions() != (w, h) {
                     frame = image::imageops::resize(&frame, w, h, image::imageops::FilterType::Triangle);

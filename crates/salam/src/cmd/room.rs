@@ -14,8 +14,9 @@ pub struct RoomArgs {
     /// certificate must chain to; default: the system's root store.
     #[arg(long, value_name = "FILE")]
     pub ca: Option<std::path::PathBuf>,
-    /// Room to join.
-    #[arg(long)]
+    /// Room to join: 1-64 of A-Z a-z 0-9 . _ - (not `.` or `..`, which a
+    /// page URL cannot hold).
+    #[arg(long, value_parser = parse_room)]
     pub room: String,
     /// Room token (from `salam token`), if the relay has a secret.
     #[arg(long)]
@@ -23,6 +24,16 @@ pub struct RoomArgs {
     /// Display name shown to the other participants.
     #[arg(long)]
     pub name: Option<String>,
+}
+
+/// Checks a room name the way the relay's routes do, so a name the page
+/// could never open is refused here, at once, with the rule.
+pub fn parse_room(name: &str) -> Result<String, String> {
+    if server::app::valid_room(name) {
+        Ok(name.to_string())
+    } else {
+        Err(format!("{name:?}: {}", server::app::ROOM_RULE))
+    }
 }
 
 impl RoomArgs {

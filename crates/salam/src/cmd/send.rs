@@ -35,7 +35,9 @@ pub struct Args {
     /// Frame rate for live input when neither the y4m header nor meta.json gives one.
     #[arg(long)]
     fps: Option<f64>,
-    /// Give up after this many failed connection attempts in a row.
+    /// After a lost connection, give up after this many failed attempts in a
+    /// row (with backoff). The first connection is tried once: a relay that is
+    /// not there is reported at once.
     #[arg(long, default_value_t = 8)]
     retries: u32,
     /// Live input: frames of look-ahead for the encoder, each adding a frame
@@ -45,8 +47,10 @@ pub struct Args {
     /// Live input: batch frames into one message for up to this many ms (0 = a message per changed frame).
     #[arg(long, default_value_t = 0.0)]
     max_delay: f64,
-    /// Replay: start over after the last packet, until stopped (the stream
-    /// restarts at its header each time; `salam demo --serve` runs this).
+    /// Replay: start over after the last packet, until stopped (`salam demo
+    /// --serve` runs this). The laps are one stream: the header and the
+    /// keyframe go out once (late viewers get them from the relay), the frame
+    /// numbers go on.
     #[arg(long = "loop")]
     repeat: bool,
 }
@@ -154,44 +158,44 @@ fn replay(
         Some(Packet::Header(h)) if h.fps > 0.0 => f64::from(h.fps),
         _ => 25.0,
     };
-    let mut start = Instant::now();
+    let start = Instant::now();
     let mut n = 0u64;
-    // Frame numbers (what realtime pacing follows) as a decoder counts them.
-    let mut next_frame = 0u32;
+    let mut lap = Lap::default();
     let mut pass = packets.clone().into_iter();
     loop {
         let Some(mut p) = pass.next() else {
             if !repeat {
                 break;
             }
-            // The next pass is paced from its own start, one frame after this one's last.
-            if realtime {
-                pace(start, f64::from(next_frame) / fps);
-            }
-            (start, n, pass) = (Instant::now(), 0, packets.clone().into_iter());
+            lap.next_lap();
+            pass = packets.clone().into_iter();
             continue;
         };
-        if repeat && matches!(p, Packet::End { .. }) {
+        if repeat && let Packet::End { frames, .. } = p {
+            lap.len = lap.len.max(frames);
+            continue;
+        }
+        // Later laps go on as the same stream: a viewer who joins later gets
+        // the header and the keyframe from the relay, not from every lap.
+        if lap.index > 0 && matches!(p, Packet::Header(_) | Packet::Keyframe(_)) {
             continue;
         }
         match &mut p {
             Packet::Header(h) => {
                 // Frames are dated from the epoch: make it now, so viewers measure real latency.
                 h.epoch_us = now_us();
-                next_frame = 0;
             }
             Packet::Frame(f) => {
                 n += 1;
-                let first = match f.start {
-                    fap::packet::Start::Intra(i) => i,
-                    fap::packet::Start::After(skip) => next_frame.saturating_add(skip),
-                };
-                next_frame = first.saturating_add(u32::from(f.count));
-                let last = next_frame.saturating_sub(1);
+                let last = lap.frame(f);
                 let due = if realtime { f64::from(last) / fps } else { n as f64 / max_rate };
                 pace(start, due);
             }
-            Packet::KeepAlive { next, .. } => next_frame = *next,
+            Packet::KeepAlive { seq, next } => {
+                lap.len = lap.len.max(*next);
+                *next = next.saturating_add(lap.frame_base);
+                *seq = (*seq + lap.seq_base) % fap::packet::SEQ_MODULO;
+            }
             _ => {}
         }
         if tx.blocking_send(p).is_err() {
@@ -199,6 +203,54 @@ fn replay(
         }
     }
     Ok(())
+}
+
+/// Where a `--loop` replay is: each lap's frames and packet numbers go on
+/// from the last lap's, so the stream never restarts (a restart is a new
+/// header, and a new header makes the relay drop the cached keyframe).
+#[derive(Default)]
+struct Lap {
+    /// Laps done.
+    index: u32,
+    /// Added to this lap's frame numbers.
+    frame_base: u32,
+    /// Added to this lap's packet numbers (mod 32).
+    seq_base: u8,
+    /// Frames of the recording (its End's count, or past its last packet).
+    len: u32,
+    /// Frame number the next P packet's skip counts from, in this lap's own numbering.
+    next_frame: u32,
+    /// Frame packets of the recording.
+    packets: u32,
+}
+
+impl Lap {
+    /// Renumbers `f` for this lap; returns its last frame's number (for pacing).
+    fn frame(&mut self, f: &mut fap::packet::FramePacket) -> u32 {
+        let first = match &mut f.start {
+            fap::packet::Start::Intra(i) => {
+                let own = *i;
+                *i = own.saturating_add(self.frame_base);
+                own
+            }
+            fap::packet::Start::After(skip) => self.next_frame.saturating_add(*skip),
+        };
+        self.next_frame = first.saturating_add(u32::from(f.count));
+        self.len = self.len.max(self.next_frame);
+        if self.index == 0 {
+            self.packets += 1;
+        }
+        f.seq = (f.seq + self.seq_base) % fap::packet::SEQ_MODULO;
+        self.frame_base.saturating_add(self.next_frame.saturating_sub(1))
+    }
+
+    fn next_lap(&mut self) {
+        self.index += 1;
+        self.frame_base = self.frame_base.saturating_add(self.len);
+        self.seq_base =
+            ((u32::from(self.seq_base) + self.packets) % u32::from(fap::packet::SEQ_MODULO)) as u8;
+        self.next_frame = 0;
+    }
 }
 
 /// Tracks and encodes a sequence; says `ready` once the input has opened and
@@ -214,8 +266,11 @@ fn live(
     let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
     let init = sender::initial_points(seq, init, args.face, &first)?;
     let _ = ready.send(());
-    let fps = args.fps.or(src.fps()).unwrap_or(25.0);
+    let fps = sender::input::fps_or_default(args.fps.or(src.fps()), src.name());
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
+    // The photo for texture mode, as `salam encode --keyframe` makes it:
+    // its pieces follow the frame packets one by one, so the cartoon starts at once.
+    let mut pieces = live_keyframe(&first, &init);
     // A live call must survive the face leaving the frame: re-initialise.
     let mut tracker = sender::reinit::Reinit::new(
         sender::Method::default(),
@@ -243,7 +298,11 @@ fn live(
         if keyframe.swap(false, Ordering::Relaxed) {
             enc.encoder().request_intra();
         }
-        enc.push(fcps, Some(conf), captured).into_iter().all(|p| tx.blocking_send(p).is_ok())
+        enc.push(fcps, Some(conf), captured).into_iter().all(|p| {
+            let is_frame = matches!(p, Packet::Frame(_));
+            tx.blocking_send(p).is_ok()
+                && (!is_frame || pieces.pop_front().is_none_or(|k| tx.blocking_send(k).is_ok()))
+        })
     };
     if !frame(&init, &[1.0; fap::NUM_FCP], epoch) {
         return Ok(());
@@ -261,10 +320,27 @@ fn live(
             pace(start, k as f64 / max_rate.max(fps));
         }
     }
-    for p in enc.finish() {
+    drop(frame);
+    for p in pieces.drain(..).chain(enc.finish()) {
         let _ = tx.blocking_send(p);
     }
     Ok(())
+}
+
+/// The keyframe pieces of a live stream: the face of frame 1 at its initial
+/// points. A frame whose face does not fit is a warning, not the end of the
+/// call: the cartoon still plays.
+fn live_keyframe(first: &sender::input::Frame, init: &fap::FcpSet) -> std::collections::VecDeque<Packet> {
+    let made = super::encode::frame_image(first).and_then(|img| {
+        Ok(sender::keyframe::face_keyframe(&img, init, sender::keyframe::KEYFRAME_BUDGET)?.encode())
+    });
+    match made {
+        Ok(blob) => fap::packet::keyframe_packets(&blob, fap::clip::KEYFRAME_PIECE).into(),
+        Err(e) => {
+            tracing::warn!("no keyframe (the viewers draw the cartoon): {e:#}");
+            Default::default()
+        }
+    }
 }
 
 /// Runs `publisher` with a spinner showing what has been sent.

@@ -8,13 +8,14 @@ use std::time::Duration;
 /// Arguments of `salam serve`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Address to listen on. Without SALAM_SECRET only loopback addresses are allowed.
-    #[arg(long, default_value = "127.0.0.1:8080")]
+    /// Address to listen on, IP:PORT or HOST:PORT (e.g. localhost:8080).
+    /// Without SALAM_SECRET only loopback addresses are allowed.
+    #[arg(long, default_value = "127.0.0.1:8080", value_parser = resolve_addr)]
     addr: SocketAddr,
     /// Also serve `/metrics`, `/rooms` and `/healthz` on this address (loopback
     /// unless SALAM_ADMIN_TOKEN is set). With SALAM_SECRET set the public address
     /// answers them only with `Authorization: Bearer $SALAM_ADMIN_TOKEN`.
-    #[arg(long, value_name = "ADDR")]
+    #[arg(long, value_name = "ADDR", value_parser = resolve_addr)]
     admin_addr: Option<SocketAddr>,
     /// PEM certificate chain: serve TLS (wss://, https://) with it and --tls-key.
     #[arg(long, value_name = "FILE", requires = "tls_key")]
@@ -71,6 +72,24 @@ pub struct Args {
     nats: Option<String>,
 }
 
+/// `HOST:PORT` to the address to bind: an IP as it is, a host name
+/// resolved (its first address, IPv4 first, as `localhost` users expect).
+pub fn resolve_addr(s: &str) -> Result<SocketAddr, String> {
+    if let Ok(a) = s.parse() {
+        return Ok(a);
+    }
+    if !s.contains(':') {
+        return Err(format!("{s:?}: expected HOST:PORT, e.g. 127.0.0.1:8080"));
+    }
+    let all: Vec<SocketAddr> = std::net::ToSocketAddrs::to_socket_addrs(s)
+        .map_err(|e| format!("{s:?}: cannot resolve: {e}"))?
+        .collect();
+    all.iter().find(|a| a.is_ipv4()).or(all.first()).copied().ok_or_else(|| format!("{s:?}: no address"))
+}
+
+/// Below this many bytes a room secret is guessable offline from one token.
+pub const MIN_SECRET_BYTES: usize = 16;
+
 /// Runs `salam serve` until SIGTERM or Ctrl-C.
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
@@ -78,6 +97,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--idle-timeout must be a positive number of seconds"
     );
     let secret = std::env::var("SALAM_SECRET").ok().filter(|s| !s.is_empty()).map(String::into_bytes);
+    if let Some(s) = &secret
+        && s.len() < MIN_SECRET_BYTES
+    {
+        tracing::warn!(
+            "SALAM_SECRET is {} bytes; use at least {MIN_SECRET_BYTES} (e.g. `openssl rand -hex 32`): \
+             a short secret can be guessed from one token",
+            s.len()
+        );
+    }
     server::check_bind(args.addr, secret.as_deref())?;
     let admin_token = std::env::var("SALAM_ADMIN_TOKEN").ok().filter(|s| !s.is_empty());
     if let Some(a) = args.admin_addr {

@@ -62,6 +62,42 @@ pub struct Args {
     live: bool,
 }
 
+/// A flag that the first Ctrl-C sets, so tracking stops after the frame in
+/// hand and what was tracked is written; a second Ctrl-C exits at once
+/// (130, as the shell's default would).
+pub fn stop_on_ctrl_c() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let set = flag.clone();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_io().build();
+    match rt {
+        Ok(rt) => {
+            // The handler is installed before tracking starts, not when the thread gets to it.
+            let (ready_tx, ready) = std::sync::mpsc::sync_channel::<()>(1);
+            std::thread::spawn(move || {
+                rt.block_on(async move {
+                    let mut sig =
+                        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt()) {
+                            Ok(s) => s,
+                            Err(e) => {
+                                tracing::debug!("no Ctrl-C handler: {e}");
+                                let _ = ready_tx.send(());
+                                return;
+                            }
+                        };
+                    let _ = ready_tx.send(());
+                    sig.recv().await;
+                    set.store(true, std::sync::atomic::Ordering::Relaxed);
+                    sig.recv().await;
+                    std::process::exit(130);
+                })
+            });
+            let _ = ready.recv();
+        }
+        Err(e) => tracing::debug!("no Ctrl-C handler: {e}"),
+    }
+    flag
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum MethodArg {
     Paper,
@@ -94,6 +130,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         live: args.live,
         mouth_model,
         max_frames: None,
+        stop: Some(stop_on_ctrl_c()),
     };
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
@@ -101,7 +138,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let start = std::time::Instant::now();
-    let tracks = sender::track_sequence(&args.seq, &opts, &mut |done, total| {
+    let src = sender::input::FrameSource::open(&args.seq)?;
+    let tracked = sender::track_source(src, &args.seq, &opts, &mut |done, total| {
         if total > 0 && bar.length() != Some(total as u64) {
             bar.set_length(total as u64);
         } else if total == 0 && done == 1 {
@@ -116,6 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bar.set_position(done as u64);
     })?;
     bar.finish_and_clear();
+    let tracks = tracked.tracks;
     let secs = start.elapsed().as_secs_f64();
     std::fs::write(&args.out, tracks.to_json())
         .with_context(|| format!("{}: cannot write", args.out.display()))?;
@@ -126,6 +165,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tracks.frames.len() as f64 / secs.max(1e-9),
         args.out.display()
     );
+    let n = tracks.frames.len();
+    match tracked.stopped {
+        None => {}
+        Some(sender::Stopped::Interrupted) => {
+            anyhow::bail!("interrupted after {n} frames; the tracks so far are in {}", args.out.display())
+        }
+        // A camera pipe that stops mid-frame ends the call, not the tracks.
+        Some(sender::Stopped::Input(e @ sender::input::InputError::Truncated { .. })) => {
+            eprintln!("salam track: {e}; kept the {n} whole frames before it");
+            return Ok(());
+        }
+        Some(sender::Stopped::Input(e)) => {
+            anyhow::bail!("{e}; the {n} frames before it are in {}", args.out.display())
+        }
+    }
     if !args.no_score
         && args.seq.is_dir()
         && let Some(reference) = sender::eval::load_reference(&args.seq)?

@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 pub struct Args {
     #[command(flatten)]
     room: super::room::RoomArgs,
-    /// Output folder: DIR/<stream>/decoded.json, and rendered frames DIR/<stream>/frames/ at the end.
+    /// Output folder: DIR/<stream>/decoded.json, and rendered frames DIR/<stream>/frames/ at the end
+    /// (texture mode when the stream carries a keyframe, saved as DIR/<stream>/keyframe.png).
     /// Without it decoded.json files go to ./<stream>/ and nothing is rendered.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -38,6 +39,9 @@ struct Followed {
     follow: Follower,
     frames: Vec<FcpSet>,
     lost: Vec<bool>,
+    /// The stream's keyframe pieces, and the whole image once they are in.
+    keyframe_parts: fap::packet::KeyframeAssembler,
+    keyframe: Option<Vec<u8>>,
     dirty: bool,
     /// Frames in decoded.json as last written.
     written: usize,
@@ -78,6 +82,8 @@ impl Followed {
             follow: Follower::default(),
             frames: Vec::new(),
             lost: Vec::new(),
+            keyframe_parts: Default::default(),
+            keyframe: None,
             dirty: false,
             written: 0,
             packets: 0,
@@ -110,6 +116,11 @@ impl Followed {
             frames: self.frames.clone(),
             confidence: any_lost
                 .then(|| self.lost.iter().map(|&l| [if l { 0.0 } else { 1.0 }; NUM_FCP]).collect()),
+            size: self
+                .follow
+                .header()
+                .filter(|h| h.width > 0 && h.height > 0)
+                .map(|h| (u32::from(h.width), u32::from(h.height))),
         };
         let path = self.dir.join("decoded.json");
         let tmp = self.dir.join(".decoded.json.tmp");
@@ -120,12 +131,36 @@ impl Followed {
         Ok(())
     }
 
+    /// Writes the stream's keyframe as DIR/keyframe.png (the picture texture
+    /// mode warps, on the frame's canvas); its path, or `None` without one.
+    fn write_keyframe(&self, h: &fap::packet::StreamHeader) -> anyhow::Result<Option<String>> {
+        let Some(blob) = &self.keyframe else { return Ok(None) };
+        let canvas = match receiver::player::keyframe_canvas(blob, u32::from(h.width), u32::from(h.height)) {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!("stream {}: bad keyframe ({e}); rendering the cartoon", self.info.id);
+                return Ok(None);
+            }
+        };
+        let path = self.dir.join("keyframe.png");
+        canvas.save(&path).with_context(|| format!("{}: cannot write", path.display()))?;
+        Ok(Some(path.display().to_string()))
+    }
+
     /// Feeds one packet; returns true when the publisher should be asked for an I-frame.
     fn packet(&mut self, p: Packet, raw_len: usize) -> bool {
         self.packets += 1;
         self.bytes += raw_len as u64;
         self.win_packets += 1;
         self.win_bytes += raw_len as u64;
+        match &p {
+            Packet::Header(_) => {
+                self.keyframe_parts.reset();
+                self.keyframe = None;
+            }
+            Packet::Keyframe(k) => self.keyframe = self.keyframe_parts.add(k).or(self.keyframe.take()),
+            _ => {}
+        }
         let step = self.follow.packet(p);
         if let (Some(h), Some(last)) = (self.follow.header(), step.frames.last()) {
             let lat = super::send::now_us().saturating_sub(h.time_us(last.index)) as f64 / 1000.0;
@@ -174,7 +209,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let a = super::render::Args {
                 input: s.dir.join("decoded.json"),
                 out: s.dir.join("frames"),
-                texture: None,
+                texture: s.write_keyframe(h)?,
                 side_by_side: None,
                 size: None,
                 frame_size: (h.width > 0 && h.height > 0).then(|| format!("{}x{}", h.width, h.height)),
@@ -201,7 +236,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 async fn follow(args: &Args, root: &Path) -> anyhow::Result<BTreeMap<ConnId, Followed>> {
     let target = args.room.target(Role::View);
-    let mut ws = connect(&target).await?;
+    let mut ws = connect(&target).await.with_context(|| format!("connecting to {}", target.server))?;
     let t0 = Instant::now();
     let deadline = args.duration.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d.max(0.0)));
     let mut streams: BTreeMap<ConnId, Followed> = BTreeMap::new();
