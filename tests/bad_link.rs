@@ -9,7 +9,7 @@
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -19,14 +19,8 @@ const RATE_BYTES_PER_S: f64 = 16_000.0 / 8.0;
 /// The stall, from the proxy's first connection.
 const STALL: (f64, f64) = (4.0, 6.0);
 
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+mod common;
+use common::Proc;
 
 /// Copies `from` to `to` as a slow link would: every chunk leaves DELAY
 /// after it arrived, no faster than the rate, nothing during the stall.

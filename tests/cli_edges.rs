@@ -9,7 +9,7 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 const SALAM: &str = env!("CARGO_BIN_EXE_salam");
@@ -37,15 +37,8 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// Kills the process if the test fails half-way.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+mod common;
+use common::Proc;
 
 /// The first `n` frames of the sample as a mono y4m, padded to `w`×`h`
 /// (the face keeps its coordinates), so the size is not the 640×490 a
@@ -294,23 +287,6 @@ fn serve_takes_a_host_name_warns_on_a_short_secret_and_gives_404_reasons() {
     assert!(err.contains("SALAM_SECRET is 5 bytes"), "{err}");
 }
 
-/// Waits for `p` to exit 0.
-fn wait_ok(p: &mut Proc, what: &str, limit: Duration) {
-    let t0 = Instant::now();
-    loop {
-        if let Some(st) = p.0.try_wait().unwrap() {
-            let mut err = String::new();
-            if let Some(e) = p.0.stderr.as_mut() {
-                let _ = e.read_to_string(&mut err);
-            }
-            assert!(st.success(), "{what} failed: {st}\n{err}");
-            return;
-        }
-        assert!(t0.elapsed() < limit, "{what} did not finish within {limit:?}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 /// Mean absolute luma difference of two images over `rect` (x, y, w, h).
 fn mad(a: &image::GrayImage, b: &image::GrayImage, [x0, y0, w, h]: [u32; 4]) -> f64 {
     let mut sum = 0.0;
@@ -345,8 +321,8 @@ fn a_live_send_carries_the_photo_to_view_out() {
             .spawn()
             .unwrap(),
     );
-    wait_ok(&mut send, "salam send (live)", Duration::from_secs(120));
-    wait_ok(&mut view, "salam view --out", Duration::from_secs(120));
+    send.wait_ok("salam send (live)", Duration::from_secs(120));
+    view.wait_ok("salam view --out", Duration::from_secs(120));
     let sub: Vec<PathBuf> =
         std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
     assert_eq!(sub.len(), 1, "one stream");
@@ -435,4 +411,58 @@ async fn a_loop_replay_sends_its_header_and_keyframe_once() {
         }
     }
     assert_eq!(image, fap::packet::keyframe(&fap::container::read(&std::fs::read(&clip).unwrap()).unwrap()));
+}
+
+fn http(addr: &str, method: &str, path: &str, body: &[u8]) -> String {
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        body.len()
+    )
+    .unwrap();
+    s.write_all(body).unwrap();
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).unwrap();
+    String::from_utf8_lossy(&buf).into_owned()
+}
+
+#[test]
+fn init_edit_serves_the_points_and_saves_them() {
+    let dir = workdir("init_edit");
+    let out = dir.join("face.json");
+    let mut child = Command::new(SALAM)
+        .args(["init", sample().to_str().unwrap(), "--out", out.to_str().unwrap(), "--edit"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let _p = Proc(child);
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line).unwrap();
+    let addr = line.split("http://").nth(1).and_then(|r| r.split('/').next()).unwrap().to_string();
+
+    let page = http(&addr, "GET", "/", b"");
+    assert!(
+        page.starts_with("HTTP/1.1 200") && page.contains("no-store") && page.contains("<html"),
+        "{page}"
+    );
+    let png = http(&addr, "GET", "/frame.png", b"");
+    assert!(png.starts_with("HTTP/1.1 200") && png.contains("image/png"));
+    let pts = http(&addr, "GET", "/points.json", b"");
+    let v: serde_json::Value = serde_json::from_str(pts.split_once("\r\n\r\n").unwrap().1).unwrap();
+    let mut points: Vec<[f64; 2]> = serde_json::from_value(v["points"].clone()).unwrap();
+    assert_eq!((points.len(), v["names"].as_array().unwrap().len()), (29, 29));
+    points[21][0] += 3.0;
+    let body = serde_json::json!({ "points": points }).to_string();
+    let saved = http(&addr, "POST", "/save", body.as_bytes());
+    assert!(saved.starts_with("HTTP/1.1 200") && saved.ends_with("saved"), "{saved}");
+    let back = sender::init::load_init(&out, 640, 490).unwrap();
+    assert!((f64::from(back[21][0]) - points[21][0]).abs() < 1e-3);
+    let bad = http(&addr, "POST", "/save", b"{\"points\":[[1,2]]}");
+    assert!(bad.starts_with("HTTP/1.1 400") && bad.contains("1 points, expected 29"), "{bad}");
+    let big = http(&addr, "POST", "/save", &vec![b' '; 100 * 1024]);
+    assert!(big.starts_with("HTTP/1.1 413"), "{big}");
+    assert!(http(&addr, "GET", "/nope", b"").starts_with("HTTP/1.1 404"));
 }

@@ -14,7 +14,7 @@ use server::control::ServerMsg;
 use server::token::Role;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::time::{Duration, Instant};
@@ -25,15 +25,8 @@ const SALAM: &str = env!("CARGO_BIN_EXE_salam");
 /// The real packets of the bundled sample stream.
 const SAMPLE: &[u8] = include_bytes!("../proto/vectors/sample_default.salam");
 
-/// Kills the process however the test ends.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+mod common;
+use common::Proc;
 
 /// The nats-server binary, or `None` (printed) when the test must skip.
 fn nats_or_skip(test: &str) -> Option<PathBuf> {

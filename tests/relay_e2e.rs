@@ -4,38 +4,13 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const SALAM: &str = env!("CARGO_BIN_EXE_salam");
 
-/// Kills the process if the test fails half-way.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Proc {
-    fn wait_ok(&mut self, what: &str, limit: Duration) {
-        let t0 = Instant::now();
-        loop {
-            if let Some(st) = self.0.try_wait().unwrap() {
-                let mut err = String::new();
-                if let Some(e) = self.0.stderr.as_mut() {
-                    let _ = e.read_to_string(&mut err);
-                }
-                assert!(st.success(), "{what} failed: {st}\n{err}");
-                return;
-            }
-            assert!(t0.elapsed() < limit, "{what} did not finish within {limit:?}");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
+mod common;
+use common::Proc;
 
 fn salam(args: &[&str]) -> std::process::Output {
     let out = Command::new(SALAM).args(args).output().unwrap();

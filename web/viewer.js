@@ -172,6 +172,7 @@ function onBinary(buf) {
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);
   else if (p.type === 'keyframe') {
+    s.keyframeTotal = (s.keyframeTotal ?? 0) + p.data.length;
     const blob = s.keyframe?.add(p);
     if (blob) {
       try {
@@ -304,7 +305,7 @@ window.salam = {
   streams: () => [...streams.values()].map((s) => ({
     id: s.id, name: s.name, frames: s.frames, resyncs: s.resyncs, kbps: s.kbps ?? 0,
     payloadKbps: s.payloadKbps ?? 0, keyframeKbps: s.keyframeKbps ?? 0, wireKbps: s.wireKbps ?? 0,
-    keyframeBytes: s.keyframeBytes ?? 0,
+    keyframeBytes: s.keyframeBytes ?? 0, keyframeTotal: s.keyframeTotal ?? 0,
     ended: s.ended, waitingIntra: s.waitingIntra, firstFrame: s.fcps.keys().next().value ?? null,
   })),
   fcps: (id, frame) => {

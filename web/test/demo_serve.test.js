@@ -50,8 +50,15 @@ test('salam demo --serve plays in the browser and stops on SIGINT', why ? { skip
       return (await streams()).find((s) => s.frames >= 40 && perf.some((p) => p.id === s.id && p.textured && p.renders > 10));
     }, 30000, 'a textured replay');
     await page.screenshot({ path: join(OUT, 'demo-serve.png') });
-    // The loop: the same stream goes on past the clip's 90 frames (a new header each pass).
-    await waitFor(async () => (await streams()).some((s) => s.id === first.id && s.frames > 100 && !s.ended), 20000, 'the second pass');
+    // The overlay tells the stream's costs apart: the FAPs, the photo, the wire.
+    const overlay = await page.evaluate(() => document.querySelector('pre.stats')?.textContent ?? '');
+    assert.match(overlay, /payload [\d.]+ kbit\/s {2}photo [\d.]+ kbit\/s \([\d.]+ kB once\)/, overlay);
+    assert.match(overlay, /wire [\d.]+ kbit\/s {2}[\d.]+ pkt\/s/, overlay);
+    // The loop: the same stream goes on past the clip's 90 frames, and its
+    // keyframe came once (the relay keeps it for later viewers), not once a pass.
+    const later = await waitFor(async () => (await streams()).find((s) => s.id === first.id && s.frames > 100 && !s.ended), 20000, 'the second pass');
+    assert.ok(later.keyframeBytes > 1000 && later.keyframeTotal === later.keyframeBytes, JSON.stringify(later));
+    assert.ok(later.payloadKbps > 0 && later.payloadKbps < later.wireKbps, JSON.stringify(later));
     assert.equal((await streams()).length, 1, 'one stream in the room');
     assert.ok(!logs.length, logs.join('\n'));
     await page.close();

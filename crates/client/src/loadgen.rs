@@ -137,24 +137,12 @@ pub async fn http_get(addr: &str, path: &str) -> std::io::Result<String> {
     Ok(text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default())
 }
 
-/// The value of an unlabelled sample `name` in Prometheus text; the client
-/// reads the relay's `/metrics` as text rather than linking the relay.
-fn sample(text: &str, name: &str) -> Option<f64> {
-    text.lines().find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.trim().parse().ok())
-}
+// The client reads the relay's `/metrics` as text rather than linking the relay.
+use relay_proto::prom::sample;
 
 /// Upper bound (ms) of the relay-latency bucket holding quantile `q`, from Prometheus text.
 pub fn histogram_quantile_ms(text: &str, q: f64) -> f64 {
-    let prefix = "salam_relay_latency_seconds_bucket{le=\"";
-    let buckets: Vec<(f64, f64)> = text
-        .lines()
-        .filter_map(|l| {
-            let rest = l.strip_prefix(prefix)?;
-            let (le, n) = rest.split_once("\"} ")?;
-            let le = if le == "+Inf" { f64::INFINITY } else { le.parse().ok()? };
-            Some((le, n.trim().parse().ok()?))
-        })
-        .collect();
+    let buckets = relay_proto::prom::buckets(text, "salam_relay_latency_seconds");
     let total = buckets.last().map_or(0.0, |b| b.1);
     if total <= 0.0 {
         return f64::NAN;

@@ -1,39 +1,11 @@
 //! rustls for `wss://`: the roots a client trusts. The relay's server side
 //! lives in `server::tls`; clients need only this half.
 
-use rustls_pki_types::CertificateDer;
-use rustls_pki_types::pem::PemObject;
+use relay_proto::tls::{certs, provider};
 use std::path::Path;
 use std::sync::Arc;
-use thiserror::Error;
 
-/// Why the client's TLS configuration could not be built.
-#[derive(Debug, Error)]
-pub enum TlsError {
-    /// A PEM file is missing or holds nothing usable.
-    #[error("{path}: {msg}")]
-    Pem {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        msg: String,
-    },
-    /// rustls refused the roots.
-    #[error("TLS: {0}")]
-    Rustls(#[from] rustls::Error),
-}
-
-fn pem_err(path: &Path, msg: impl ToString) -> TlsError {
-    TlsError::Pem { path: path.display().to_string(), msg: msg.to_string() }
-}
-
-/// ring, not aws-lc-rs, as on the relay: aws-lc-rs needs a C toolchain with
-/// cmake, and rustls's deprecation of ring (no post-quantum key exchange) does
-/// not matter for a stream of face points.
-#[allow(deprecated)]
-fn provider() -> Arc<rustls::crypto::CryptoProvider> {
-    Arc::new(rustls::crypto::ring::default_provider())
-}
+pub use relay_proto::tls::TlsError;
 
 /// A client TLS configuration trusting `ca` (a PEM file, e.g. a self-signed
 /// relay's certificate) or, without it, the system's root store.
@@ -41,14 +13,7 @@ pub fn client_config(ca: Option<&Path>) -> Result<Arc<rustls::ClientConfig>, Tls
     let mut roots = rustls::RootCertStore::empty();
     match ca {
         Some(path) => {
-            let certs = CertificateDer::pem_file_iter(path)
-                .map_err(|e| pem_err(path, e))?
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(|e| pem_err(path, e))?;
-            if certs.is_empty() {
-                return Err(pem_err(path, "no CERTIFICATE in this PEM file"));
-            }
-            for c in certs {
+            for c in certs(path)? {
                 roots.add(c)?;
             }
         }

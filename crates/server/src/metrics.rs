@@ -179,10 +179,8 @@ impl Metrics {
     }
 }
 
-/// Reads one un-labelled sample (`name value`) from Prometheus text; for clients and tests.
-pub fn sample(text: &str, name: &str) -> Option<f64> {
-    text.lines().find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.trim().parse().ok())
-}
+/// Reads one sample (`name value`) from Prometheus text; for clients and tests.
+pub use relay_proto::prom::sample;
 
 /// How often `limit` was hit, from Prometheus text; for clients and tests.
 pub fn limit_hits(text: &str, limit: Limit) -> Option<f64> {

@@ -3,13 +3,12 @@
 //! (`wss://` roots) is `client::tls`.
 
 use axum::serve::Listener;
+use rustls_pki_types::PrivateKeyDer;
 use rustls_pki_types::pem::PemObject;
-use rustls_pki_types::{CertificateDer, PrivateKeyDer};
 use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
-use thiserror::Error;
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{Semaphore, mpsc};
 use tokio_rustls::TlsAcceptor;
@@ -22,45 +21,8 @@ const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
 /// Handshakes in progress at once; more wait in the kernel's accept queue.
 const MAX_HANDSHAKES: usize = 256;
 
-/// Why a TLS configuration could not be built.
-#[derive(Debug, Error)]
-pub enum TlsError {
-    /// A PEM file is missing or holds nothing usable.
-    #[error("{path}: {msg}")]
-    Pem {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        msg: String,
-    },
-    /// rustls refused the certificate, key or roots.
-    #[error("TLS: {0}")]
-    Rustls(#[from] rustls::Error),
-}
-
-fn pem_err(path: &Path, msg: impl ToString) -> TlsError {
-    TlsError::Pem { path: path.display().to_string(), msg: msg.to_string() }
-}
-
-/// ring, not aws-lc-rs: the NATS client already links ring, and aws-lc-rs
-/// needs a C toolchain with cmake. rustls marks ring's provider deprecated
-/// for lacking post-quantum key exchange, which a relay of face points can live without.
-#[allow(deprecated)]
-fn provider() -> Arc<rustls::crypto::CryptoProvider> {
-    Arc::new(rustls::crypto::ring::default_provider())
-}
-
-/// Every certificate in a PEM file (a chain, or CA roots).
-fn certs(path: &Path) -> Result<Vec<CertificateDer<'static>>, TlsError> {
-    let certs = CertificateDer::pem_file_iter(path)
-        .map_err(|e| pem_err(path, e))?
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| pem_err(path, e))?;
-    if certs.is_empty() {
-        return Err(pem_err(path, "no CERTIFICATE in this PEM file"));
-    }
-    Ok(certs)
-}
+pub use relay_proto::tls::TlsError;
+use relay_proto::tls::{certs, pem_err, provider};
 
 /// The relay's TLS configuration from a PEM certificate chain and its PEM private key.
 pub fn server_config(cert: &Path, key: &Path) -> Result<Arc<rustls::ServerConfig>, TlsError> {

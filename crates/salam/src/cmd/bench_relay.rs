@@ -128,7 +128,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..BenchOptions::default()
     };
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    // The phase and the time in it (a terminal only: indicatif draws nothing into a pipe).
     let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("bench relay {spinner} {msg} [{elapsed}]")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
     bar.enable_steady_tick(std::time::Duration::from_millis(200));
     let progress = |m: String| bar.set_message(m);
 

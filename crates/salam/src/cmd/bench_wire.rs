@@ -76,12 +76,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         bail!("no clip folders (with fcp_gt.json or landmarks_ref.json) under {:?}", a.clips);
     }
     let mut clips = vec![];
+    let bar = super::progress_bar(dirs.len(), "bench wire", "clips");
     for d in &dirs {
         let file = ["fcp_gt.json", "landmarks_ref.json"].map(|f| d.join(f)).into_iter().find(|p| p.is_file());
         let Some(file) = file else { continue };
         let input = super::encode::load_json(&file, None)?;
         let name =
             d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned());
+        bar.set_message(name.clone());
         let p = Params::default();
         // A file is not latency-bound: as many frames per packet as the envelope allows.
         let whole = crate::eval::coding::file_params(&p);
@@ -98,7 +100,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             delays.push((ms, run_one(&input, Planner::live(input.fps), &q).with_context(|| name.clone())?));
         }
         clips.push((name, input.fps, input.frames.len(), file_enc, hold, lags, delays));
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     if a.json {
         let v: Vec<Value> = clips
             .iter()

@@ -5,8 +5,7 @@
 use anyhow::{Context, bail};
 use fap::schema::FcpSet;
 use sender::input::{Frame, FrameSource};
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{TcpListener, TcpStream};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Shown under `salam init --help`.
@@ -94,23 +93,85 @@ fn write_points(out: &Path, p: &FcpSet) -> anyhow::Result<()> {
 /// The editing page (plain HTML + JS, no build step).
 const PAGE: &str = include_str!("../../../../web/edit.html");
 
-/// Serves the page, the frame as PNG, the points, and Save, one request at
-/// a time (one user on their own machine), until the process is stopped.
+/// What the edit page's routes share.
+struct EditState {
+    png: Vec<u8>,
+    names: Vec<String>,
+    points: std::sync::Mutex<FcpSet>,
+    size: (usize, usize),
+    out: PathBuf,
+}
+
+/// Serves the page, the frame as PNG, the points, and Save (axum, as the
+/// relay is) until Ctrl-C.
 fn edit(addr: &str, frame: &Frame, points: FcpSet, out: &Path) -> anyhow::Result<()> {
-    let listener = TcpListener::bind(addr).with_context(|| format!("--addr {addr}: cannot listen"))?;
-    let png = frame_png(frame)?;
-    let names: Vec<&str> = fap::schema::Schema::get().points.iter().map(|p| p.name.as_str()).collect();
-    let mut points = points;
-    println!("edit the points at http://{}/ (Save writes {})", listener.local_addr()?, out.display());
-    std::io::stdout().flush()?;
-    for conn in listener.incoming() {
-        let Ok(mut conn) = conn else { continue };
-        // A broken request from the browser must not end the session.
-        if let Err(e) = serve_one(&mut conn, &png, &names, &mut points, frame, out) {
-            tracing::warn!("edit page request: {e:#}");
+    use axum::routing::{get, post};
+    let state = std::sync::Arc::new(EditState {
+        png: frame_png(frame)?,
+        names: fap::schema::Schema::get().points.iter().map(|p| p.name.clone()).collect(),
+        points: std::sync::Mutex::new(points),
+        size: (frame.width, frame.height),
+        out: out.to_path_buf(),
+    });
+    let app = axum::Router::new()
+        .route(
+            "/",
+            get(|| async { reply(StatusCode::OK, "text/html; charset=utf-8", PAGE.as_bytes().to_vec()) }),
+        )
+        .route(
+            "/frame.png",
+            get(|State(s): State<Arc<EditState>>| async move {
+                reply(StatusCode::OK, "image/png", s.png.clone())
+            }),
+        )
+        .route("/points.json", get(points_json))
+        .route("/save", post(save))
+        .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
+        .with_state(state);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .with_context(|| format!("--addr {addr}: cannot listen"))?;
+        println!("edit the points at http://{}/ (Save writes {})", listener.local_addr()?, out.display());
+        std::io::stdout().flush()?;
+        axum::serve(listener, app).with_graceful_shutdown(super::serve::shutdown_signal()).await?;
+        Ok(())
+    })
+}
+
+use axum::extract::State;
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use std::sync::Arc;
+
+/// A reply the page never caches (the points change under it).
+fn reply(status: StatusCode, ctype: &'static str, body: Vec<u8>) -> Response {
+    (status, [(header::CONTENT_TYPE, ctype), (header::CACHE_CONTROL, "no-store")], body).into_response()
+}
+
+async fn points_json(State(s): State<Arc<EditState>>) -> Response {
+    let points = *s.points.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let body =
+        serde_json::json!({"names": s.names, "points": points.to_vec(), "out": s.out.display().to_string()});
+    reply(StatusCode::OK, "application/json", body.to_string().into_bytes())
+}
+
+async fn save(State(s): State<Arc<EditState>>, body: axum::body::Bytes) -> Response {
+    match parse_save(&body, s.size) {
+        Ok(p) => {
+            if let Err(e) = write_points(&s.out, &p) {
+                return reply(StatusCode::INTERNAL_SERVER_ERROR, "text/plain", format!("{e:#}").into_bytes());
+            }
+            *s.points.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = p;
+            eprintln!("saved 29 points -> {}", s.out.display());
+            reply(StatusCode::OK, "text/plain", b"saved".to_vec())
         }
+        Err(e) => reply(StatusCode::BAD_REQUEST, "text/plain", e.into_bytes()),
     }
-    Ok(())
 }
 
 fn frame_png(f: &Frame) -> anyhow::Result<Vec<u8>> {
@@ -124,77 +185,15 @@ fn frame_png(f: &Frame) -> anyhow::Result<Vec<u8>> {
 /// Largest Save body accepted: 29 points are ~1 kB.
 const MAX_BODY: usize = 64 * 1024;
 
-fn serve_one(
-    conn: &mut TcpStream,
-    png: &[u8],
-    names: &[&str],
-    points: &mut FcpSet,
-    frame: &Frame,
-    out: &Path,
-) -> anyhow::Result<()> {
-    conn.set_read_timeout(Some(std::time::Duration::from_secs(5)))?;
-    let mut r = BufReader::new(conn.try_clone()?);
-    let mut line = String::new();
-    r.read_line(&mut line)?;
-    let mut parts = line.split_whitespace();
-    let (method, path) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
-    let mut len = 0usize;
-    loop {
-        let mut h = String::new();
-        if r.read_line(&mut h)? == 0 || h.trim().is_empty() {
-            break;
-        }
-        if let Some((k, v)) = h.split_once(':')
-            && k.eq_ignore_ascii_case("content-length")
-        {
-            len = v.trim().parse().unwrap_or(0);
-        }
-    }
-    let reply = |conn: &mut TcpStream, status: &str, ctype: &str, body: &[u8]| -> std::io::Result<()> {
-        write!(
-            conn,
-            "HTTP/1.1 {status}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n",
-            body.len()
-        )?;
-        conn.write_all(body)
-    };
-    match (method, path) {
-        ("GET", "/") => reply(conn, "200 OK", "text/html; charset=utf-8", PAGE.as_bytes())?,
-        ("GET", "/frame.png") => reply(conn, "200 OK", "image/png", png)?,
-        ("GET", "/points.json") => {
-            let body = serde_json::json!({"names": names, "points": points.to_vec(), "out": out.display().to_string()});
-            reply(conn, "200 OK", "application/json", body.to_string().as_bytes())?
-        }
-        ("POST", "/save") => {
-            if len > MAX_BODY {
-                return Ok(reply(conn, "413 Payload Too Large", "text/plain", b"too large")?);
-            }
-            let mut body = vec![0u8; len];
-            r.read_exact(&mut body)?;
-            match parse_save(&body, frame) {
-                Ok(p) => {
-                    write_points(out, &p)?;
-                    *points = p;
-                    eprintln!("saved 29 points -> {}", out.display());
-                    reply(conn, "200 OK", "text/plain", b"saved")?
-                }
-                Err(e) => reply(conn, "400 Bad Request", "text/plain", e.as_bytes())?,
-            }
-        }
-        _ => reply(conn, "404 Not Found", "text/plain", b"not found")?,
-    }
-    Ok(())
-}
-
 /// The page's Save body: `{"points": 29 × [x, y]}`, checked like any init file.
-fn parse_save(body: &[u8], frame: &Frame) -> Result<FcpSet, String> {
+fn parse_save(body: &[u8], (width, height): (usize, usize)) -> Result<FcpSet, String> {
     #[derive(serde::Deserialize)]
     struct Save {
         points: Vec<[f32; 2]>,
     }
     let s: Save = serde_json::from_slice(body).map_err(|e| format!("not a points list: {e}"))?;
     let p: FcpSet = s.points.try_into().map_err(|v: Vec<_>| format!("{} points, expected 29", v.len()))?;
-    sender::init::validate(&p, frame.width, frame.height)?;
+    sender::init::validate(&p, width, height)?;
     Ok(p)
 }
 
@@ -204,13 +203,13 @@ mod tests {
 
     #[test]
     fn save_body_is_checked() {
-        let f = Frame::new(100, 80, vec![0.0; 8000]).unwrap();
+        let f = (100, 80);
         let ok = serde_json::json!({"points": vec![[10.0, 20.0]; 29]}).to_string();
-        assert_eq!(parse_save(ok.as_bytes(), &f).unwrap()[28], [10.0, 20.0]);
+        assert_eq!(parse_save(ok.as_bytes(), f).unwrap()[28], [10.0, 20.0]);
         let few = serde_json::json!({"points": vec![[10.0, 20.0]; 3]}).to_string();
-        assert!(parse_save(few.as_bytes(), &f).unwrap_err().contains("3 points"));
+        assert!(parse_save(few.as_bytes(), f).unwrap_err().contains("3 points"));
         let out = serde_json::json!({"points": vec![[500.0, 20.0]; 29]}).to_string();
-        assert!(parse_save(out.as_bytes(), &f).unwrap_err().contains("outside"));
-        assert!(parse_save(b"nonsense", &f).is_err());
+        assert!(parse_save(out.as_bytes(), f).unwrap_err().contains("outside"));
+        assert!(parse_save(b"nonsense", f).is_err());
     }
 }

@@ -20,3 +20,15 @@ pub mod serve;
 pub mod token;
 pub mod track;
 pub mod view;
+
+/// A bar for long work over `len` items: drawn on a terminal only (indicatif
+/// hides it when stderr is a file or a pipe), so logs stay clean.
+pub fn progress_bar(len: usize, what: &str, unit: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len as u64);
+    let template = format!("{what} {{bar:40}} {{pos}}/{{len}} {unit} {{msg}} {{elapsed}}");
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}

@@ -320,7 +320,6 @@ fn live(
             pace(start, k as f64 / max_rate.max(fps));
         }
     }
-    drop(frame);
     for p in pieces.drain(..).chain(enc.finish()) {
         let _ = tx.blocking_send(p);
     }
