@@ -3,7 +3,8 @@
 // sample in a loop; the page must show it playing in texture mode
 // (screenshot), the one stream must go on past the clip's end, and SIGINT must stop the demo, its
 // sender and its relay (exit 0, the port closed). Screenshot:
-// $SALAM_WEB_OUT/demo-serve.png (default target/web-test).
+// $SALAM_WEB_OUT/demo-serve.png and, once the photo is in, demo-serve-steady.png
+// (default target/web-test).
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn } from 'node:child_process';
@@ -59,6 +60,9 @@ test('salam demo --serve plays in the browser and stops on SIGINT', why ? { skip
     const later = await waitFor(async () => (await streams()).find((s) => s.id === first.id && s.frames > 100 && !s.ended), 20000, 'the second pass');
     assert.ok(later.keyframeBytes > 1000 && later.keyframeTotal === later.keyframeBytes, JSON.stringify(later));
     assert.ok(later.payloadKbps > 0 && later.payloadKbps < later.wireKbps, JSON.stringify(later));
+    // Past the photo: what the call costs from then on (demo-serve-steady.png).
+    await waitFor(async () => (await streams()).find((s) => s.id === first.id && s.keyframeKbps === 0), 10000, 'the photo out of the rate window');
+    await page.screenshot({ path: join(OUT, 'demo-serve-steady.png') });
     assert.equal((await streams()).length, 1, 'one stream in the room');
     assert.ok(!logs.length, logs.join('\n'));
     await page.close();
