@@ -38,7 +38,7 @@ fn stderr(o: &Output) -> String {
 }
 
 mod common;
-use common::Proc;
+use common::{Proc, http};
 
 /// The first `n` frames of the sample as a mono y4m, padded to `w`×`h`
 /// (the face keeps its coordinates), so the size is not the 640×490 a
@@ -248,28 +248,13 @@ fn help_lists_the_commands_in_the_order_of_a_call() {
     assert_eq!(&commands[..7], ["init", "track", "encode", "serve", "send", "view", "render"], "{text}");
 }
 
-/// `salam serve` at `addr`; its `HOST:PORT` and the process.
+/// `salam serve` at `addr`, its logs readable; the process and its `HOST:PORT`.
 fn serve(addr: &str, secret: Option<&str>) -> (Proc, String) {
-    let mut cmd = Command::new(SALAM);
-    cmd.args(["serve", "--addr", addr]).stdout(Stdio::piped()).stderr(Stdio::piped());
-    match secret {
-        Some(s) => cmd.env("SALAM_SECRET", s),
-        None => cmd.env_remove("SALAM_SECRET"),
-    };
-    let mut child = cmd.spawn().unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let addr =
-        line.trim().strip_prefix("listening on http://").unwrap_or_else(|| panic!("{line:?}")).to_string();
-    (Proc(child), addr)
+    common::serve_with(addr, secret, Stdio::piped())
 }
 
 fn http_get(addr: &str, path: &str) -> String {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut buf = String::new();
-    s.read_to_string(&mut buf).unwrap();
-    buf
+    common::http(addr, "GET", path, b"")
 }
 
 #[test]
@@ -301,7 +286,7 @@ fn mad(a: &image::GrayImage, b: &image::GrayImage, [x0, y0, w, h]: [u32; 4]) -> 
 #[test]
 fn a_live_send_carries_the_photo_to_view_out() {
     let dir = workdir("live_photo");
-    let (_relay, addr) = serve("127.0.0.1:0", None);
+    let (_relay, addr) = common::serve_with("127.0.0.1:0", None, Stdio::null());
     let server = format!("ws://{addr}");
     let out = dir.join("v");
     let mut view = Proc(
@@ -359,7 +344,7 @@ async fn a_loop_replay_sends_its_header_and_keyframe_once() {
         .filter(|p| matches!(p, fap::packet::Packet::Keyframe(_)))
         .count();
     assert!(pieces > 1);
-    let (_relay, addr) = serve("127.0.0.1:0", None);
+    let (_relay, addr) = common::serve_with("127.0.0.1:0", None, Stdio::null());
     let target = |name: &str| client::Target {
         server: format!("ws://{addr}"),
         room: "loop".into(),
@@ -411,20 +396,6 @@ async fn a_loop_replay_sends_its_header_and_keyframe_once() {
         }
     }
     assert_eq!(image, fap::packet::keyframe(&fap::container::read(&std::fs::read(&clip).unwrap()).unwrap()));
-}
-
-fn http(addr: &str, method: &str, path: &str, body: &[u8]) -> String {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-        body.len()
-    )
-    .unwrap();
-    s.write_all(body).unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).unwrap();
-    String::from_utf8_lossy(&buf).into_owned()
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! `salam encode` → `salam send` → `salam serve` → two (and a late) `salam view`,
 //! whose decoded.json must equal `salam decode` of the same stream.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 const SALAM: &str = env!("CARGO_BIN_EXE_salam");
 
 mod common;
-use common::Proc;
+use common::{Proc, http_get};
 
 fn salam(args: &[&str]) -> std::process::Output {
     let out = Command::new(SALAM).args(args).output().unwrap();
@@ -23,25 +23,7 @@ fn serve(secret: Option<&str>) -> (Proc, String) {
 }
 
 fn serve_at(addr: &str, secret: Option<&str>) -> (Proc, String) {
-    let mut cmd = Command::new(SALAM);
-    cmd.args(["serve", "--addr", addr]).stdout(Stdio::piped()).stderr(Stdio::null());
-    match secret {
-        Some(s) => cmd.env("SALAM_SECRET", s),
-        None => cmd.env_remove("SALAM_SECRET"),
-    };
-    let mut child = cmd.spawn().unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let addr = line.trim().strip_prefix("listening on http://").unwrap().to_string();
-    (Proc(child), addr)
-}
-
-fn http_get(addr: &str, path: &str) -> String {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut buf = String::new();
-    s.read_to_string(&mut buf).unwrap();
-    buf.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default()
+    common::serve_with(addr, secret, Stdio::null())
 }
 
 /// `room` as the relay's `/rooms` lists it, if it exists.
