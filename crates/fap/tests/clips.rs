@@ -16,14 +16,11 @@ use fap::clip::{Planner, encode_clip};
 use fap::codec::{Params, coding_error, decode_packets};
 use fap::schema::{FcpSet, Schema};
 use std::path::{Path, PathBuf};
+#[path = "../../../tests/common/shared.rs"]
+mod shared;
+
 fn shared() -> Option<PathBuf> {
-    let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
-    if p.is_dir() {
-        return Some(p);
-    }
-    assert!(std::env::var_os("CI").is_none(), "CI: {} is missing", p.display());
-    eprintln!("skipped: {} not found", p.display());
-    None
+    shared::shared_root(&["data"]).map(|r| r.join("data"))
 }
 
 fn load(dir: &Path) -> (Vec<FcpSet>, f64) {

@@ -4,21 +4,18 @@
 use fap::Tracks;
 use proptest::prelude::*;
 use receiver::{FaceModel, Mode, VertexRule};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn sample() -> Tracks {
     let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
     Tracks::from_json(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
+#[path = "../../../tests/common/shared.rs"]
+mod shared;
+
 fn shared() -> Option<PathBuf> {
-    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared"));
-    if p.join("data/synth").is_dir() {
-        return Some(p.to_path_buf());
-    }
-    assert!(std::env::var_os("CI").is_none(), "CI is set but ../shared/data/synth is missing");
-    eprintln!("skipping: ../shared/data/synth not found");
-    None
+    shared::shared_root(&["data/synth"])
 }
 
 /// Indices of the frames where some FCP is farthest from its neutral place

@@ -5,14 +5,11 @@
 use receiver::{FaceModel, Mode, VertexRule};
 use std::path::{Path, PathBuf};
 
+#[path = "../../../tests/common/shared.rs"]
+mod shared;
+
 fn shared() -> Option<PathBuf> {
-    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared"));
-    if p.join("data/real").is_dir() && p.join("data/synth").is_dir() {
-        return Some(p.to_path_buf());
-    }
-    assert!(std::env::var_os("CI").is_none(), "CI is set but ../shared/data/{{real,synth}} is missing");
-    eprintln!("skipping: ../shared/data/real or synth not found");
-    None
+    shared::shared_root(&["data/real", "data/synth"])
 }
 
 fn frame_size(dir: &Path) -> (u32, u32) {

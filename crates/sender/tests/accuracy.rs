@@ -11,14 +11,11 @@ use sender::eval::{Score, load_reference, score};
 use sender::{Method, TrackOptions, track_sequence};
 use std::path::{Path, PathBuf};
 
+#[path = "../../../tests/common/shared.rs"]
+mod shared;
+
 fn shared() -> Option<PathBuf> {
-    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
-    if p.is_dir() {
-        return Some(p.to_path_buf());
-    }
-    assert!(std::env::var_os("CI").is_none(), "CI is set but {} is missing", p.display());
-    eprintln!("skipping: {} not found (the shared data sets live beside the repo)", p.display());
-    None
+    shared::shared_root(&["data"]).map(|r| r.join("data"))
 }
 
 /// Every sequence folder of one kind (`synth` or `real`), sorted.
