@@ -270,7 +270,7 @@ fn live(
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
     // The photo for texture mode, as `salam encode --keyframe` makes it:
     // its pieces follow the frame packets one by one, so the cartoon starts at once.
-    let mut pieces = live_keyframe(&first, &init);
+    let mut pieces = live_keyframe(src.first_colour(), &first, &init);
     // A live call must survive the face leaving the frame: re-initialise.
     let mut tracker = sender::reinit::Reinit::new(
         sender::Method::default(),
@@ -327,10 +327,19 @@ fn live(
 }
 
 /// The keyframe pieces of a live stream: the face of frame 1 at its initial
-/// points. A frame whose face does not fit is a warning, not the end of the
-/// call: the cartoon still plays.
-fn live_keyframe(first: &sender::input::Frame, init: &fap::FcpSet) -> std::collections::VecDeque<Packet> {
-    let made = super::encode::frame_image(first).and_then(|img| {
+/// points, in colour when the input has it (`colour`), else its luma. A frame
+/// whose face does not fit is a warning, not the end of the call: the
+/// cartoon still plays.
+fn live_keyframe(
+    colour: Option<image::RgbImage>,
+    first: &sender::input::Frame,
+    init: &fap::FcpSet,
+) -> std::collections::VecDeque<Packet> {
+    let img = match colour {
+        Some(rgb) => Ok(image::DynamicImage::ImageRgb8(rgb)),
+        None => super::encode::frame_image(first),
+    };
+    let made = img.and_then(|img| {
         Ok(sender::keyframe::face_keyframe(&img, init, sender::keyframe::KEYFRAME_BUDGET)?.encode())
     });
     match made {
