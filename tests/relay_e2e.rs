@@ -2,40 +2,15 @@
 //! `salam encode` → `salam send` → `salam serve` → two (and a late) `salam view`,
 //! whose decoded.json must equal `salam decode` of the same stream.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const SALAM: &str = env!("CARGO_BIN_EXE_salam");
 
-/// Kills the process if the test fails half-way.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Proc {
-    fn wait_ok(&mut self, what: &str, limit: Duration) {
-        let t0 = Instant::now();
-        loop {
-            if let Some(st) = self.0.try_wait().unwrap() {
-                let mut err = String::new();
-                if let Some(e) = self.0.stderr.as_mut() {
-                    let _ = e.read_to_string(&mut err);
-                }
-                assert!(st.success(), "{what} failed: {st}\n{err}");
-                return;
-            }
-            assert!(t0.elapsed() < limit, "{what} did not finish within {limit:?}");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
+mod common;
+use common::{Proc, http_get};
 
 fn salam(args: &[&str]) -> std::process::Output {
     let out = Command::new(SALAM).args(args).output().unwrap();
@@ -48,25 +23,7 @@ fn serve(secret: Option<&str>) -> (Proc, String) {
 }
 
 fn serve_at(addr: &str, secret: Option<&str>) -> (Proc, String) {
-    let mut cmd = Command::new(SALAM);
-    cmd.args(["serve", "--addr", addr]).stdout(Stdio::piped()).stderr(Stdio::null());
-    match secret {
-        Some(s) => cmd.env("SALAM_SECRET", s),
-        None => cmd.env_remove("SALAM_SECRET"),
-    };
-    let mut child = cmd.spawn().unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let addr = line.trim().strip_prefix("listening on http://").unwrap().to_string();
-    (Proc(child), addr)
-}
-
-fn http_get(addr: &str, path: &str) -> String {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut buf = String::new();
-    s.read_to_string(&mut buf).unwrap();
-    buf.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default()
+    common::serve_with(addr, secret, Stdio::null())
 }
 
 /// `room` as the relay's `/rooms` lists it, if it exists.

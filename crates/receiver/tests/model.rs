@@ -4,21 +4,18 @@
 use fap::Tracks;
 use proptest::prelude::*;
 use receiver::{FaceModel, Mode, VertexRule};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn sample() -> Tracks {
     let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam/fcp_gt.json");
     Tracks::from_json(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
+#[path = "../../../tests/common/shared.rs"]
+mod shared;
+
 fn shared() -> Option<PathBuf> {
-    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared"));
-    if p.join("data/synth").is_dir() {
-        return Some(p.to_path_buf());
-    }
-    assert!(std::env::var_os("CI").is_none(), "CI is set but ../shared/data/synth is missing");
-    eprintln!("skipping: ../shared/data/synth not found");
-    None
+    shared::shared_root(&["data/synth"])
 }
 
 /// Indices of the frames where some FCP is farthest from its neutral place
@@ -306,7 +303,7 @@ fn real_clip_reference_landmarks_do_not_flip() {
         )
         .unwrap();
         let (w, h) = (meta["width"].as_u64().unwrap() as u32, meta["height"].as_u64().unwrap() as u32);
-        let t = Tracks { fps: 25.0, frames, confidence: None };
+        let t = Tracks { fps: 25.0, frames, confidence: None, size: Some((w, h)) };
         check_no_flips(&t, name, w, h, &[Mode::Independent, Mode::Mirrored]);
     }
 }

@@ -21,14 +21,11 @@ use fap::codec::{Params, coding_error, decode_packets};
 use fap::schema::FcpSet;
 use sender::{TrackOptions, track_sequence};
 use std::path::{Path, PathBuf};
+#[path = "../../../tests/common/shared.rs"]
+mod shared;
+
 fn shared() -> Option<PathBuf> {
-    let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
-    if p.is_dir() {
-        return Some(p);
-    }
-    assert!(std::env::var_os("CI").is_none(), "CI: {} is missing", p.display());
-    eprintln!("skipped: {} not found", p.display());
-    None
+    shared::shared_root(&["data"]).map(|r| r.join("data"))
 }
 
 /// The clip as the tracker sees it (file or live mode), and its frame rate.
