@@ -62,14 +62,10 @@ pub fn list(data: &Path) -> Result<Vec<(Clip, char)>, String> {
 /// `n` distinct frame indices of a `len`-frame clip, drawn by a generator
 /// seeded from the clip's name: the same frames every run, different per clip.
 pub fn random_frames(name: &str, len: usize, n: usize) -> Vec<usize> {
-    let mut s = fnv1a(name) | 1;
+    let mut rng = crate::sdm::Rng::new(fnv1a(name) | 1);
     let mut out = Vec::new();
     while out.len() < n.min(len) {
-        // xorshift64*
-        s ^= s >> 12;
-        s ^= s << 25;
-        s ^= s >> 27;
-        let k = (s.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 33) as usize % len;
+        let k = (rng.next_u64() >> 33) as usize % len;
         if !out.contains(&k) {
             out.push(k);
         }
@@ -91,6 +87,12 @@ mod tests {
     #[test]
     fn random_frames_are_distinct_in_range_and_repeatable() {
         let a = random_frames("st_aoc", 200, 20);
+        // The frames every published table was measured on (this
+        // xorshift64* stream, computed independently in Python).
+        assert_eq!(
+            a,
+            [148, 18, 55, 3, 117, 80, 193, 13, 129, 124, 114, 77, 24, 69, 31, 53, 135, 94, 52, 143]
+        );
         assert_eq!(a.len(), 20);
         assert!(a.iter().all(|&k| k < 200));
         let mut s = a.clone();

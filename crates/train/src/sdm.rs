@@ -150,12 +150,18 @@ impl Rng {
         Rng(seed.max(1))
     }
 
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f32 {
+    /// The next 64 bits (xorshift64*: the state stepped, then scrambled by
+    /// a multiply; take the high bits, the low ones are weak).
+    pub fn next_u64(&mut self) -> u64 {
         self.0 ^= self.0 >> 12;
         self.0 ^= self.0 << 25;
         self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / (1u64 << 24) as f32
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
     }
 
     /// Standard normal (Box–Muller).
