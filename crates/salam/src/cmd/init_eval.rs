@@ -576,7 +576,7 @@ impl RefineArgs {
         if !args.no_london {
             let skip = if args.no_bases { base_ids(&args.data) } else { Vec::new() };
             let faces = london(&args.data, &skip)?;
-            eprintln!("init-eval: {} London Set photos in the refinement's training", faces.len());
+            tracing::info!("init-eval: {} London Set photos in the refinement's training", faces.len());
             extra.extend(faces);
         }
         Ok(RefineArgs { stages, cfgs, extra })
@@ -619,9 +619,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let all = clips::list(&args.data).map_err(anyhow::Error::msg)?;
     anyhow::ensure!(!all.is_empty(), "{}: no clips with frames and a reference", args.data.display());
     let half = |h: char| all.iter().filter(|(_, x)| *x == h).map(|(c, _)| c).collect::<Vec<_>>();
+    // Steps: each clip's probes, then per half the shape model, the
+    // refinement and the held-out table, then the shipped model if asked.
+    let steps = all.len() + 6 + if args.write_model.is_some() { 2 } else { 0 };
+    let bar = super::progress_bar(steps, "init-eval", "steps");
     let mut probes_of = std::collections::HashMap::new();
     for (c, _) in &all {
+        bar.set_message(format!("loading {}", c.name));
         probes_of.insert(c.name.clone(), probes(c).with_context(|| c.name.clone())?);
+        bar.inc(1);
     }
     anyhow::ensure!(!args.lambdas.is_empty(), "--lambdas: give at least one value");
     let levels: Vec<Level> = match &args.levels {
@@ -631,9 +637,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let refine = if args.no_refine { None } else { Some(RefineArgs::new(&args)?) };
     for (tune, held) in [('A', 'B'), ('B', 'A')] {
         let (tc, hc) = (half(tune), half(held));
+        bar.set_message(format!("half {tune}: shape model"));
         let train = training_set(&tc, args.train_frames, args.mirror)?;
         let tp: Vec<&[Probe]> = tc.iter().map(|c| probes_of[&c.name].as_slice()).collect();
         let (mut model, log) = choose(&levels, &args.lambdas, &train, &tc, &tp);
+        bar.inc(1);
+        bar.set_message(format!("half {tune}: refinement"));
         let names: Vec<&str> = tc.iter().map(|c| c.name.as_str()).collect();
         println!("## Trained and tuned on half {tune} ({}), reported on half {held}\n", names.join(", "));
         let grad: Vec<bool> = model.levels.iter().map(|l| l.grad).collect();
@@ -648,6 +657,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             model = m;
             println!("{line}\n");
         }
+        bar.inc(1);
+        bar.set_message(format!("half {held}: held-out clips"));
         if let Some(dir) = &args.save_models {
             std::fs::create_dir_all(dir).with_context(|| format!("--save-models {}", dir.display()))?;
             let file = dir.join(format!("half_{tune}.json"));
@@ -684,8 +695,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("| {}{tag} | {} | {} | {track} |", c.name, fmt_stats(&e[..1]), fmt_stats(&e[1..]));
         }
         println!();
+        bar.inc(1);
     }
     if let Some(out) = &args.write_model {
+        bar.set_message("the model on every clip");
         let every: Vec<&Clip> = all.iter().map(|(c, _)| c).collect();
         let train = training_set(&every, args.train_frames, args.mirror)?;
         let ap: Vec<&[Probe]> = every.iter().map(|c| probes_of[&c.name].as_slice()).collect();
@@ -695,6 +708,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             model = m;
             println!("{line}");
         }
+        bar.inc(2);
         std::fs::write(out, model.to_json()).with_context(|| format!("{}: cannot write", out.display()))?;
         let grad: Vec<bool> = model.levels.iter().map(|l| l.grad).collect();
         println!(
@@ -705,5 +719,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             out.display()
         );
     }
+    bar.finish_and_clear();
     Ok(())
 }
