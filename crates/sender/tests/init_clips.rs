@@ -1,7 +1,7 @@
 //! The automatic initialisation on frame 1 of every clip in ../shared/data
 //! (whatever the folders hold): one face found, the 29 points fitted within
-//! 8 % IOD of the reference. The shipped model was trained on today's
-//! clips (0.1–0.7 % IOD on them), but a clip added later is a face it has
+//! 8 % IOD of the reference. The shipped model was trained on the
+//! clips and the London Set (0.19–0.91 % IOD on the clips, 2026-12-25), but a clip added later is a face it has
 //! not seen (held out, frame 1 reached 3.4 % on a real face and 7.2 % on an
 //! unseen synthetic one), so the bound is loose: this guards against a
 //! broken detector, model or fit, not accuracy. The held-out figures are
