@@ -7,41 +7,14 @@
 //! Needs `../shared/data/real/st_aoc` (a speech clip with audio.wav): skipped
 //! with a reason without it, a failure when `CI` is set.
 
-use std::io::{BufRead, BufReader, Read};
+mod common;
+
+use common::{Proc, http_get, serve_with};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const SALAM: &str = env!("CARGO_BIN_EXE_salam");
-
-/// Kills the process if the test fails half-way.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Proc {
-    /// Waits for a clean exit; returns its stderr.
-    fn wait_ok(&mut self, what: &str, limit: Duration) -> String {
-        let t0 = Instant::now();
-        loop {
-            if let Some(st) = self.0.try_wait().unwrap() {
-                let mut err = String::new();
-                if let Some(e) = self.0.stderr.as_mut() {
-                    let _ = e.read_to_string(&mut err);
-                }
-                assert!(st.success(), "{what} failed: {st}\n{err}");
-                return err;
-            }
-            assert!(t0.elapsed() < limit, "{what} did not finish within {limit:?}");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
 
 fn salam(args: &[&str]) -> std::process::Output {
     let out = Command::new(SALAM).args(args).output().unwrap();
@@ -50,26 +23,7 @@ fn salam(args: &[&str]) -> std::process::Output {
 }
 
 fn serve() -> (Proc, String) {
-    let mut child = Command::new(SALAM)
-        .args(["serve", "--addr", "127.0.0.1:0"])
-        .env_remove("SALAM_SECRET")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let addr = line.trim().strip_prefix("listening on http://").unwrap().to_string();
-    (Proc(child), addr)
-}
-
-fn http_get(addr: &str, path: &str) -> String {
-    use std::io::Write;
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut buf = String::new();
-    s.read_to_string(&mut buf).unwrap();
-    buf.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default()
+    serve_with("127.0.0.1:0", None, Stdio::null())
 }
 
 fn room(addr: &str, room: &str) -> Option<serde_json::Value> {

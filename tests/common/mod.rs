@@ -57,8 +57,9 @@ impl Drop for Proc {
 }
 
 impl Proc {
-    /// Waits up to `limit` for the process to exit 0; fails with its stderr otherwise.
-    pub fn wait_ok(&mut self, what: &str, limit: Duration) {
+    /// Waits up to `limit` for the process to exit 0; fails with its stderr
+    /// otherwise, and returns it (what a piped stderr said) on success.
+    pub fn wait_ok(&mut self, what: &str, limit: Duration) -> String {
         let t0 = Instant::now();
         loop {
             if let Some(st) = self.0.try_wait().unwrap() {
@@ -67,7 +68,7 @@ impl Proc {
                     let _ = e.read_to_string(&mut err);
                 }
                 assert!(st.success(), "{what} failed: {st}\n{err}");
-                return;
+                return err;
             }
             assert!(t0.elapsed() < limit, "{what} did not finish within {limit:?}");
             std::thread::sleep(Duration::from_millis(50));
