@@ -48,6 +48,8 @@ enum Command {
     Bench(cmd::bench::Args),
     /// Automatic-initialisation accuracy over the data folder (tuning split).
     InitEval(cmd::init_eval::Args),
+    /// Train the tracker's learned correction and report it on held-out clips.
+    TrackTrain(cmd::track_train::Args),
     /// The face model's posed meshes as JSON (the browser model's conformance data).
     Mesh(cmd::mesh::Args),
     /// Plot mouth width and opening over time (the paper's Fig. 8).
@@ -152,6 +154,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Init(a) => cmd::init::run(a),
         Command::InitEval(a) => cmd::init_eval::run(a),
+        Command::TrackTrain(a) => cmd::track_train::run(a),
     }
 }
 

@@ -16,6 +16,7 @@ pub mod init;
 pub mod input;
 pub mod jaw;
 pub mod keyframe;
+pub mod learned;
 pub mod ncc;
 pub mod pdm;
 pub mod pose;

@@ -47,6 +47,7 @@
 
 use crate::input::Frame;
 use crate::jaw::{JAW_LOOK, JAW_REACH, Jaw};
+use crate::learned::TrackModel;
 use crate::ncc::{MAX_RADIUS, Scratch, TSIDE, Template, best, peak_offset, refine, search, search_rect};
 use crate::pose::{Pose, depth_at, fcp_depths};
 use crate::scale::{Octaves, halvings};
@@ -79,6 +80,10 @@ pub const TRACKED: [usize; 13] = [1, 2, 3, 6, 7, 10, 11, 22, 23, 24, 25, 28, 29]
 #[derive(Debug, Clone, Copy, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Params {
+    /// Run the learned correction ([`crate::learned`]) on every frame, after
+    /// the templates: it moves the points a frame-1 template cannot follow
+    /// (a broad smile's corners and lips).
+    pub learned: bool,
     /// Search radius for expression points (canonical px).
     pub radius: usize,
     /// Search radius for head anchors at ¼ resolution (canonical px there).
@@ -457,6 +462,7 @@ pub const EDGE_POINTS: [usize; 10] = [1, 2, 6, 7, 10, 11, 24, 25, 28, 29];
 impl Default for Params {
     fn default() -> Self {
         Params {
+            learned: true,
             radius: 6,
             head_radius: 6,
             fine_radius: 3,
@@ -541,10 +547,17 @@ fn reach(p: &Params, id: usize) -> [f32; 2] {
     }
 }
 
+/// The shipped learned correction when `p` asks for it.
+fn learned(p: &Params) -> Option<std::sync::Arc<TrackModel>> {
+    p.learned.then(TrackModel::builtin)
+}
+
 /// A frame-by-frame FCP tracker (for live sending, or via [`crate::track_sequence`]).
 pub struct Tracker {
     inner: Inner,
     scratch: Scratch,
+    /// The learned correction run after the templates (none: templates alone).
+    learned: Option<std::sync::Arc<TrackModel>>,
     /// Set when the face is tracked in halved frames ([`Params::face_iod`]).
     scaled: Option<Octaves>,
 }
@@ -670,7 +683,7 @@ impl Tracker {
             let init = init.map(|q| o.to_small(q));
             let inner = Inner::Default(Box::new(DefaultState::new(o.small(), &init, p)));
             o.set_roi(face_roi(&init, o.small()));
-            return Tracker { inner, scratch: Scratch::default(), scaled: Some(o) };
+            return Tracker { inner, scratch: Scratch::default(), learned: learned(&p), scaled: Some(o) };
         }
         let inner = match method {
             Method::Paper => {
@@ -683,16 +696,29 @@ impl Tracker {
             }
             Method::Default => Inner::Default(Box::new(DefaultState::new(first, init, p))),
         };
-        Tracker { inner, scratch: Scratch::default(), scaled: None }
+        let learned = if method == Method::Default { learned(&p) } else { None };
+        Tracker { inner, scratch: Scratch::default(), learned, scaled: None }
+    }
+
+    /// Replaces the learned correction (training evaluates a model that is
+    /// not the shipped one; `None` runs the templates alone).
+    pub fn set_learned(&mut self, m: Option<std::sync::Arc<TrackModel>>) {
+        self.learned = m;
     }
 
     /// Tracks one new frame; returns all 29 points and their confidence.
     pub fn track(&mut self, frame: &Frame) -> (FcpSet, Confidence) {
-        let Some(o) = &mut self.scaled else { return self.inner.track(frame, &mut self.scratch) };
-        let (p, c) = self.inner.track(o.shrink(frame), &mut self.scratch);
-        let roi = face_roi(&p, o.small());
-        o.set_roi(roi);
-        (p.map(|q| o.to_full(q)), c)
+        let (p, c) = match &mut self.scaled {
+            None => self.inner.track(frame, &mut self.scratch),
+            Some(o) => {
+                let (p, c) = self.inner.track(o.shrink(frame), &mut self.scratch);
+                let roi = face_roi(&p, o.small());
+                o.set_roi(roi);
+                (p.map(|q| o.to_full(q)), c)
+            }
+        };
+        let Some(m) = &self.learned else { return (p, c) };
+        (m.correct(frame, &p), c)
     }
 }
 

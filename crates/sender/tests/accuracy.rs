@@ -42,21 +42,23 @@ fn run(seq: &Path, method: Method) -> Score {
 /// Each clip's figures with the default file tracker from `fcp_init.json`:
 /// mean NME and mean NME of mouth, eyes, brows, nose (% IOD; NaN where a
 /// region is unscored), and failed frames (%). Measured 2026-12-25 on the
-/// colour real clips with BT.601 luma: `salam track CLIP --out T.json
+/// colour real clips with BT.601 luma and the learned correction
+/// (`sender::learned`; its model trained on every clip, so the real rows
+/// are in-sample — docs/tracking.md has it held out): `salam track CLIP --out T.json
 /// --no-score` then `python3 ../shared/tools/score.py T.json REF.json`.
 /// A change that improves a clip should lower its row here.
 const MEASURED: [(&str, [f32; 5], f32); 15] = [
-    ("lp_d10", [2.0, 1.83, 2.25, f32::NAN, 1.63], 0.67),
-    ("lp_d13", [1.4, 1.75, 1.01, 1.49, 1.24], 5.0),
-    ("lp_d14", [1.74, 1.3, 2.25, 1.8, 1.24], 3.7),
-    ("lp_d18", [1.67, 3.03, 1.0, 1.03, 1.5], 9.3),
-    ("lp_d19", [3.17, 6.72, 1.16, 1.48, 3.77], 51.0),
-    ("lp_d3", [2.55, 1.88, 2.28, 3.61, 2.11], 12.4),
-    ("lp_d9", [1.98, 2.64, 0.889, 2.37, 2.1], 11.7),
-    ("st_aoc", [2.46, 3.06, 1.91, 2.67, 1.41], 9.0),
-    ("st_katie", [2.73, 2.85, 2.18, 3.33, 2.04], 23.6),
+    ("lp_d10", [1.98, 1.8, 2.25, f32::NAN, 1.63], 0.67),
+    ("lp_d13", [1.34, 1.54, 1.01, 1.49, 1.24], 1.7),
+    ("lp_d14", [1.74, 1.28, 2.25, 1.8, 1.24], 3.7),
+    ("lp_d18", [1.56, 2.66, 1.0, 1.03, 1.5], 7.4),
+    ("lp_d19", [1.83, 2.36, 1.16, 1.48, 3.77], 16.9),
+    ("lp_d3", [2.48, 1.63, 2.28, 3.61, 2.11], 6.0),
+    ("lp_d9", [1.83, 2.17, 0.889, 2.37, 2.1], 4.7),
+    ("st_aoc", [2.28, 2.48, 1.91, 2.68, 1.41], 7.5),
+    ("st_katie", [2.49, 2.07, 2.18, 3.33, 2.04], 12.6),
     ("ck_smile_surprise", [0.375, 0.595, 0.322, 0.283, 0.07], 0.0),
-    ("degraded_noise_drift_occluder", [0.402, 0.803, 0.19, 0.28, 0.135], 0.0),
+    ("degraded_noise_drift_occluder", [0.397, 0.785, 0.19, 0.28, 0.135], 0.0),
     ("expr_anger_disgust_fear_sadness", [0.362, 0.42, 0.196, 0.538, 0.084], 0.0),
     ("head_motion_large", [0.206, 0.38, 0.221, 0.06, 0.034], 0.0),
     ("speech_salam", [0.145, 0.291, 0.101, 0.071, 0.029], 0.0),
@@ -90,14 +92,14 @@ fn the_measured_bounds_catch_a_regression() {
     let d = Score {
         mean_nme: 1.5,
         final_nme: 1.0,
-        failure_frac: 0.05,
+        failure_frac: 0.02,
         frames: 299,
-        regions: vec![(Region::Mouth, 2.0), (Region::Eye, 1.0), (Region::Brow, 1.4), (Region::Nose, 1.2)],
+        regions: vec![(Region::Mouth, 1.9), (Region::Eye, 1.0), (Region::Brow, 1.4), (Region::Nose, 1.2)],
         per_frame: vec![],
     };
     assert_eq!(over_measured("lp_d13", &d), Some(vec![]));
-    let worse = Score { regions: vec![(Region::Mouth, 2.4)], failure_frac: 0.07, ..d };
-    assert_eq!(over_measured("lp_d13", &worse).map(|v| v.len()), Some(2), "mouth 2.4 > 2.275, 7 % > 6.5 %");
+    let worse = Score { regions: vec![(Region::Mouth, 2.1)], failure_frac: 0.03, ..d };
+    assert_eq!(over_measured("lp_d13", &worse).map(|v| v.len()), Some(2), "mouth 2.1 > 2.002, 3 % > 2.21 %");
     assert_eq!(over_measured("a_clip_never_measured", &worse), None);
 }
 

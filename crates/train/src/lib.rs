@@ -9,3 +9,4 @@ pub mod eval;
 pub mod face;
 pub mod pdm;
 pub mod sdm;
+pub mod track;

@@ -19,6 +19,7 @@ pub mod send;
 pub mod serve;
 pub mod token;
 pub mod track;
+pub mod track_train;
 pub mod view;
 
 /// A bar for long work over `len` items: drawn on a terminal only (indicatif
