@@ -3,9 +3,7 @@
 // shading and irises), canvas 2D (cartoon only) where WebGL2 is missing.
 
 import { Region } from './model.js';
-
-// crates/receiver/src/render.rs `region_colour`, in Region order.
-const COLOURS = [[52, 60, 78], [238, 190, 160], [226, 172, 142], [178, 70, 82], [198, 88, 98], [72, 18, 28], [246, 244, 238], [86, 58, 40]];
+import { STOCK } from './palette.js';
 const IRIS = [84, 120, 160];
 const PUPIL = [18, 18, 24];
 const CAVITY = 60;
@@ -32,9 +30,9 @@ out vec4 o;
 // texture (a quarter of the bytes to fetch: 1.6× faster with software GL).
 const fsTexture = (swizzle) => `${HEAD}uniform sampler2D u_tex;
 void main() {
-  // Outside the keyframe's rectangle there is no texture: the cartoon's colour.
-  vec2 in2 = step(vec2(0.0), v_uv) * step(v_uv, vec2(1.0));
-  vec3 c = mix(v_colour, texture(u_tex, v_uv).${swizzle}, in2.x * in2.y);
+  // Outside an old stream's face crop the clamped texture repeats its edge,
+  // as crates/receiver's keyframe_canvas does: texture mode never shows the cartoon.
+  vec3 c = texture(u_tex, v_uv).${swizzle};
   o = vec4(mix(c, vec3(${CAVITY}.0 / 255.0), v_cavity), 1.0);
 }`;
 
@@ -98,27 +96,20 @@ export class GlRenderer {
     const nv = order.length * 3;
     this.pos = new Float32Array(nv * 2);
     const uv = new Float32Array(nv * 2);
-    const colour = new Float32Array(nv * 3);
     const cavity = new Float32Array(nv);
     const nm = model.neutralMesh.vertices;
+    this.slots = order;
     order.forEach((k, slot) => {
       const r = model.regions[k];
-      const base = COLOURS[r];
       for (let c = 0; c < 3; c++) {
         const v = model.triangles[k][c];
         const o = slot * 3 + c;
         uv[o * 2] = (nm[v][0] + 0.5) / model.width;
         uv[o * 2 + 1] = (nm[v][1] + 0.5) / model.height;
         cavity[o] = r === Region.MouthInside ? 1 : 0;
-        let rgb;
-        if (r === Region.Background) {
-          const t = Math.min(Math.max(nm[v][1] / model.height, 0), 1);
-          rgb = base.map((x, i) => x + ([24, 28, 38][i] - x) * t);
-        } else if (r === Region.EyeWhite) rgb = base;
-        else rgb = base.map((x) => x * Math.min(Math.max(model.shade[v], 0), 1));
-        for (let i = 0; i < 3; i++) colour[o * 3 + i] = rgb[i] / 255;
       }
     });
+    const colour = this.vertexColours(STOCK);
     this.vao = gl.createVertexArray();
     gl.bindVertexArray(this.vao);
     const attr = (loc, data, size, usage) => {
@@ -132,7 +123,7 @@ export class GlRenderer {
     this.posBuf = attr(0, this.pos, 2, gl.DYNAMIC_DRAW);
     this.neutralPos = this.order.flatMap((t) => t.map((v) => nm[v]));
     this.uvBuf = attr(1, uv, 2, gl.STATIC_DRAW);
-    attr(2, colour, 3, gl.STATIC_DRAW);
+    this.colourBuf = attr(2, colour, 3, gl.STATIC_DRAW);
     attr(3, cavity, 1, gl.STATIC_DRAW);
     for (const p of Object.values(this.progs)) {
       gl.useProgram(p);
@@ -140,6 +131,36 @@ export class GlRenderer {
     }
     this.uIris = gl.getUniformLocation(this.progs.eye, 'u_iris');
     this.tex = null;
+  }
+
+  /** Per-vertex cartoon colours for region colours `palette` (Region order). */
+  vertexColours(palette) {
+    const model = this.model;
+    const nm = model.neutralMesh.vertices;
+    const colour = new Float32Array(this.slots.length * 9);
+    this.slots.forEach((k, slot) => {
+      const r = model.regions[k];
+      const base = palette[r];
+      for (let c = 0; c < 3; c++) {
+        const v = model.triangles[k][c];
+        const o = slot * 3 + c;
+        let rgb;
+        if (r === Region.Background) {
+          const t = Math.min(Math.max(nm[v][1] / model.height, 0), 1);
+          rgb = base.map((x, i) => x + ([24, 28, 38][i] - x) * t);
+        } else if (r === Region.EyeWhite) rgb = base;
+        else rgb = base.map((x) => x * Math.min(Math.max(model.shade[v], 0), 1));
+        for (let i = 0; i < 3; i++) colour[o * 3 + i] = rgb[i] / 255;
+      }
+    });
+    return colour;
+  }
+
+  /** The cartoon's region colours (Region order), e.g. the keyframe's tones. */
+  setPalette(palette) {
+    const gl = this.gl;
+    gl.bindBuffer(gl.ARRAY_BUFFER, this.colourBuf);
+    gl.bufferData(gl.ARRAY_BUFFER, this.vertexColours(palette), gl.STATIC_DRAW);
   }
 
   /**
@@ -222,15 +243,22 @@ export class CanvasRenderer {
 
   setKeyframe() {}
 
+  /** The cartoon's region colours (Region order). */
+  setPalette(palette) {
+    this.palette = palette;
+  }
+
   finish() {}
 
   draw(mesh) {
     const { ctx, model } = this;
+    // Model pixels to the canvas's device pixels.
+    ctx.setTransform(ctx.canvas.width / model.width, 0, 0, ctx.canvas.height / model.height, 0, 0);
     const v = mesh.vertices;
     model.triangles.forEach((t, k) => {
       const r = model.regions[k];
       const s = r === Region.Background || r === Region.EyeWhite ? 1 : (model.shade[t[0]] + model.shade[t[1]] + model.shade[t[2]]) / 3;
-      const c = COLOURS[r].map((x) => Math.round(x * s));
+      const c = (this.palette ?? STOCK)[r].map((x) => Math.round(x * s));
       ctx.fillStyle = `rgb(${c.join(',')})`;
       ctx.strokeStyle = ctx.fillStyle;
       ctx.beginPath();

@@ -4,6 +4,7 @@
 
 import { FaceModel } from './model.js';
 import { GlRenderer, CanvasRenderer } from './render.js';
+import { paletteOf } from './palette.js';
 
 const QUEUE = 64;
 const JITTER_MS = 30;
@@ -40,12 +41,21 @@ export class Tile {
     this.packetFrames = Math.max(1, codecHeader.framesPerPacket || 1);
     const w = header.width || 640;
     const h = header.height || 480;
-    this.canvas.width = w;
-    this.canvas.height = h;
     // A canvas keeps its first context type: a fresh canvas per header.
     const fresh = this.canvas.cloneNode();
     this.canvas.replaceWith(fresh);
     this.canvas = fresh;
+    // The tile keeps the stream's shape; the canvas draws at the tile's
+    // device-pixel size (not the stream's pixels stretched by CSS).
+    this.el.style.setProperty('--aspect', String(w / h));
+    this.canvas.width = w;
+    this.canvas.height = h;
+    this.fitCanvas();
+    this.resizer?.disconnect();
+    if (typeof ResizeObserver !== 'undefined') {
+      this.resizer = new ResizeObserver(() => this.fitCanvas());
+      this.resizer.observe(this.canvas);
+    }
     try {
       this.model = new FaceModel(codecHeader.model.fcps, w, h);
     } catch (e) {
@@ -69,12 +79,31 @@ export class Tile {
    * (format 2's keyframe blob), or the whole frame (null: format 1's header).
    */
   setKeyframe(jpeg, rect) {
-    if (!this.gl) return;
-    const renderer = this.renderer;
+    const { renderer, model } = this;
+    if (!renderer || !model) return;
     createImageBitmap(new Blob([jpeg], { type: 'image/jpeg' })).then(
-      (b) => renderer.setKeyframe(b, rect),
+      (b) => {
+        // The cartoon wears the sender's tones (the canvas fallback too).
+        this.palette = paletteOf(model, b, rect);
+        renderer.setPalette(this.palette);
+        if (this.gl) renderer.setKeyframe(b, rect);
+        this.lastKey = null;
+      },
       () => this.setState('keyframe is not a JPEG: cartoon only'),
     );
+  }
+
+  /** Sizes the canvas's buffer to its CSS box × devicePixelRatio and redraws. */
+  fitCanvas() {
+    const box = this.canvas.getBoundingClientRect();
+    if (!box.width || !box.height) return;
+    const dpr = window.devicePixelRatio || 1;
+    const w = Math.max(1, Math.round(box.width * dpr));
+    const h = Math.max(1, Math.round(box.height * dpr));
+    if (this.canvas.width === w && this.canvas.height === h) return;
+    this.canvas.width = w;
+    this.canvas.height = h;
+    this.lastKey = null;
   }
 
   setState(text) {
@@ -108,6 +137,8 @@ export class Tile {
     const span = b.t - a.t;
     const k = span > 0 ? Math.min(Math.max((t - a.t) / span, 0), 1) : 1;
     const textured = !cartoon && this.renderer.canTexture;
+    // What is on the canvas: the page's mode control shows this.
+    this.drawnTextured = textured;
     const key = `${a.t}:${b.t}:${k.toFixed(3)}:${textured}`;
     if (key === this.lastKey) return;
     this.lastKey = key;
@@ -150,6 +181,9 @@ export class Tile {
       renders: this.renders,
       webgl: !!this.gl,
       textured: !!this.renderer?.canTexture,
+      drawnTextured: !!this.drawnTextured,
+      palette: this.palette ?? null,
+      canvas: [this.canvas.width, this.canvas.height],
     };
   }
 }

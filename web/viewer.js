@@ -35,6 +35,29 @@ function setConn(state, text) {
   el.textContent = text;
 }
 
+/** While the relay is up, the badge says whether anyone is sending. */
+function showCallState() {
+  if (!ws || ws.readyState !== 1) return;
+  const all = [...streams.values()].filter((s) => s.tile);
+  if (all.some((s) => !s.ended)) setConn('open', 'connected');
+  else if (all.length) setConn('ended', 'stream ended');
+  else setConn('idle', 'waiting for a stream');
+}
+
+// The mode control shows what is drawn: the viewer's wish is kept apart,
+// and a tile without its photo yet draws (and shows) the cartoon.
+let wantCartoon = $('cartoon').checked;
+$('cartoon').addEventListener('change', () => { wantCartoon = $('cartoon').checked; });
+
+function showMode() {
+  const tiles = [...streams.values()].filter((s) => s.tile?.model);
+  const box = $('cartoon');
+  const canTexture = tiles.some((s) => s.tile.renderer?.canTexture);
+  box.disabled = tiles.length > 0 && !canTexture;
+  box.checked = tiles.length ? !tiles.some((s) => s.tile.drawnTextured) : wantCartoon;
+  box.parentElement.title = box.disabled ? 'no photo yet: the cartoon is drawn' : '';
+}
+
 function message(text) {
   const el = $('message');
   el.hidden = !text;
@@ -61,12 +84,14 @@ const ENDED_TILE_MS = 20000;
 function ended(s) {
   s.ended = true;
   s.tile?.setState('stream ended');
+  showCallState();
   clearTimeout(s.removal);
   s.removal = setTimeout(() => {
     if (!s.ended) return;
     s.tile?.el.remove();
     streams.delete(s.id);
     if (![...streams.values()].some((x) => x.tile)) $('empty').hidden = false;
+    showCallState();
   }, ENDED_TILE_MS);
 }
 
@@ -97,6 +122,7 @@ function onHeader(s, h) {
   }
   s.tile.setStream(h, s.decoder.header);
   $('empty').hidden = true;
+  showCallState();
 }
 
 function onFrame(s, p) {
@@ -242,6 +268,7 @@ function connect() {
     attempts = 0;
     everOpen = true;
     setConn('open', 'connected');
+    showCallState();
     message('');
     // After a reconnect the relay replays each stream from its last I-frame;
     // the decoders must resync there, not continue from before.
@@ -270,7 +297,7 @@ function rate(list, now, windowMs) {
 function frame() {
   const now = performance.now();
   const showStats = $('stats-on').checked;
-  const cartoon = $('cartoon').checked;
+  const cartoon = wantCartoon;
   for (const s of streams.values()) {
     if (!s.tile) continue;
     const b = rate(s.bytes, now, 2000);
@@ -288,6 +315,7 @@ function frame() {
     if (showStats) s.tile.showStats(statsText(s));
     else s.tile.showStats('');
   }
+  showMode();
   requestAnimationFrame(frame);
 }
 
@@ -322,6 +350,19 @@ window.salam = {
     id: s.id, decodeMsPerFrame: s.decoded ? s.decodeMs / s.decoded : 0, ...s.tile.perf(),
   })),
   connected: () => !!ws && ws.readyState === 1,
+  /**
+   * Draws decoded frame `frame` of stream `id` now (textured or cartoon)
+   * and returns the canvas as a PNG data URL: the test that the page
+   * draws what `salam render` does.
+   */
+  drawFrame: (id, frame, textured) => {
+    const s = streams.get(id);
+    const p = s?.fcps.get(frame);
+    if (!p || !s.tile?.model) return null;
+    s.tile.renderer.draw(s.tile.model.pose(p), textured);
+    s.tile.lastKey = null;
+    return s.tile.canvas.toDataURL('image/png');
+  },
   /** Decode + render benchmark of stream `id` over its queued frames (see Tile.bench). */
   bench: (id, n = 300, textured = true) => streams.get(id)?.tile?.bench(n, textured) ?? null,
 };

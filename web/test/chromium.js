@@ -33,12 +33,13 @@ export async function waitFor(fn, ms, what) {
   }
 }
 
-/** Headless Chromium with its profile in `userDataDir`, 720×640. */
-export function launch(userDataDir) {
+/** Headless Chromium with its profile in `userDataDir`, 720×640 (`extra`: more context options). */
+export function launch(userDataDir, extra = {}) {
   return playwright.chromium.launchPersistentContext(userDataDir, {
+    ...extra,
     executablePath: CHROMIUM,
     headless: true,
-    viewport: { width: 720, height: 640 },
+    viewport: extra.viewport ?? { width: 720, height: 640 },
     args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
       '--disable-background-networking', '--disable-component-update', '--disable-sync'],
     // (headless Chromium gives WebGL2 through SwiftShader with these flags alone)

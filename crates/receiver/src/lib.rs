@@ -14,6 +14,7 @@
 pub mod geom;
 pub mod metrics;
 pub mod model;
+pub mod palette;
 pub mod player;
 pub mod raster;
 pub mod render;

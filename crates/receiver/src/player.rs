@@ -26,6 +26,9 @@ pub enum PlayerError {
     /// The keyframe is not a decodable image.
     #[error("keyframe: {0}")]
     Keyframe(#[from] image::ImageError),
+    /// The keyframe's rectangle is larger than any frame this model takes.
+    #[error("keyframe: rectangle {0:?} is beyond a 16384 × 16384 frame")]
+    Rect([u32; 4]),
 }
 
 /// Renders the frames of one stream.
@@ -38,27 +41,50 @@ pub struct Player {
 }
 
 /// The frame-size texture a keyframe gives: its JPEG scaled into its
-/// rectangle of a `width` × `height` frame (black outside, where the model
-/// never samples: the rectangle holds the face).
+/// rectangle of a `width` × `height` frame.
 pub fn keyframe_texture(blob: &[u8], width: u32, height: u32) -> Result<Texture, PlayerError> {
     Ok(Texture::from_image(&keyframe_canvas(blob, width, height)?))
 }
 
 /// The image behind [`keyframe_texture`] (a frame of `width` × `height`, or
-/// just large enough for the rectangle when those are 0).
+/// just large enough for the rectangle when those are 0). Today's keyframes
+/// cover the whole frame; an older stream's face crop is extended by its
+/// edge pixels, as the browser's clamped texture does, so texture mode
+/// never shows a hole (or a cartoon) around the face.
 pub fn keyframe_canvas(blob: &[u8], width: u32, height: u32) -> Result<image::DynamicImage, PlayerError> {
     let k = KeyframeImage::decode(blob)?;
     let img = image::load_from_memory(&k.jpeg)?;
     let [x, y, w, h] = k.rect;
+    if k.rect.iter().any(|&v| v > 16384) {
+        return Err(PlayerError::Rect(k.rect));
+    }
     let (width, height) = if width == 0 || height == 0 { (x + w, y + h) } else { (width, height) };
     let scaled = if (img.width(), img.height()) == (w, h) {
         img
     } else {
         img.resize_exact(w, h, image::imageops::FilterType::Triangle)
     };
-    let mut canvas = image::DynamicImage::new(width, height, scaled.color());
-    image::imageops::overlay(&mut canvas, &scaled, i64::from(x), i64::from(y));
-    Ok(canvas)
+    if (x, y, w, h) == (0, 0, width, height) {
+        return Ok(scaled);
+    }
+    let at = |px: u32, py: u32| {
+        let sx = i64::from(px).saturating_sub(i64::from(x)).clamp(0, i64::from(w) - 1) as u32;
+        let sy = i64::from(py).saturating_sub(i64::from(y)).clamp(0, i64::from(h) - 1) as u32;
+        (sx, sy)
+    };
+    Ok(if scaled.color().has_color() {
+        let src = scaled.to_rgb8();
+        image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(width, height, |px, py| {
+            let (sx, sy) = at(px, py);
+            *src.get_pixel(sx, sy)
+        }))
+    } else {
+        let src = scaled.to_luma8();
+        image::DynamicImage::ImageLuma8(image::GrayImage::from_fn(width, height, |px, py| {
+            let (sx, sy) = at(px, py);
+            *src.get_pixel(sx, sy)
+        }))
+    })
 }
 
 impl Player {
@@ -77,7 +103,10 @@ impl Player {
     /// stays as it was.
     pub fn set_keyframe(&mut self, blob: &[u8]) -> Result<(), PlayerError> {
         let (w, h) = self.size();
-        self.texture = Some(keyframe_texture(blob, w, h)?);
+        let texture = keyframe_texture(blob, w, h)?;
+        // The cartoon (the viewer's other mode) wears the sender's tones.
+        self.options.palette = crate::palette::Palette::from_keyframe(self.model.neutral_mesh(), &texture);
+        self.texture = Some(texture);
         Ok(())
     }
 

@@ -4,6 +4,7 @@
 //! and the side-by-side view with the tracked points.
 
 use crate::model::{Mesh, Region};
+use crate::palette::Palette;
 use crate::raster::{self, Accum};
 use fap::{FcpSet, Point};
 use image::{DynamicImage, RgbImage};
@@ -19,15 +20,17 @@ pub struct RenderOptions {
     /// Grey level of the mouth cavity in texture mode (the keyframe has no
     /// texture for the inside of a closed mouth).
     pub cavity: u8,
+    /// The cartoon's region colours: the keyframe's tones when there is one.
+    pub palette: Palette,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { wireframe: false, wire_colour: [30, 30, 30], cavity: 60 }
+        RenderOptions { wireframe: false, wire_colour: [30, 30, 30], cavity: 60, palette: Palette::default() }
     }
 }
 
-/// Base colour of a region in the cartoon.
+/// Stock colour of a region in the cartoon (when no keyframe gives its tones).
 pub fn region_colour(r: Region) -> [u8; 3] {
     match r {
         Region::Background => [52, 60, 78],
@@ -75,7 +78,7 @@ pub fn cartoon(mesh: &Mesh, width: u32, height: u32, opts: &RenderOptions) -> Rg
     let mut acc = Accum::new(width, height);
     for (t, &region) in topo.triangles.iter().zip(&topo.regions) {
         let v = tri(&mesh, *t);
-        let base = region_colour(region);
+        let base = opts.palette.colour(region);
         match region {
             Region::EyeWhite => {
                 let irises = mesh.irises;
@@ -174,7 +177,7 @@ impl Texture {
     /// Bilinear sample at a pixel position (clamped to the edges), with
     /// 8-bit fixed-point weights: this is the inner loop of texture mode.
     #[inline]
-    fn sample(&self, x: f32, y: f32) -> [u8; 3] {
+    pub(crate) fn sample(&self, x: f32, y: f32) -> [u8; 3] {
         let (w, h) = (self.width as usize, self.height as usize);
         let x = x.clamp(0.0, (w - 1) as f32);
         let y = y.clamp(0.0, (h - 1) as f32);

@@ -1,24 +1,34 @@
-//! The keyframe a stream sends for texture mode: a JPEG of the face
-//! region of the neutral frame, not the whole frame, at the best quality
-//! that fits a byte budget — the receiver only ever samples the face.
+//! The keyframe a stream sends for texture mode: a JPEG of the whole
+//! neutral frame, so the receiver warps head, hair, neck and shoulders
+//! and not a face floating in black. The face keeps full detail; the rest
+//! is low-passed before coding (a smooth area costs little more than its
+//! DC terms), which is how the whole picture fits the face's byte budget.
 
 use fap::FcpSet;
 use fap::packet::KeyframeImage;
 use image::DynamicImage;
 use thiserror::Error;
 
-/// The keyframe budget the README's fidelity numbers were measured at.
-pub const KEYFRAME_BUDGET: usize = 8 * 1024;
+/// The keyframe budget: the whole frame with the face at full detail.
+pub const KEYFRAME_BUDGET: usize = 12 * 1024;
 
-/// The crop reaches this far (× the inter-ocular distance) beyond the
-/// neutral FCPs' bounding box: the fidelity mask's dilation (0.1 IOD), the
-/// face's motion and the renderer's filter all stay inside.
-pub const MARGIN_IOD: f32 = 0.35;
+/// The sharp area reaches this far (× the inter-ocular distance) beyond
+/// the neutral FCPs' bounding box: the forehead, the fidelity boxes
+/// (25 % of the face height above the brows) and the face's motion stay
+/// inside it.
+pub const MARGIN_IOD: f32 = 0.5;
 
-/// JPEG qualities tried, best first, at each scale.
+/// Width of the blend from the sharp face to the low-passed rest (× IOD),
+/// so no seam shows where the detail changes.
+const FEATHER_IOD: f32 = 0.25;
+
+/// JPEG qualities tried, best first: the face's detail comes first.
 const QUALITIES: [u8; 6] = [90, 85, 80, 72, 64, 55];
-/// Scales of the crop tried, largest first, when no quality fits.
-const SCALES: [f32; 5] = [1.0, 0.85, 0.7, 0.55, 0.4];
+/// Low-pass strengths of the rest of the frame (downscale factors), the
+/// mildest first, tried at each quality before a lower one.
+const BLURS: [u32; 4] = [3, 4, 6, 8];
+/// Scales of the whole picture tried, largest first, when nothing fits.
+const SCALES: [f32; 4] = [0.85, 0.7, 0.55, 0.4];
 
 /// Why no keyframe could be made.
 #[derive(Debug, Error)]
@@ -29,12 +39,12 @@ pub enum KeyframeError {
     /// JPEG encoding failed.
     #[error("keyframe: {0}")]
     Jpeg(#[from] image::ImageError),
-    /// Not even the smallest crop fits the budget.
-    #[error("keyframe: the smallest face crop takes {0} bytes, over the {1}-byte budget")]
+    /// Not even the smallest picture fits the budget.
+    #[error("keyframe: the smallest picture takes {0} bytes, over the {1}-byte budget")]
     TooBig(usize, usize),
 }
 
-/// The source-frame rectangle (x, y, w, h) the keyframe of `neutral` covers.
+/// The source-frame rectangle (x, y, w, h) kept at full detail for `neutral`.
 pub fn face_rect(neutral: &FcpSet, width: u32, height: u32) -> [u32; 4] {
     let margin = MARGIN_IOD * fap::schema::iod(neutral).max(1.0);
     let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
@@ -47,37 +57,88 @@ pub fn face_rect(neutral: &FcpSet, width: u32, height: u32) -> [u32; 4] {
     [l, t, r.saturating_sub(l), b.saturating_sub(t)]
 }
 
-/// The face crop of `frame` (the neutral frame) as a JPEG of at most
-/// `budget` bytes: the best quality at full resolution that fits, else
-/// the same at smaller scales (the receiver scales it back to the rect).
-pub fn face_keyframe(
+/// Whether every pixel has R = G = B.
+fn is_grey(img: &image::RgbImage) -> bool {
+    img.pixels().all(|p| p[0] == p[1] && p[1] == p[2])
+}
+
+/// `frame` with everything outside `face` low-passed by `factor`
+/// (down and up again), blended over `feather` pixels.
+fn soften(frame: &DynamicImage, face: [u32; 4], factor: u32, feather: f32) -> DynamicImage {
+    let (w, h) = (frame.width(), frame.height());
+    let small =
+        frame.resize_exact((w / factor).max(1), (h / factor).max(1), image::imageops::FilterType::Triangle);
+    let blurred = small.resize_exact(w, h, image::imageops::FilterType::Triangle);
+    let mut out = frame.clone();
+    let ch = usize::from(frame.color().channel_count());
+    let [fx, fy, fw, fh] = face.map(|v| v as f32);
+    let (sharp, soft) = (frame.as_bytes(), blurred.as_bytes());
+    let dst = match &mut out {
+        DynamicImage::ImageLuma8(g) => g.as_mut(),
+        DynamicImage::ImageRgb8(c) => c.as_mut(),
+        _ => return out,
+    };
+    for y in 0..h as usize {
+        let dy = (fy - y as f32).max(y as f32 - (fy + fh - 1.0)).max(0.0);
+        for x in 0..w as usize {
+            let dx = (fx - x as f32).max(x as f32 - (fx + fw - 1.0)).max(0.0);
+            let k = (1.0 - dx.hypot(dy) / feather.max(1.0)).clamp(0.0, 1.0);
+            let i = (y * w as usize + x) * ch;
+            for c in i..i + ch {
+                dst[c] = (f32::from(soft[c]) + (f32::from(sharp[c]) - f32::from(soft[c])) * k + 0.5) as u8;
+            }
+        }
+    }
+    out
+}
+
+/// The keyframe of `frame` (the neutral frame): the whole frame as a JPEG
+/// of at most `budget` bytes, the face (see [`face_rect`]) at full detail
+/// and the best quality that fits with the mildest low-pass of the rest;
+/// when nothing fits, the same at smaller scales (the receiver scales it
+/// back to the frame). Grey sources stay grey, colour stays colour (4:2:2).
+pub fn keyframe(
     frame: &DynamicImage,
     neutral: &FcpSet,
     budget: usize,
 ) -> Result<KeyframeImage, KeyframeError> {
     let (w, h) = (frame.width(), frame.height());
-    let rect = face_rect(neutral, w, h);
-    if rect[2] == 0 || rect[3] == 0 {
-        return Err(KeyframeError::Outside(rect, w, h));
+    let face = face_rect(neutral, w, h);
+    if face[2] == 0 || face[3] == 0 {
+        return Err(KeyframeError::Outside(face, w, h));
     }
-    let crop = frame.crop_imm(rect[0], rect[1], rect[2], rect[3]);
-    // Grey sources stay grey: a third of the bytes for the same picture.
-    let crop = if frame.color().has_color() { crop } else { DynamicImage::ImageLuma8(crop.to_luma8()) };
+    // A third of the bytes for the same picture when there is no colour
+    // (a grey JPEG read as RGB has none either).
+    let frame = if frame.color().has_color() && !is_grey(&frame.to_rgb8()) {
+        DynamicImage::ImageRgb8(frame.to_rgb8())
+    } else {
+        DynamicImage::ImageLuma8(frame.to_luma8())
+    };
+    let feather = FEATHER_IOD * fap::schema::iod(neutral).max(1.0);
+    let softened: Vec<DynamicImage> = BLURS.iter().map(|&f| soften(&frame, face, f, feather)).collect();
+    let rect = [0, 0, w, h];
     let mut smallest = usize::MAX;
-    for s in SCALES {
-        let img = if s == 1.0 {
-            crop.clone()
-        } else {
-            let (sw, sh) = (((rect[2] as f32) * s).round().max(1.0), ((rect[3] as f32) * s).round().max(1.0));
-            crop.resize_exact(sw as u32, sh as u32, image::imageops::FilterType::Triangle)
-        };
-        for q in QUALITIES {
-            let mut jpeg = Vec::new();
-            img.write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, q))?;
-            if jpeg.len() <= budget {
+    let mut fits = |img: &DynamicImage, q: u8| -> Result<Option<Vec<u8>>, KeyframeError> {
+        let mut jpeg = Vec::new();
+        img.write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, q))?;
+        smallest = smallest.min(jpeg.len());
+        Ok((jpeg.len() <= budget).then_some(jpeg))
+    };
+    for q in QUALITIES {
+        for img in &softened {
+            if let Some(jpeg) = fits(img, q)? {
                 return Ok(KeyframeImage { rect, jpeg });
             }
-            smallest = smallest.min(jpeg.len());
+        }
+    }
+    let softest = softened.last().unwrap_or(&frame);
+    for s in SCALES {
+        let (sw, sh) = (((w as f32) * s).round().max(1.0), ((h as f32) * s).round().max(1.0));
+        let img = softest.resize_exact(sw as u32, sh as u32, image::imageops::FilterType::Triangle);
+        for q in QUALITIES {
+            if let Some(jpeg) = fits(&img, q)? {
+                return Ok(KeyframeImage { rect, jpeg });
+            }
         }
     }
     Err(KeyframeError::TooBig(smallest, budget))
@@ -87,19 +148,40 @@ pub fn face_keyframe(
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_sample_face_fits_the_budget_and_covers_the_points() {
+    fn sample() -> (DynamicImage, FcpSet) {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam");
         let t =
             fap::Tracks::from_json(&std::fs::read_to_string(format!("{dir}/fcp_gt.json")).unwrap()).unwrap();
-        let img = image::open(format!("{dir}/frames/000001.jpg")).unwrap();
-        let k = face_keyframe(&img, &t.frames[0], KEYFRAME_BUDGET).unwrap();
+        (image::open(format!("{dir}/frames/000001.jpg")).unwrap(), t.frames[0])
+    }
+
+    #[test]
+    fn the_whole_sample_frame_fits_the_budget() {
+        let (img, neutral) = sample();
+        let k = keyframe(&img, &neutral, KEYFRAME_BUDGET).unwrap();
         assert!(k.jpeg.len() <= KEYFRAME_BUDGET, "{} bytes", k.jpeg.len());
-        let [x, y, w, h] = k.rect;
-        assert!(w < img.width() || h < img.height(), "a crop, not the frame: {:?}", k.rect);
-        for p in &t.frames[0] {
-            assert!(p[0] >= x as f32 && p[0] <= (x + w) as f32 && p[1] >= y as f32 && p[1] <= (y + h) as f32);
-        }
-        assert!(matches!(face_keyframe(&img, &t.frames[0], 100), Err(KeyframeError::TooBig(..))));
+        assert_eq!(k.rect, [0, 0, img.width(), img.height()], "the whole frame");
+        assert!(matches!(keyframe(&img, &neutral, 100), Err(KeyframeError::TooBig(..))));
+    }
+
+    #[test]
+    fn the_face_keeps_its_detail_and_the_rest_is_softened() {
+        // A colour checkerboard: detail everywhere, so the low-pass shows.
+        let (_, neutral) = sample();
+        let board = image::RgbImage::from_fn(640, 490, |x, y| {
+            if (x / 3 + y / 3) % 2 == 0 { image::Rgb([200, 60, 40]) } else { image::Rgb([30, 90, 210]) }
+        });
+        let face = face_rect(&neutral, 640, 490);
+        let out = soften(&DynamicImage::ImageRgb8(board.clone()), face, 4, 10.0).to_rgb8();
+        let inside = (face[0] + face[2] / 2, face[1] + face[3] / 2);
+        assert_eq!(out.get_pixel(inside.0, inside.1), board.get_pixel(inside.0, inside.1));
+        let far = (5, 485);
+        let diff: i32 = (0..3)
+            .map(|c| {
+                (i32::from(out.get_pixel(far.0, far.1)[c]) - i32::from(board.get_pixel(far.0, far.1)[c]))
+                    .abs()
+            })
+            .sum();
+        assert!(diff > 40, "the corner is low-passed (diff {diff})");
     }
 }

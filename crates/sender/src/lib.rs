@@ -77,6 +77,9 @@ pub struct Tracked {
     pub tracks: Tracks,
     /// Frame 1 as read (the keyframe's picture: a pipe cannot be read twice).
     pub first: input::Frame,
+    /// Frame 1 in colour when the input has colour (the keyframe is then
+    /// colour too); see [`input::FrameSource::first_colour`].
+    pub first_colour: Option<image::RgbImage>,
     /// `None` when the input ended cleanly.
     pub stopped: Option<Stopped>,
 }
@@ -175,6 +178,7 @@ pub fn track_source(
 ) -> Result<Tracked, TrackError> {
     let total = src.len_hint().unwrap_or(0);
     let first = src.next().ok_or_else(|| input::InputError::NoFrames(src.name().to_path_buf()))??;
+    let first_colour = src.first_colour();
     let init = initial_points(seq, opts.init.as_deref(), opts.face, &first)?;
     let fps = input::fps_or_default(src.fps().or(opts.fps), src.name());
     let params = opts.params.unwrap_or_default();
@@ -219,5 +223,10 @@ pub fn track_source(
         smooth::zero_phase(&mut frames);
     }
     tracing::debug!(frames = frames.len(), live = opts.live, "tracked");
-    Ok(Tracked { tracks: Tracks { fps, frames, confidence: Some(confidence), size }, first, stopped })
+    Ok(Tracked {
+        tracks: Tracks { fps, frames, confidence: Some(confidence), size },
+        first,
+        first_colour,
+        stopped,
+    })
 }

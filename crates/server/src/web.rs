@@ -46,6 +46,7 @@ static ASSETS: &[Asset] = assets![
     "triangulate.js",
     "model.js",
     "render.js",
+    "palette.js",
     "tile.js",
 ];
 

@@ -117,7 +117,7 @@ pub fn run(a: Args) -> Result<()> {
         bar.inc(1);
         // The live hold-band encoder: these ratios were first measured with it
         // (conservative beside the look-ahead encoders).
-        let blob = fidelity::keyframe_blob(&frames.images[0], &gt.frames[0])?;
+        let blob = fidelity::keyframe_blob(dir, &gt.frames[0])?;
         let clip = Clip { frames: &gt.frames, confidence: None, fps, size: (w as u16, h as u16) };
         let params = fap::codec::Params::default();
         let stream = coding::code(&clip, &params, fap::clip::Planner::Hold, Some(blob.clone()))

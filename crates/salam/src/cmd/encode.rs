@@ -42,7 +42,7 @@ pub struct Args {
     /// as they are, so use 1 for a low-latency replay).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=16))]
     frames_per_packet: Option<u8>,
-    /// Send a keyframe for texture mode: the face region of frame 1 of the sequence (or of IMAGE), ≤ 8 kB of JPEG.
+    /// Send a keyframe for texture mode: frame 1 of the sequence (or IMAGE), whole and in colour where it has colour, the face at full detail, ≤ 12 kB of JPEG.
     #[arg(long, num_args = 0..=1, value_name = "IMAGE")]
     keyframe: Option<Option<PathBuf>>,
     /// Frame rate (default: y4m header / meta.json / the tracks file / 25).
@@ -126,6 +126,8 @@ pub struct Input {
     pub seq_dir: Option<PathBuf>,
     /// Frame 1 as the tracker read it (a pipe cannot be read again for the keyframe).
     pub first: Option<sender::input::Frame>,
+    /// Frame 1 in colour, when the input has colour: the keyframe's picture.
+    pub first_colour: Option<image::RgbImage>,
 }
 
 fn meta(dir: &Path) -> Option<Value> {
@@ -186,7 +188,7 @@ pub fn load_json(path: &Path, fps: Option<f64>) -> anyhow::Result<Input> {
     }
     let fps = fps.or(file_fps).or(meta_fps).unwrap_or(25.0);
     let seq_dir = dir.join("frames").is_dir().then_some(dir);
-    Ok(Input { frames, confidence, fps, width, height, seq_dir, first: None })
+    Ok(Input { frames, confidence, fps, width, height, seq_dir, first: None, first_colour: None })
 }
 
 /// Tracks `seq`, opening it once: stdin cannot be opened again, so frame 1
@@ -217,28 +219,36 @@ fn track(seq: &Path, opts: &sender::TrackOptions) -> anyhow::Result<Input> {
         height,
         seq_dir: Some(seq.into()),
         first: Some(t.first),
+        first_colour: t.first_colour,
     })
 }
 
-/// The keyframe blob: the face region of the neutral frame (IMAGE, or frame
-/// 1 of the sequence) as a JPEG within the budget.
+/// The keyframe blob: the neutral frame (IMAGE, or frame 1 of the
+/// sequence, in colour when it has colour) as a JPEG within the budget.
 fn keyframe_blob(image: Option<&Path>, input: &Input) -> anyhow::Result<Vec<u8>> {
     let neutral = &input.frames[0];
-    let img = match (image, &input.first, input.seq_dir.as_deref()) {
-        (Some(p), _, _) => image::open(p).with_context(|| format!("{}: cannot read image", p.display()))?,
-        (None, Some(f), _) => frame_image(f)?,
-        (None, None, Some(seq)) => {
+    let img = match (image, &input.first_colour, &input.first, input.seq_dir.as_deref()) {
+        (Some(p), ..) => image::open(p).with_context(|| format!("{}: cannot read image", p.display()))?,
+        (None, Some(rgb), ..) => image::DynamicImage::ImageRgb8(rgb.clone()),
+        (None, None, Some(f), _) => frame_image(f)?,
+        (None, None, None, Some(seq)) => {
             let mut src = sender::input::FrameSource::open(seq)?;
             let f =
                 src.next().with_context(|| format!("{}: no frames for the keyframe", seq.display()))??;
-            frame_image(&f)?
+            match src.first_colour() {
+                Some(rgb) => image::DynamicImage::ImageRgb8(rgb),
+                None => frame_image(&f)?,
+            }
         }
-        (None, None, None) => bail!("--keyframe without IMAGE needs a sequence (or tracks next to frames/)"),
+        (None, None, None, None) => {
+            bail!("--keyframe without IMAGE needs a sequence (or tracks next to frames/)")
+        }
     };
-    Ok(sender::keyframe::face_keyframe(&img, neutral, sender::keyframe::KEYFRAME_BUDGET)?.encode())
+    Ok(sender::keyframe::keyframe(&img, neutral, sender::keyframe::KEYFRAME_BUDGET)?.encode())
 }
 
-/// A tracker frame as an image for [`sender::keyframe::face_keyframe`].
+/// A grey tracker frame as an image (for [`sender::keyframe::keyframe`]
+/// when the input has no colour).
 pub fn frame_image(f: &sender::input::Frame) -> anyhow::Result<image::DynamicImage> {
     let px: Vec<u8> = f.data.iter().map(|v| v.round().clamp(0.0, 255.0) as u8).collect();
     let g = image::GrayImage::from_raw(f.width as u32, f.height as u32, px)

@@ -1,7 +1,8 @@
 //! `salam mesh`: the face model's posed meshes as JSON — what the browser
 //! receiver's conformance test (`web/test/model.test.js`) compares its own
 //! model with, vertex by vertex: sampled decoded frames of a stream plus
-//! adversarial FCP sets that drive every branch of the fold guard.
+//! adversarial FCP sets that drive every branch of the fold guard, and the
+//! cartoon's palette from the stream's keyframe.
 
 use anyhow::Context;
 use fap::FcpSet;
@@ -92,8 +93,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         })
         .collect();
+    // The cartoon's tones from the stream's keyframe (null without one).
+    let palette = match std::fs::read(&args.input).ok().and_then(|b| fap::container::read(&b).ok()) {
+        Some(packets) => match fap::packet::keyframe(&packets) {
+            Some(blob) => {
+                let tex = receiver::player::keyframe_texture(&blob, w, hh)
+                    .with_context(|| format!("{}: the stream's keyframe", args.input.display()))?;
+                json!(receiver::palette::Palette::from_keyframe(model.neutral_mesh(), &tex).colours)
+            }
+            None => Value::Null,
+        },
+        None => Value::Null,
+    };
     let doc = json!({
-        "width": w, "height": hh, "mirrored": args.mirrored,
+        "width": w, "height": hh, "mirrored": args.mirrored, "palette": palette,
         "neutral_fcps": neutral.iter().map(|&p| pt(p)).collect::<Vec<_>>(),
         "neutral_vertices": model.neutral_mesh().vertices.iter().map(|&p| pt(p)).collect::<Vec<_>>(),
         "triangles": topo.triangles,

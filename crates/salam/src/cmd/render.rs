@@ -192,7 +192,12 @@ pub fn run(a: Args) -> Result<()> {
     let model = FaceModel::from_neutral(&anim.neutral(), frame_size.0, frame_size.1, mode)
         .with_context(|| format!("{}: frame 1", a.input.display()))?;
     let texture = texture_img.as_ref().map(Texture::from_image);
-    let opts = RenderOptions { wireframe: a.wireframe, ..RenderOptions::default() };
+    // The cartoon takes its tones from the stream's keyframe when it has one.
+    let palette = match anim.keyframe.as_ref().or(texture_img.as_ref()) {
+        Some(k) => receiver::palette::Palette::from_keyframe(model.neutral_mesh(), &Texture::from_image(k)),
+        None => receiver::palette::Palette::default(),
+    };
+    let opts = RenderOptions { wireframe: a.wireframe, palette, ..RenderOptions::default() };
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
 
     let mut y4m: Option<BufWriter<File>> = None;

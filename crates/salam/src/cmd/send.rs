@@ -369,7 +369,7 @@ fn live(
     Ok(())
 }
 
-/// The keyframe pieces of a live stream: the face of frame 1 at its initial
+/// The keyframe pieces of a live stream: frame 1 with its face at its initial
 /// points, in colour when the input has it (`colour`), else its luma. A frame
 /// whose face does not fit is a warning, not the end of the call: the
 /// cartoon still plays.
@@ -383,7 +383,7 @@ fn live_keyframe(
         None => super::encode::frame_image(first),
     };
     let made = img.and_then(|img| {
-        Ok(sender::keyframe::face_keyframe(&img, init, sender::keyframe::KEYFRAME_BUDGET)?.encode())
+        Ok(sender::keyframe::keyframe(&img, init, sender::keyframe::KEYFRAME_BUDGET)?.encode())
     });
     match made {
         Ok(blob) => fap::packet::keyframe_packets(&blob, fap::clip::KEYFRAME_PIECE).into(),

@@ -82,11 +82,12 @@ pub fn mean(scores: &[Score]) -> Score {
     }
 }
 
-/// What `salam encode --keyframe` sends: frame 1's face region as a JPEG
-/// within the keyframe budget.
-pub fn keyframe_blob(first: &GrayImage, neutral: &FcpSet) -> Result<Vec<u8>> {
-    let img = DynamicImage::ImageLuma8(first.clone());
-    Ok(sender::keyframe::face_keyframe(&img, neutral, sender::keyframe::KEYFRAME_BUDGET)?.encode())
+/// What `salam encode --keyframe` sends: frame 1 of `seq` (in colour when
+/// it has colour) as a JPEG within the keyframe budget.
+pub fn keyframe_blob(seq: &Path, neutral: &FcpSet) -> Result<Vec<u8>> {
+    let p = crate::cmd::render::seq_frame(seq, 0)?;
+    let img = image::open(&p).with_context(|| format!("cannot read {}", p.display()))?;
+    Ok(sender::keyframe::keyframe(&img, neutral, sender::keyframe::KEYFRAME_BUDGET)?.encode())
 }
 
 /// A viewer's player for a stream: the model from `neutral`, textured with
