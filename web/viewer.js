@@ -352,8 +352,8 @@ window.salam = {
   connected: () => !!ws && ws.readyState === 1,
   /**
    * Draws decoded frame `frame` of stream `id` now (textured or cartoon)
-   * and returns the canvas as a PNG data URL: the test that the page
-   * draws what `salam render` does.
+   * and returns its RGBA pixels (ImageData): the test that the page draws
+   * what `salam render` does.
    */
   drawFrame: (id, frame, textured) => {
     const s = streams.get(id);
@@ -361,7 +361,11 @@ window.salam = {
     if (!p || !s.tile?.model) return null;
     s.tile.renderer.draw(s.tile.model.pose(p), textured);
     s.tile.lastKey = null;
-    return s.tile.canvas.toDataURL('image/png');
+    const c = s.tile.canvas;
+    // In the same task as the draw: a WebGL canvas is cleared once shown.
+    const copy = new OffscreenCanvas(c.width, c.height).getContext('2d');
+    copy.drawImage(c, 0, 0);
+    return copy.getImageData(0, 0, c.width, c.height);
   },
   /** Decode + render benchmark of stream `id` over its queued frames (see Tile.bench). */
   bench: (id, n = 300, textured = true) => streams.get(id)?.tile?.bench(n, textured) ?? null,

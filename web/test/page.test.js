@@ -54,14 +54,19 @@ before(async () => {
 });
 
 after(async () => {
+  // A failed assert leaves its browser open: close every one here.
+  for (const c of contexts) await c.close().catch(() => {});
   for (const p of children) p.kill('SIGTERM');
   for (const x of scratch) rmSync(x, { recursive: true, force: true });
 });
 
+const contexts = new Set();
 async function browser(extra) {
   const dir = mkdtempSync(join(tmpdir(), 'salam-chromium-'));
   scratch.push(dir);
-  return launch(dir, extra);
+  const ctx = await launch(dir, extra);
+  contexts.add(ctx);
+  return ctx;
 }
 
 /** A page in `room`, then `file` sent there; resolves once the page has every frame. */
@@ -101,7 +106,6 @@ for (const [vw, vh, dpr] of [[1280, 720, 1], [390, 844, 2]]) {
     assert.notEqual(badge, 'connected');
     assert.equal(badge, 'stream ended');
     assert.ok(!page.logs.length, page.logs.join('\n'));
-    await ctx.close();
   });
 }
 
@@ -127,7 +131,6 @@ test('the mode control shows the mode drawn; the cartoon wears the keyframe\'s t
   const worst = Math.max(...want.flatMap((c, r) => c.map((v, k) => Math.abs(v - got[r][k]))));
   assert.ok(worst <= 6, `page palette ${JSON.stringify(got)} vs salam mesh ${JSON.stringify(want)}`);
   await page.click('#cartoon');
-  await ctx.close();
 });
 
 test('the page\'s texture render of a frame is salam render\'s', OPTS, async () => {
@@ -135,22 +138,25 @@ test('the page\'s texture render of a frame is salam render\'s', OPTS, async () 
   const page = await call(ctx, 'same', withKey);
   await waitFor(async () => (await page.evaluate(() => window.salam.perf()[0]?.drawnTextured)), 10000, 'the texture');
   const [s] = await page.evaluate(() => window.salam.streams());
-  const [w, h] = await page.evaluate(() => window.salam.perf()[0].canvas);
   const frame = Math.min(40, s.frames - 1);
+  // The page's picture first: an ended stream's tile goes after 20 s.
+  const [ok, w, h] = await page.evaluate(([id, f]) => {
+    window.pageShot = window.salam.drawFrame(id, f, true);
+    return [!!window.pageShot, window.pageShot?.width, window.pageShot?.height];
+  }, [s.id, frame]);
+  assert.ok(ok, `frame ${frame} not drawn`);
   const out = join(d, 'native');
   salam('render', withKey, '--texture', '--size', `${w}x${h}`, '--out', out);
   const png = readFileSync(join(out, `${String(frame + 1).padStart(6, '0')}.png`)).toString('base64');
-  const diff = await page.evaluate(async ([id, f, b64]) => {
-    const url = window.salam.drawFrame(id, f, true);
-    const load = (src) => new Promise((res, rej) => { const i = new Image(); i.onload = () => res(i); i.onerror = rej; i.src = src; });
-    const [a, b] = [await load(url), await load(`data:image/png;base64,${b64}`)];
-    const px = (img) => {
-      const c = new OffscreenCanvas(img.width, img.height).getContext('2d');
-      c.drawImage(img, 0, 0);
-      return c.getImageData(0, 0, img.width, img.height).data;
-    };
+  const diff = await page.evaluate(async (b64) => {
+    // The page's CSP allows no data: images: decode the PNG from its bytes.
+    const bytes = Uint8Array.from(atob(b64), (ch) => ch.charCodeAt(0));
+    const b = await createImageBitmap(new Blob([bytes], { type: 'image/png' }));
+    const a = window.pageShot;
     if (a.width !== b.width || a.height !== b.height) return { size: [a.width, a.height, b.width, b.height] };
-    const [pa, pb] = [px(a), px(b)];
+    const c = new OffscreenCanvas(b.width, b.height).getContext('2d');
+    c.drawImage(b, 0, 0);
+    const [pa, pb] = [a.data, c.getImageData(0, 0, b.width, b.height).data];
     let sum = 0, far = 0;
     for (let i = 0; i < pa.length; i += 4) {
       const e = Math.abs(pa[i] - pb[i]) + Math.abs(pa[i + 1] - pb[i + 1]) + Math.abs(pa[i + 2] - pb[i + 2]);
@@ -158,11 +164,11 @@ test('the page\'s texture render of a frame is salam render\'s', OPTS, async () 
       if (e > 90) far++;
     }
     return { mean: sum / (pa.length / 4), far: far / (pa.length / 4) };
-  }, [s.id, frame, png]);
-  assert.ok(!diff.size, `sizes differ: ${diff.size}`);
+  }, png);
+  assert.ok(!diff.size, `sizes ${diff.size}`);
   // The same mesh and keyframe through two rasterisers and two JPEG decoders:
   // a few grey levels apart on average, and almost no pixel far off.
   assert.ok(diff.mean < 4 && diff.far < 0.01, JSON.stringify(diff));
+  console.log(`page vs salam render: ${JSON.stringify(diff)}`);
   rmSync(out, { recursive: true, force: true });
-  await ctx.close();
 });
