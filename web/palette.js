@@ -1,15 +1,11 @@
-// The cartoon's colours from the keyframe: crates/receiver/src/palette.rs
-// (`Palette::from_keyframe`) on the same samples, so the browser's cartoon
-// wears the same skin, lip, brow and hair tones as `salam render`'s.
+// The cartoon's tones from the keyframe, as crates/receiver/src/palette.rs.
 
 import { Region } from './model.js';
 
-/** The stock region colours (crates/receiver/src/render.rs `region_colour`), in Region order. */
+/** Stock colours (render.rs `region_colour`), Region order. */
 export const STOCK = Object.freeze([[52, 60, 78], [238, 190, 160], [226, 172, 142], [178, 70, 82], [198, 88, 98], [72, 18, 28], [246, 244, 238], [86, 58, 40]]);
 
-// crates/receiver's `Texture::sample`: bilinear with 8-bit weights, edges
-// clamped to `area` = [x, y, w, h] (an old stream's face crop is extended by
-// its edge, as `keyframe_canvas` does).
+// `Texture::sample`, clamped to `area` (an old stream's crop: its edge repeats).
 function sampler(data, w, h, area) {
   const [ax, ay, aw, ah] = area;
   return (x, y) => {
@@ -30,11 +26,7 @@ function sampler(data, w, h, area) {
   };
 }
 
-/**
- * Region colours (Region order) sampled from RGBA pixels `data` of a
- * `w` × `h` frame under the model's neutral mesh (`area`: where the pixels
- * hold the keyframe).
- */
+/** Region colours from RGBA `data` (w × h) under the neutral mesh. */
 export function paletteFrom(model, data, w, h, area = [0, 0, w, h]) {
   const sample = sampler(data, w, h, area);
   const sx = w / model.width, sy = h / model.height;
@@ -59,7 +51,7 @@ export function paletteFrom(model, data, w, h, area = [0, 0, w, h]) {
   return sums.map((s, r) => (s[3] > 0 ? [0, 1, 2].map((ch) => Math.min(255, Math.max(0, Math.round(s[ch] / s[3])))) : STOCK[r]));
 }
 
-/** The palette of a decoded keyframe (an ImageBitmap covering frame rectangle `rect`, null: the whole frame). */
+/** The palette of a keyframe bitmap covering `rect` (null: the frame). */
 export function paletteOf(model, bitmap, rect) {
   if (typeof OffscreenCanvas === 'undefined') return STOCK;
   const [x, y, w, h] = rect && rect[2] > 0 && rect[3] > 0 ? rect : [0, 0, model.width, model.height];

@@ -30,8 +30,7 @@ out vec4 o;
 // texture (a quarter of the bytes to fetch: 1.6× faster with software GL).
 const fsTexture = (swizzle) => `${HEAD}uniform sampler2D u_tex;
 void main() {
-  // Outside an old stream's face crop the clamped texture repeats its edge,
-  // as crates/receiver's keyframe_canvas does: texture mode never shows the cartoon.
+  // Outside an old stream's crop the clamped edge repeats (never the cartoon).
   vec3 c = texture(u_tex, v_uv).${swizzle};
   o = vec4(mix(c, vec3(${CAVITY}.0 / 255.0), v_cavity), 1.0);
 }`;

@@ -45,8 +45,7 @@ export class Tile {
     const fresh = this.canvas.cloneNode();
     this.canvas.replaceWith(fresh);
     this.canvas = fresh;
-    // The tile keeps the stream's shape; the canvas draws at the tile's
-    // device-pixel size (not the stream's pixels stretched by CSS).
+    // The tile keeps the stream's shape; the canvas its device pixels.
     this.el.style.setProperty('--aspect', String(w / h));
     this.canvas.width = w;
     this.canvas.height = h;

@@ -44,8 +44,7 @@ function showCallState() {
   else setConn('idle', 'waiting for a stream');
 }
 
-// The mode control shows what is drawn: the viewer's wish is kept apart,
-// and a tile without its photo yet draws (and shows) the cartoon.
+// The mode control shows what is drawn (no photo yet: the cartoon).
 let wantCartoon = $('cartoon').checked;
 $('cartoon').addEventListener('change', () => { wantCartoon = $('cartoon').checked; });
 
@@ -350,11 +349,7 @@ window.salam = {
     id: s.id, decodeMsPerFrame: s.decoded ? s.decodeMs / s.decoded : 0, ...s.tile.perf(),
   })),
   connected: () => !!ws && ws.readyState === 1,
-  /**
-   * Draws decoded frame `frame` of stream `id` now (textured or cartoon)
-   * and returns its RGBA pixels (ImageData): the test that the page draws
-   * what `salam render` does.
-   */
+  /** Draws frame `frame` of stream `id` now; its ImageData (vs salam render). */
   drawFrame: (id, frame, textured) => {
     const s = streams.get(id);
     const p = s?.fcps.get(frame);
@@ -362,7 +357,7 @@ window.salam = {
     s.tile.renderer.draw(s.tile.model.pose(p), textured);
     s.tile.lastKey = null;
     const c = s.tile.canvas;
-    // In the same task as the draw: a WebGL canvas is cleared once shown.
+    // Same task as the draw: WebGL clears once shown.
     const copy = new OffscreenCanvas(c.width, c.height).getContext('2d');
     copy.drawImage(c, 0, 0);
     return copy.getImageData(0, 0, c.width, c.height);
