@@ -53,11 +53,11 @@ pub fn keyframe_texture(blob: &[u8], width: u32, height: u32) -> Result<Texture,
 /// never shows a hole (or a cartoon) around the face.
 pub fn keyframe_canvas(blob: &[u8], width: u32, height: u32) -> Result<image::DynamicImage, PlayerError> {
     let k = KeyframeImage::decode(blob)?;
-    let img = image::load_from_memory(&k.jpeg)?;
     let [x, y, w, h] = k.rect;
     if k.rect.iter().any(|&v| v > 16384) {
         return Err(PlayerError::Rect(k.rect));
     }
+    let img = image::load_from_memory(&k.jpeg)?;
     let (width, height) = if width == 0 || height == 0 { (x + w, y + h) } else { (width, height) };
     let scaled = if (img.width(), img.height()) == (w, h) {
         img
@@ -185,5 +185,48 @@ mod tests {
         assert!(matches!(p.set_keyframe(&bad), Err(PlayerError::Keyframe(_))));
         assert!(matches!(p.set_keyframe(&[0x80]), Err(PlayerError::Blob(_))));
         assert!(p.is_textured(), "a bad keyframe leaves the player as it was");
+    }
+
+    #[test]
+    fn an_old_face_crop_is_extended_by_its_edge_not_black() {
+        // An older stream's keyframe: a 50 × 40 crop of a 640 × 490 frame.
+        let crop = image::RgbImage::from_pixel(50, 40, image::Rgb([180, 120, 90]));
+        let mut jpeg = Vec::new();
+        image::DynamicImage::ImageRgb8(crop)
+            .write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95))
+            .unwrap();
+        let blob = KeyframeImage { rect: [300, 200, 50, 40], jpeg }.encode();
+        let canvas = keyframe_canvas(&blob, 640, 490).unwrap().to_rgb8();
+        assert_eq!(canvas.dimensions(), (640, 490));
+        for (x, y) in [(0, 0), (639, 489), (320, 0), (0, 220)] {
+            let c = canvas.get_pixel(x, y);
+            let d: u32 = [180u8, 120, 90].iter().zip(c.0).map(|(a, b)| u32::from(a.abs_diff(b))).sum();
+            assert!(d < 12, "({x}, {y}) is {c:?}, not the crop's edge");
+        }
+        let huge = KeyframeImage { rect: [0, 0, 100_000, 10], jpeg: vec![0xFF, 0xD8] }.encode();
+        assert!(matches!(keyframe_canvas(&huge, 0, 0), Err(PlayerError::Rect(_))));
+    }
+
+    #[test]
+    fn hair_follows_the_head_and_the_frame_border_stays_put() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam");
+        let t =
+            fap::Tracks::from_json(&std::fs::read_to_string(format!("{dir}/fcp_gt.json")).unwrap()).unwrap();
+        let model = FaceModel::from_neutral(&t.frames[0], 640, 490, Mode::Independent).unwrap();
+        let moved = t.frames[0].map(|p| [p[0] + 6.0, p[1] + 4.0]);
+        let (n, m) = (model.neutral_mesh(), model.pose(&moved));
+        let topo = model.topology();
+        let mut rings = 0;
+        for (i, label) in topo.labels.iter().enumerate() {
+            let d = [m.vertices[i][0] - n.vertices[i][0], m.vertices[i][1] - n.vertices[i][1]];
+            if label.starts_with("ring") {
+                rings += 1;
+                assert!((d[0] - 6.0).abs() < 0.5 && (d[1] - 4.0).abs() < 0.5, "{label} moved {d:?}");
+            }
+            if label.starts_with("frame") {
+                assert_eq!(d, [0.0, 0.0], "{label} moved");
+            }
+        }
+        assert!(rings >= 5, "{rings} ring vertices");
     }
 }
