@@ -104,7 +104,7 @@ pub fn measure(seq: &Path, name: &str, s: &Settings, out: &Path, tick: &dyn Fn()
     };
     tick();
 
-    // What a call sends for texture mode: the live stream with frame 1's face as keyframe.
+    // What a call sends for texture mode: the live stream with frame 1 (whole, colour) as keyframe.
     let blob = fidelity::keyframe_blob(seq, &live_tracks.frames[0])?;
     let secs = n as f64 / fps.max(1e-9);
     let kbps = |b: u64| b as f64 * 8.0 / secs / 1000.0;
