@@ -108,7 +108,20 @@ pub struct Args {
     /// (with the template fit's ridge constant).
     #[arg(long)]
     refine_project: bool,
+    /// Cross-validate by identity instead of by half: split the London
+    /// people and the clips (a synthetic clip goes with its base person)
+    /// into K folds, train on K-1 and predict the held-out fold's frames
+    /// and photos, every identity held out once (`folds`). Needs `--fold-out`.
+    #[arg(long, value_name = "K")]
+    folds: Option<usize>,
+    /// Where `--folds` writes its held-out predictions (`predictions.jsonl`,
+    /// scored by `bench/start_cv.py`) and each clip's automatic frame-1
+    /// points (`init_<clip>.json`, for `salam track --init`).
+    #[arg(long, value_name = "DIR")]
+    fold_out: Option<PathBuf>,
 }
+
+mod folds;
 
 /// The refinement's stages, coarse to fine: a patch `2·cell` samples
 /// across, `step` IOD apart (0.67 IOD wide at first, 0.14 at the end).
@@ -216,6 +229,12 @@ fn run_probes_trace(model: &FaceModel, c: &Clip, ps: &[Probe], n: usize) -> Vec<
 /// The synthetic clips' five base photos with their 68 landmarks (mapped
 /// to fcp29 by the schema): more faces for the refinement to learn from.
 fn bases(data: &std::path::Path) -> anyhow::Result<Vec<Sample>> {
+    Ok(bases_named(data)?.into_iter().map(|(_, s)| s).collect())
+}
+
+/// [`bases`] with each photo's London id (`"011"`), so a fold can leave
+/// out the person it holds out.
+fn bases_named(data: &std::path::Path) -> anyhow::Result<Vec<(String, Sample)>> {
     let dir = data.join("synth/bases");
     let Ok(rd) = std::fs::read_dir(&dir) else { return Ok(Vec::new()) };
     let mut pngs: Vec<PathBuf> = rd
@@ -233,7 +252,8 @@ fn bases(data: &std::path::Path) -> anyhow::Result<Vec<Sample>> {
         let frame = sender::input::decode_image(&png)?;
         let points = sender::init::load_init(&json, frame.width, frame.height)?;
         let face = box_of(&detect::detect(&frame), &points);
-        out.push(Sample { frame, points, face });
+        let id = stem.strip_prefix("london_").unwrap_or(stem).to_string();
+        out.push((id, Sample { frame, points, face }));
     }
     Ok(out)
 }
@@ -250,6 +270,12 @@ fn base_ids(data: &std::path::Path) -> Vec<String> {
 /// hand-placed template is not in the FCP layout): 99 faces and 99 broad
 /// smiles no clip shows. `skip` lists ids left out.
 fn london(data: &std::path::Path, skip: &[String]) -> anyhow::Result<Vec<Sample>> {
+    Ok(london_named(data, skip)?.into_iter().map(|(_, s)| s).collect())
+}
+
+/// [`london`] with each photo's file stem (`"001_neutral"`): the first
+/// three characters are the person.
+fn london_named(data: &std::path::Path, skip: &[String]) -> anyhow::Result<Vec<(String, Sample)>> {
     let dir = data.join("faces/london");
     let Ok(rd) = std::fs::read_dir(&dir) else { return Ok(Vec::new()) };
     let mut jsons: Vec<PathBuf> = rd
@@ -274,7 +300,8 @@ fn london(data: &std::path::Path, skip: &[String]) -> anyhow::Result<Vec<Sample>
         let frame = sender::input::decode_image(&jpg)?;
         let points = fap::schema::Schema::get().from_ibug68(&pts);
         let face = box_of(&detect::detect(&frame), &points);
-        out.push(Sample { frame, points, face });
+        let stem = json.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string();
+        out.push((stem, Sample { frame, points, face }));
     }
     Ok(out)
 }
@@ -618,6 +645,9 @@ impl RefineArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let all = clips::list(&args.data).map_err(anyhow::Error::msg)?;
     anyhow::ensure!(!all.is_empty(), "{}: no clips with frames and a reference", args.data.display());
+    if let Some(k) = args.folds {
+        return folds::run(&args, k, all.into_iter().map(|(c, _)| c).collect());
+    }
     let half = |h: char| all.iter().filter(|(_, x)| *x == h).map(|(c, _)| c).collect::<Vec<_>>();
     // Steps: each clip's probes, then per half the shape model, the
     // refinement and the held-out table, then the shipped model if asked.
