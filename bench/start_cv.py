@@ -75,10 +75,11 @@ def main():
     for r in rows:
         if r["kind"] != "london":
             clips.setdefault((r["kind"], r["id"]), []).append(r)
-    print("| clip | fold | frame 1 mean | frame 1 max | " + " | ".join(REGIONS) +
+    inner = [i for i in range(29) if reg[i] != "outline"]
+    print("| clip | fold | frame 1 mean | frame 1 max | max without outline | " + " | ".join(REGIONS) +
           " | 20 random: mean | max | missed |")
-    print("|---|---|---|---|" + "---|" * len(REGIONS) + "---|---|---|")
-    real_means, real_max = [], []
+    print("|---|---|---|---|---|" + "---|" * len(REGIONS) + "---|---|---|")
+    real_means, real_max, real_inner = [], [], []
     for (kind, name) in sorted(clips, key=lambda c: (c[0] != "real", c[1])):
         ref, skip = clip_reference(a.data, kind, name)
         f1, rnd, missed = None, [], 0
@@ -98,18 +99,20 @@ def main():
         rm = np.nanmean([np.nanmean(e) for e in rnd]) if rnd else float("nan")
         rx = max(np.nanmax(e) for e in rnd) if rnd else float("nan")
         if f1 is None:
-            print(f"| {name} | {fold} | missed | | " + " | " * len(REGIONS) + f"{fmt(rm)} | {fmt(rx)} | {missed} |")
+            print(f"| {name} | {fold} | missed | | | " + " | " * len(REGIONS) + f"{fmt(rm)} | {rx:.1f} | {missed} |")
             continue
         if kind == "real":
             real_means.append(np.nanmean(f1))
             real_max.append(np.nanmax(f1))
+            real_inner.append(np.nanmax(f1[inner]))
         tag = " (real)" if kind == "real" else ""
-        print(f"| {name}{tag} | {fold} | {fmt(np.nanmean(f1))} | {np.nanmax(f1):.1f} | " +
-              " | ".join(fmt(x) for x in region_means(f1, reg)) + f" | {fmt(rm)} | {fmt(rx)} | {missed} |")
+        print(f"| {name}{tag} | {fold} | {fmt(np.nanmean(f1))} | {np.nanmax(f1):.1f} | {np.nanmax(f1[inner]):.1f} | " +
+              " | ".join(fmt(x) for x in region_means(f1, reg)) + f" | {fmt(rm)} | {rx:.1f} | {missed} |")
     if real_means:
         print(f"\nreal clips, frame 1: mean {np.mean(real_means):.2f} % IOD, "
-              f"worst point {max(real_max):.1f}, clips with a point over 6 %: "
-              f"{sum(m > 6 for m in real_max)} of {len(real_max)}")
+              f"worst point {max(real_max):.1f} (without the outline {max(real_inner):.1f}), "
+              f"clips with a point over 6 %: {sum(m > 6 for m in real_max)} of {len(real_max)} "
+              f"(without the outline {sum(m > 6 for m in real_inner)})")
     # London photos.
     sch = webmorph_fcp.schema(a.data)
     hand = webmorph_fcp.hand_fcps(a.data)
@@ -131,15 +134,16 @@ def main():
             # IOD from dlib's eye corners, as everywhere.
             e = np.linalg.norm(np.asarray(r["points"]) - h, axis=1) / np.linalg.norm(g[8] - g[26]) * 100
             sets["neutral vs hand template"].append(e)
-    print("\n| London photos | faces | mean | " + " | ".join(REGIONS) + " | faces with a point > 6 % |")
-    print("|---|---|---|" + "---|" * len(REGIONS) + "---|")
+    print("\n| London photos | faces | mean | " + " | ".join(REGIONS) +
+          " | faces with a point > 6 % | the same without the outline |")
+    print("|---|---|---|" + "---|" * len(REGIONS) + "---|---|")
     for k, es in sets.items():
         if not es:
             continue
         es = np.array(es)
         print(f"| {k} | {len(es)} | {np.nanmean(es):.2f} | " +
               " | ".join(fmt(x) for x in region_means(np.nanmean(es, axis=0), reg)) +
-              f" | {int((np.nanmax(es, axis=1) > 6).sum())} |")
+              f" | {int((np.nanmax(es, axis=1) > 6).sum())} | {int((np.nanmax(es[:, inner], axis=1) > 6).sum())} |")
     if missed:
         print(f"\n{missed} London photos without exactly one detected face")
 
