@@ -12,9 +12,8 @@
 //! against dlib and against the hand-placed template, by `bench/start_cv.py`.
 
 use super::{
-    Args, Clip, FaceModel, FcpSet, NUM_FCP, RefineCfg, Sample, bases_named, clip_samples, clips, detect,
-    error, london_named, refine_stages, train_face_model, training_set, with_mirror, with_refine,
-    with_starts,
+    Args, Clip, FaceModel, FcpSet, RefineCfg, Sample, bases_named, clip_samples, clips, detect, error,
+    london_named, refine_stages, train_face_model, training_set, with_mirror, with_refine, with_starts,
 };
 use anyhow::Context;
 use std::collections::BTreeSet;
@@ -112,14 +111,14 @@ pub(super) fn run(args: &Args, k: usize, all: Vec<Clip>) -> anyhow::Result<()> {
                 let frame = c.frame(f).with_context(|| c.name.clone())?;
                 let faces = detect::detect(&frame);
                 let fit = detect::choose(&faces, None).ok().map(|b| model.fit(&frame, &b));
-                if j == 0 {
-                    if let Some(p) = &fit {
-                        let init = out.join(format!("init_{}.json", c.name));
-                        std::fs::write(&init, sender::init::to_fcp29_json(p))
-                            .with_context(|| format!("writing {}", init.display()))?;
-                        if let Some(r) = &c.reference.frames[0] {
-                            frame1.push((c.name.clone(), error(p, r, &c.reference.unscored)));
-                        }
+                if j == 0
+                    && let Some(p) = &fit
+                {
+                    let init = out.join(format!("init_{}.json", c.name));
+                    std::fs::write(&init, sender::init::to_fcp29_json(p))
+                        .with_context(|| format!("writing {}", init.display()))?;
+                    if let Some(r) = &c.reference.frames[0] {
+                        frame1.push((c.name.clone(), error(p, r, &c.reference.unscored)));
                     }
                 }
                 writeln!(w, "{}", line(&c.name, c.kind, f + 1, fold, fit.as_ref(), faces.len()))?;
@@ -135,7 +134,6 @@ pub(super) fn run(args: &Args, k: usize, all: Vec<Clip>) -> anyhow::Result<()> {
             println!("fold {}: {name} frame 1 {mean:.2} % IOD mean, {max:.1} max", fold + 1);
         }
     }
-    debug_assert_eq!(NUM_FCP, 29);
     println!("held-out predictions -> {}", file.display());
     Ok(())
 }
