@@ -40,6 +40,33 @@ fn base_person(c: &Clip) -> Option<String> {
     Some(stem.strip_prefix("london_")?.to_string())
 }
 
+/// The London person of a photo stem (`"001_neutral"`) or base id (`"001"`).
+fn person(id: &str) -> &str {
+    id.get(..3).unwrap_or(id)
+}
+
+/// The fold of a London person: the people in id order take the folds in turn.
+fn fold_of_person(people: &[String], p: &str, k: usize) -> Option<usize> {
+    people.iter().position(|q| q == p).map(|i| i % k)
+}
+
+/// Each clip's fold: a synthetic clip drawn from a London person goes with
+/// that person (so its face is never in its own training); the others —
+/// the real clips, each a different person — take the folds in turn, so
+/// each fold holds one or two real faces.
+fn deal(clip_people: &[Option<String>], people: &[String], k: usize) -> Vec<usize> {
+    let mut own = 0usize;
+    clip_people
+        .iter()
+        .map(|p| {
+            p.as_deref().and_then(|p| fold_of_person(people, p, k)).unwrap_or_else(|| {
+                own += 1;
+                (own - 1) % k
+            })
+        })
+        .collect()
+}
+
 /// Runs the K-fold cross-validation by identity and writes its predictions.
 pub(super) fn run(args: &Args, k: usize, all: Vec<Clip>) -> anyhow::Result<()> {
     anyhow::ensure!(k >= 2, "--folds {k}: need at least 2 folds");
@@ -47,24 +74,11 @@ pub(super) fn run(args: &Args, k: usize, all: Vec<Clip>) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("--fold-out {}", out.display()))?;
     let london = if args.no_london { Vec::new() } else { london_named(&args.data, &[])? };
     let bases = if args.no_bases { Vec::new() } else { bases_named(&args.data)? };
-    let people: Vec<String> = london
-        .iter()
-        .map(|(id, _)| id[..3.min(id.len())].to_string())
-        .collect::<BTreeSet<_>>()
-        .into_iter()
-        .collect();
-    let person_fold = |p: &str| people.iter().position(|q| q == p).map(|i| i % k);
-    // Real clips (and synthetic ones of a person not in the set) take the
-    // folds in turn, so each fold holds one or two real faces.
-    let mut own = 0usize;
-    let mut clip_fold = Vec::new();
-    for c in &all {
-        let f = base_person(c).and_then(|p| person_fold(&p)).unwrap_or_else(|| {
-            own += 1;
-            (own - 1) % k
-        });
-        clip_fold.push(f);
-    }
+    let people: Vec<String> =
+        london.iter().map(|(id, _)| person(id).to_string()).collect::<BTreeSet<_>>().into_iter().collect();
+    let person_fold = |p: &str| fold_of_person(&people, p, k);
+    let clip_people: Vec<Option<String>> = all.iter().map(base_person).collect();
+    let clip_fold = deal(&clip_people, &people, k);
     let shipped = FaceModel::builtin();
     let stages = match &args.stages {
         Some(j) => serde_json::from_str(j).context("--stages")?,
@@ -88,7 +102,7 @@ pub(super) fn run(args: &Args, k: usize, all: Vec<Clip>) -> anyhow::Result<()> {
         drop(samples);
         let per_clip: Vec<Vec<Sample>> =
             train_clips.iter().map(|c| clip_samples(c, args.refine_frames)).collect::<Result<_, _>>()?;
-        let keep = |id: &str| person_fold(&id[..3.min(id.len())]) != Some(fold);
+        let keep = |id: &str| person_fold(person(id)) != Some(fold);
         let train: Vec<&Sample> = per_clip
             .iter()
             .flatten()
@@ -136,4 +150,36 @@ pub(super) fn run(args: &Args, k: usize, all: Vec<Clip>) -> anyhow::Result<()> {
     }
     println!("held-out predictions -> {}", file.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_synthetic_clip_goes_with_its_person_and_the_rest_take_turns() {
+        let people: Vec<String> = ["001", "005", "011", "021"].iter().map(|s| s.to_string()).collect();
+        let clips =
+            [None, Some("011".to_string()), None, None, Some("999".to_string()), Some("005".to_string())];
+        let f = deal(&clips, &people, 3);
+        // 011 is the third person: fold 2; 005 the second: fold 1; the
+        // others (and a person not in the set) deal 0, 1, 2, 0.
+        assert_eq!(f, [0, 2, 1, 2, 0, 1]);
+        assert_eq!(person("011_smiling"), "011");
+        assert_eq!(person("é"), "é");
+    }
+
+    #[test]
+    fn every_person_is_held_out_exactly_once() {
+        let people: Vec<String> = (0..99).map(|i| format!("{i:03}")).collect();
+        for k in [2, 5, 7] {
+            let mut held = vec![0; people.len()];
+            for fold in 0..k {
+                for (i, p) in people.iter().enumerate() {
+                    held[i] += usize::from(fold_of_person(&people, p, k) == Some(fold));
+                }
+            }
+            assert!(held.iter().all(|&n| n == 1), "k = {k}");
+        }
+    }
 }
