@@ -32,6 +32,8 @@ enum Command {
     Send(cmd::send::Args),
     /// View every stream of a room.
     View(cmd::view::Args),
+    /// Join a room with your camera and microphone; prints the page with everyone else.
+    Call(cmd::call::Args),
     /// Render the animated face model to frames.
     Render(cmd::render::Args),
     /// Decode a .salam stream back to FCP positions (tracks layout).
@@ -146,6 +148,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Serve(a) => cmd::serve::run(a),
         Command::Send(a) => cmd::send::run(a),
         Command::View(a) => cmd::view::run(a),
+        Command::Call(a) => cmd::call::run(a),
         Command::Token(a) => cmd::token::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),

@@ -8,9 +8,11 @@ use client::publish::{PublishError, PublishStats, Publisher};
 use fap::packet::Packet;
 use server::token::Role;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
+
+use super::live::pace;
 
 /// Arguments of `salam send`.
 #[derive(clap::Args)]
@@ -145,13 +147,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn pace(start: Instant, due_s: f64) {
-    let due = start + Duration::from_secs_f64(due_s.max(0.0));
-    let now = Instant::now();
-    if due > now {
-        std::thread::sleep(due - now);
-    }
-}
 
 fn replay(
     packets: Vec<Packet>,
@@ -282,98 +277,34 @@ fn live(
     keyframe: &AtomicBool,
     ready: std::sync::mpsc::SyncSender<()>,
 ) -> anyhow::Result<()> {
-    let (seq, init, realtime, max_rate) = (&args.input, args.init.as_deref(), args.realtime, args.max_rate);
+    let seq = &args.input;
     let mut src = sender::input::FrameSource::open(seq)?;
     let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
-    let init = sender::initial_points(seq, init, args.face, &first)?;
-    let _ = ready.send(());
-    let fps = sender::input::fps_or_default(args.fps.or(src.fps()), src.name());
-    let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
-    // The photo for texture mode, as `salam encode --keyframe` makes it:
-    // its pieces follow the frame packets one by one, so the cartoon starts at once.
-    let mut pieces = live_keyframe(src.first_colour(), &first, &init);
-    // A live call must survive the face leaving the frame: re-initialise.
-    let mut tracker = sender::reinit::Reinit::new(
-        sender::Method::default(),
-        sender::Params::default(),
-        &first,
-        &init,
-        args.face,
-    );
-    let start = Instant::now();
-    let epoch = now_us();
-    let params = fap::codec::Params {
-        frames_per_packet: frames_per_packet(args.max_delay, fps),
-        ..fap::codec::Params::default()
-    };
+    let init = sender::initial_points(seq, args.init.as_deref(), args.face, &first)?;
     // The voice, coded as the frames go: sample 0 is frame 0's.
-    let wav = args.audio.wav(seq.is_dir().then_some(seq.as_path()));
-    let mut voice_in = match &wav {
-        Some(w) => Some((voice::read_wav(w)?, 0usize, voice::VoiceEncoder::new(args.audio.bitrate())?)),
-        None => None,
+    let mic = match args.audio.wav(seq.is_dir().then_some(seq.as_path())) {
+        Some(w) => super::live::Mic::Wav(voice::read_wav(&w)?),
+        None => super::live::Mic::None,
     };
-    let enc = fap::codec::Encoder::new(params, &init, fps as f32, w, h)
-        .with_epoch(epoch)
-        .with_audio(wav.as_ref().map(|_| voice::format()));
-    if tx.blocking_send(enc.header()).is_err() {
-        return Ok(());
-    }
-    let lag = args.latency_frames.unwrap_or_else(|| fap::clip::default_latency_frames(fps));
-    let mut enc = fap::clip::Live::new(enc, Some(lag));
-    // Capture time: when realtime, when the frame was due (a camera's clock);
-    // otherwise frames are numbered one after another.
-    let mut frame = |fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP], captured: u64| -> bool {
-        if keyframe.swap(false, Ordering::Relaxed) {
-            enc.encoder().request_intra();
-        }
-        enc.push(fcps, Some(conf), captured).into_iter().all(|p| {
-            let is_frame = matches!(p, Packet::Frame(_));
-            tx.blocking_send(p).is_ok()
-                && (!is_frame || pieces.pop_front().is_none_or(|k| tx.blocking_send(k).is_ok()))
-        })
+    let _ = ready.send(());
+    let opts = super::live::Opts {
+        realtime: args.realtime,
+        max_rate: args.max_rate,
+        fps: sender::input::fps_or_default(args.fps.or(src.fps()), src.name()),
+        face: args.face,
+        latency_frames: args.latency_frames,
+        max_delay: args.max_delay,
+        bitrate: args.audio.bitrate(),
     };
-    if !frame(&init, &[1.0; fap::NUM_FCP], epoch) {
-        return Ok(());
-    }
-    for (i, f) in src.enumerate() {
-        let k = i + 1;
-        pace(start, if realtime { k as f64 / fps } else { 0.0 });
-        let captured = if realtime { now_us() } else { 0 };
-        // The samples captured by frame k's time (k/fps s after frame 0).
-        if let Some((pcm, at, venc)) = voice_in.as_mut() {
-            let upto = ((k as f64 / fps * f64::from(voice::SAMPLE_RATE)) as usize).min(pcm.len());
-            for a in venc.push(&pcm[(*at).min(upto)..upto])? {
-                if tx.blocking_send(Packet::Audio(a)).is_err() {
-                    return Ok(());
-                }
-            }
-            *at = upto.max(*at);
-        }
-        let f = f?;
-        let (p, c, _) = tracker.track(&f);
-        if !frame(&p, &c, captured) {
-            return Ok(());
-        }
-        if !realtime {
-            pace(start, k as f64 / max_rate.max(fps));
-        }
-    }
-    if let Some((_, _, venc)) = voice_in.as_mut() {
-        for a in venc.finish()? {
-            let _ = tx.blocking_send(Packet::Audio(a));
-        }
-    }
-    for p in pieces.drain(..).chain(enc.finish()) {
-        let _ = tx.blocking_send(p);
-    }
-    Ok(())
+    let mut sink = super::live::Sink { tx, record: None };
+    super::live::run(src, first, init, &opts, mic, &mut sink, keyframe, &AtomicBool::new(false))
 }
 
 /// The keyframe pieces of a live stream: the face of frame 1 at its initial
 /// points, in colour when the input has it (`colour`), else its luma. A frame
 /// whose face does not fit is a warning, not the end of the call: the
 /// cartoon still plays.
-fn live_keyframe(
+pub(crate) fn live_keyframe(
     colour: Option<image::RgbImage>,
     first: &sender::input::Frame,
     init: &fap::FcpSet,
@@ -395,7 +326,7 @@ fn live_keyframe(
 }
 
 /// Runs `publisher` with a spinner showing what has been sent.
-async fn publish(
+pub(crate) async fn publish(
     publisher: &Publisher,
     rx: mpsc::Receiver<Packet>,
     server: &str,

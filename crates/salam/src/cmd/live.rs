@@ -1,0 +1,193 @@
+//! The live sending loop `salam send` (a sequence) and `salam call` (a
+//! camera and a microphone) share: track each frame, re-initialise when the
+//! face is lost, code the FAPs and the voice on one clock, and hand the
+//! packets to the publisher (and to a recording, when asked).
+
+use anyhow::Context;
+use fap::packet::Packet;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// How the loop paces and codes; what `send` and `call` flags become.
+pub struct Opts {
+    /// Pace at the frame rate (a file played as a camera would give it).
+    pub realtime: bool,
+    /// Frames per second at most when not realtime.
+    pub max_rate: f64,
+    /// The stream's frame rate.
+    pub fps: f64,
+    /// Which face the automatic restart takes (1 = leftmost).
+    pub face: Option<usize>,
+    /// Look-ahead frames of the encoder (None: 100 ms worth).
+    pub latency_frames: Option<usize>,
+    /// Batching delay, ms (frames per packet).
+    pub max_delay: f64,
+    /// Opus rate, bit/s.
+    pub bitrate: i32,
+}
+
+/// Where the voice comes from.
+pub enum Mic {
+    /// No voice in the stream.
+    None,
+    /// A WAV whose sample 0 is frame 0's: taken as the frames go.
+    Wav(Vec<i16>),
+    /// A live microphone: chunks of 16 kHz mono samples as they are captured,
+    /// sample 0 of the first chunk captured at `epoch`-relative wall time.
+    Live(std::sync::mpsc::Receiver<Vec<i16>>),
+}
+
+impl Mic {
+    fn is_some(&self) -> bool {
+        !matches!(self, Mic::None)
+    }
+}
+
+/// Where the packets go: the publisher's queue, and a copy for `--record`.
+pub struct Sink<'a> {
+    /// The publisher's queue; closed when the connection gave up.
+    pub tx: &'a mpsc::Sender<Packet>,
+    /// Every packet sent, as a `.salam` file's bytes (header included).
+    pub record: Option<Vec<u8>>,
+}
+
+impl Sink<'_> {
+    /// Sends one packet; false once nobody is listening.
+    pub fn send(&mut self, p: Packet) -> bool {
+        if let Some(r) = self.record.as_mut() {
+            fap::container::append(r, &p);
+        }
+        self.tx.blocking_send(p).is_ok()
+    }
+}
+
+/// Sleeps until `due_s` after `start`.
+pub fn pace(start: Instant, due_s: f64) {
+    let due = start + Duration::from_secs_f64(due_s.max(0.0));
+    let now = Instant::now();
+    if due > now {
+        std::thread::sleep(due - now);
+    }
+}
+
+/// Tracks and codes `src` (whose frame 1 was `first`, with points `init`)
+/// until it ends or `stop` is set, then ends the stream. `keyframe` is the
+/// relay's I-frame request.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    mut src: sender::input::FrameSource,
+    first: sender::input::Frame,
+    init: fap::FcpSet,
+    opts: &Opts,
+    mut mic: Mic,
+    sink: &mut Sink<'_>,
+    keyframe: &AtomicBool,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
+    let fps = opts.fps;
+    let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
+    // The photo for texture mode, as `salam encode --keyframe` makes it:
+    // its pieces follow the frame packets one by one, so the cartoon starts at once.
+    let mut pieces = super::send::live_keyframe(src.first_colour(), &first, &init);
+    // A live call must survive the face leaving the frame: re-initialise.
+    let mut tracker = sender::reinit::Reinit::new(
+        sender::Method::default(),
+        sender::Params::default(),
+        &first,
+        &init,
+        opts.face,
+    );
+    let start = Instant::now();
+    let epoch = super::send::now_us();
+    let params = fap::codec::Params {
+        frames_per_packet: super::send::frames_per_packet(opts.max_delay, fps),
+        ..fap::codec::Params::default()
+    };
+    let mut venc = if mic.is_some() { Some(voice::VoiceEncoder::new(opts.bitrate)?) } else { None };
+    let mut wav_at = 0usize;
+    let mut mic_started = false;
+    let enc = fap::codec::Encoder::new(params, &init, fps as f32, w, h)
+        .with_epoch(epoch)
+        .with_audio(venc.as_ref().map(|_| voice::format()));
+    if !sink.send(enc.header()) {
+        return Ok(());
+    }
+    let lag = opts.latency_frames.unwrap_or_else(|| fap::clip::default_latency_frames(fps));
+    let mut enc = fap::clip::Live::new(enc, Some(lag));
+    // Capture time: when realtime, when the frame was due (a camera's clock);
+    // otherwise frames are numbered one after another.
+    let mut frame = |sink: &mut Sink<'_>, fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP], captured: u64| {
+        if keyframe.swap(false, Ordering::Relaxed) {
+            enc.encoder().request_intra();
+        }
+        enc.push(fcps, Some(conf), captured).into_iter().all(|p| {
+            let is_frame = matches!(p, Packet::Frame(_));
+            sink.send(p) && (!is_frame || pieces.pop_front().is_none_or(|k| sink.send(k)))
+        })
+    };
+    if !frame(sink, &init, &[1.0; fap::NUM_FCP], epoch) {
+        return Ok(());
+    }
+    for (i, f) in src.by_ref().enumerate() {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let k = i + 1;
+        pace(start, if opts.realtime { k as f64 / fps } else { 0.0 });
+        let captured = if opts.realtime { super::send::now_us() } else { 0 };
+        if let Some(venc) = venc.as_mut() {
+            let pcm = match &mut mic {
+                // The samples captured by frame k's time (k/fps s after frame 0).
+                Mic::Wav(pcm) => {
+                    let upto = ((k as f64 / fps * f64::from(voice::SAMPLE_RATE)) as usize).min(pcm.len());
+                    let part = pcm[wav_at.min(upto)..upto].to_vec();
+                    wav_at = upto.max(wav_at);
+                    part
+                }
+                Mic::Live(rx) => {
+                    let part: Vec<i16> = rx.try_iter().flatten().collect();
+                    if !mic_started && !part.is_empty() {
+                        // The first samples were captured about their own length
+                        // ago: their audio frame is the one that time falls in.
+                        mic_started = true;
+                        let age_us = part.len() as f64 * 1e6 / f64::from(voice::SAMPLE_RATE);
+                        let at_us = (super::send::now_us().saturating_sub(epoch)) as f64 - age_us;
+                        venc.start_at((at_us.max(0.0) / f64::from(voice::FRAME_US)).round() as u32);
+                    }
+                    part
+                }
+                Mic::None => Vec::new(),
+            };
+            for a in venc.push(&pcm)? {
+                if !sink.send(Packet::Audio(a)) {
+                    return Ok(());
+                }
+            }
+        }
+        let f = f?;
+        let (p, c, _) = tracker.track(&f);
+        if !frame(sink, &p, &c, captured) {
+            return Ok(());
+        }
+        if !opts.realtime {
+            pace(start, k as f64 / opts.max_rate.max(fps));
+        }
+    }
+    if let Some(venc) = venc.as_mut() {
+        for a in venc.finish()? {
+            let _ = sink.send(Packet::Audio(a));
+        }
+    }
+    for p in pieces.drain(..).chain(enc.finish()) {
+        let _ = sink.send(p);
+    }
+    Ok(())
+}
+
+/// Writes a recording made by [`Sink`] as a `.salam` file.
+pub fn write_record(path: &std::path::Path, bytes: Vec<u8>) -> anyhow::Result<()> {
+    let mut out = fap::container::write(&[]);
+    out.extend_from_slice(&bytes);
+    std::fs::write(path, out).with_context(|| format!("{}: cannot write", path.display()))
+}
