@@ -1,12 +1,12 @@
 // One tile per stream: the model built from the stream header, a short
 // queue of decoded frames, and drawing at the display's rate by
-// interpolating the FCPs between the two frames around the playout time.
+// interpolating the FCPs between the two frames around the playout time,
+// which is the time of the voice being heard when there is one (playout.js).
 
 import { FaceModel } from './model.js';
 import { GlRenderer, CanvasRenderer } from './render.js';
 
 const QUEUE = 64;
-const JITTER_MS = 30;
 
 export class Tile {
   constructor(stream) {
@@ -24,7 +24,7 @@ export class Tile {
     this.el.append(this.canvas, this.label, this.state, this.stats);
     this.stream = stream;
     this.queue = [];
-    this.offset = null;
+    this.playout = stream.playout;
     this.renderMs = [];
     this.renders = 0;
     this.lastKey = null;
@@ -34,10 +34,8 @@ export class Tile {
   setStream(header, codecHeader) {
     this.label.textContent = this.stream.name;
     this.queue = [];
-    this.offset = null;
     this.lastKey = null;
     this.fps = header.fps > 0 ? header.fps : 25;
-    this.packetFrames = Math.max(1, codecHeader.framesPerPacket || 1);
     const w = header.width || 640;
     const h = header.height || 480;
     this.canvas.width = w;
@@ -83,12 +81,17 @@ export class Tile {
     this.state.textContent = text;
   }
 
-  /** A decoded frame and its stream time (ms). */
-  push(frame, streamMs) {
-    const now = performance.now();
-    const cand = now - streamMs;
-    // Playout clock: the earliest arrival seen (less jitter), reset on a jump.
-    if (this.offset === null || cand < this.offset || cand - this.offset > 1000) this.offset = cand;
+  /**
+   * A decoded frame and its stream time (ms); `fresh` when it came in its own
+   * packet (not a held frame a later packet declared unchanged, which may be
+   * a second old by design and says nothing about the link).
+   */
+  push(frame, streamMs, fresh) {
+    if (fresh) {
+      // Drawn between this frame and the next: the next must be in by then.
+      this.playout.observe(streamMs, 1000 / this.fps);
+      this.playout.faceArrived(streamMs, 1000 / this.fps);
+    }
     this.queue.push({ t: streamMs, fcps: frame.fcps });
     if (this.queue.length > QUEUE) this.queue.shift();
     if (this.stateText) this.setState('');
@@ -96,8 +99,7 @@ export class Tile {
 
   draw(now, cartoon) {
     if (!this.model || !this.queue.length) return;
-    const delay = (this.packetFrames * 1000) / this.fps + JITTER_MS;
-    const t = now - this.offset - delay;
+    const { t, audio } = this.playout.faceTime(now);
     const q = this.queue;
     let a = q[0], b = q[0];
     for (let i = 0; i < q.length; i++) {
@@ -107,6 +109,8 @@ export class Tile {
     }
     const span = b.t - a.t;
     const k = span > 0 ? Math.min(Math.max((t - a.t) / span, 0), 1) : 1;
+    // The time the face drawn shows (the last frame's when the next is not in yet).
+    this.playout.drawn(span > 0 ? a.t + k * span : Math.min(t, a.t), audio, q[q.length - 1].t >= t);
     const textured = !cartoon && this.renderer.canTexture;
     const key = `${a.t}:${b.t}:${k.toFixed(3)}:${textured}`;
     if (key === this.lastKey) return;

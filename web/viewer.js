@@ -1,16 +1,22 @@
 // The viewer page (/room/{room}): one websocket to the relay as a viewer,
-// one decoder and one tile per stream, drawing at the display's rate.
+// one decoder and one tile per stream, drawing at the display's rate, and
+// the voice of each played in step with its face (playout.js) once a click
+// unmutes the page. `#me=NAME` (what `salam call` prints) hides the
+// caller's own stream: no mirror, no echo.
 // The token comes from the fragment (#token=…) and travels only as a
 // websocket subprotocol: never in a URL, never logged.
 
 import { parseRelayMessage, parseKeyframeImage, KeyframeAssembler } from './envelope.js';
 import { Decoder, CodecError } from './codec.js';
 import { Tile } from './tile.js';
+import { VoiceTrack } from './voice.js';
+import { AudioOut, StreamPlayout } from './playout.js';
 
 const room = decodeURIComponent(location.pathname.split('/').pop() || '');
 const frag = new URLSearchParams(location.hash.slice(1));
 const token = frag.get('token') || '';
-const myName = frag.get('name') || '';
+const me = frag.get('me') || '';
+const myName = frag.get('name') || me;
 if (token) history.replaceState(null, '', location.pathname); // out of the address bar and history
 
 const $ = (id) => document.getElementById(id);
@@ -25,6 +31,13 @@ const KEYFRAME_REQUEST_MS = 250;
 const WIRE_OVERHEAD_BYTES = 60;
 
 const streams = new Map();
+const audioOut = new AudioOut();
+
+// Browsers play sound only after a gesture: the first click (or key) unmutes.
+function unmute() {
+  audioOut.resume();
+}
+for (const ev of ['pointerdown', 'keydown']) document.addEventListener(ev, unmute);
 let ws = null;
 let attempts = 0;
 let everOpen = false;
@@ -47,7 +60,8 @@ function stream(id, name) {
     s = {
       id, name: name || `stream ${id}`, decoder: null, header: null, frames: 0, resyncs: 0,
       fcps: new Map(), bytes: [], faceLost: false, ended: false, waitingIntra: true, lastKeyReq: 0,
-      latency: [], decodeMs: 0, decoded: 0, tile: null,
+      latency: [], decodeMs: 0, decoded: 0, tile: null, voice: null, audioPackets: 0,
+      playout: new StreamPlayout(audioOut),
     };
     streams.set(id, s);
   }
@@ -87,6 +101,18 @@ function onHeader(s, h) {
     return;
   }
   s.header = h;
+  s.playout.reset();
+  s.voice?.close();
+  s.voice = null;
+  if (h.audio && typeof AudioDecoder !== 'undefined') {
+    try {
+      s.voice = new VoiceTrack(h.audio);
+      const frameMs = h.audio.frameUs / 1000;
+      s.voice.onFrame = (index, samples, sampleRate) => s.playout.play(h.epochUs / 1000 + index * frameMs, samples, sampleRate);
+    } catch {
+      s.voice = null; // no Opus here: the face alone
+    }
+  }
   s.keyframe = new KeyframeAssembler();
   s.ended = false;
   s.error = '';
@@ -138,7 +164,7 @@ function record(s, out, p) {
     s.fcps.set(f.index, f.fcps);
     if (s.fcps.size > KEEP_FRAMES) s.fcps.delete(s.fcps.keys().next().value);
     s.frames++;
-    s.tile.push(f, frameTimeMs(s, p, f.index, k - first));
+    s.tile.push(f, frameTimeMs(s, p, f.index, k - first), !!p && k >= first);
   });
   s.faceLost = out[out.length - 1].faceLost;
 }
@@ -164,6 +190,7 @@ function onBinary(buf) {
     return; // not a packet we understand: skip it, keep the call going
   }
   const s = stream(msg.id);
+  if (me && s.name === me) return; // the caller's own stream
   // [time, envelope bytes, of which FAP payload, of which keyframe (photo) data]
   const sum = (type, len) => msg.packets.reduce((n, p) => n + (p.type === type ? len(p) : 0), 0);
   s.bytes.push([performance.now(), buf.byteLength - 4,
@@ -172,7 +199,11 @@ function onBinary(buf) {
 }
 
 function onPacket(s, p) {
-  if (p.type === 'audio') return; // the voice: not played by this page yet
+  if (p.type === 'audio') {
+    s.audioPackets++;
+    s.voice?.add(p);
+    return;
+  }
   if (p.type === 'header') onHeader(s, p);
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);
@@ -269,6 +300,7 @@ function rate(list, now, windowMs) {
 
 function frame() {
   const now = performance.now();
+  $('unmute').hidden = !audioOut.ctx || audioOut.running() || ![...streams.values()].some((s) => s.voice);
   const showStats = $('stats-on').checked;
   const cartoon = $('cartoon').checked;
   for (const s of streams.values()) {
@@ -301,13 +333,33 @@ function statsText(s) {
     `wire ${s.wireKbps.toFixed(2)} kbit/s  ${s.packetsPerSec.toFixed(1)} pkt/s`,
     `latency ${Number.isFinite(s.latencyMs) ? s.latencyMs.toFixed(1) : '–'} ms  resyncs ${s.resyncs}`,
     `frames ${s.frames}  face ${s.faceLost ? 'LOST' : 'ok'}`,
+    ...voiceStats(s),
     `decode ${(s.decoded ? s.decodeMs / s.decoded : 0).toFixed(3)} ms/frame  render ${t.renderMs.toFixed(2)} ms`,
   ].join('\n');
 }
 
+// The voice's lines: its level, the jitter buffer (voice scheduled ahead,
+// and how far behind capture it is heard) and the A/V offset.
+function voiceStats(s) {
+  if (!s.voice) return [];
+  if (!audioOut.running()) return ['voice muted: click the page to hear it'];
+  const p = s.playout;
+  const level = Number.isFinite(p.levelDb) ? `${p.levelDb.toFixed(0)} dBFS` : 'silent';
+  const av = Number.isFinite(p.avNow) ? `${p.avNow >= 0 ? '+' : ''}${p.avNow.toFixed(0)} ms` : '–';
+  return [
+    `voice ${level}  buffer ${p.bufferMs.toFixed(0)} ms  A/V ${av}`,
+    `playout ${playoutLatency(s).toFixed(0)} ms behind capture  rebuffers ${p.rebuffers}`,
+  ];
+}
+
+// Capture → heard (ms): stream times are the sender's wall clock, the delay maps them onto performance.now().
+function playoutLatency(s) {
+  return (s.playout.delay ?? NaN) + performance.timeOrigin;
+}
+
 /** Test and debug hooks (the issue's contract): no secrets in them. */
 window.salam = {
-  streams: () => [...streams.values()].map((s) => ({
+  streams: () => [...streams.values()].filter((s) => !(me && s.name === me)).map((s) => ({
     id: s.id, name: s.name, frames: s.frames, resyncs: s.resyncs, kbps: s.kbps ?? 0,
     payloadKbps: s.payloadKbps ?? 0, keyframeKbps: s.keyframeKbps ?? 0, wireKbps: s.wireKbps ?? 0,
     keyframeBytes: s.keyframeBytes ?? 0, keyframeTotal: s.keyframeTotal ?? 0,
@@ -322,6 +374,24 @@ window.salam = {
     id: s.id, decodeMsPerFrame: s.decoded ? s.decodeMs / s.decoded : 0, ...s.tile.perf(),
   })),
   connected: () => !!ws && ws.readyState === 1,
+  /** Stream `id`'s decoded voice so far as 16-bit samples at the decoder's rate (sample 0 at the epoch). */
+  voice: async (id) => {
+    const v = streams.get(id)?.voice;
+    if (!v) return null;
+    await v.flush();
+    return { rate: v.rate, errors: v.errors, samples: Array.from(v.samples(), (x) => Math.round(x * 32768)) };
+  },
+  /** Stream `id`'s playout: max |A/V offset| per second of voice heard, the jitter buffer, the delay. */
+  playout: (id) => {
+    const s = streams.get(id);
+    if (!s) return null;
+    const p = s.playout;
+    return {
+      running: audioOut.running(), audioPackets: s.audioPackets, avPerSecond: [...p.av.entries()].sort((a, b) => a[0] - b[0]),
+      avMs: p.avNow, bufferMs: p.bufferMs, levelDb: p.levelDb, latencyMs: playoutLatency(s),
+      rebuffers: p.rebuffers, shrinks: p.shrinks, lateAudio: p.lateAudio,
+    };
+  },
   /** Decode + render benchmark of stream `id` over its queued frames (see Tile.bench). */
   bench: (id, n = 300, textured = true) => streams.get(id)?.tile?.bench(n, textured) ?? null,
 };

@@ -6,6 +6,9 @@
 // late joiner's start) are silence. This mirrors `voice::Track` in Rust,
 // except that a single lost frame is silence here where Rust conceals it.
 
+/** Decoded frames kept (2,000 × 60 ms = 2 minutes). */
+const KEEP_FRAMES = 2000;
+
 /** True when this browser can decode the stream's voice. */
 export async function voiceSupported(audio) {
   if (typeof AudioDecoder === 'undefined' || !audio) return false;
@@ -25,6 +28,7 @@ export class VoiceTrack {
     this.late = 0;
     this.errors = 0;
     this.last = -1;
+    this.onFrame = null; // (index, samples, rate): each frame as it is decoded, for playback
     this.decoder = new AudioDecoder({
       output: (d) => this.onData(d),
       error: () => { this.errors++; },
@@ -57,7 +61,15 @@ export class VoiceTrack {
     d.close();
     if (index === undefined) return;
     this.frames.set(index, buf.subarray(0, n));
+    // Kept for samples() and level(): the last KEEP_FRAMES, not the whole call.
+    if (this.frames.size > KEEP_FRAMES) this.frames.delete(this.frames.keys().next().value);
     this.last = Math.max(this.last, index);
+    if (this.onFrame) this.onFrame(index, buf.subarray(0, n), this.rate);
+  }
+
+  /** Stops decoding (a new header, or the page going away). */
+  close() {
+    if (this.decoder.state !== 'closed') this.decoder.close();
   }
 
   /** Waits until every packet added so far is decoded. */
@@ -65,7 +77,7 @@ export class VoiceTrack {
     await this.decoder.flush();
   }
 
-  /** The whole track: sample 0 at the stream's epoch, silence where nothing came. */
+  /** The whole track: sample 0 at the stream's epoch, silence where nothing came (or what is no longer kept). */
   samples() {
     const n = this.frameSamples();
     const out = new Float32Array((this.last + 1) * n);

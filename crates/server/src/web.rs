@@ -47,6 +47,8 @@ static ASSETS: &[Asset] = assets![
     "model.js",
     "render.js",
     "tile.js",
+    "voice.js",
+    "playout.js",
 ];
 
 fn content_type(name: &str) -> &'static str {

@@ -107,6 +107,7 @@ pub fn run(
     let mut venc = if mic.is_some() { Some(voice::VoiceEncoder::new(opts.bitrate)?) } else { None };
     let mut wav_at = 0usize;
     let mut mic_started = false;
+    let mut skipped = 0u64;
     let enc = fap::codec::Encoder::new(params, &init, fps as f32, w, h)
         .with_epoch(epoch)
         .with_audio(venc.as_ref().map(|_| voice::format()));
@@ -136,11 +137,13 @@ pub fn run(
         let k = i + 1;
         pace(start, if opts.realtime { k as f64 / fps } else { 0.0 });
         let captured = if opts.realtime { super::send::now_us() } else { 0 };
+        // Realtime: the voice is what a microphone would have given by now,
+        // however long the tracker took; otherwise by frame k's time.
+        let heard_s = if opts.realtime { start.elapsed().as_secs_f64() } else { k as f64 / fps };
         if let Some(venc) = venc.as_mut() {
             let pcm = match &mut mic {
-                // The samples captured by frame k's time (k/fps s after frame 0).
                 Mic::Wav(pcm) => {
-                    let upto = ((k as f64 / fps * f64::from(voice::SAMPLE_RATE)) as usize).min(pcm.len());
+                    let upto = ((heard_s * f64::from(voice::SAMPLE_RATE)) as usize).min(pcm.len());
                     let part = pcm[wav_at.min(upto)..upto].to_vec();
                     wav_at = upto.max(wav_at);
                     part
@@ -166,6 +169,13 @@ pub fn run(
             }
         }
         let f = f?;
+        // A tracker slower than the frames drops frames, as a camera call
+        // must: a frame more than one frame late is skipped (the encoder
+        // numbers frames by capture time, so the gap is in the stream).
+        if opts.realtime && start.elapsed().as_secs_f64() > (k as f64 + 1.0) / fps {
+            skipped += 1;
+            continue;
+        }
         let (p, c, _) = tracker.track(&f);
         if !frame(sink, &p, &c, captured) {
             return Ok(());
@@ -181,6 +191,9 @@ pub fn run(
     }
     for p in pieces.drain(..).chain(enc.finish()) {
         let _ = sink.send(p);
+    }
+    if skipped > 0 {
+        tracing::warn!("{skipped} frames not tracked: the tracker was slower than the frames");
     }
     Ok(())
 }
