@@ -7,6 +7,7 @@ import { FaceModel } from './model.js';
 import { GlRenderer, CanvasRenderer } from './render.js';
 
 const QUEUE = 64;
+const MAX_DRAWS_PER_S = 30;
 
 export class Tile {
   constructor(stream) {
@@ -27,6 +28,7 @@ export class Tile {
     this.playout = stream.playout;
     this.renderMs = [];
     this.renders = 0;
+    this.lastDraw = -Infinity;
     this.lastKey = null;
   }
 
@@ -99,6 +101,9 @@ export class Tile {
 
   draw(now, cartoon) {
     if (!this.model || !this.queue.length) return;
+    // At most MAX_DRAWS_PER_S: the stream has 25-30 frames a second, and a
+    // software-rendered page (no GPU) must leave the CPU to the voice's decoder.
+    if (now - this.lastDraw < 1000 / MAX_DRAWS_PER_S) return;
     const { t, audio } = this.playout.faceTime(now);
     const q = this.queue;
     let a = q[0], b = q[0];
@@ -115,6 +120,7 @@ export class Tile {
     const key = `${a.t}:${b.t}:${k.toFixed(3)}:${textured}`;
     if (key === this.lastKey) return;
     this.lastKey = key;
+    this.lastDraw = now;
     const t0 = performance.now();
     const fcps = a.fcps.map((p, i) => [p[0] + (b.fcps[i][0] - p[0]) * k, p[1] + (b.fcps[i][1] - p[1]) * k]);
     this.renderer.draw(this.model.pose(fcps), textured);

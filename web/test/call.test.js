@@ -147,6 +147,12 @@ test('two salam calls see and hear each other through a relay, lips on the voice
       assert.ok(pl.running, 'the page was unmuted');
       assert.ok(pl.avPerSecond.length >= 3, `${p.name}: voice heard in only ${pl.avPerSecond.length} s: ${JSON.stringify(pl)}`);
       for (const [sec, ms] of pl.avPerSecond) assert.ok(ms <= 40, `${p.name}: A/V offset ${ms.toFixed(1)} ms in second ${sec}: ${JSON.stringify(pl.avPerSecond)}`);
+      // Lip sync end to end: mouth against voice in what was sent (tracked
+      // live, coded, the voice as sent, and decoded as this page did) at the
+      // source's lag, within a frame.
+      const ls = JSON.parse(salam('bench', 'lipsync', join(real, o.clip), '--stream', o.rec, '--json')).clips[0];
+      console.log(`${o.name} lip sync: source lag ${ls.source_lag_frames} frames, sent ${ls.decoded_lag_frames}`);
+      assert.ok(Math.abs(ls.decoded_lag_frames - ls.source_lag_frames) <= 1, JSON.stringify(ls));
       const overlay = await p.page.evaluate(() => document.querySelector('pre.stats')?.textContent ?? '');
       assert.match(overlay, /voice (-?\d+ dBFS|silent) {2}buffer \d+ ms {2}A\/V /, overlay);
       assert.deepEqual(p.errors, []);

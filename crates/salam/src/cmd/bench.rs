@@ -18,6 +18,8 @@ enum What {
     Fidelity(super::bench_fidelity::Args),
     /// Payload, envelope, file and wire kbit/s per clip: file and live encoders, look-ahead and --max-delay tables.
     Wire(super::bench_wire::Args),
+    /// Lip sync: lag of mouth opening against voice energy, on the source and after coding, per clip with speech.
+    Lipsync(super::bench_lipsync::Args),
 }
 
 /// Runs `salam bench`.
@@ -26,5 +28,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Relay(a) => super::bench_relay::run(a),
         What::Fidelity(a) => super::bench_fidelity::run(a),
         What::Wire(a) => super::bench_wire::run(a),
+        What::Lipsync(a) => super::bench_lipsync::run(a),
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_fidelity;
+pub mod bench_lipsync;
 pub mod bench_relay;
 pub mod bench_wire;
 pub mod call;
