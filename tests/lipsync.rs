@@ -29,7 +29,10 @@ fn coding_keeps_the_lips_on_the_voice_within_a_frame() {
     assert!(!clips.is_empty(), "no clip with speech in {}", data.display());
     for c in clips {
         let (s, d) = (c["source_lag_frames"].as_i64().unwrap(), c["decoded_lag_frames"].as_i64().unwrap());
-        eprintln!("{}: source lag {s}, decoded {d} frames (r {} / {})", c["clip"], c["source_r"], c["decoded_r"]);
+        eprintln!(
+            "{}: source lag {s}, decoded {d} frames (r {} / {})",
+            c["clip"], c["source_r"], c["decoded_r"]
+        );
         assert!((s - d).abs() <= 1, "{c}");
         assert!(c["decoded_r"].as_f64().unwrap() > 0.1, "no correlation to speak of: {c}");
     }

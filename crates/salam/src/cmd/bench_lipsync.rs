@@ -87,8 +87,10 @@ fn envelope(pcm: &[i16], rate: u32, fps: f64, frames: usize) -> Vec<f64> {
 /// Pearson correlation of `x[t + lag]` with `y[t]` over the overlap.
 fn corr_at(x: &[f64], y: &[f64], lag: i32) -> f64 {
     let n = x.len().min(y.len()) as i32;
-    let pairs: Vec<(f64, f64)> =
-        (0..n).filter(|&t| t + lag >= 0 && t + lag < n).map(|t| (x[(t + lag) as usize], y[t as usize])).collect();
+    let pairs: Vec<(f64, f64)> = (0..n)
+        .filter(|&t| t + lag >= 0 && t + lag < n)
+        .map(|t| (x[(t + lag) as usize], y[t as usize]))
+        .collect();
     let m = pairs.len() as f64;
     if m < 2.0 {
         return 0.0;
@@ -105,9 +107,9 @@ fn corr_at(x: &[f64], y: &[f64], lag: i32) -> f64 {
 
 /// The lag in -max..=max with the largest correlation, and that correlation.
 pub fn peak_lag(mouth: &[f64], energy: &[f64], max: i32) -> (i32, f64) {
-    (-max..=max).map(|l| (l, corr_at(mouth, energy, l))).fold((0, f64::NEG_INFINITY), |best, c| {
-        if c.1 > best.1 { c } else { best }
-    })
+    (-max..=max)
+        .map(|l| (l, corr_at(mouth, energy, l)))
+        .fold((0, f64::NEG_INFINITY), |best, c| if c.1 > best.1 { c } else { best })
 }
 
 fn opening(frames: &[fap::FcpSet]) -> Vec<f64> {
@@ -151,7 +153,8 @@ pub fn measure(clip: &Path, max_lag_ms: f64, stream: Option<&Path>) -> anyhow::R
         None => code_like_a_call(&input, &pcm)?,
     };
     let (faces, voice_pcm, rate) = decode(&packets)?;
-    let (decoded_lag, decoded_r) = peak_lag(&opening(&faces), &envelope(&voice_pcm, rate, fps, faces.len()), max);
+    let (decoded_lag, decoded_r) =
+        peak_lag(&opening(&faces), &envelope(&voice_pcm, rate, fps, faces.len()), max);
     let clip_name = clip.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     Ok(LipSync { clip: clip_name, fps, source_lag, source_r, decoded_lag, decoded_r })
 }
@@ -181,14 +184,20 @@ fn code_like_a_call(input: &super::encode::Input, pcm: &[i16]) -> anyhow::Result
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.max_lag_ms > 0.0 && args.max_lag_ms.is_finite(), "--max-lag-ms must be positive");
     let clips = speech_clips(&args.inputs);
-    anyhow::ensure!(!clips.is_empty(), "no clip with speech (meta.json \"audio\" and audio.wav) under the inputs");
+    anyhow::ensure!(
+        !clips.is_empty(),
+        "no clip with speech (meta.json \"audio\" and audio.wav) under the inputs"
+    );
     anyhow::ensure!(
         args.stream.is_none() || clips.len() == 1,
         "--stream is the recording of one clip: give that clip's folder alone"
     );
     let mut rows = Vec::new();
     for c in &clips {
-        rows.push(measure(c, args.max_lag_ms, args.stream.as_deref()).with_context(|| format!("{}", c.display()))?);
+        rows.push(
+            measure(c, args.max_lag_ms, args.stream.as_deref())
+                .with_context(|| format!("{}", c.display()))?,
+        );
     }
     if args.json {
         let v: Vec<_> = rows

@@ -289,10 +289,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     println!("page {page}");
     eprintln!("in room {room} as {name:?}; the others are on {page} (Ctrl-C leaves)");
-    if let Some(b) = &args.browser {
-        if let Err(e) = Command::new(b).arg(&page).stdout(Stdio::null()).stderr(Stdio::null()).spawn() {
-            tracing::warn!("{b}: cannot open the page: {e}");
-        }
+    if let Some(b) = &args.browser
+        && let Err(e) = Command::new(b).arg(&page).stdout(Stdio::null()).stderr(Stdio::null()).spawn()
+    {
+        tracing::warn!("{b}: cannot open the page: {e}");
     }
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     let sent = rt.block_on(async {

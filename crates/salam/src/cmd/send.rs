@@ -147,7 +147,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-
 fn replay(
     packets: Vec<Packet>,
     tx: &mpsc::Sender<Packet>,
