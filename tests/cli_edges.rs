@@ -245,7 +245,11 @@ fn help_lists_the_commands_in_the_order_of_a_call() {
         .take_while(|l| l.starts_with("  "))
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(&commands[..7], ["init", "track", "encode", "serve", "send", "view", "render"], "{text}");
+    assert_eq!(
+        &commands[..8],
+        ["init", "track", "encode", "serve", "send", "view", "call", "render"],
+        "{text}"
+    );
 }
 
 /// `salam serve` at `addr`, its logs readable; the process and its `HOST:PORT`.

@@ -16,7 +16,8 @@ struct Cli {
 }
 
 /// The commands in the order a call uses them: `init` finds the face,
-/// `track` follows it, `encode` codes it, `serve`/`send`/`view` carry it,
+/// `track` follows it, `encode` codes it, `serve`/`send`/`view` carry it
+/// (`call` is send and the page at once),
 /// `render` draws it; the tools and measurements come after.
 #[derive(Subcommand)]
 enum Command {
