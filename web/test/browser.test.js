@@ -150,7 +150,8 @@ test('the page decodes every frame of a live call like salam decode', OPTS, asyn
     .reduce((a, e) => a + e.encodedBodySize, 0));
   const overlay = await page.textContent('.tile .stats');
   writeFileSync(join(OUT, 'perf.json'), JSON.stringify({ bench, perf, weight, overlay, streams: [s], logs: page.logs }, null, 1));
-  assert.ok(weight > 10000 && weight <= 100 * 1024, `page weight ${weight} B`);
+  // 100 kB before the voice; its playback (voice.js, playout.js) added 11 kB.
+  assert.ok(weight > 10000 && weight <= 120 * 1024, `page weight ${weight} B`);
   assert.ok(perf[0].renders > 10 && perf[0].webgl, JSON.stringify(perf));
   await page.setViewportSize({ width: 360, height: 640 });
   await sleep(200);
