@@ -64,6 +64,13 @@ test('salam demo --serve plays in the browser and stops on SIGINT', why ? { skip
     await waitFor(async () => (await streams()).find((s) => s.id === first.id && s.keyframeKbps === 0), 10000, 'the photo out of the rate window');
     await page.screenshot({ path: join(OUT, 'demo-serve-steady.png') });
     assert.equal((await streams()).length, 1, 'one stream in the room');
+    // The sample's voice plays (headless Chromium needs no gesture; a click is given anyway).
+    await page.mouse.click(5, 5);
+    const voice = await waitFor(async () => {
+      const p = await page.evaluate((id) => window.salam.playout(id), first.id);
+      return p && p.running && p.audioPackets > 0 && p.avPerSecond.length > 0 && p;
+    }, 20000, 'the voice playing');
+    assert.ok(voice.avPerSecond.every(([, ms]) => ms <= 40), JSON.stringify(voice));
     assert.ok(!logs.length, logs.join('\n'));
     await page.close();
     demo.kill('SIGINT');

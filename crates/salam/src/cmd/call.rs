@@ -28,8 +28,8 @@ pub struct Args {
     #[arg(long, default_value = "/dev/video0")]
     camera: PathBuf,
     /// The microphone: alsa:DEVICE or pulse:DEVICE (through ffmpeg), a mono
-    /// 16 kHz WAV (sample 0 with the first frame), or none. Default: the
-    /// sequence's audio.wav when it has one, none for stdin, else alsa:default.
+    /// 16 kHz WAV or a .salam stream's voice (sample 0 with the first frame), or none. Default: the
+    /// sequence's audio.wav (or voice.salam) when it has one, none for stdin, else alsa:default.
     #[arg(long)]
     mic: Option<String>,
     /// Camera frame size asked of a V4L2 device.
@@ -130,8 +130,15 @@ fn open_mic(spec: Option<&str>, camera: &Path, children: &mut Children) -> anyho
     let default;
     let spec = match spec {
         Some(s) => s,
-        None if camera.is_dir() && camera.join("audio.wav").is_file() => {
-            default = camera.join("audio.wav").display().to_string();
+        None if camera.is_dir()
+            && [camera.join("audio.wav"), camera.join(super::encode::VOICE_FILE)]
+                .iter()
+                .any(|p| p.is_file()) =>
+        {
+            let wav = camera.join("audio.wav");
+            default = if wav.is_file() { wav } else { camera.join(super::encode::VOICE_FILE) }
+                .display()
+                .to_string();
             &default
         }
         None if camera.as_os_str() == "-" || !is_device(camera) => "none",
@@ -143,7 +150,7 @@ fn open_mic(spec: Option<&str>, camera: &Path, children: &mut Children) -> anyho
     let (format, device) = match spec.split_once(':') {
         Some((f @ ("alsa" | "pulse"), d)) => (f, d),
         _ => {
-            let pcm = voice::read_wav(Path::new(spec)).with_context(|| format!("--mic {spec}"))?;
+            let pcm = super::encode::voice_pcm(Path::new(spec)).with_context(|| format!("--mic {spec}"))?;
             return Ok(Mic::Wav(pcm));
         }
     };

@@ -59,7 +59,24 @@ pub fn run(args: Args) -> Result<()> {
     step(2, "encode the FAP stream (with a keyframe for texture rendering)");
     crate::run_command(["encode", &s, "--out", &o("call.salam"), "--keyframe"])?;
     step(3, "decode it");
-    crate::run_command(["decode", &o("call.salam"), "--out", &o("decoded.json")])?;
+    // The sample's voice (voice.salam, spoken once by espeak-ng) rides in the stream.
+    let has_voice = voice::audio_of(
+        &fap::container::read(&std::fs::read(out.join("call.salam")).context("cannot read call.salam")?)
+            .context("call.salam")?,
+    )
+    .is_some();
+    if has_voice {
+        crate::run_command([
+            "decode",
+            &o("call.salam"),
+            "--out",
+            &o("decoded.json"),
+            "--voice",
+            &o("voice.wav"),
+        ])?;
+    } else {
+        crate::run_command(["decode", &o("call.salam"), "--out", &o("decoded.json")])?;
+    }
     step(4, "render the model beside the tracked frames (cartoon and texture)");
     crate::run_command([
         "render",
@@ -123,6 +140,22 @@ pub fn run(args: Args) -> Result<()> {
             }
         ),
     ));
+    let relayed_voice = relayed.with_file_name("voice.wav");
+    if has_voice && relayed_voice.is_file() {
+        let (local, got) = (voice::read_wav(&out.join("voice.wav"))?, voice::read_wav(&relayed_voice)?);
+        let same = if local == got {
+            "the same samples as".to_string()
+        } else {
+            format!("SNR {:.1} dB against", voice::snr_db(&local, &got))
+        };
+        rows.push((
+            "voice".into(),
+            format!(
+                "{:.1} s of Opus; the viewer's voice.wav has {same} the local decode (<a href=\"voice.wav\">voice.wav</a>)",
+                local.len() as f64 / f64::from(voice::SAMPLE_RATE)
+            ),
+        ));
+    }
     if let Ok(Some(reference)) = train::eval::load_reference(&seq) {
         let sc = train::eval::score(&tracks.frames, &reference);
         rows.push((
@@ -279,6 +312,11 @@ fn relay_call(clip: &Path, view_dir: &Path) -> Result<PathBuf> {
 }
 
 fn write_index(out: &Path, rows: &[(String, String)]) -> Result<()> {
+    let audio = if out.join("voice.wav").is_file() {
+        r#"<p>The voice: <audio controls src="voice.wav"></audio></p>"#
+    } else {
+        ""
+    };
     let mut table = String::new();
     for (k, v) in rows {
         let _ = writeln!(table, "<tr><th>{k}</th><td>{v}</td></tr>");
@@ -291,7 +329,7 @@ fn write_index(out: &Path, rows: &[(String, String)]) -> Result<()> {
 <h1>Salam demo</h1>
 <p>Left: the sender's frames with the tracked FCPs. Right: what the receiver animates from the decoded stream.</p>
 <table>{table}</table>
-<h2>Cartoon model</h2><img src="cartoon/render.gif" alt="cartoon model beside the tracked frames">
+{audio}<h2>Cartoon model</h2><img src="cartoon/render.gif" alt="cartoon model beside the tracked frames">
 <h2>Texture mode (keyframe warped by the mesh)</h2><img src="texture/render.gif" alt="texture-mapped model beside the tracked frames">
 <h2>Lips (mouth width and opening)</h2><img src="lips.svg" alt="lip plot">
 <p>The call went through a real relay on loopback (<code>salam serve</code>, <code>salam send</code>, <code>salam view</code>); the viewer's output is in <a href="call/">call/</a>.</p>

@@ -77,8 +77,8 @@ pub struct Args {
 #[derive(clap::Args, Clone)]
 pub struct AudioArgs {
     /// The voice: a mono 16 kHz 16-bit WAV whose first sample is frame 1's
-    /// (default: audio.wav beside the frames, when there is one), coded as
-    /// Opus in 60 ms frames on the face's clock.
+    /// (default: audio.wav beside the frames, else the voice of voice.salam
+    /// there, when there is one), coded as Opus in 60 ms frames on the face's clock.
     #[arg(long, value_name = "WAV")]
     pub audio: Option<PathBuf>,
     /// Send no voice even when audio.wav is there.
@@ -98,17 +98,38 @@ impl AudioArgs {
         self.audio.clone().or_else(|| dir.map(|d| d.join("audio.wav")).filter(|p| p.is_file()))
     }
 
+    /// Where the voice comes from: [`AudioArgs::wav`], else DIR/voice.salam
+    /// (a sequence's voice kept as a few kB of Opus instead of a WAV, as the
+    /// bundled sample's is).
+    pub fn source(&self, dir: Option<&Path>) -> Option<PathBuf> {
+        self.wav(dir).or_else(|| dir.map(|d| d.join(VOICE_FILE)).filter(|p| !self.no_audio && p.is_file()))
+    }
+
+    /// The voice's samples ([`AudioArgs::source`]), or None.
+    pub fn pcm(&self, dir: Option<&Path>) -> anyhow::Result<Option<Vec<i16>>> {
+        self.source(dir).map(|p| voice_pcm(&p)).transpose()
+    }
+
     /// The Opus rate in bit/s.
     pub fn bitrate(&self) -> i32 {
         (self.opus_kbps * 1000.0).round().clamp(500.0, 512_000.0) as i32
     }
 }
 
-/// Codes a WAV into the stream's audio packets; with the bytes they hold.
-pub fn code_voice(wav: &Path, bitrate: i32) -> anyhow::Result<Vec<fap::packet::AudioPacket>> {
-    let pcm = voice::read_wav(wav)?;
-    Ok(voice::encode_pcm(&pcm, bitrate)?)
+/// The samples of a voice file: a WAV, or the voice in a `.salam` stream (decoded).
+pub fn voice_pcm(p: &Path) -> anyhow::Result<Vec<i16>> {
+    if !p.extension().is_some_and(|e| e.eq_ignore_ascii_case("salam")) {
+        return Ok(voice::read_wav(p)?);
+    }
+    let bytes = std::fs::read(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    let packets = fap::container::read(&bytes).with_context(|| format!("{}", p.display()))?;
+    let (fmt, audio) =
+        voice::audio_of(&packets).with_context(|| format!("{}: no voice in it", p.display()))?;
+    Ok(voice::decode_packets(&fmt, audio).with_context(|| format!("{}", p.display()))?)
 }
+
+/// A sequence's voice as Opus in a `.salam` stream, when it has no audio.wav.
+pub const VOICE_FILE: &str = "voice.salam";
 
 /// Frames to code, with what the header needs.
 pub struct Input {
@@ -289,10 +310,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (packets, stats) =
         fap::clip::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, planner);
     let dir = if is_seq { Some(args.input.clone()) } else { args.input.parent().map(Path::to_path_buf) };
-    let wav = args.audio.wav(dir.as_deref().filter(|d| d.is_dir()));
+    let wav = args.audio.source(dir.as_deref().filter(|d| d.is_dir()));
     let (packets, audio) = match &wav {
         Some(w) => {
-            let a = code_voice(w, args.audio.bitrate())?;
+            let a = voice::encode_pcm(&voice_pcm(w)?, args.audio.bitrate())?;
             let stats = (a.len(), a.iter().map(|p| p.data.len()).sum::<usize>());
             (voice::interleave(packets, a, voice::format()), Some(stats))
         }

@@ -281,8 +281,8 @@ fn live(
     let first = src.next().with_context(|| format!("{}: no frames", seq.display()))??;
     let init = sender::initial_points(seq, args.init.as_deref(), args.face, &first)?;
     // The voice, coded as the frames go: sample 0 is frame 0's.
-    let mic = match args.audio.wav(seq.is_dir().then_some(seq.as_path())) {
-        Some(w) => super::live::Mic::Wav(voice::read_wav(&w)?),
+    let mic = match args.audio.pcm(seq.is_dir().then_some(seq.as_path()))? {
+        Some(pcm) => super::live::Mic::Wav(pcm),
         None => super::live::Mic::None,
     };
     let _ = ready.send(());
