@@ -125,7 +125,7 @@ pub fn voice_pcm(p: &Path) -> anyhow::Result<Vec<i16>> {
     let packets = fap::container::read(&bytes).with_context(|| format!("{}", p.display()))?;
     let (fmt, audio) =
         voice::audio_of(&packets).with_context(|| format!("{}: no voice in it", p.display()))?;
-    Ok(voice::decode_packets(&fmt, audio).with_context(|| format!("{}", p.display()))?)
+    voice::decode_packets(&fmt, audio).with_context(|| format!("{}", p.display()))
 }
 
 /// A sequence's voice as Opus in a `.salam` stream, when it has no audio.wav.
