@@ -162,3 +162,58 @@ test('two salam calls see and hear each other through a relay, lips on the voice
     serve.kill('SIGTERM');
   }
 });
+
+test('a salam call and a page that only views: face and voice, and how long after capture the voice is heard', { skip: skip || false, timeout: 90000 }, async () => {
+  const d = tmp();
+  dirs.push(d);
+  const clip = clips[0];
+  const serve = run(['serve', '--addr', '127.0.0.1:0']);
+  const addr = (await waitFor(() => serve.out.match(/listening on http:\/\/(\S+)/), 20000, 'the relay'))[1];
+  const profile = tmp();
+  dirs.push(profile);
+  const browser = await launch(profile);
+  try {
+    const page = await browser.newPage();
+    await page.goto(`http://${addr}/room/solo`); // no #me: a viewer only, who sees everyone
+    await page.mouse.click(5, 5);
+    const rec = join(d, 'solo.salam');
+    const call = run(['call', '--server', `ws://${addr}`, '--room', 'solo', '--name', clip,
+      '--camera', join(real, clip), '--mic', join(real, clip, 'audio.wav'), '--record', rec]);
+    // The delay while the voice plays, sampled twice a second: capture → heard.
+    const delays = [];
+    let st = null;
+    while (call.exitCode === null) {
+      await sleep(500);
+      st = (await page.evaluate(() => window.salam.streams()))[0] ?? st;
+      const pl = st && (await page.evaluate((id) => window.salam.playout(id), st.id));
+      if (pl && pl.running && Number.isFinite(pl.avMs)) delays.push(pl.latencyMs);
+    }
+    assert.equal((await call.exited).code, 0, call.err);
+    await waitFor(async () => (await page.evaluate(() => window.salam.streams()))[0]?.ended, 10000, 'the stream to end');
+    salam('decode', rec, '--out', `${rec}.json`, '--voice', `${rec}.wav`, '--voice-rate', '48000');
+    const want = JSON.parse(readFileSync(`${rec}.json`, 'utf8')).frames;
+    const got = await page.evaluate(({ id, n }) => Array.from({ length: n }, (_, f) => window.salam.fcps(id, f)), { id: st.id, n: want.length });
+    let worst = 0;
+    want.forEach((w, f) => Object.entries(w).forEach(([i, q]) => {
+      worst = Math.max(worst, Math.abs(got[f][i][0] - q[0]), Math.abs(got[f][i][1] - q[1]));
+    }));
+    assert.ok(worst <= 1e-3, `FCPs off by ${worst} px`);
+    const ref = readWav(`${rec}.wav`);
+    const v = await page.evaluate((id) => window.salam.voice(id), st.id);
+    assert.equal(v.samples.length, ref.length);
+    let sig = 0;
+    let err = 0;
+    ref.forEach((x, i) => { sig += x ** 2; err += (x - v.samples[i]) ** 2; });
+    const snr = err === 0 ? Infinity : 10 * Math.log10(sig / err);
+    assert.ok(snr >= 40, `voice SNR ${snr.toFixed(1)} dB`);
+    const pl = await page.evaluate((id) => window.salam.playout(id), st.id);
+    for (const [sec, ms] of pl.avPerSecond) assert.ok(ms <= 40, `A/V ${ms} ms in second ${sec}`);
+    delays.sort((a, b) => a - b);
+    const q = (p) => delays[Math.round((delays.length - 1) * p)];
+    console.log(`view-only page <- ${clip}: ${want.length} frames within ${worst.toExponential(1)} px, voice SNR ${snr.toFixed(1)} dB; capture -> heard while speaking: min ${q(0).toFixed(0)} ms, median ${q(0.5).toFixed(0)} ms, max ${q(1).toFixed(0)} ms over ${delays.length} samples; rebuffers ${pl.rebuffers}, shrinks ${pl.shrinks}`);
+    assert.ok(delays.length >= 4, `the voice was heard in only ${delays.length} samples`);
+  } finally {
+    await browser.close();
+    serve.kill('SIGTERM');
+  }
+});
