@@ -152,4 +152,20 @@ mod tests {
         );
         assert_ne!(etag(b"a"), etag(b"b"));
     }
+
+    #[test]
+    fn every_module_a_page_imports_is_served() {
+        // A module left out of ASSETS is a 404 only the browser sees (voice.js once was).
+        for a in ASSETS.iter().filter(|a| a.name.ends_with(".js")) {
+            let text = std::str::from_utf8(a.body).unwrap();
+            for part in text.split("from './").skip(1) {
+                let name = part.split('\'').next().unwrap();
+                assert!(
+                    ASSETS.iter().any(|b| b.name == name),
+                    "{} imports {name}, which is not served",
+                    a.name
+                );
+            }
+        }
+    }
 }
