@@ -295,7 +295,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("the camera ended before its first frame");
     }
     println!("page {page}");
-    eprintln!("in room {room} as {name:?}; the others are on {page} (Ctrl-C leaves)");
+    eprintln!("joining room {room} as {name:?}; the others are on {page} (Ctrl-C leaves)");
     if let Some(b) = &args.browser
         && let Err(e) = Command::new(b).arg(&page).stdout(Stdio::null()).stderr(Stdio::null()).spawn()
     {
