@@ -16,7 +16,8 @@ struct Cli {
 }
 
 /// The commands in the order a call uses them: `init` finds the face,
-/// `track` follows it, `encode` codes it, `serve`/`send`/`view` carry it,
+/// `track` follows it, `encode` codes it, `serve`/`send`/`view` carry it
+/// (`call` is send and the page at once),
 /// `render` draws it; the tools and measurements come after.
 #[derive(Subcommand)]
 enum Command {
@@ -32,6 +33,8 @@ enum Command {
     Send(cmd::send::Args),
     /// View every stream of a room.
     View(cmd::view::Args),
+    /// Join a room with your camera and microphone; prints the page with everyone else.
+    Call(cmd::call::Args),
     /// Render the animated face model to frames.
     Render(cmd::render::Args),
     /// Decode a .salam stream back to FCP positions (tracks layout).
@@ -148,6 +151,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Serve(a) => cmd::serve::run(a),
         Command::Send(a) => cmd::send::run(a),
         Command::View(a) => cmd::view::run(a),
+        Command::Call(a) => cmd::call::run(a),
         Command::Token(a) => cmd::token::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(a) => cmd::bench::run(a),

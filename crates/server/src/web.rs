@@ -48,6 +48,8 @@ static ASSETS: &[Asset] = assets![
     "render.js",
     "palette.js",
     "tile.js",
+    "voice.js",
+    "playout.js",
 ];
 
 fn content_type(name: &str) -> &'static str {
@@ -150,5 +152,21 @@ mod tests {
             ASSETS.iter().any(|a| a.name == "room.html") && ASSETS.iter().any(|a| a.name == "index.html")
         );
         assert_ne!(etag(b"a"), etag(b"b"));
+    }
+
+    #[test]
+    fn every_module_a_page_imports_is_served() {
+        // A module left out of ASSETS is a 404 only the browser sees (voice.js once was).
+        for a in ASSETS.iter().filter(|a| a.name.ends_with(".js")) {
+            let text = std::str::from_utf8(a.body).unwrap();
+            for part in text.split("from './").skip(1) {
+                let name = part.split('\'').next().unwrap();
+                assert!(
+                    ASSETS.iter().any(|b| b.name == name),
+                    "{} imports {name}, which is not served",
+                    a.name
+                );
+            }
+        }
     }
 }

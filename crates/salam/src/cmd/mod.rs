@@ -2,8 +2,10 @@
 
 pub mod bench;
 pub mod bench_fidelity;
+pub mod bench_lipsync;
 pub mod bench_relay;
 pub mod bench_wire;
+pub mod call;
 pub mod decode;
 pub mod demo;
 pub mod encode;
@@ -12,6 +14,7 @@ pub mod export_fap;
 pub mod init;
 pub mod init_eval;
 pub mod lips;
+pub mod live;
 pub mod mesh;
 pub mod render;
 pub mod room;
