@@ -263,8 +263,8 @@ export function decodePackets(packets) {
       if (d.resyncs > before) throw new CodecError('gap', `packet number ${p.seq}, expected ${expected} (a packet is missing)`);
     } else if (p.type === 'keepalive') {
       frames.push(...need().holdUntil(p.seq, p.next));
-    } else if (p.type === 'keyframe' || p.type === 'audio') {
-      // the texture, the voice: no frames in them
+    } else if (p.type === 'keyframe' || p.type === 'audio' || p.type === 'patch') {
+      // the texture, the voice, the patch bank: no frames in them
     } else {
       if (p.format === 2) frames.push(...need().holdUntil(p.seq, p.frames));
       break;

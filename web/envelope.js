@@ -11,6 +11,7 @@
 // decoder and the page only branch where the formats' meaning differs.
 
 import { Reader, DecodeError } from './postcard.js';
+import { parsePatch } from './bank.js';
 
 /** Envelope format versions this module reads. */
 export const FORMAT_VERSIONS = [1, 2, 3];
@@ -109,6 +110,8 @@ function parsePacketV2(bytes) {
       if (offset + data.length > total) throw new DecodeError(r.pos, 'keyframe piece past the end of its image');
       return { type: 'keyframe', format: 2, total, offset, data };
     }
+    case 0x12:
+      return parsePatch(bytes);
     default:
   }
   if ((tag & 0xe0) === 0x20) {

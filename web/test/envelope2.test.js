@@ -9,6 +9,7 @@ import { readContainer, parsePacket, parseMessage, parseRelayMessage, parseKeyfr
 import { assertFrames } from './golden.js';
 import { decodePackets, Decoder, CodecError } from '../codec.js';
 import { DecodeError } from '../postcard.js';
+import { patchPixels } from '../bank.js';
 
 const dir = fileURLToPath(new URL('../../proto/vectors/', import.meta.url));
 const names = readdirSync(dir).filter((f) => f.endsWith('.salam')).map((f) => f.slice(0, -6));
@@ -25,6 +26,7 @@ function fields(p) {
     case 'frame': return { type: 'frame', count: p.count, face_lost: p.flags === 1, intra: p.intra, payload_len: p.payload.length, seq: p.seq, start: p.start };
     case 'keyframe': return { type: 'keyframe', len: p.data.length, offset: p.offset, total: p.total };
     case 'keepalive': return { type: 'keepalive', next: p.next, seq: p.seq };
+    case 'patch': return { type: 'patch', data_len: p.data.length, frame: p.frame, key: p.key, origin: p.origin, pitch: p.pitch, pixels: Array.from(patchPixels(p)), region: p.region, size: p.size, slot: p.slot, step: p.step };
     default: return { type: 'end', frames: p.frames, seq: p.seq };
   }
 }
@@ -69,7 +71,9 @@ test('format 2: malformed packets are decode errors', () => {
   assert.throws(() => parsePacket(new Uint8Array([0xc0, 0x03, 0])), DecodeError); // I packet with a skip
   assert.throws(() => parsePacket(new Uint8Array([0x41, 5, 9])), /trailing/);
   assert.throws(() => parsePacket(new Uint8Array([0x11, 4, 3, 1, 2])), /past the end/);
-  assert.throws(() => parsePacket(new Uint8Array([0x12])), /unknown packet type 0x12/);
+  assert.throws(() => parsePacket(new Uint8Array([0x13])), /unknown packet type 0x13/);
+  assert.throws(() => parsePacket(new Uint8Array([0x12])), DecodeError); // a patch cut short
+  assert.throws(() => parsePacket(new Uint8Array([0x12, 16, 0, 0, 0])), /slot 16/);
   const p = parsePacket(new Uint8Array([0x83, 0x2f, 0x05, 0xaa]));
   assert.deepEqual([p.seq, p.count, p.start.skip, p.payload.length], [3, 3, 20, 1]);
 });

@@ -55,7 +55,8 @@ impl Follower {
                 self.decoder.as_mut().map(|d| (f.seq, d.decode(&f)))
             }
             Packet::KeepAlive { seq, next } => self.decoder.as_mut().map(|d| (seq, d.hold_until(seq, next))),
-            Packet::Keyframe(_) => None,
+            // Pictures for the renderer, not the FAP decoder: the caller keeps them.
+            Packet::Keyframe(_) | Packet::Patch(_) => None,
             Packet::Audio(a) => return Step { audio: Some(a), ..Step::default() },
             Packet::End { seq, frames } => {
                 // The frames since the last packet held still to the end.

@@ -755,7 +755,7 @@ impl Decoder {
             Packet::KeepAlive { seq, next } | Packet::End { seq, frames: next } => {
                 self.hold_until(*seq, *next)
             }
-            Packet::Header(_) | Packet::Keyframe(_) | Packet::Audio(_) => Ok(Vec::new()),
+            Packet::Header(_) | Packet::Keyframe(_) | Packet::Audio(_) | Packet::Patch(_) => Ok(Vec::new()),
         }
     }
 

@@ -14,6 +14,7 @@
 //! * [`lookahead`] — the file encoder's whole-clip level choice (same bitstream).
 //! * [`clip`] — a whole clip through either encoder (above both).
 //! * [`packet`], [`container`] — the envelope (format 2) and the `.salam` file.
+//! * [`patch`] — appearance patches of the mouth and eyes for the receiver's bank.
 //! * [`fapfile`] — the MPEG-4 ASCII `.fap` format.
 //!
 //! Coding a call, end to end (the format is in `proto/SPEC.md`):
@@ -51,6 +52,7 @@ pub mod fapu;
 pub mod lookahead;
 pub mod mapping;
 pub mod packet;
+pub mod patch;
 pub mod predict;
 pub mod quant;
 pub mod schema;

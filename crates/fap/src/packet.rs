@@ -41,6 +41,8 @@ const INTRA_BIT: u8 = 0x40;
 const LOST_BIT: u8 = 0x20;
 const TAG_HEADER: u8 = 0x10;
 const TAG_KEYFRAME: u8 = 0x11;
+/// An appearance patch (§4.8; the first of the tags 0x12–0x1F left for patches).
+const TAG_PATCH: u8 = 0x12;
 /// Keep-alive and end carry the next frame packet's number in the low 5 bits.
 const TAG_KEEPALIVE: u8 = 0x40;
 const TAG_END: u8 = 0x60;
@@ -246,6 +248,9 @@ pub enum Packet {
     },
     /// One audio frame (format 3).
     Audio(AudioPacket),
+    /// An appearance patch for the receiver's bank (§4.8): how a region
+    /// looked at one FAP state, sent once and kept.
+    Patch(crate::patch::Patch),
     /// The publisher ended the stream after `frames` frames.
     End {
         /// The number the next frame packet would have had (mod 32).
@@ -269,7 +274,7 @@ pub(crate) fn put_varint(out: &mut Vec<u8>, mut v: u32) {
 }
 
 /// Reads a u32 LEB128 varint at `*pos` (at most 5 bytes, value within u32).
-fn get_varint(bytes: &[u8], pos: &mut usize, what: &'static str) -> Result<u32, PacketError> {
+pub(crate) fn get_varint(bytes: &[u8], pos: &mut usize, what: &'static str) -> Result<u32, PacketError> {
     let mut v: u32 = 0;
     for i in 0..5 {
         let b = *bytes.get(*pos).ok_or(PacketError::Truncated(what))?;
@@ -332,6 +337,10 @@ impl Packet {
                 put_varint(&mut out, k.total);
                 put_varint(&mut out, k.offset);
                 out.extend_from_slice(&k.data);
+            }
+            Packet::Patch(p) => {
+                out.push(TAG_PATCH);
+                p.encode_body(&mut out);
             }
             Packet::Audio(a) => {
                 out.push(TAG_AUDIO | (a.index % 32) as u8);
@@ -458,6 +467,7 @@ impl Packet {
                 }
                 Ok((Packet::Keyframe(KeyframeChunk { total, offset, data }), bytes.len()))
             }
+            TAG_PATCH => Ok((Packet::Patch(crate::patch::Patch::decode_body(bytes, 1)?), bytes.len())),
             _ => Err(PacketError::UnknownType(b0)),
         }
     }
@@ -654,7 +664,8 @@ mod tests {
         assert_eq!(e(&[]), PacketError::Empty);
         assert_eq!(e(&[0x01, 0, 0]), PacketError::Version1(1));
         assert_eq!(e(&[0x10, 4]), PacketError::Version { got: 4 });
-        assert_eq!(e(&[0x12]), PacketError::UnknownType(0x12));
+        assert_eq!(e(&[0x13]), PacketError::UnknownType(0x13));
+        assert_eq!(e(&[0x12]), PacketError::Truncated("the patch slot"));
         assert_eq!(e(&[0x3F]), PacketError::Truncated("the audio frame number"));
         assert_eq!(e(&[0x21, 0]), PacketError::Truncated("the audio length"));
         assert_eq!(e(&[0x21, 0, 3, 1, 2]), PacketError::Truncated("the audio data"));

@@ -11,8 +11,14 @@ use fap::packet::{Packet, Start};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
-const NAMES: [&str; 5] =
-    ["sample_default", "sample_q16_k5_intra", "short_lost_keyframe", "still_skip_keepalive", "voice_short"];
+const NAMES: [&str; 6] = [
+    "sample_default",
+    "sample_q16_k5_intra",
+    "short_lost_keyframe",
+    "still_skip_keepalive",
+    "voice_short",
+    "patches_short",
+];
 
 /// Vectors of envelope format 2 (written before the voice, kept as they are:
 /// old streams must still decode). Regenerating writes only the others.
@@ -33,6 +39,43 @@ const VOICE: fap::packet::AudioFormat = fap::packet::AudioFormat {
 fn voice_data(n: u32) -> Vec<u8> {
     let len = if n == 5 { 200 } else { 20 + (n * 7) % 40 };
     (0..len).map(|i| ((n + i) % 251) as u8).collect()
+}
+
+/// The patches of `patches_short` sent after frame `i`: a mouth patch, an eye
+/// patch, then the mouth's slot again (a replacement), with synthetic
+/// samples (a gradient with texture: decoders only reproduce them).
+fn vector_patches(i: usize) -> Vec<Packet> {
+    use fap::patch::{Patch, PatchRegion};
+    let grid = |w: usize, h: usize, seed: usize| -> Vec<u8> {
+        (0..w * h).map(|k| ((k % w) * 11 + (k / w) * 6 + (k * 7919 + seed) % 23) as u8).collect()
+    };
+    let p = match i {
+        4 => Patch::code(
+            0,
+            PatchRegion::Mouth,
+            4,
+            vec![(51, 12), (52, -340), (53, 25)],
+            [280, 300],
+            [16, 10],
+            8,
+            6,
+            &grid(16, 10, 1),
+        ),
+        10 => Patch::code(
+            1,
+            PatchRegion::LeftEye,
+            10,
+            vec![(19, 410), (21, -60)],
+            [-3, 180],
+            [12, 6],
+            6,
+            10,
+            &grid(12, 6, 2),
+        ),
+        20 => Patch::code(0, PatchRegion::Mouth, 20, vec![], [281, 299], [9, 7], 12, 1, &grid(9, 7, 3)),
+        _ => None,
+    };
+    p.map(Packet::Patch).into_iter().collect()
 }
 
 /// Epoch of the vectors' streams (µs since the Unix epoch).
@@ -72,7 +115,9 @@ fn make(name: &str) -> Vec<Packet> {
             Some(9usize),
             None,
         ),
-        "voice_short" => (Params { frames_per_packet: 3, ..Params::default() }, 30, None, None, None),
+        "voice_short" | "patches_short" => {
+            (Params { frames_per_packet: 3, ..Params::default() }, 30, None, None, None)
+        }
         _ => {
             // A face that holds still for 60 frames (2.4 s): skipped frames, a
             // keep-alive, a skip past the 4-bit field, then motion again.
@@ -104,6 +149,9 @@ fn make(name: &str) -> Vec<Packet> {
             pk.push(Packet::Audio(fap::packet::AudioPacket { index, data: voice_data(index) }));
         }
         pk.extend(enc.push(f, Some(&conf), EPOCH + i as u64 * 40_000));
+        if name == "patches_short" {
+            pk.extend(vector_patches(i));
+        }
     }
     for index in audio {
         pk.push(Packet::Audio(fap::packet::AudioPacket { index, data: voice_data(index) }));
@@ -140,6 +188,9 @@ fn packets_json(pk: &[Packet]) -> Value {
                 json!({"type": "keyframe", "total": k.total, "offset": k.offset, "len": k.data.len()})
             }
             Packet::KeepAlive { seq, next } => json!({"type": "keepalive", "seq": seq, "next": next}),
+            Packet::Patch(p) => json!({"type": "patch", "slot": p.slot, "region": p.region as u8,
+                "frame": p.frame, "key": p.key, "origin": p.origin, "size": p.size, "pitch": p.pitch,
+                "step": p.step, "data_len": p.data.len(), "pixels": p.pixels().unwrap_or_default()}),
             Packet::End { seq, frames } => json!({"type": "end", "seq": seq, "frames": frames}),
         })
         .collect();
@@ -260,6 +311,19 @@ fn vectors_cover_what_they_claim() {
     assert_eq!(audio.iter().map(|a| a.0).collect::<Vec<_>>(), want);
     assert!(audio.iter().all(|(n, d)| *d == voice_data(*n)));
     assert_eq!(decode_packets(&pk).unwrap().1.len(), 30, "the audio does not disturb the face");
+    // The patch vector: three patches (two in slot 0), and the same face as
+    // without them (old decoders skip nothing they need).
+    let pk = read("patches_short");
+    let slots: Vec<u8> = pk
+        .iter()
+        .filter_map(|p| match p {
+            Packet::Patch(p) => Some(p.slot),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(slots, vec![0, 1, 0]);
+    let plain: Vec<Packet> = pk.iter().filter(|p| !matches!(p, Packet::Patch(_))).cloned().collect();
+    assert_eq!(decode_packets(&pk).unwrap().1, decode_packets(&plain).unwrap().1);
     // The envelope costs at most 2 bytes per frame packet in every vector but the I packets.
     for name in NAMES {
         for p in read(name) {

@@ -95,12 +95,28 @@ struct Member {
     remote: bool,
 }
 
+impl Stream {
+    /// What a (re)joining viewer needs after the header, before the I packet:
+    /// the keyframe pieces, then the patch bank.
+    fn pictures(&self) -> impl Iterator<Item = &Bytes> {
+        self.keyframe.iter().chain(self.patches.iter().flatten())
+    }
+
+    fn picture_count(&self) -> usize {
+        self.keyframe.len() + self.patches.iter().flatten().count()
+    }
+}
+
 struct Stream {
     info: StreamInfo,
     header: Option<Bytes>,
     /// Keyframe image pieces since the header, replayed right after it.
     keyframe: Vec<Bytes>,
     keyframe_bytes: usize,
+    /// The last appearance patch of every bank slot since the header (at most
+    /// 16 of ~1 kB), replayed after the keyframe pieces: a late joiner's bank
+    /// then equals everyone else's.
+    patches: Vec<Option<Bytes>>,
     /// Packets since (and including) the last I-frame, replayed to late joiners.
     gop: Vec<Bytes>,
     gop_bytes: usize,
@@ -271,7 +287,7 @@ impl Room {
             let Some(header) = s.header.clone() else { continue };
             let mut ok = member.handle.media.try_send(Media::packet(&header, now)).is_ok();
             let mut lag = Lag { need_header: !ok };
-            for k in &s.keyframe {
+            for k in s.pictures() {
                 if !ok {
                     break;
                 }
@@ -400,6 +416,7 @@ impl Room {
                     header: None,
                     keyframe: Vec::new(),
                     keyframe_bytes: 0,
+                    patches: Vec::new(),
                     gop: Vec::new(),
                     gop_bytes: 0,
                     gop_valid: true,
@@ -412,6 +429,7 @@ impl Room {
                 s.header = Some(data.clone());
                 s.keyframe.clear();
                 s.keyframe_bytes = 0;
+                s.patches.clear();
                 s.gop.clear();
                 s.gop_bytes = 0;
                 s.gop_valid = true;
@@ -448,6 +466,25 @@ impl Room {
                 s.keyframe.push(data.clone());
                 for (id, v) in inner.members.iter() {
                     // Lagging viewers get the pieces with the header when they resync.
+                    if *id != from && !v.lag.contains_key(&from) {
+                        deliver(v, &data, now, m);
+                    }
+                }
+            }
+            Packet::Patch(p) => {
+                let Some(s) = inner.streams.get_mut(&from).filter(|s| s.header.is_some()) else {
+                    return Err(PublishError::FrameBeforeHeader);
+                };
+                s.packets += 1;
+                s.bytes += raw.len() as u64;
+                // Packet::decode bounds the slot, so the bank stays bounded.
+                let slot = usize::from(p.slot);
+                if s.patches.len() <= slot {
+                    s.patches.resize(slot + 1, None);
+                }
+                s.patches[slot] = Some(data.clone());
+                for (id, v) in inner.members.iter() {
+                    // Lagging viewers get the bank with the header when they resync.
                     if *id != from && !v.lag.contains_key(&from) {
                         deliver(v, &data, now, m);
                     }
@@ -508,13 +545,13 @@ impl Room {
                             m.drops.fetch_add(1, Relaxed);
                         }
                         Some(lag) => {
-                            let need = 1 + if lag.need_header { 1 + s.keyframe.len() } else { 0 };
+                            let need = 1 + if lag.need_header { 1 + s.picture_count() } else { 0 };
                             if v.handle.media.capacity() >= need {
                                 if lag.need_header
                                     && let Some(h) = &s.header
                                 {
                                     deliver(v, h, now, m);
-                                    for k in &s.keyframe {
+                                    for k in s.pictures() {
                                         deliver(v, k, now, m);
                                     }
                                 }
@@ -542,7 +579,7 @@ impl Room {
                 // never replayed: a joiner starts at the next packet. A full queue
                 // loses this one packet only (Opus conceals a single loss). A viewer
                 // waiting to resync keeps room for the header, keyframe and I packet.
-                let headroom = AUDIO_HEADROOM + s.keyframe.len();
+                let headroom = AUDIO_HEADROOM + s.picture_count();
                 for (id, v) in inner.members.iter() {
                     if *id == from {
                         continue;
@@ -718,6 +755,7 @@ mod tests {
                 Packet::Frame(f) => format!("F{}", f.seq),
                 Packet::KeepAlive { next, .. } => format!("A{next}"),
                 Packet::Audio(a) => format!("V{}", a.index),
+                Packet::Patch(p) => format!("P{}", p.slot),
                 Packet::End { .. } => "E".into(),
             });
         }
@@ -741,6 +779,34 @@ mod tests {
         r.join(vi, vh, Instant::now(), &m);
         assert_eq!(kinds(&mut vm), ["H", "K0", "K1024", "K2048", "F0", "F1", "A40", "F2"]);
         // A new header forgets the old image.
+        publish(&r, 1, &header(), &l, &m);
+        let (vi, vh, mut vm, _vc) = member(3, Role::View, 16);
+        r.join(vi, vh, Instant::now(), &m);
+        assert_eq!(kinds(&mut vm), ["H"]);
+    }
+
+    fn patch(slot: u8, frame: u32) -> Packet {
+        let region = fap::patch::PatchRegion::Mouth;
+        let p = fap::patch::Patch::code(slot, region, frame, vec![], [0, 0], [2, 2], 4, 8, &[90; 4]);
+        Packet::Patch(p.expect("a valid patch"))
+    }
+
+    #[test]
+    fn late_joiner_gets_the_patch_bank_after_the_keyframe_one_per_slot() {
+        let (r, l, m) = (Room::new("r"), Limits::default(), Metrics::default());
+        let (pi, ph, _pm, _pc) = member(1, Role::Publish, 8);
+        r.join(pi, ph, Instant::now(), &m);
+        publish(&r, 1, &header(), &l, &m);
+        publish(&r, 1, &frame(0, true), &l, &m);
+        publish(&r, 1, &fap::packet::keyframe_packets(&[7; 100], 1024)[0], &l, &m);
+        publish(&r, 1, &patch(3, 1), &l, &m);
+        publish(&r, 1, &patch(0, 2), &l, &m);
+        publish(&r, 1, &frame(1, false), &l, &m);
+        publish(&r, 1, &patch(3, 4), &l, &m);
+        let (vi, vh, mut vm, _vc) = member(2, Role::View, 16);
+        r.join(vi, vh, Instant::now(), &m);
+        assert_eq!(kinds(&mut vm), ["H", "K0", "P0", "P3", "F0", "F1"]);
+        // A new header empties the bank.
         publish(&r, 1, &header(), &l, &m);
         let (vi, vh, mut vm, _vc) = member(3, Role::View, 16);
         r.join(vi, vh, Instant::now(), &m);

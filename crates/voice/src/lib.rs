@@ -276,7 +276,7 @@ pub fn interleave(face: Vec<Packet>, audio: Vec<AudioPacket>, f: AudioFormat) ->
                 Some(n.saturating_sub(1))
             }
             Packet::End { .. } => Some(u32::MAX),
-            Packet::Keyframe(_) | Packet::Audio(_) => None,
+            Packet::Keyframe(_) | Packet::Audio(_) | Packet::Patch(_) => None,
         };
         if let Some(frame) = ready {
             let t = if frame == u32::MAX { f64::INFINITY } else { f64::from(frame) * 1e6 / fps };
