@@ -11,6 +11,7 @@
 //! # let _ = img; Ok(()) }
 //! ```
 
+pub mod bank;
 pub mod geom;
 pub mod metrics;
 pub mod model;
@@ -19,6 +20,7 @@ pub mod raster;
 pub mod render;
 pub mod triangulate;
 
+pub use bank::Bank;
 pub use model::{FaceModel, Iris, Mesh, Mode, ModelError, Region, Topology, VertexRule};
 pub use player::{Player, PlayerError};
 pub use render::{RenderOptions, Texture};

@@ -4,6 +4,7 @@
 //! the texture once the keyframe image has arrived. This is what a viewer
 //! (`salam view --out`, the demo) needs, in one call per frame.
 
+use crate::bank::Bank;
 use crate::model::{FaceModel, Mode, ModelError};
 use crate::render::{self, RenderOptions, Texture};
 use fap::FcpSet;
@@ -32,6 +33,9 @@ pub enum PlayerError {
 #[derive(Debug, Clone)]
 pub struct Player {
     model: FaceModel,
+    /// The stream's neutral model: a patch's FAP state becomes FCPs through it.
+    neutral: fap::mapping::NeutralModel,
+    bank: Bank,
     texture: Option<Texture>,
     /// Renderer options (wireframe, cavity grey).
     pub options: RenderOptions,
@@ -66,10 +70,11 @@ impl Player {
     /// [`Player::set_keyframe`]).
     pub fn from_header(header: &StreamHeader, mode: Mode) -> Result<Self, PlayerError> {
         let dec = fap::codec::Decoder::new(header)?;
-        let neutral = dec.codec_header().model.fcps;
+        let neutral = dec.codec_header().model.clone();
         let model =
-            FaceModel::from_neutral(&neutral, u32::from(header.width), u32::from(header.height), mode)?;
-        Ok(Player { model, texture: None, options: RenderOptions::default() })
+            FaceModel::from_neutral(&neutral.fcps, u32::from(header.width), u32::from(header.height), mode)?;
+        let bank = Bank::new(&model);
+        Ok(Player { model, neutral, bank, texture: None, options: RenderOptions::default() })
     }
 
     /// Switches to texture mode with a whole keyframe blob (what
@@ -89,11 +94,30 @@ impl Player {
         mode: Mode,
         texture: Option<Texture>,
     ) -> Result<Self, PlayerError> {
+        let model = FaceModel::from_neutral(neutral, width, height, mode)?;
         Ok(Player {
-            model: FaceModel::from_neutral(neutral, width, height, mode)?,
+            bank: Bank::new(&model),
+            neutral: fap::mapping::NeutralModel::for_stream(neutral),
+            model,
             texture,
             options: RenderOptions::default(),
         })
+    }
+
+    /// Puts an appearance patch in the bank (texture mode draws it where its
+    /// state is nearest); a corrupt one is an error and changes nothing.
+    pub fn add_patch(&mut self, p: fap::patch::Patch) -> Result<(), PlayerError> {
+        Ok(self.bank.add(p, &self.model, &self.neutral)?)
+    }
+
+    /// The stream's neutral model (what a patch's FAP state is synthesised with).
+    pub fn neutral(&self) -> &fap::mapping::NeutralModel {
+        &self.neutral
+    }
+
+    /// The patch bank.
+    pub fn bank(&self) -> &Bank {
+        &self.bank
     }
 
     /// The model in use.
@@ -117,7 +141,10 @@ impl Player {
         let (w, h) = size.unwrap_or_else(|| self.size());
         let mesh = self.model.pose(fcps);
         match &self.texture {
-            Some(t) => render::textured(&mesh, self.model.neutral_mesh(), t, w, h, &self.options),
+            Some(t) => {
+                let overlays = self.bank.overlays(&self.model, fcps);
+                render::textured_with(&mesh, self.model.neutral_mesh(), t, w, h, &self.options, &overlays)
+            }
             None => render::cartoon(&mesh, w, h, &self.options),
         }
     }

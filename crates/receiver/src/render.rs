@@ -212,6 +212,32 @@ pub fn textured(
     height: u32,
     opts: &RenderOptions,
 ) -> RgbImage {
+    textured_with(mesh, neutral, keyframe, width, height, opts, &[])
+}
+
+/// Another picture for some triangles: an appearance patch of the mouth or
+/// an eye (`crate::bank`) drawn instead of the keyframe there.
+#[derive(Debug, Clone, Copy)]
+pub struct Overlay<'a> {
+    /// The picture.
+    pub texture: &'a Texture,
+    /// Per mesh vertex, where it lies in `texture` (its pixels).
+    pub coords: &'a [Point],
+    /// Per triangle, whether this overlay draws it.
+    pub triangles: &'a [bool],
+}
+
+/// [`textured`] with `overlays` drawn over the triangles they claim (the
+/// first claim wins; a claimed mouth inside is textured, not a cavity).
+pub fn textured_with(
+    mesh: &Mesh,
+    neutral: &Mesh,
+    keyframe: &Texture,
+    width: u32,
+    height: u32,
+    opts: &RenderOptions,
+    overlays: &[Overlay],
+) -> RgbImage {
     let mesh =
         if (width, height) == (mesh.width, mesh.height) { mesh.clone() } else { mesh.scaled(width, height) };
     // Texture coordinates live in the keyframe's pixels.
@@ -223,8 +249,18 @@ pub fn textured(
     let topo = &mesh.topology;
     let mut acc = Accum::new(width, height);
     let cavity = [opts.cavity; 3];
-    for ((t, &region), st) in topo.triangles.iter().zip(&topo.regions).zip(&src.topology.triangles) {
+    for (k, ((t, &region), st)) in
+        topo.triangles.iter().zip(&topo.regions).zip(&src.topology.triangles).enumerate()
+    {
         let v = tri(&mesh, *t);
+        if let Some(o) = overlays.iter().find(|o| o.triangles.get(k).copied().unwrap_or(false)) {
+            let s = t.map(|i| o.coords.get(usize::from(i)).copied().unwrap_or([0.0; 2]));
+            if let (Some(pu), Some(pv)) = (plane(v, s.map(|p| p[0])), plane(v, s.map(|p| p[1]))) {
+                let tex = o.texture;
+                acc.fill(v, |x, y| tex.sample(pu[0] * x + pu[1] * y + pu[2], pv[0] * x + pv[1] * y + pv[2]));
+            }
+            continue;
+        }
         if region == Region::MouthInside {
             acc.fill(v, |_, _| cavity);
             continue;

@@ -17,6 +17,7 @@ pub mod input;
 pub mod jaw;
 pub mod keyframe;
 pub mod ncc;
+pub mod patches;
 pub mod pdm;
 pub mod pose;
 pub mod reinit;

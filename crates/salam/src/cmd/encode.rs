@@ -69,6 +69,20 @@ pub struct Args {
     /// (default: as many as fit in 100 ms — 3 at 30 fps, 2 at 25).
     #[arg(long, requires = "live")]
     latency_frames: Option<usize>,
+    /// Send appearance patches of the mouth and eyes (issue 29; needs
+    /// --keyframe and a sequence): the encoder renders what the receivers
+    /// will draw, and sends a region of the camera frame where it stays wrong.
+    #[arg(long, requires = "keyframe")]
+    patches: bool,
+    /// With --patches: mean luma error (0–255) over a region above which it is wrong.
+    #[arg(long, requires = "patches", default_value_t = sender::patches::Params::default().threshold)]
+    patch_threshold: f32,
+    /// With --patches: patch bytes per second of stream, on average.
+    #[arg(long, requires = "patches", default_value_t = sender::patches::Params::default().bytes_per_s)]
+    patch_bytes_per_s: f64,
+    /// With --patches: most samples across a mouth patch (eye patches: half).
+    #[arg(long, requires = "patches", default_value_t = sender::patches::Params::default().mouth_side)]
+    patch_side: u16,
     #[command(flatten)]
     audio: AudioArgs,
 }
@@ -286,8 +300,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("encoding {} frames", input.frames.len()));
+    let blob = keyframe.clone();
     let (packets, stats) =
         fap::clip::encode_clip(&params, &input.frames, conf, input.fps, size, keyframe, planner);
+    let (packets, patch_stats) = match (&blob, args.patches) {
+        (Some(blob), true) => {
+            let p = sender::patches::Params {
+                threshold: args.patch_threshold,
+                bytes_per_s: args.patch_bytes_per_s,
+                mouth_side: args.patch_side,
+                ..Default::default()
+            };
+            let seq = input.seq_dir.as_deref().context("--patches needs the sequence's frames (a folder)")?;
+            let (packets, s) = sender::patches::for_clip(packets, blob, seq, p)?;
+            (packets, Some(s))
+        }
+        _ => (packets, None),
+    };
     let dir = if is_seq { Some(args.input.clone()) } else { args.input.parent().map(Path::to_path_buf) };
     let wav = args.audio.wav(dir.as_deref().filter(|d| d.is_dir()));
     let (packets, audio) = match &wav {
@@ -357,6 +386,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "encoder": if args.live { "live" } else { "look-ahead" },
         "intra_frames": stats.intra_frames, "packets": stats.packets,
         "payload_bits": payload_bits, "payload_kbps": kbps(stats.payload_bytes as f64),
+        "patches": patch_stats.as_ref().map(|p| json!({"mouth": p.patches[0], "right_eye": p.patches[1],
+            "left_eye": p.patches[2], "bytes": p.bytes, "kbps": kbps(p.bytes as f64),
+            "payload_and_patches_kbps": kbps((stats.payload_bytes + p.bytes as u64) as f64)})),
         "payload_bits_per_frame": payload_bits as f64 / n,
         "header_bytes": header_bytes, "keyframe_bytes": key_bytes,
         "file_bytes": file.len(), "file_kbps": file_bits / dur / 1000.0,
@@ -395,6 +427,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         header_bytes,
         key_bytes
     );
+    if let Some(p) = &patch_stats {
+        println!(
+            "patches: {} mouth, {} right eye, {} left eye, {} B = {:.3} kbit/s; payload + patches {:.3} kbit/s",
+            p.patches[0],
+            p.patches[1],
+            p.patches[2],
+            p.bytes,
+            kbps(p.bytes as f64),
+            kbps((stats.payload_bytes + p.bytes as u64) as f64)
+        );
+    }
     if let (Some(w), Some((n, b))) = (&wav, audio) {
         println!(
             "voice {}: {n} Opus packets of 60 ms, {b} B = {:.3} kbit/s (silence not sent) + {:.3} kbit/s of audio envelope",
@@ -457,6 +500,10 @@ mod tests {
             json: true,
             live: false,
             latency_frames: None,
+            patches: false,
+            patch_threshold: 9.0,
+            patch_bytes_per_s: 120.0,
+            patch_side: 40,
             audio: AudioArgs { audio: None, no_audio: true, opus_kbps: 8.0 },
         })
         .unwrap();

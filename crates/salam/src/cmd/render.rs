@@ -83,6 +83,11 @@ pub struct Animation {
     /// The exact neutral FCPs from the stream header (the keyframe's
     /// geometry); otherwise the first frame is the neutral one.
     pub neutral: Option<FcpSet>,
+    /// The stream's appearance patches, each with the first frame it is
+    /// drawn at (its own frame, or the first frame decoded after it arrived).
+    pub patches: Vec<(usize, fap::patch::Patch)>,
+    /// The stream's neutral model (the patches' states are synthesised with it).
+    pub neutral_model: Option<fap::mapping::NeutralModel>,
 }
 
 impl Animation {
@@ -101,7 +106,15 @@ pub fn load_animation(path: &Path) -> Result<Animation> {
     let text = std::str::from_utf8(&bytes)
         .with_context(|| format!("{}: neither a .salam stream nor JSON", path.display()))?;
     let t = fap::Tracks::from_json(text).with_context(|| format!("{}", path.display()))?;
-    Ok(Animation { fps: t.fps, frames: t.frames, size: t.size, keyframe: None, neutral: None })
+    Ok(Animation {
+        fps: t.fps,
+        frames: t.frames,
+        size: t.size,
+        keyframe: None,
+        neutral: None,
+        patches: vec![],
+        neutral_model: None,
+    })
 }
 
 fn load_stream(path: &Path, bytes: &[u8]) -> Result<Animation> {
@@ -121,8 +134,42 @@ fn load_stream(path: &Path, bytes: &[u8]) -> Result<Animation> {
     let size =
         (header.width > 0 && header.height > 0).then(|| (u32::from(header.width), u32::from(header.height)));
     let fps = if header.fps.is_finite() && header.fps > 0.0 { f64::from(header.fps) } else { 25.0 };
-    let neutral = fap::codec::Decoder::new(&header).ok().map(|d| d.codec_header().model.fcps);
-    Ok(Animation { fps, frames: decoded.into_iter().map(|f| f.fcps).collect(), size, keyframe, neutral })
+    let neutral_model = fap::codec::Decoder::new(&header).ok().map(|d| d.codec_header().model.clone());
+    let neutral = neutral_model.as_ref().map(|m| m.fcps);
+    Ok(Animation {
+        fps,
+        frames: decoded.into_iter().map(|f| f.fcps).collect(),
+        size,
+        keyframe,
+        neutral,
+        patches: stream_patches(&packets),
+        neutral_model,
+    })
+}
+
+/// The last stream's patches in `packets`, each with the first frame it is
+/// drawn at: the later of its own frame and the frames decoded before it.
+fn stream_patches(packets: &[fap::packet::Packet]) -> Vec<(usize, fap::patch::Patch)> {
+    use fap::packet::Packet;
+    let mut out = vec![];
+    let mut dec: Option<fap::codec::Decoder> = None;
+    let mut seen = 0usize;
+    for p in packets {
+        match p {
+            Packet::Header(h) => {
+                dec = fap::codec::Decoder::new(h).ok();
+                out.clear();
+                seen = 0;
+            }
+            Packet::Patch(x) => out.push((seen.max(x.frame as usize), x.clone())),
+            _ => {
+                if let Some(d) = dec.as_mut() {
+                    seen += d.feed(p).map_or(0, |f| f.len());
+                }
+            }
+        }
+    }
+    out
 }
 
 /// The frame file `k` (0-based) of a sequence folder.
@@ -213,11 +260,24 @@ pub fn run(a: Args) -> Result<()> {
     // Frames whose points would fold the mesh (tracking failures or a bad
     // stream); the model corrects them, this only counts them for the log.
     let mut corrected = 0usize;
+    // The stream's patches go into the bank as the stream delivers them
+    // (only over the stream's own keyframe: their geometry is its frame 1).
+    let own_keyframe = a.texture.as_deref() == Some("");
+    let mut bank = receiver::Bank::new(&model);
+    let mut patches = anim.patches.iter().filter(|_| own_keyframe).peekable();
     for (k, q) in anim.frames.iter().enumerate() {
         corrected += usize::from(!model.is_sane(q));
+        while let (Some((_, p)), Some(nm)) = (patches.next_if(|(at, _)| *at <= k), &anim.neutral_model) {
+            if let Err(e) = bank.add(p.clone(), &model, nm) {
+                tracing::warn!("patch in slot {}: {e}", p.slot);
+            }
+        }
         let mesh = model.pose(q);
         let img = match &texture {
-            Some(t) => render::textured(&mesh, model.neutral_mesh(), t, w, h, &opts),
+            Some(t) => {
+                let overlays = bank.overlays(&model, q);
+                render::textured_with(&mesh, model.neutral_mesh(), t, w, h, &opts, &overlays)
+            }
             None => render::cartoon(&mesh, w, h, &opts),
         };
         let img = match side.as_mut() {
