@@ -101,6 +101,13 @@ pub fn grid_coords(mesh: &Mesh, origin: [i32; 2], pitch: u8) -> Vec<Point> {
     mesh.vertices.iter().map(|v| [(v[0] + 0.5 - o[0]) * k - 0.5, (v[1] + 0.5 - o[1]) * k - 0.5]).collect()
 }
 
+/// A patch is drawn only while its state is within this share of the
+/// inter-ocular distance of the current one (mean over the region's points):
+/// further away, its warp stretches a smaller mouth over a larger one and the
+/// keyframe with the painted cavity is the better guess. Chosen on the tuning
+/// clips (docs/patches.md).
+pub const FIT_IOD: f32 = 0.06;
+
 struct Entry {
     patch: Patch,
     texture: Texture,
@@ -113,6 +120,8 @@ pub struct Bank {
     slots: Vec<Option<Entry>>,
     triangles: [Vec<bool>; 3],
     neutral_shape: FcpSet,
+    /// [`FIT_IOD`] in this face's pixels.
+    fit: f32,
 }
 
 impl std::fmt::Debug for Bank {
@@ -138,6 +147,7 @@ impl Clone for Bank {
                 .collect(),
             triangles: self.triangles.clone(),
             neutral_shape: self.neutral_shape,
+            fit: self.fit,
         }
     }
 }
@@ -149,6 +159,7 @@ impl Bank {
             slots: (0..BANK_SLOTS).map(|_| None).collect(),
             triangles: region_triangles(model),
             neutral_shape: normalised(model, model.neutral_fcps()),
+            fit: FIT_IOD * fap::schema::iod(model.neutral_fcps()),
         }
     }
 
@@ -193,8 +204,16 @@ impl Bank {
         Ok(())
     }
 
+    /// Whether a patch taken at `shape` could ever be drawn instead of
+    /// frame 1: the state is at least [`FIT_IOD`] away from the neutral one
+    /// (nearer, an error is lighting or pose, which no patch of it fixes).
+    pub fn away_from_neutral(&self, r: PatchRegion, shape: &FcpSet) -> bool {
+        distance(r, shape, &self.neutral_shape) >= self.fit
+    }
+
     /// The patch of region `r` nearest the normalised state `shape`, with its
-    /// distance, unless frame 1 (the keyframe) is at least as near.
+    /// distance, unless frame 1 (the keyframe) is at least as near or the
+    /// nearest is further than [`FIT_IOD`].
     pub fn nearest(&self, r: PatchRegion, shape: &FcpSet) -> Option<(&Patch, f32)> {
         let base = distance(r, shape, &self.neutral_shape);
         self.slots
@@ -202,7 +221,7 @@ impl Bank {
             .flatten()
             .filter(|e| e.patch.region == r)
             .map(|e| (e, distance(r, shape, &e.shape)))
-            .filter(|(_, d)| *d < base)
+            .filter(|(_, d)| *d < base && *d <= self.fit)
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(e, d)| (&e.patch, d))
     }

@@ -136,6 +136,23 @@ impl Player {
         (m.width, m.height)
     }
 
+    /// The pixels `[x0, x0 + w) × [y0, y0 + h)` of the frame-size texture-mode
+    /// render of `fcps` (posed as `mesh`), bank included: what a sender
+    /// compares with the camera, at the cost of the window only. `None` in
+    /// cartoon mode.
+    pub fn render_window(&self, fcps: &FcpSet, mesh: &crate::Mesh, window: [u32; 4]) -> Option<RgbImage> {
+        let t = self.texture.as_ref()?;
+        let [x0, y0, w, h] = window;
+        let moved = crate::Mesh {
+            vertices: mesh.vertices.iter().map(|v| [v[0] - x0 as f32, v[1] - y0 as f32]).collect(),
+            width: w,
+            height: h,
+            ..mesh.clone()
+        };
+        let overlays = self.bank.overlays(&self.model, fcps);
+        Some(render::textured_with(&moved, self.model.neutral_mesh(), t, w, h, &self.options, &overlays))
+    }
+
     /// Renders one frame's FCPs at `size` (default: the stream's frame size).
     pub fn render(&self, fcps: &FcpSet, size: Option<(u32, u32)>) -> RgbImage {
         let (w, h) = size.unwrap_or_else(|| self.size());

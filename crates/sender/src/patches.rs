@@ -34,10 +34,10 @@ pub enum PatchError {
     #[error("the stream has no header")]
     NoHeader,
     /// A camera frame's size differs from the stream's.
-    #[error("camera frame of {got:?} px, the stream is {want:?}")]
+    #[error("camera frame of {got} samples, the stream is {want:?} px")]
     Size {
-        /// The frame's size.
-        got: (usize, usize),
+        /// The frame's sample count.
+        got: usize,
         /// The stream's.
         want: (u32, u32),
     },
@@ -64,7 +64,7 @@ pub struct Params {
 
 impl Default for Params {
     fn default() -> Self {
-        Params { threshold: 9.0, persist: 2, mouth_side: 40, step: 8, bytes_per_s: 120.0, burst_bytes: 400.0 }
+        Params { threshold: 6.0, persist: 2, mouth_side: 40, step: 8, bytes_per_s: 110.0, burst_bytes: 250.0 }
     }
 }
 
@@ -145,14 +145,13 @@ impl Chooser {
     pub fn frame(&mut self, decoded: &DecodedFrame, camera: &[f32]) -> Result<Vec<Patch>, PatchError> {
         let (w, h) = self.player.size();
         if camera.len() != (w * h) as usize {
-            return Err(PatchError::Size { got: (camera.len(), 1), want: (w, h) });
+            return Err(PatchError::Size { got: camera.len(), want: (w, h) });
         }
         self.stats.frames += 1;
         if decoded.face_lost {
             self.run = [0; 3];
             return Ok(vec![]);
         }
-        let shown = self.player.render(&decoded.fcps, None);
         let mesh = self.player.model().pose(&decoded.fcps);
         let shape = bank::normalised(self.player.model(), &decoded.fcps);
         let mut out = vec![];
@@ -161,10 +160,11 @@ impl Chooser {
                 self.used[usize::from(p.slot)] = Some(decoded.index);
             }
             let b = region_box(&mesh, &self.triangles[r as usize]);
-            let err = box_error(&shown, camera, w, b);
+            let err = self.window_error(&decoded.fcps, &mesh, camera, b);
             self.stats.error_sum[r as usize] += f64::from(err);
             self.run[r as usize] = if err > self.params.threshold { self.run[r as usize] + 1 } else { 0 };
-            if self.run[r as usize] < self.params.persist {
+            if self.run[r as usize] < self.params.persist || !self.player.bank().away_from_neutral(r, &shape)
+            {
                 continue;
             }
             let Some(p) = self.take(r, decoded, camera, &mesh) else { continue };
@@ -182,6 +182,27 @@ impl Chooser {
             out.push(p);
         }
         Ok(out)
+    }
+
+    /// Mean absolute luma error of the receivers' picture in box `b`.
+    fn window_error(&self, fcps: &fap::FcpSet, mesh: &Mesh, camera: &[f32], b: [f32; 4]) -> f32 {
+        let (w, h) = self.player.size();
+        let x0 = (b[0].floor().max(0.0) as u32).min(w);
+        let y0 = (b[1].floor().max(0.0) as u32).min(h);
+        let x1 = (b[2].ceil().max(0.0) as u32).min(w);
+        let y1 = (b[3].ceil().max(0.0) as u32).min(h);
+        if x1 <= x0 || y1 <= y0 {
+            return 0.0;
+        }
+        let Some(shown) = self.player.render_window(fcps, mesh, [x0, y0, x1 - x0, y1 - y0]) else {
+            return 0.0;
+        };
+        let mut sum = 0.0f64;
+        for (x, y, p) in shown.enumerate_pixels() {
+            let c = camera[((y0 + y) * w + x0 + x) as usize];
+            sum += f64::from((luma_of(p) - c).abs());
+        }
+        (sum / f64::from((x1 - x0) * (y1 - y0))) as f32
     }
 
     /// The slot a new patch goes to: a free one, else the one unused longest.
@@ -280,21 +301,70 @@ pub fn for_clip(
     Ok((out, chooser.stats.clone()))
 }
 
-/// Mean absolute luma difference between `shown` and `camera` over box `b`.
-fn box_error(shown: &image::RgbImage, camera: &[f32], w: u32, b: [f32; 4]) -> f32 {
-    let (iw, ih) = (shown.width() as i64, shown.height() as i64);
-    let x0 = (b[0].floor() as i64).clamp(0, iw);
-    let x1 = (b[2].ceil() as i64).clamp(0, iw);
-    let y0 = (b[1].floor() as i64).clamp(0, ih);
-    let y1 = (b[3].ceil() as i64).clamp(0, ih);
-    let (mut sum, mut n) = (0.0f64, 0usize);
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let s = luma_of(shown.get_pixel(x as u32, y as u32));
-            let c = camera[(y * i64::from(w) + x) as usize];
-            sum += f64::from((s - c).abs());
-            n += 1;
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fap::codec::{Encoder, Params as CodecParams};
+
+    fn sample() -> (Vec<Packet>, Vec<u8>, std::path::PathBuf) {
+        let seq =
+            std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
+        let t = fap::Tracks::from_json(&std::fs::read_to_string(seq.join("fcp_gt.json")).unwrap()).unwrap();
+        let first = image::open(seq.join("frames/000001.jpg")).unwrap();
+        let blob = crate::keyframe::face_keyframe(&first, &t.frames[0], crate::keyframe::KEYFRAME_BUDGET)
+            .unwrap()
+            .encode();
+        let mut enc = Encoder::new(
+            CodecParams { frames_per_packet: 4, ..CodecParams::default() },
+            &t.frames[0],
+            25.0,
+            640,
+            490,
+        );
+        let mut packets = vec![enc.header()];
+        for (k, f) in t.frames.iter().enumerate() {
+            packets.extend(enc.push(f, None, k as u64 * 40_000));
         }
+        packets.extend(enc.finish());
+        (packets, blob, seq)
     }
-    if n == 0 { 0.0 } else { (sum / n as f64) as f32 }
+
+    #[test]
+    fn patches_go_before_their_frame_within_budget_and_change_no_fap() {
+        let (packets, blob, seq) = sample();
+        // A low threshold so the synthetic sample's mouth asks for patches.
+        let params = Params { threshold: 2.0, ..Params::default() };
+        let (with, stats) = for_clip(packets.clone(), &blob, &seq, params.clone()).unwrap();
+        let patches: Vec<&Patch> = with
+            .iter()
+            .filter_map(|p| match p {
+                Packet::Patch(x) => Some(x),
+                _ => None,
+            })
+            .collect();
+        assert!(!patches.is_empty(), "{stats:?}");
+        assert_eq!(patches.len(), stats.patches.iter().sum::<usize>());
+        let bytes: usize = patches.iter().map(|p| Packet::Patch((*p).clone()).encode().len()).sum();
+        assert_eq!(bytes, stats.bytes);
+        let secs = stats.frames as f64 / 25.0;
+        assert!(bytes as f64 <= params.burst_bytes + params.bytes_per_s * secs, "{bytes} B in {secs} s");
+        assert!(
+            patches
+                .iter()
+                .all(|p| p.pixels().is_ok() && Packet::decode(&Packet::Patch((*p).clone()).encode()).is_ok())
+        );
+        // The face decodes exactly as without them.
+        let a = fap::codec::decode_packets(&packets).unwrap().1;
+        let b = fap::codec::decode_packets(&with).unwrap().1;
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn a_frame_of_the_wrong_size_is_an_error() {
+        let (packets, blob, _) = sample();
+        let Packet::Header(h) = &packets[0] else { panic!("header first") };
+        let mut c = Chooser::new(h, &blob, Params::default()).unwrap();
+        let (_, d) = fap::codec::decode_packets(&packets).unwrap();
+        assert!(matches!(c.frame(&d[0], &[0.0; 10]), Err(PatchError::Size { .. })));
+    }
 }

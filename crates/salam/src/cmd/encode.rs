@@ -501,8 +501,8 @@ mod tests {
             live: false,
             latency_frames: None,
             patches: false,
-            patch_threshold: 9.0,
-            patch_bytes_per_s: 120.0,
+            patch_threshold: 6.0,
+            patch_bytes_per_s: 110.0,
             patch_side: 40,
             audio: AudioArgs { audio: None, no_audio: true, opus_kbps: 8.0 },
         })

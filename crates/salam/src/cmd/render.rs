@@ -46,6 +46,11 @@ pub struct Args {
     /// Draw the triangle edges.
     #[arg(long)]
     pub wireframe: bool,
+    /// A stream's patch bank for a tracks-file input (`salam view --out`
+    /// renders what it received this way): the neutral model and the patches
+    /// with the frame each is drawn from, over the --texture IMAGE keyframe.
+    #[arg(skip)]
+    pub patches: Option<(fap::mapping::NeutralModel, Vec<(usize, fap::patch::Patch)>)>,
 }
 
 /// Output formats.
@@ -198,7 +203,12 @@ fn side_frames(seq: &Path) -> Result<Box<dyn Iterator<Item = Result<RgbImage>>>>
 
 /// Runs `salam render`.
 pub fn run(a: Args) -> Result<()> {
-    let anim = load_animation(&a.input)?;
+    let mut anim = load_animation(&a.input)?;
+    let given_bank = a.patches.is_some();
+    if let Some((nm, p)) = a.patches.clone() {
+        anim.neutral_model = Some(nm);
+        anim.patches = p;
+    }
     let texture_img = match a.texture.as_deref() {
         None => None,
         Some("") => Some(anim.keyframe.clone().with_context(|| {
@@ -262,7 +272,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut corrected = 0usize;
     // The stream's patches go into the bank as the stream delivers them
     // (only over the stream's own keyframe: their geometry is its frame 1).
-    let own_keyframe = a.texture.as_deref() == Some("");
+    let own_keyframe = a.texture.as_deref() == Some("") || given_bank;
     let mut bank = receiver::Bank::new(&model);
     let mut patches = anim.patches.iter().filter(|_| own_keyframe).peekable();
     for (k, q) in anim.frames.iter().enumerate() {
@@ -373,6 +383,7 @@ mod tests {
             format: vec![Format::Png, Format::Y4m, Format::Gif],
             mirrored: false,
             wireframe: false,
+            patches: None,
         }
     }
 

@@ -43,6 +43,8 @@ struct Followed {
     /// The stream's keyframe pieces, and the whole image once they are in.
     keyframe_parts: fap::packet::KeyframeAssembler,
     keyframe: Option<Vec<u8>>,
+    /// The stream's appearance patches, each with the first frame it is drawn at.
+    patches: Vec<(usize, fap::patch::Patch)>,
     dirty: bool,
     /// Frames in decoded.json as last written.
     written: usize,
@@ -89,6 +91,7 @@ impl Followed {
             lost: Vec::new(),
             keyframe_parts: Default::default(),
             keyframe: None,
+            patches: Vec::new(),
             dirty: false,
             written: 0,
             packets: 0,
@@ -175,6 +178,7 @@ impl Followed {
             Packet::Header(h) => {
                 self.keyframe_parts.reset();
                 self.keyframe = None;
+                self.patches.clear();
                 // A (re)started stream: a new voice track on its clock.
                 self.voice = h.audio.and_then(|f| {
                     voice::Track::new(&f)
@@ -183,6 +187,8 @@ impl Followed {
                 });
             }
             Packet::Keyframe(k) => self.keyframe = self.keyframe_parts.add(k).or(self.keyframe.take()),
+            // Drawn from the next frame decoded (a late joiner gets the bank before its first).
+            Packet::Patch(x) => self.patches.push((self.frames.len(), x.clone())),
             _ => {}
         }
         let step = self.follow.packet(p);
@@ -236,10 +242,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if s.frames.is_empty() {
                 continue;
             }
+            let texture = s.write_keyframe(h)?;
+            let neutral = fap::codec::Decoder::new(h).ok().map(|d| d.codec_header().model.clone());
+            let patches = match (&texture, neutral) {
+                (Some(_), Some(n)) if !s.patches.is_empty() => Some((n, s.patches.clone())),
+                _ => None,
+            };
             let a = super::render::Args {
                 input: s.dir.join("decoded.json"),
                 out: s.dir.join("frames"),
-                texture: s.write_keyframe(h)?,
+                texture,
+                patches,
                 side_by_side: None,
                 size: None,
                 frame_size: (h.width > 0 && h.height > 0).then(|| format!("{}x{}", h.width, h.height)),
