@@ -185,7 +185,7 @@ fn replay(
         }
         // Later laps go on as the same stream: a viewer who joins later gets
         // the header and the keyframe from the relay, not from every lap.
-        if lap.index > 0 && matches!(p, Packet::Header(_) | Packet::Keyframe(_)) {
+        if lap.index > 0 && matches!(p, Packet::Header(_) | Packet::Keyframe(_) | Packet::Patch(_)) {
             continue;
         }
         match &mut p {
