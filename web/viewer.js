@@ -173,6 +173,7 @@ function onBinary(buf) {
 
 function onPacket(s, p) {
   if (p.type === 'audio') return; // the voice: not played by this page yet
+  if (p.type === 'patch') return; // appearance patches (web/bank.js decodes them): not drawn by this page yet
   if (p.type === 'header') onHeader(s, p);
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);
