@@ -1,7 +1,8 @@
-// Appearance patches (proto/SPEC.md §4.8, issue 29): the packet's fields, its
-// samples, and the receiver's bank. A patch is a small grey picture of the
-// mouth or an eye at one FAP state, in the neutral frame's pixels; the page
-// draws the nearest one over that region, warped by the mesh.
+// Appearance patches (proto/SPEC.md §4.8, issue 29): the packet's fields and
+// its samples. A patch is a small grey picture of the mouth or an eye at one
+// FAP state, in the neutral frame's pixels; a receiver draws the nearest one
+// over that region, warped by the mesh (crates/receiver/src/bank.rs; this
+// page does not draw them yet).
 
 import { Reader, DecodeError } from './postcard.js';
 import { RangeDecoder, SymbolModel } from './range.js';
@@ -10,13 +11,6 @@ import { RangeDecoder, SymbolModel } from './range.js';
 export const BANK_SLOTS = 16;
 const MAX_KEY = 16;
 const MAX_SIDE = 128;
-
-/** Regions by wire value, with the FCP ids (1-based) nearness is measured on. */
-export const REGIONS = [
-  { name: 'mouth', fcps: [1, 2, 3, 4, 5, 23] },
-  { name: 'right eye', fcps: [6, 7] },
-  { name: 'left eye', fcps: [24, 25] },
-];
 
 const unzigzag = (v) => (v % 2 ? -(v + 1) / 2 : v / 2);
 
@@ -74,29 +68,4 @@ export function patchPixels(p) {
   }
   if (dec.overran()) throw new DecodeError(0, 'patch data cut off');
   return Uint8Array.from(q, (v) => Math.min(255, v * s));
-}
-
-/** The receiver's bank: the last patch of every slot, emptied by a new header. */
-export class Bank {
-  constructor() {
-    this.slots = new Array(BANK_SLOTS).fill(null);
-  }
-
-  reset() {
-    this.slots.fill(null);
-  }
-
-  /** Adds a parsed patch (its samples decoded here); a corrupt one is dropped with a warning. */
-  add(p) {
-    try {
-      this.slots[p.slot] = { ...p, pixels: patchPixels(p) };
-    } catch (e) {
-      console.warn(`patch ${p.slot}: ${e.message}`);
-    }
-  }
-
-  /** The patches of `region` (wire value). */
-  of(region) {
-    return this.slots.filter((p) => p && p.region === region);
-  }
 }

@@ -178,11 +178,6 @@ impl Bank {
         self.slots.iter_mut().for_each(|s| *s = None);
     }
 
-    /// The triangles `r`'s patches draw.
-    pub fn triangles(&self, r: PatchRegion) -> &[bool] {
-        &self.triangles[r as usize]
-    }
-
     /// Stores `p` in its slot (decoding its samples); on error the bank is
     /// unchanged.
     pub fn add(&mut self, p: Patch, model: &FaceModel, neutral: &NeutralModel) -> Result<(), PacketError> {

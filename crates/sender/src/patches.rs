@@ -133,11 +133,6 @@ impl Chooser {
         &self.stats
     }
 
-    /// The receiver's player, bank included, as it stands.
-    pub fn player(&self) -> &Player {
-        &self.player
-    }
-
     /// Looks at one frame: `decoded` is what the receivers decode for it,
     /// `camera` the luma the camera saw (row by row, the stream's size).
     /// Returns the patches to send with it (the receiver's bank then holds
