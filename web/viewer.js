@@ -229,6 +229,7 @@ function onPacket(s, p) {
     s.voice?.add(p);
     return;
   }
+  if (p.type === 'patch') return; // appearance patches (web/bank.js decodes them): not drawn by this page yet
   if (p.type === 'header') onHeader(s, p);
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);

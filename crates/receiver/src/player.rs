@@ -4,6 +4,7 @@
 //! the texture once the keyframe image has arrived. This is what a viewer
 //! (`salam view --out`, the demo) needs, in one call per frame.
 
+use crate::bank::Bank;
 use crate::model::{FaceModel, Mode, ModelError};
 use crate::render::{self, RenderOptions, Texture};
 use fap::FcpSet;
@@ -35,6 +36,9 @@ pub enum PlayerError {
 #[derive(Debug, Clone)]
 pub struct Player {
     model: FaceModel,
+    /// The stream's neutral model: a patch's FAP state becomes FCPs through it.
+    neutral: fap::mapping::NeutralModel,
+    bank: Bank,
     texture: Option<Texture>,
     /// Renderer options (wireframe, cavity grey).
     pub options: RenderOptions,
@@ -92,10 +96,11 @@ impl Player {
     /// [`Player::set_keyframe`]).
     pub fn from_header(header: &StreamHeader, mode: Mode) -> Result<Self, PlayerError> {
         let dec = fap::codec::Decoder::new(header)?;
-        let neutral = dec.codec_header().model.fcps;
+        let neutral = dec.codec_header().model.clone();
         let model =
-            FaceModel::from_neutral(&neutral, u32::from(header.width), u32::from(header.height), mode)?;
-        Ok(Player { model, texture: None, options: RenderOptions::default() })
+            FaceModel::from_neutral(&neutral.fcps, u32::from(header.width), u32::from(header.height), mode)?;
+        let bank = Bank::new(&model);
+        Ok(Player { model, neutral, bank, texture: None, options: RenderOptions::default() })
     }
 
     /// Switches to texture mode with a whole keyframe blob (what
@@ -118,11 +123,30 @@ impl Player {
         mode: Mode,
         texture: Option<Texture>,
     ) -> Result<Self, PlayerError> {
+        let model = FaceModel::from_neutral(neutral, width, height, mode)?;
         Ok(Player {
-            model: FaceModel::from_neutral(neutral, width, height, mode)?,
+            bank: Bank::new(&model),
+            neutral: fap::mapping::NeutralModel::for_stream(neutral),
+            model,
             texture,
             options: RenderOptions::default(),
         })
+    }
+
+    /// Puts an appearance patch in the bank (texture mode draws it where its
+    /// state is nearest); a corrupt one is an error and changes nothing.
+    pub fn add_patch(&mut self, p: fap::patch::Patch) -> Result<(), PlayerError> {
+        Ok(self.bank.add(p, &self.model, &self.neutral)?)
+    }
+
+    /// The stream's neutral model (what a patch's FAP state is synthesised with).
+    pub fn neutral(&self) -> &fap::mapping::NeutralModel {
+        &self.neutral
+    }
+
+    /// The patch bank.
+    pub fn bank(&self) -> &Bank {
+        &self.bank
     }
 
     /// The model in use.
@@ -141,12 +165,32 @@ impl Player {
         (m.width, m.height)
     }
 
+    /// The pixels `[x0, x0 + w) × [y0, y0 + h)` of the frame-size texture-mode
+    /// render of `fcps` (posed as `mesh`), bank included: what a sender
+    /// compares with the camera, at the cost of the window only. `None` in
+    /// cartoon mode.
+    pub fn render_window(&self, fcps: &FcpSet, mesh: &crate::Mesh, window: [u32; 4]) -> Option<RgbImage> {
+        let t = self.texture.as_ref()?;
+        let [x0, y0, w, h] = window;
+        let moved = crate::Mesh {
+            vertices: mesh.vertices.iter().map(|v| [v[0] - x0 as f32, v[1] - y0 as f32]).collect(),
+            width: w,
+            height: h,
+            ..mesh.clone()
+        };
+        let overlays = self.bank.overlays(&self.model, fcps);
+        Some(render::textured_with(&moved, self.model.neutral_mesh(), t, w, h, &self.options, &overlays))
+    }
+
     /// Renders one frame's FCPs at `size` (default: the stream's frame size).
     pub fn render(&self, fcps: &FcpSet, size: Option<(u32, u32)>) -> RgbImage {
         let (w, h) = size.unwrap_or_else(|| self.size());
         let mesh = self.model.pose(fcps);
         match &self.texture {
-            Some(t) => render::textured(&mesh, self.model.neutral_mesh(), t, w, h, &self.options),
+            Some(t) => {
+                let overlays = self.bank.overlays(&self.model, fcps);
+                render::textured_with(&mesh, self.model.neutral_mesh(), t, w, h, &self.options, &overlays)
+            }
             None => render::cartoon(&mesh, w, h, &self.options),
         }
     }

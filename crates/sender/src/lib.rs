@@ -18,6 +18,7 @@ pub mod jaw;
 pub mod keyframe;
 pub mod learned;
 pub mod ncc;
+pub mod patches;
 pub mod pdm;
 pub mod pose;
 pub mod reinit;
