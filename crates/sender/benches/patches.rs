@@ -19,9 +19,8 @@ fn bench(c: &mut Criterion) {
     let t = fap::Tracks::from_json(&std::fs::read_to_string(seq.join("fcp_gt.json")).unwrap()).unwrap();
     let camera: Vec<Vec<f32>> = FrameSource::open(seq).unwrap().map(|f| f.unwrap().data).collect();
     let first = image::open(seq.join("frames/000001.jpg")).unwrap();
-    let blob = sender::keyframe::face_keyframe(&first, &t.frames[0], sender::keyframe::KEYFRAME_BUDGET)
-        .unwrap()
-        .encode();
+    let blob =
+        sender::keyframe::keyframe(&first, &t.frames[0], sender::keyframe::KEYFRAME_BUDGET).unwrap().encode();
     let mut enc = Encoder::new(Params::default(), &t.frames[0], 25.0, 640, 490);
     let mut packets = vec![enc.header()];
     for (k, f) in t.frames.iter().enumerate() {

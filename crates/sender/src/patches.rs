@@ -306,7 +306,7 @@ mod tests {
             std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/sample/speech_salam"));
         let t = fap::Tracks::from_json(&std::fs::read_to_string(seq.join("fcp_gt.json")).unwrap()).unwrap();
         let first = image::open(seq.join("frames/000001.jpg")).unwrap();
-        let blob = crate::keyframe::face_keyframe(&first, &t.frames[0], crate::keyframe::KEYFRAME_BUDGET)
+        let blob = crate::keyframe::keyframe(&first, &t.frames[0], crate::keyframe::KEYFRAME_BUDGET)
             .unwrap()
             .encode();
         let mut enc = Encoder::new(
