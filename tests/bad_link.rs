@@ -4,7 +4,10 @@
 //! to a real `salam serve`; `salam view --stats` reads the relay directly
 //! and prints the end-to-end latency (capture → decode) every second.
 //! Before the stall and within 3 s after it, the 99th percentile must be
-//! under 300 ms, and no packet may fail to decode.
+//! under 300 ms, and no packet may fail to decode. With a voice on too
+//! (a test signal that is never silent, so every gap is a loss), the
+//! call recovers to live latency and the decoded voice has no gap longer
+//! than the stall plus 200 ms.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -86,12 +89,75 @@ fn looped_sample(dir: &Path) -> PathBuf {
     seq
 }
 
+/// A 10.8 s test voice beside the looped frames: a 150 Hz buzz with
+/// harmonics, its loudness swinging at 3 Hz but never below half, so the
+/// sender's silence gate never drops a frame of it.
+fn write_voice(seq: &Path) {
+    let (rate, n) = (16_000u32, 16_000u32 * 108 / 10);
+    let mut wav = Vec::with_capacity(44 + 2 * n as usize);
+    let data = 2 * n;
+    for (tag, v) in [(b"RIFF", 36 + data), (b"WAVE", 0), (b"fmt ", 16)] {
+        wav.extend_from_slice(tag);
+        if tag != b"WAVE" {
+            wav.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    for v in [1u16, 1] {
+        wav.extend_from_slice(&v.to_le_bytes());
+    }
+    wav.extend_from_slice(&rate.to_le_bytes());
+    wav.extend_from_slice(&(2 * rate).to_le_bytes());
+    wav.extend_from_slice(&2u16.to_le_bytes());
+    wav.extend_from_slice(&16u16.to_le_bytes());
+    wav.extend_from_slice(b"data");
+    wav.extend_from_slice(&data.to_le_bytes());
+    for k in 0..n {
+        let t = k as f64 / f64::from(rate);
+        let am = 0.75 + 0.25 * (std::f64::consts::TAU * 3.0 * t).sin();
+        let x: f64 = (1..=4).map(|h| (std::f64::consts::TAU * 150.0 * h as f64 * t).sin() / h as f64).sum();
+        wav.extend_from_slice(&((0.25 * am * x * 32767.0) as i16).to_le_bytes());
+    }
+    std::fs::write(seq.join("audio.wav"), wav).unwrap();
+}
+
+/// The longest run of silence (s) in a 16-bit mono WAV between its first
+/// and last sound, and its sample rate.
+fn longest_gap(wav: &Path) -> (f64, u32) {
+    let b = std::fs::read(wav).unwrap();
+    let rate = u32::from_le_bytes([b[24], b[25], b[26], b[27]]);
+    let pos = b.windows(4).position(|w| w == b"data").unwrap() + 8;
+    let x: Vec<i16> = b[pos..].chunks_exact(2).map(|c| i16::from_le_bytes([c[0], c[1]])).collect();
+    let loud = |v: &i16| v.unsigned_abs() > 8;
+    let (Some(first), Some(last)) = (x.iter().position(loud), x.iter().rposition(loud)) else {
+        return (f64::MAX, rate);
+    };
+    let (mut run, mut worst) = (0usize, 0usize);
+    for v in &x[first..=last] {
+        run = if loud(v) { 0 } else { run + 1 };
+        worst = worst.max(run);
+    }
+    (worst as f64 / f64::from(rate), rate)
+}
+
 #[test]
 fn a_stalled_slow_link_recovers_to_live_latency() {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bad_link");
+    bad_link_call("bad_link", false);
+}
+
+#[test]
+fn with_the_voice_on_it_recovers_and_no_voice_gap_outlasts_the_stall() {
+    bad_link_call("bad_link_voice", true);
+}
+
+/// The call through the impairing proxy, face only or with a voice.
+fn bad_link_call(name: &str, voice: bool) {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let seq = looped_sample(&dir);
+    if voice {
+        write_voice(&seq);
+    }
     let mut serve = Command::new(SALAM);
     serve.args(["serve", "--addr", "127.0.0.1:0"]).stdout(Stdio::piped()).stderr(Stdio::null());
     let mut server = Proc(serve.env_remove("SALAM_SECRET").spawn().unwrap());
@@ -108,7 +174,7 @@ fn a_stalled_slow_link_recovers_to_live_latency() {
                 "--server",
                 &format!("ws://{relay}"),
                 "--room",
-                "bad",
+                name,
                 "--stats",
                 "--duration",
                 "30",
@@ -128,7 +194,7 @@ fn a_stalled_slow_link_recovers_to_live_latency() {
                 "--server",
                 &format!("ws://{proxy}"),
                 "--room",
-                "bad",
+                name,
                 "--realtime",
             ])
             .stderr(Stdio::piped())
@@ -185,5 +251,16 @@ fn a_stalled_slow_link_recovers_to_live_latency() {
     );
     // The stall itself shows (the test would pass vacuously otherwise).
     assert!(trace.iter().any(|(t, p)| *t > stall_end && *p > 1500.0), "no stall seen: {trace:?}");
+    if voice {
+        let wav = std::fs::read_dir(dir.join("view"))
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.path().join("voice.wav")))
+            .find(|p| p.is_file())
+            .expect("the viewer wrote the decoded voice");
+        let (gap, rate) = longest_gap(&wav);
+        eprintln!("longest voice gap {:.0} ms ({rate} Hz)", 1e3 * gap);
+        let stall = STALL.1 - STALL.0;
+        assert!(gap <= stall + 0.2, "a voice gap of {gap:.2} s, over the {stall} s stall + 0.2 s");
+    }
     let _ = Write::flush(&mut std::io::stderr());
 }

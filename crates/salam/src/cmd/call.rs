@@ -250,6 +250,7 @@ fn produce(
         latency_frames: args.latency_frames,
         max_delay: args.max_delay,
         bitrate: args.bitrate,
+        keyframe_kbps: live::KEYFRAME_KBPS,
     };
     let mut sink = live::Sink { tx, record: args.record.then(Vec::new) };
     live::run(src, first, init, &opts, mic, &mut sink, keyframe, stop)?;

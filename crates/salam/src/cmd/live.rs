@@ -25,7 +25,16 @@ pub struct Opts {
     pub max_delay: f64,
     /// Opus rate, bit/s.
     pub bitrate: i32,
+    /// The keyframe's share of the link, kbit/s ([`KEYFRAME_KBPS`]).
+    pub keyframe_kbps: f64,
 }
+
+/// How fast the keyframe's pieces go out by default, kbit/s: as much as
+/// the voice takes, so on a thin link the photo fills in over its first
+/// seconds (12 kB in 16 s) while the face moves live, instead of queueing
+/// seconds of picture in front of every frame (`tests/bad_link.rs`: 12 kB
+/// at once through 16 kbit/s is 6 s of latency at the call's start).
+pub const KEYFRAME_KBPS: f64 = 6.0;
 
 /// Where the voice comes from.
 pub enum Mic {
@@ -118,13 +127,26 @@ pub fn run(
     let mut enc = fap::clip::Live::new(enc, Some(lag));
     // Capture time: when realtime, when the frame was due (a camera's clock);
     // otherwise frames are numbered one after another.
+    let kf_bytes_per_us = opts.keyframe_kbps.max(0.0) * 1e3 / 8.0 / 1e6;
+    let mut pieces_sent = 0usize;
     let mut frame = |sink: &mut Sink<'_>, fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP], captured: u64| {
         if keyframe.swap(false, Ordering::Relaxed) {
             enc.encoder().request_intra();
         }
+        // The pieces sent so far may not be ahead of the keyframe's rate
+        // (one piece is always allowed: the photo starts at once).
+        let due =
+            (kf_bytes_per_us * captured.saturating_sub(epoch) as f64) as usize + fap::clip::KEYFRAME_PIECE;
         enc.push(fcps, Some(conf), captured).into_iter().all(|p| {
             let is_frame = matches!(p, Packet::Frame(_));
-            sink.send(p) && (!is_frame || pieces.pop_front().is_none_or(|k| sink.send(k)))
+            if !is_frame || pieces_sent + fap::clip::KEYFRAME_PIECE > due.max(fap::clip::KEYFRAME_PIECE) {
+                return sink.send(p);
+            }
+            sink.send(p)
+                && pieces.pop_front().is_none_or(|k| {
+                    pieces_sent += fap::clip::KEYFRAME_PIECE;
+                    sink.send(k)
+                })
         })
     };
     if !frame(sink, &init, &[1.0; fap::NUM_FCP], epoch) {

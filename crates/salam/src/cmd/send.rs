@@ -49,6 +49,9 @@ pub struct Args {
     /// Live input: batch frames into one message for up to this many ms (0 = a message per changed frame).
     #[arg(long, default_value_t = 0.0)]
     max_delay: f64,
+    /// Live input: the keyframe's pieces go out at no more than this rate (kbit/s), so the photo does not crowd a thin link.
+    #[arg(long, default_value_t = super::live::KEYFRAME_KBPS)]
+    keyframe_kbps: f64,
     /// Replay: start over after the last packet, until stopped (`salam demo
     /// --serve` runs this). The laps are one stream: the header and the
     /// keyframe go out once (late viewers get them from the relay), the frame
@@ -294,6 +297,7 @@ fn live(
         latency_frames: args.latency_frames,
         max_delay: args.max_delay,
         bitrate: args.audio.bitrate(),
+        keyframe_kbps: args.keyframe_kbps,
     };
     let mut sink = super::live::Sink { tx, record: None };
     super::live::run(src, first, init, &opts, mic, &mut sink, keyframe, &AtomicBool::new(false))
