@@ -130,6 +130,72 @@ export class GlRenderer {
     }
     this.uIris = gl.getUniformLocation(this.progs.eye, 'u_iris');
     this.tex = null;
+    // Appearance patches (bank.js): their own positions and sample-grid
+    // coordinates; no colour or cavity (attributes off read 0).
+    this.patchVao = gl.createVertexArray();
+    gl.bindVertexArray(this.patchVao);
+    this.patchPosBuf = attr(0, new Float32Array(0), 2, gl.DYNAMIC_DRAW);
+    this.patchUvBuf = attr(1, new Float32Array(0), 2, gl.DYNAMIC_DRAW);
+    gl.bindVertexArray(null);
+    /** Patch textures by bank entry id (a slot's new patch is a new entry). */
+    this.patchTex = new Map();
+  }
+
+  /** The grey texture of a bank entry, uploaded once. */
+  patchTexture(entry) {
+    let t = this.patchTex.get(entry.id);
+    if (t) return t;
+    const gl = this.gl;
+    t = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, t);
+    // Rows of any width: a patch is rarely a multiple of 4 samples wide.
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.R8, entry.patch.size[0], entry.patch.size[1], 0, gl.RED, gl.UNSIGNED_BYTE, entry.pixels);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+    // Entries no longer in a bank are not drawn again: keep the texture count bounded.
+    if (this.patchTex.size >= 64) {
+      const [oldest, tex] = this.patchTex.entries().next().value;
+      gl.deleteTexture(tex);
+      this.patchTex.delete(oldest);
+    }
+    this.patchTex.set(entry.id, t);
+    return t;
+  }
+
+  /**
+   * Draws `overlays` (Bank.overlays) over the textured mesh: each region's
+   * triangles again, sampling the patch where the mesh at the patch's state
+   * put each vertex (crates/receiver's `textured_with`, bilinear and clamped).
+   */
+  drawPatches(mesh, overlays) {
+    const gl = this.gl;
+    const v = mesh.vertices;
+    gl.useProgram(this.progs.grey);
+    gl.bindVertexArray(this.patchVao);
+    for (const { entry, triangles } of overlays) {
+      const { coords, patch } = entry;
+      const [w, h] = patch.size;
+      const pos = [];
+      const uv = [];
+      this.model.triangles.forEach((t, k) => {
+        if (!triangles[k]) return;
+        for (const i of t) {
+          pos.push(v[i][0], v[i][1]);
+          uv.push((coords[i][0] + 0.5) / w, (coords[i][1] + 0.5) / h);
+        }
+      });
+      if (!pos.length) continue;
+      gl.bindBuffer(gl.ARRAY_BUFFER, this.patchPosBuf);
+      gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(pos), gl.DYNAMIC_DRAW);
+      gl.bindBuffer(gl.ARRAY_BUFFER, this.patchUvBuf);
+      gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(uv), gl.DYNAMIC_DRAW);
+      gl.bindTexture(gl.TEXTURE_2D, this.patchTexture(entry));
+      gl.drawArrays(gl.TRIANGLES, 0, pos.length / 2);
+    }
   }
 
   /** Per-vertex cartoon colours for region colours `palette` (Region order). */
@@ -197,7 +263,8 @@ export class GlRenderer {
     gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.px ??= new Uint8Array(4));
   }
 
-  draw(mesh, textured) {
+  /** Draws `mesh`; in texture mode with `overlays` (Bank.overlays) over it. */
+  draw(mesh, textured, overlays = []) {
     const gl = this.gl;
     const v = mesh.vertices;
     const tris = this.order;
@@ -218,6 +285,7 @@ export class GlRenderer {
       gl.useProgram(this.grey ? this.progs.grey : this.progs.texture);
       gl.bindTexture(gl.TEXTURE_2D, this.tex);
       gl.drawArrays(gl.TRIANGLES, 0, n);
+      if (overlays.length) this.drawPatches(mesh, overlays);
       return;
     }
     gl.useProgram(this.progs.colour);

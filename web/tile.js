@@ -6,6 +6,7 @@
 import { FaceModel } from './model.js';
 import { GlRenderer, CanvasRenderer } from './render.js';
 import { paletteOf } from './palette.js';
+import { Bank } from './bank.js';
 
 const QUEUE = 64;
 const MAX_DRAWS_PER_S = 30;
@@ -31,6 +32,8 @@ export class Tile {
     this.renders = 0;
     this.lastDraw = -Infinity;
     this.lastKey = null;
+    this.bank = null;
+    this.badPatches = 0;
   }
 
   /** A (new) stream header: new model, new keyframe, empty queue. */
@@ -57,8 +60,11 @@ export class Tile {
     }
     try {
       this.model = new FaceModel(codecHeader.model.fcps, w, h);
+      // A new header starts an empty bank: the relay replays the stream's patches after it.
+      this.bank = new Bank(this.model, codecHeader.model);
     } catch (e) {
       this.model = null;
+      this.bank = null;
       this.setState(`cannot build the face model: ${e.message}`);
       return;
     }
@@ -90,6 +96,25 @@ export class Tile {
       },
       () => this.setState('keyframe is not a JPEG: cartoon only'),
     );
+  }
+
+  /**
+   * An appearance patch (bank.js) for this stream's bank, first drawn at frame
+   * `at`; a corrupt one is counted and skipped.
+   */
+  addPatch(p, at) {
+    if (!this.bank) return;
+    try {
+      this.bank.add(p, at);
+      this.lastKey = null;
+    } catch {
+      this.badPatches++;
+    }
+  }
+
+  /** What the bank draws over the textured face for `fcps` (none in cartoon mode). */
+  overlays(fcps, textured) {
+    return textured && this.bank ? this.bank.overlays(fcps) : [];
   }
 
   /** Sizes the canvas's buffer to its CSS box × devicePixelRatio and redraws. */
@@ -147,13 +172,13 @@ export class Tile {
     const textured = !cartoon && this.renderer.canTexture;
     // What is on the canvas: the page's mode control shows this.
     this.drawnTextured = textured;
-    const key = `${a.t}:${b.t}:${k.toFixed(3)}:${textured}`;
+    const key = `${a.t}:${b.t}:${k.toFixed(3)}:${textured}:${this.bank?.version}`;
     if (key === this.lastKey) return;
     this.lastKey = key;
     this.lastDraw = now;
     const t0 = performance.now();
     const fcps = a.fcps.map((p, i) => [p[0] + (b.fcps[i][0] - p[0]) * k, p[1] + (b.fcps[i][1] - p[1]) * k]);
-    this.renderer.draw(this.model.pose(fcps), textured);
+    this.renderer.draw(this.model.pose(fcps), textured, this.overlays(fcps, textured));
     this.renderMs.push(performance.now() - t0);
     if (this.renderMs.length > 120) this.renderMs.shift();
     this.renders++;
@@ -171,7 +196,11 @@ export class Tile {
     for (let i = 0; i < n; i++) this.model.pose(q[i % q.length].fcps);
     const poseMs = (performance.now() - t0) / n;
     t0 = performance.now();
-    for (let i = 0; i < n; i++) this.renderer.draw(this.model.pose(q[i % q.length].fcps), textured && this.renderer.canTexture);
+    const tex = textured && this.renderer.canTexture;
+    for (let i = 0; i < n; i++) {
+      const f = q[i % q.length].fcps;
+      this.renderer.draw(this.model.pose(f), tex, this.overlays(f, tex));
+    }
     this.renderer.finish();
     this.lastKey = null;
     return { frames: n, poseMs, renderMs: (performance.now() - t0) / n, textured: textured && this.renderer.canTexture };
@@ -193,6 +222,8 @@ export class Tile {
       drawnTextured: !!this.drawnTextured,
       palette: this.palette ?? null,
       canvas: [this.canvas.width, this.canvas.height],
+      patches: this.bank?.size ?? 0,
+      badPatches: this.badPatches,
     };
   }
 }

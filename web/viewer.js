@@ -187,6 +187,7 @@ function record(s, out, p) {
   const first = p ? out.length - p.count : 0; // format 2: held frames come before the packet's own
   out.forEach((f, k) => {
     s.fcps.set(f.index, f.fcps);
+    s.lastIndex = f.index;
     if (s.fcps.size > KEEP_FRAMES) s.fcps.delete(s.fcps.keys().next().value);
     s.frames++;
     s.tile.push(f, frameTimeMs(s, p, f.index, k - first), !!p && k >= first);
@@ -229,7 +230,11 @@ function onPacket(s, p) {
     s.voice?.add(p);
     return;
   }
-  if (p.type === 'patch') return; // appearance patches (web/bank.js decodes them): not drawn by this page yet
+  if (p.type === 'patch') {
+    // Drawn from the frame after the last decoded (or its own, if later): as salam render replays a stream.
+    s.tile?.addPatch(p, Math.max(p.frame, (s.lastIndex ?? -1) + 1));
+    return;
+  }
   if (p.type === 'header') onHeader(s, p);
   else if (p.type === 'frame') onFrame(s, p);
   else if (p.type === 'keepalive') onHold(s, p.seq, p.next);
@@ -402,12 +407,21 @@ window.salam = {
     id: s.id, decodeMsPerFrame: s.decoded ? s.decodeMs / s.decoded : 0, ...s.tile.perf(),
   })),
   connected: () => !!ws && ws.readyState === 1,
+  /** Which bank slots stream `id`'s page draws over frame `frame` in texture mode ([] when none). */
+  patchesAt: (id, frame) => {
+    const s = streams.get(id);
+    const p = s?.fcps.get(frame);
+    if (!p || !s.tile?.bank) return null;
+    return s.tile.bank.overlays(p).map((o) => o.entry.patch.slot);
+  },
+  /** Stream `id`'s bank: [{slot, region, frame, at}] (at: the first frame it is drawn at). */
+  bank: (id) => streams.get(id)?.tile?.bank?.list() ?? null,
   /** Draws frame `frame` of stream `id` now; its ImageData (vs salam render). */
   drawFrame: (id, frame, textured) => {
     const s = streams.get(id);
     const p = s?.fcps.get(frame);
     if (!p || !s.tile?.model) return null;
-    s.tile.renderer.draw(s.tile.model.pose(p), textured);
+    s.tile.renderer.draw(s.tile.model.pose(p), textured, s.tile.overlays(p, textured));
     s.tile.lastKey = null;
     const c = s.tile.canvas;
     // Same task as the draw: WebGL clears once shown.

@@ -38,6 +38,7 @@ static ASSETS: &[Asset] = assets![
     "viewer.js",
     "postcard.js",
     "envelope.js",
+    "bank.js",
     "range.js",
     "channels.js",
     "codec.js",
