@@ -1,7 +1,9 @@
 //! Appearance patches through a real relay (`salam serve`): a viewer who
 //! joins after the patches went by still gets the whole bank, after the
 //! header and the keyframe and before its first frame packet, one patch per
-//! slot as the stream last set it.
+//! slot as the stream last set it; and a live send of a sequence (`salam
+//! send` tracking it, the loop `salam call` shares) chooses and sends
+//! patches itself, within `salam encode --patches`'s budget.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -90,4 +92,59 @@ async fn a_late_joiner_gets_the_patch_bank_from_the_relay() {
     assert!(pictures.starts_with("HK"), "{order}");
     assert!(pictures.trim_start_matches(['H', 'K']).chars().all(|c| c == 'P'), "{order}");
     assert_eq!(got, bank, "the bank as the stream last set it, one patch per slot");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_send_of_a_sequence_sends_patches_to_a_viewer() {
+    let seq = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real/lp_d14");
+    if !seq.exists() {
+        assert!(std::env::var_os("CI").is_none(), "{} is missing", seq.display());
+        eprintln!("skipped: {} is missing", seq.display());
+        return;
+    }
+    let (_relay, addr) = common::serve_with("127.0.0.1:0", None, Stdio::null());
+    let target = client::Target {
+        server: format!("ws://{addr}"),
+        room: "live".into(),
+        token: None,
+        role: Some(server::token::Role::View),
+        name: Some("viewer".into()),
+        ca: None,
+    };
+    let (mut ws, _) = client::join(&target, 20).await.unwrap();
+    let _send = Proc(
+        Command::new(SALAM)
+            .args(["send", seq.to_str().unwrap(), "--server", &format!("ws://{addr}"), "--room", "live"])
+            .args(["--no-audio", "--max-rate", "100"])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let (mut patches, mut bytes, mut keyframe, mut fps) = (vec![], 0usize, false, 25.0);
+    let t0 = Instant::now();
+    let frames = loop {
+        assert!(t0.elapsed() < Duration::from_secs(240), "no end of stream: {} patches", patches.len());
+        let Some(client::Event::Packet { packet, .. }) =
+            client::next_event(&mut ws, Duration::from_secs(60)).await.unwrap()
+        else {
+            continue;
+        };
+        match packet {
+            fap::packet::Packet::Header(h) => fps = f64::from(h.fps),
+            fap::packet::Packet::Keyframe(_) => keyframe = true,
+            fap::packet::Packet::Patch(x) => {
+                bytes += fap::packet::Packet::Patch(x.clone()).encode().len();
+                patches.push(x);
+            }
+            fap::packet::Packet::End { frames: n, .. } => break n,
+            _ => {}
+        }
+    };
+    assert!(keyframe, "the live stream carries a keyframe");
+    assert!(!patches.is_empty(), "no patch in {frames} frames");
+    assert!(patches.iter().all(|p| p.pixels().is_ok()), "every patch decodes");
+    let p = sender::patches::Params::default();
+    let secs = f64::from(frames) / fps;
+    assert!(bytes as f64 <= p.burst_bytes + p.bytes_per_s * secs, "{bytes} B of patches in {secs} s");
+    eprintln!("live send: {} patches, {bytes} B over {frames} frames", patches.len());
 }

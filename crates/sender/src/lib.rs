@@ -19,6 +19,7 @@ pub mod keyframe;
 pub mod learned;
 pub mod ncc;
 pub mod patches;
+pub mod patches_live;
 pub mod pdm;
 pub mod pose;
 pub mod reinit;

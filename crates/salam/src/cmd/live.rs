@@ -1,7 +1,8 @@
 //! The live sending loop `salam send` (a sequence) and `salam call` (a
 //! camera and a microphone) share: track each frame, re-initialise when the
-//! face is lost, code the FAPs and the voice on one clock, and hand the
-//! packets to the publisher (and to a recording, when asked).
+//! face is lost, code the FAPs and the voice on one clock, choose the
+//! appearance patches when there is a keyframe, and hand the packets to the
+//! publisher (and to a recording, when asked).
 
 use anyhow::Context;
 use fap::packet::Packet;
@@ -89,7 +90,11 @@ pub fn run(
     let (w, h) = (first.width.min(65535) as u16, first.height.min(65535) as u16);
     // The photo for texture mode, as `salam encode --keyframe` makes it:
     // its pieces follow the frame packets one by one, so the cartoon starts at once.
-    let mut pieces = super::send::live_keyframe(src.first_colour(), &first, &init);
+    let blob = super::send::live_keyframe(src.first_colour(), &first, &init);
+    let mut pieces: std::collections::VecDeque<Packet> = blob
+        .as_deref()
+        .map(|b| fap::packet::keyframe_packets(b, fap::clip::KEYFRAME_PIECE).into())
+        .unwrap_or_default();
     // A live call must survive the face leaving the frame: re-initialise.
     let mut tracker = sender::reinit::Reinit::new(
         sender::Method::default(),
@@ -111,23 +116,42 @@ pub fn run(
     let enc = fap::codec::Encoder::new(params, &init, fps as f32, w, h)
         .with_epoch(epoch)
         .with_audio(venc.as_ref().map(|_| voice::format()));
-    if !sink.send(enc.header()) {
+    let header = enc.header();
+    // Patches need the keyframe they are drawn over; `salam encode --patches`'s chooser and budget.
+    let mut patches = match (&header, blob.as_deref()) {
+        (Packet::Header(h), Some(b)) => {
+            sender::patches_live::LiveChooser::new(h, b, sender::patches::Params::default())
+                .inspect_err(|e| tracing::warn!("no appearance patches: {e}"))
+                .ok()
+        }
+        _ => None,
+    };
+    if !sink.send(header) {
         return Ok(());
     }
     let lag = opts.latency_frames.unwrap_or_else(|| fap::clip::default_latency_frames(fps));
     let mut enc = fap::clip::Live::new(enc, Some(lag));
     // Capture time: when realtime, when the frame was due (a camera's clock);
     // otherwise frames are numbered one after another.
-    let mut frame = |sink: &mut Sink<'_>, fcps: &fap::FcpSet, conf: &[f32; fap::NUM_FCP], captured: u64| {
+    let mut frame = |sink: &mut Sink<'_>,
+                     patches: &mut Option<sender::patches_live::LiveChooser>,
+                     fcps: &fap::FcpSet,
+                     conf: &[f32; fap::NUM_FCP],
+                     captured: u64| {
         if keyframe.swap(false, Ordering::Relaxed) {
             enc.encoder().request_intra();
         }
         enc.push(fcps, Some(conf), captured).into_iter().all(|p| {
             let is_frame = matches!(p, Packet::Frame(_));
-            sink.send(p) && (!is_frame || pieces.pop_front().is_none_or(|k| sink.send(k)))
+            send_patches(sink, patches, &p)
+                && sink.send(p)
+                && (!is_frame || pieces.pop_front().is_none_or(|k| sink.send(k)))
         })
     };
-    if !frame(sink, &init, &[1.0; fap::NUM_FCP], epoch) {
+    if let Some(c) = patches.as_mut() {
+        c.camera(epoch, first.data.clone());
+    }
+    if !frame(sink, &mut patches, &init, &[1.0; fap::NUM_FCP], epoch) {
         return Ok(());
     }
     for (i, f) in src.by_ref().enumerate() {
@@ -177,7 +201,10 @@ pub fn run(
             continue;
         }
         let (p, c, _) = tracker.track(&f);
-        if !frame(sink, &p, &c, captured) {
+        if let Some(ch) = patches.as_mut() {
+            ch.camera(captured, f.data.clone());
+        }
+        if !frame(sink, &mut patches, &p, &c, captured) {
             return Ok(());
         }
         if !opts.realtime {
@@ -190,12 +217,40 @@ pub fn run(
         }
     }
     for p in pieces.drain(..).chain(enc.finish()) {
-        let _ = sink.send(p);
+        let _ = send_patches(sink, &mut patches, &p) && sink.send(p);
+    }
+    if let Some(s) = patches.as_ref().map(|c| c.stats()) {
+        tracing::info!(
+            "patches: {} mouth, {} right eye, {} left eye, {} B",
+            s.patches[0],
+            s.patches[1],
+            s.patches[2],
+            s.bytes
+        );
     }
     if skipped > 0 {
         tracing::warn!("{skipped} frames not tracked: the tracker was slower than the frames");
     }
     Ok(())
+}
+
+/// Sends the patches the chooser wants before `p`; false once nobody is
+/// listening. A chooser that fails is dropped with a warning: the call goes
+/// on without patches.
+fn send_patches(
+    sink: &mut Sink<'_>,
+    patches: &mut Option<sender::patches_live::LiveChooser>,
+    p: &Packet,
+) -> bool {
+    let Some(c) = patches.as_mut() else { return true };
+    match c.before(p) {
+        Ok(list) => list.into_iter().all(|x| sink.send(Packet::Patch(x))),
+        Err(e) => {
+            tracing::warn!("appearance patches stopped: {e}");
+            *patches = None;
+            true
+        }
+    }
 }
 
 /// Writes a recording made by [`Sink`] as a `.salam` file.

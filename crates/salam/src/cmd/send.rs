@@ -299,7 +299,7 @@ fn live(
     super::live::run(src, first, init, &opts, mic, &mut sink, keyframe, &AtomicBool::new(false))
 }
 
-/// The keyframe pieces of a live stream: frame 1 with its face at its initial
+/// The keyframe of a live stream: frame 1 with its face at its initial
 /// points, in colour when the input has it (`colour`), else its luma. A frame
 /// whose face does not fit is a warning, not the end of the call: the
 /// cartoon still plays.
@@ -307,7 +307,7 @@ pub(crate) fn live_keyframe(
     colour: Option<image::RgbImage>,
     first: &sender::input::Frame,
     init: &fap::FcpSet,
-) -> std::collections::VecDeque<Packet> {
+) -> Option<Vec<u8>> {
     let img = match colour {
         Some(rgb) => Ok(image::DynamicImage::ImageRgb8(rgb)),
         None => super::encode::frame_image(first),
@@ -316,10 +316,10 @@ pub(crate) fn live_keyframe(
         Ok(sender::keyframe::keyframe(&img, init, sender::keyframe::KEYFRAME_BUDGET)?.encode())
     });
     match made {
-        Ok(blob) => fap::packet::keyframe_packets(&blob, fap::clip::KEYFRAME_PIECE).into(),
+        Ok(blob) => Some(blob),
         Err(e) => {
             tracing::warn!("no keyframe (the viewers draw the cartoon): {e:#}");
-            Default::default()
+            None
         }
     }
 }
