@@ -2,7 +2,8 @@
 // item 4), in real Chromium: a stream with patches sent through a real
 // relay, the page's texture render of a frame where its bank draws a patch
 // against `salam render --texture` of the same stream with and without the
-// patches, over the pixels the patches change.
+// patches, over the pixels the patches change; and a page that joins late
+// gets the whole bank from the relay.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn } from 'node:child_process';
@@ -22,6 +23,9 @@ const scratch = [];
 let ctx = null;
 let port = 0;
 let d = '';
+/** The first test's stream and its bank (slots held at its end). */
+let clipWith = '';
+let slots = 0;
 
 function run(args) {
   const p = spawn(salamBin(), args, { stdio: ['ignore', 'pipe', 'pipe'] });
@@ -75,6 +79,8 @@ test('the page draws the bank\'s patches as salam render --texture does', OPTS, 
   // (salam render's bank grows as the stream goes): the middle of the first run.
   const [s] = await page.evaluate(() => window.salam.streams());
   const bank = await page.evaluate((id) => window.salam.bank(id), s.id);
+  clipWith = withP;
+  slots = bank.length;
   const allIn = Math.max(...bank.map((e) => e.at));
   const drawn = await page.evaluate(([id, first, n]) => {
     const out = [];
@@ -140,4 +146,17 @@ test('the page draws the bank\'s patches as salam render --texture does', OPTS, 
   assert.ok(diff.maskVsNative < 4, JSON.stringify(diff));
   assert.ok(diff.maskVsNoPatches > 2 * diff.maskVsNative, JSON.stringify(diff));
   assert.ok(!logs.length, logs.join('\n'));
+});
+
+test('a page that joins late gets the bank from the relay', OPTS, async (t) => {
+  if (!clipWith) return t.skip('the first test made no stream');
+  const sender = run(['send', clipWith, '--server', `ws://127.0.0.1:${port}`, '--room', 'late', '--loop', '--max-rate', '100']);
+  // A lap (300 frames at 100 fps) and more: every patch went by before the page came.
+  await new Promise((r) => setTimeout(r, 5000));
+  const page = await ctx.newPage();
+  await page.goto(`http://127.0.0.1:${port}/room/late`);
+  await waitFor(async () => (await page.evaluate(() => window.salam?.perf()[0]?.patches)) === slots, 20000, `${slots} patches in the late page's bank`);
+  const [perf] = await page.evaluate(() => window.salam.perf());
+  assert.equal(perf.badPatches, 0);
+  sender.kill('SIGTERM');
 });
