@@ -37,6 +37,11 @@ pub struct Opts {
 /// at once through 16 kbit/s is 6 s of latency at the call's start).
 pub const KEYFRAME_KBPS: f64 = 6.0;
 
+/// Bytes of keyframe per piece live: a piece holds the frames behind it
+/// for its time on the link (1 kB: half a second at 16 kbit/s; 256 B: an
+/// eighth), and pieces may be any size (SPEC §4.4).
+const LIVE_PIECE: usize = 256;
+
 /// Where the voice comes from.
 pub enum Mic {
     /// No voice in the stream.
@@ -100,10 +105,8 @@ pub fn run(
     // The photo for texture mode, as `salam encode --keyframe` makes it:
     // its pieces follow the frame packets one by one, so the cartoon starts at once.
     let blob = super::send::live_keyframe(src.first_colour(), &first, &init);
-    let mut pieces: std::collections::VecDeque<Packet> = blob
-        .as_deref()
-        .map(|b| fap::packet::keyframe_packets(b, fap::clip::KEYFRAME_PIECE).into())
-        .unwrap_or_default();
+    let mut pieces: std::collections::VecDeque<Packet> =
+        blob.as_deref().map(|b| fap::packet::keyframe_packets(b, LIVE_PIECE).into()).unwrap_or_default();
     // A live call must survive the face leaving the frame: re-initialise.
     let mut tracker = sender::reinit::Reinit::new(
         sender::Method::default(),
@@ -154,19 +157,18 @@ pub fn run(
         }
         // The pieces sent so far may not be ahead of the keyframe's rate
         // (one piece is always allowed: the photo starts at once).
-        let due =
-            (kf_bytes_per_us * captured.saturating_sub(epoch) as f64) as usize + fap::clip::KEYFRAME_PIECE;
+        let due = (kf_bytes_per_us * captured.saturating_sub(epoch) as f64) as usize + LIVE_PIECE;
         enc.push(fcps, Some(conf), captured).into_iter().all(|p| {
             let is_frame = matches!(p, Packet::Frame(_));
             if !send_patches(sink, patches, &p) {
                 return false;
             }
-            if !is_frame || pieces_sent + fap::clip::KEYFRAME_PIECE > due.max(fap::clip::KEYFRAME_PIECE) {
+            if !is_frame || pieces_sent + LIVE_PIECE > due {
                 return sink.send(p);
             }
             sink.send(p)
                 && pieces.pop_front().is_none_or(|k| {
-                    pieces_sent += fap::clip::KEYFRAME_PIECE;
+                    pieces_sent += LIVE_PIECE;
                     sink.send(k)
                 })
         })
@@ -239,7 +241,11 @@ pub fn run(
             let _ = sink.send(Packet::Audio(a));
         }
     }
-    for p in pieces.drain(..).chain(enc.finish()) {
+    // The last frames first (the photo's unsent pieces must not hold
+    // them), then the pieces, then the end.
+    let mut last: Vec<Packet> = enc.finish();
+    let end = last.iter().rposition(|p| matches!(p, Packet::End { .. })).map(|i| last.remove(i));
+    for p in last.into_iter().chain(pieces.drain(..)).chain(end) {
         let _ = send_patches(sink, &mut patches, &p) && sink.send(p);
     }
     if let Some(s) = patches.as_ref().map(|c| c.stats()) {
