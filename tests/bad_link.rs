@@ -255,7 +255,11 @@ fn bad_link_call(name: &str, voice: bool) {
     let before = trace.iter().filter(|(t, p)| *t > 1.5 && *t < stall_start && !p.is_nan()).map(|x| x.1);
     let live = before.fold(300.0f64, |a, p| a.max(p + 100.0));
     let window = if voice { 6.0 } else { 3.0 };
-    let after: Vec<&(f64, f64)> = trace.iter().filter(|(t, p)| *t > stall_end + 1.0 && !p.is_nan()).collect();
+    // Up to the clip's last second: at its end the encoder's look-ahead and
+    // the photo's unsent pieces are flushed, which is not the link's doing.
+    let clip_end = offset + 10.0;
+    let after: Vec<&(f64, f64)> =
+        trace.iter().filter(|(t, p)| *t > stall_end + 1.0 && *t <= clip_end && !p.is_nan()).collect();
     let back = after.iter().position(|(_, p)| *p < live).map(|i| after[i].0);
     assert!(
         back.is_some_and(|t| t <= stall_end + window + 1.0),
