@@ -150,8 +150,9 @@ test('the page decodes every frame of a live call like salam decode', OPTS, asyn
     .reduce((a, e) => a + e.encodedBodySize, 0));
   const overlay = await page.textContent('.tile .stats');
   writeFileSync(join(OUT, 'perf.json'), JSON.stringify({ bench, perf, weight, overlay, streams: [s], logs: page.logs }, null, 1));
-  // 100 kB before the voice; its playback (voice.js, playout.js) added 11 kB.
-  assert.ok(weight > 10000 && weight <= 120 * 1024, `page weight ${weight} B`);
+  // On the wire, gzipped by the relay: 46.6 kB on 2026-12-25 (129 kB plain,
+  // with the voice's playout, the palette and the patch bank).
+  assert.ok(weight > 10000 && weight <= 60 * 1024, `page weight ${weight} B`);
   assert.ok(perf[0].renders > 10 && perf[0].webgl, JSON.stringify(perf));
   await page.setViewportSize({ width: 360, height: 640 });
   await sleep(200);

@@ -74,17 +74,56 @@ pub fn page_bytes() -> usize {
     ASSETS.iter().map(|a| a.body.len()).sum()
 }
 
+/// Each asset gzipped once (same order as [`ASSETS`]): the page is a
+/// quarter of its size on the wire, which on a thin link is most of the
+/// time to the first picture.
+fn gzipped(i: usize) -> &'static [u8] {
+    static GZ: std::sync::OnceLock<Vec<Vec<u8>>> = std::sync::OnceLock::new();
+    let all = GZ.get_or_init(|| {
+        ASSETS
+            .iter()
+            .map(|a| {
+                use std::io::Write;
+                let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+                // Writing to a Vec cannot fail; an empty body would only cost the plain copy.
+                let _ = e.write_all(a.body);
+                e.finish().unwrap_or_default()
+            })
+            .collect()
+    });
+    all.get(i).map_or(&[], Vec::as_slice)
+}
+
+/// Whether the request's `Accept-Encoding` takes gzip.
+fn takes_gzip(req: &HeaderMap) -> bool {
+    req.get_all(header::ACCEPT_ENCODING).iter().filter_map(|v| v.to_str().ok()).any(|v| {
+        v.split(',').any(|e| {
+            let mut parts = e.split(';');
+            let name = parts.next().unwrap_or("").trim();
+            let q0 = parts.any(|p| {
+                p.trim().strip_prefix("q=").is_some_and(|q| q.trim().parse::<f32>().is_ok_and(|q| q == 0.0))
+            });
+            name.eq_ignore_ascii_case("gzip") && !q0
+        })
+    })
+}
+
 fn serve_asset(name: &str, req: &HeaderMap) -> Response {
-    let Some(a) = ASSETS.iter().find(|a| a.name == name) else {
+    let Some(i) = ASSETS.iter().position(|a| a.name == name) else {
         return (StatusCode::NOT_FOUND, "not found\n").into_response();
     };
-    let tag = etag(a.body);
+    let a = &ASSETS[i];
+    let gz = takes_gzip(req).then(|| gzipped(i)).filter(|b| !b.is_empty());
+    // The two encodings are two representations: each its own validator.
+    let tag = if gz.is_some() { etag(a.body).replace('"', "") } else { etag(a.body) };
+    let tag = if gz.is_some() { format!("\"{tag}-gz\"") } else { tag };
     let mut h = HeaderMap::new();
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type(a.name)));
     h.insert(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(CSP));
     h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
     h.insert(header::X_CONTENT_TYPE_OPTIONS, HeaderValue::from_static("nosniff"));
     h.insert(header::REFERRER_POLICY, HeaderValue::from_static("no-referrer"));
+    h.insert(header::VARY, HeaderValue::from_static("accept-encoding"));
     if let Ok(v) = HeaderValue::from_str(&tag) {
         h.insert(header::ETAG, v);
     }
@@ -92,7 +131,13 @@ fn serve_asset(name: &str, req: &HeaderMap) -> Response {
     if fresh {
         return (StatusCode::NOT_MODIFIED, h).into_response();
     }
-    (h, a.body).into_response()
+    match gz {
+        Some(body) => {
+            h.insert(header::CONTENT_ENCODING, HeaderValue::from_static("gzip"));
+            (h, body).into_response()
+        }
+        None => (h, a.body).into_response(),
+    }
 }
 
 /// The page routes (merged into the relay's router).
@@ -169,5 +214,23 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn gzip_is_served_when_asked_and_decodes_to_the_file() {
+        use std::io::Read;
+        let mut req = HeaderMap::new();
+        assert!(!takes_gzip(&req));
+        req.insert(header::ACCEPT_ENCODING, HeaderValue::from_static("gzip;q=0, br"));
+        assert!(!takes_gzip(&req), "q=0 refuses it");
+        req.insert(header::ACCEPT_ENCODING, HeaderValue::from_static("br, GZIP;q=0.8"));
+        assert!(takes_gzip(&req));
+        for (i, a) in ASSETS.iter().enumerate() {
+            let mut back = Vec::new();
+            flate2::read::GzDecoder::new(gzipped(i)).read_to_end(&mut back).unwrap();
+            assert_eq!(back, a.body, "{}", a.name);
+        }
+        let total: usize = (0..ASSETS.len()).map(|i| gzipped(i).len()).sum();
+        assert!(total * 2 < page_bytes(), "gzip {total} of {} B", page_bytes());
     }
 }
