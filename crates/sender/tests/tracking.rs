@@ -254,7 +254,8 @@ fn a_wide_open_lower_lip_that_loses_its_look_stays_open() {
         }
     }
     let run = |lip_hold: bool| {
-        let p = sender::Params { lip_hold, ..sender::Params::default() };
+        // The templates' own rule, without the learned correction after them.
+        let p = sender::Params { lip_hold, learned: false, ..sender::Params::default() };
         let mut t = Tracker::with_params(Method::Default, &f, &init, p);
         let mut last = init;
         for i in 1..=7 {
@@ -302,7 +303,7 @@ fn a_lost_corner_of_an_open_mouth_goes_to_the_mouths_dark_end() {
         g
     };
     let run = |cavity_corners: bool| {
-        let p = sender::Params { cavity_corners, ..sender::Params::default() };
+        let p = sender::Params { cavity_corners, learned: false, ..sender::Params::default() };
         let mut t = Tracker::with_params(Method::Default, &f, &init, p);
         let tracks: Vec<FcpSet> = (1..=7).map(|i| t.track(&rounded(4 * i)).0).collect();
         tracks[6]
